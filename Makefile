@@ -1,0 +1,40 @@
+# `make demo` and `make test` do all the set-up on a fresh machine (venv, install, weights).
+VENV    ?= .venv
+PY      := $(VENV)/bin/python
+PIP     := $(VENV)/bin/pip
+STAMP   := $(VENV)/.tomato_nerf_installed
+PYTEST_ARGS ?=
+
+.PHONY: install demo test bench clean system-deps
+
+# open3d (ns-export, point-cloud work) needs libusb at import time; fresh machines lack it.
+system-deps:
+	@if ! ldconfig -p 2>/dev/null | grep -q libusb-1.0; then \
+	  echo "installing libusb-1.0-0 (needed by open3d)"; \
+	  (apt-get install -y -q libusb-1.0-0 >/dev/null 2>&1 || \
+	   (apt-get update -q >/dev/null 2>&1 && apt-get install -y -q libusb-1.0-0 >/dev/null)) || \
+	  echo "warning: could not install libusb-1.0-0; open3d-based commands will fail"; \
+	fi
+
+$(STAMP): pyproject.toml constraints.txt
+	test -x $(PY) || python3 -m venv $(VENV)
+	$(PIP) install -q --upgrade pip
+	$(PIP) install -q -c constraints.txt torch==2.14.1 torchvision==0.29.1
+	$(PIP) install -q -c constraints.txt -e ".[test]"
+	$(PY) -m tomato_nerf.metrics.fetch_weights
+	touch $(STAMP)
+
+install: system-deps $(STAMP)
+
+demo: install
+	$(VENV)/bin/tomato-nerf demo
+
+# pytest exits 5 when it collects no tests (e.g. a -k filter): not a failure of the code.
+test: install
+	$(PY) -m pytest -q $(PYTEST_ARGS); rc=$$?; if [ $$rc -eq 5 ]; then echo "pytest: no tests collected"; exit 0; fi; exit $$rc
+
+bench: install
+	$(PY) -m benchmarks $(BENCH_ARGS)
+
+clean:
+	rm -rf $(VENV) *.egg-info .pytest_cache
