@@ -1,0 +1,22 @@
+"""Offline image metrics: LPIPS from local weights only, plus PSNR/SSIM as nerfstudio reports them.
+
+Names are imported lazily so ``python -m tomato_nerf.metrics.fetch_weights`` does not pay for torchmetrics.
+"""
+
+from importlib import import_module
+from typing import Any
+
+_EXPORTS = {
+    "image_metrics": "tomato_nerf.metrics.image_quality",
+    "LPIPSUnavailableWarning": "tomato_nerf.metrics.lpips",
+    "OfflineLPIPS": "tomato_nerf.metrics.lpips",
+    "get_lpips": "tomato_nerf.metrics.lpips",
+    "reset_lpips": "tomato_nerf.metrics.lpips",
+}
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        return getattr(import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

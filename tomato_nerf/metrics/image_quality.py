@@ -1,0 +1,32 @@
+"""PSNR / SSIM / LPIPS of a rendered image against the ground truth, as nerfstudio's models report them.
+
+PSNR and SSIM are torchmetrics' (``data_range=1.0``, as nerfstudio's ``PeakSignalNoiseRatio`` /
+``structural_similarity_index_measure``); LPIPS is :func:`~tomato_nerf.metrics.lpips.get_lpips`
+and its key is absent when no local weights exist (never a fake 0).
+"""
+
+from __future__ import annotations
+
+import torch
+from jaxtyping import Float
+from torch import Tensor
+from torchmetrics.functional.image import peak_signal_noise_ratio, structural_similarity_index_measure
+
+from tomato_nerf.metrics.lpips import get_lpips
+
+
+@torch.no_grad()
+def image_metrics(pred: Float[Tensor, "B 3 H W"], gt: Float[Tensor, "B 3 H W"]) -> dict[str, float]:
+    """``{"psnr", "ssim"[, "lpips"]}`` as floats, averaged over the batch; images in [0, 1]."""
+    if pred.ndim != 4 or pred.shape[1] != 3 or pred.shape != gt.shape:
+        raise ValueError(f"image_metrics expects two [B, 3, H, W] images of one shape, got "
+                         f"{tuple(pred.shape)} and {tuple(gt.shape)}")
+    pred, gt = pred.float(), gt.float()
+    metrics = {
+        "psnr": float(peak_signal_noise_ratio(pred, gt, data_range=1.0)),
+        "ssim": float(structural_similarity_index_measure(pred, gt, data_range=1.0)),
+    }
+    lpips = get_lpips()
+    if lpips is not None:
+        metrics["lpips"] = float(lpips(pred, gt))
+    return metrics
