@@ -1,0 +1,87 @@
+"""Tomato-NeRF's loss terms (paper section III.C, eqs. (2)-(5)), as small pure functions.
+
+Densities enter eqs. (4) and (5) as D = log(1 + sigma): the paper leaves D's scale open, and raw sigma
+spans six orders of magnitude (0 in air, ~1e3-1e6 inside a fruit), so an MSE or a gradient norm on it
+would be set by a handful of surface samples.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Optional
+
+import torch
+from jaxtyping import Float
+from torch import Tensor
+
+SILHOUETTE_MIN_DEPTH = 1e-6
+"""Optical depth floor in the silhouette BCE: log(1 - exp(-tau)) is -inf at tau = 0."""
+
+
+def weighted_mse(
+    pred: Float[Tensor, "n c"], target: Float[Tensor, "n c"], weight: Optional[Float[Tensor, "n 1"]] = None
+) -> Tensor:
+    """Eq. (2) with per-pixel weights: sum_i w_i |I_pred - I_gt|^2 / (C sum_i w_i) (plain mean when w is None)."""
+    squared = (pred - target) ** 2
+    if weight is None:
+        return squared.mean()
+    return (squared * weight).sum() / (weight.sum() * squared.shape[-1]).clamp_min(1e-12)
+
+
+def silhouette_loss(
+    total_optical_depth: Float[Tensor, "n 1"], mask: Float[Tensor, "n 1"], weight: Optional[Float[Tensor, "n 1"]] = None
+) -> Tensor:
+    """Binary cross-entropy between the rendered accumulation and the plant mask (paper III.C).
+
+    With accumulation a = 1 - exp(-tau) (tau = the ray's total optical depth through the plant) the BCE
+    terms are exact and finite in log space:  log(1 - a) = -tau,  log(a) = log(-expm1(-tau)).
+    No clamping of a is needed, so the gradient never vanishes at a = 0 or a = 1 (a clamped BCE has zero
+    gradient exactly where it is most wrong).
+    """
+    tau = total_optical_depth.clamp_min(SILHOUETTE_MIN_DEPTH)
+    log_acc = torch.log(-torch.expm1(-tau))
+    log_one_minus_acc = -tau
+    bce = -(mask * log_acc + (1.0 - mask) * log_one_minus_acc)
+    if weight is None:
+        return bce.mean()
+    return (bce * weight).sum() / weight.sum().clamp_min(1e-12)
+
+
+def accumulation_silhouette_loss(
+    accumulation: Float[Tensor, "n 1"], mask: Float[Tensor, "n 1"], weight: Optional[Float[Tensor, "n 1"]] = None
+) -> Tensor:
+    """Same BCE for a given accumulation a in [0, 1]: tau = -log1p(-a), exact for a < 1."""
+    tau = -torch.log1p(-accumulation.clamp(0.0, 1.0 - 1e-7))
+    return silhouette_loss(tau, mask, weight)
+
+
+def density_mse_loss(predicted_density: Float[Tensor, "*bs 1"], truth_density: Float[Tensor, "*bs 1"]) -> Tensor:
+    """Eq. (4): mean (D_pred - D_gt)^2, D = log(1 + sigma); the truth side is detached.
+
+    D_gt ("truth-sampling density") is the main field's density at the final samples; D_pred the proposal
+    network's density at the same points: it teaches the sampler where the surface is.
+    """
+    return torch.mean((torch.log1p(predicted_density) - torch.log1p(truth_density.detach())) ** 2)
+
+
+def smoothness_loss(
+    density_fn: Callable[[Tensor], Tensor], positions: Float[Tensor, "k 3"], step: float
+) -> Tensor:
+    """Eq. (5): mean_k ||grad D(x_k)||_2, by forward differences of D = log(1 + sigma) with spacing ``step``.
+
+    grad D ~ ((D(x + h e_j) - D(x)) / h)_j. Four density evaluations per point; a constant field gives 0.
+    """
+    offsets = torch.eye(3, dtype=positions.dtype, device=positions.device) * step
+    probes = torch.cat([positions[None], positions[None] + offsets[:, None, :]], dim=0)  # [4, k, 3]
+    log_density = torch.log1p(density_fn(probes.reshape(-1, 3))).reshape(4, -1)
+    gradient = (log_density[1:] - log_density[:1]) / step  # [3, k]
+    return torch.sqrt((gradient**2).sum(dim=0) + 1e-12).mean()
+
+
+def sparse_depth_loss(
+    expected_depth: Float[Tensor, "n 1"], sfm_depth: Float[Tensor, "n 1"], valid: Float[Tensor, "n 1"]
+) -> Tensor:
+    """MSE between rendered expected depth and SfM point depth on the pixels SfM points project to."""
+    count = valid.sum()
+    if count == 0:
+        return expected_depth.sum() * 0.0
+    return (((expected_depth - sfm_depth) ** 2) * valid).sum() / count
