@@ -58,9 +58,9 @@ def test_units_and_normalized_mode(plane_cloud):
 def test_gaussian_noise_matches_half_normal_mean(plane_cloud):
     """Points of a dense plane + isotropic noise N(0, s^2 I): the nearest-neighbour distance is ~|normal
     component|, a half-normal with mean s sqrt(2/pi) and std s sqrt(1 - 2/pi)."""
-    s = 0.02
+    s = 0.04  # grid spacing 0.005 = s / 8: the in-plane offset to the nearest grid point adds < 1%
     rng = np.random.default_rng(7)
-    pred = np.concatenate([rng.uniform(-0.35, 0.35, (10_000, 2)), np.zeros((10_000, 1))], axis=1)
+    pred = np.concatenate([rng.uniform(-0.3, 0.3, (10_000, 2)), np.zeros((10_000, 1))], axis=1)
     pred += rng.normal(scale=s, size=pred.shape)
     result = compare_clouds(pred, plane_cloud, CompareOptions(**NO_SOR))
     assert result.pred_to_ref.mean == pytest.approx(s * np.sqrt(2 / np.pi), rel=0.03)

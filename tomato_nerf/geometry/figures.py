@@ -10,8 +10,9 @@ from jaxtyping import Float
 
 from tomato_nerf.geometry.colouring import error_colormap
 
-#: (title, horizontal axis, vertical axis, depth axis looking towards the viewer): orthographic views.
-VIEWS = (("top (x-y)", 0, 1, 2), ("front (x-z)", 0, 2, 1), ("side (y-z)", 1, 2, 0))
+#: (title, horizontal axis, vertical axis, depth axis, its sign towards the viewer): right-handed orthographic
+#: views from +z, -y and +x.
+VIEWS = (("top (x-y)", 0, 1, 2, 1.0), ("front (x-z)", 0, 2, 1, -1.0), ("side (y-z)", 1, 2, 0, 1.0))
 _AXIS_NAMES = "xyz"
 
 
@@ -42,8 +43,8 @@ def plot_error_views(
     marker = float(np.clip(20000.0 / max(len(pts), 1), 0.5, 8.0))
     figure, axes = plt.subplots(1, 3, figsize=(15, 5.2), constrained_layout=True)
     scatter = None
-    for axis, (name, h, v, depth) in zip(axes, VIEWS):
-        order = np.argsort(pts[:, depth])  # painter's order: larger depth coordinate = closer to the viewer
+    for axis, (name, h, v, depth, towards_viewer) in zip(axes, VIEWS):
+        order = np.argsort(towards_viewer * pts[:, depth])  # painter's order: points nearest the viewer last
         scatter = axis.scatter(
             pts[order, h], pts[order, v], c=dist[order], cmap=cmap, vmin=0.0, vmax=vmax, s=marker, linewidths=0
         )

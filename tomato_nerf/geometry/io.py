@@ -10,8 +10,9 @@ from jaxtyping import Float
 
 from tomato_nerf.errors import InputError
 
-#: Extensions open3d reads as point clouds (``.ply`` may also hold a mesh: its vertices are used).
-SUPPORTED_EXTENSIONS = (".ply", ".pcd", ".xyz", ".xyzn", ".xyzrgb", ".pts")
+#: Extensions open3d reads as point clouds (``.ply`` may also hold a mesh: its vertices are used), and
+#: ``.bin`` for a COLMAP ``points3D.bin`` (sparse model).
+SUPPORTED_EXTENSIONS = (".ply", ".pcd", ".xyz", ".xyzn", ".xyzrgb", ".pts", ".bin")
 
 
 def validate_points(points: np.ndarray, name: str, path: Optional[Union[str, Path]] = None) -> Float[np.ndarray, "n 3"]:
@@ -46,6 +47,8 @@ def read_points(path: Union[str, Path], name: str = "point cloud") -> Float[np.n
             path=path,
             fix=f"give one of {', '.join(SUPPORTED_EXTENSIONS)}",
         )
+    if path.suffix.lower() == ".bin":
+        return validate_points(read_colmap_points3d_bin(path), name, path=path)
     # Keep NaN/inf points so that validation can report them instead of silently dropping them.
     cloud = o3d.io.read_point_cloud(str(path), remove_nan_points=False, remove_infinite_points=False)
     points = np.asarray(cloud.points)
@@ -59,6 +62,29 @@ def read_points(path: Union[str, Path], name: str = "point cloud") -> Float[np.n
             fix="check that the file is a non-empty point cloud",
         )
     return validate_points(points, name, path=path)
+
+
+def read_colmap_points3d_bin(path: Union[str, Path]) -> Float[np.ndarray, "n 3"]:
+    """XYZ of a COLMAP sparse model's ``points3D.bin`` (pycolmap needs the whole model; this needs one file).
+
+    Layout (COLMAP docs, "Output format"): uint64 count, then per point uint64 id, 3 x float64 xyz,
+    3 x uint8 rgb, float64 error, uint64 track length L, L x (int32 image id, int32 point2D index); little-endian.
+    """
+    path = Path(path)
+    data = path.read_bytes()
+    head = np.dtype([("id", "<u8"), ("xyz", "<f8", 3), ("rgb", "u1", 3), ("error", "<f8"), ("track", "<u8")])
+    try:
+        (count,) = np.frombuffer(data, "<u8", count=1)
+        points, offset = np.empty((int(count), 3)), 8
+        for i in range(int(count)):
+            record = np.frombuffer(data, head, count=1, offset=offset)[0]
+            points[i] = record["xyz"]
+            offset += head.itemsize + 8 * int(record["track"])
+    except (ValueError, MemoryError):
+        raise InputError("not a COLMAP points3D.bin file (truncated or another format)", path=path) from None
+    if offset != len(data):
+        raise InputError("not a COLMAP points3D.bin file (size does not match its point records)", path=path)
+    return points
 
 
 def write_error_ply(

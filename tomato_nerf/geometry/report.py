@@ -85,7 +85,7 @@ def to_markdown(result: ComparisonResult) -> str:
 
 
 def _file_writers(result: ComparisonResult) -> Dict[str, Callable[[Path], None]]:
-    unit = result.distance_unit
+    unit = "normalized: × reference diagonal" if result.normalization is not None else result.distance_unit
     return {
         "metrics.json": lambda p: p.write_text(json.dumps(result.to_dict(), indent=2) + "\n"),
         "metrics.md": lambda p: p.write_text(to_markdown(result)),
