@@ -47,7 +47,7 @@ def test_user_scale_then_rigid_icp():
 
 
 def test_rigid_icp_cannot_fix_a_scale_error():
-    ref = tomato_like(seed=0)
+    ref = tomato_like(4000, seed=0)
     with pytest.raises(InputError, match="could not be aligned"):
         compare_clouds(2.5 * ref, ref, CompareOptions(align="icp", sor_neighbors=0))
 

@@ -4,17 +4,17 @@ Coarse start: the identity, and centroid + principal axes (PCA). The principal a
 sign, so the four proper (det = +1) sign flips are all tried; for ``icp-scale`` the PCA start also scales by
 sqrt(trace Cov_ref / trace Cov_pred) (ratio of RMS radii). Each start is refined by point-to-point ICP
 (open3d, Besl & McKay 1992; with scale: Umeyama 1991) at shrinking correspondence distances, on a
-subsample; the start with the best symmetric inlier score (:func:`inlier_fscore`) is refined on the
-full clouds.
+subsample; the start with the best symmetric inlier score (:class:`_OverlapScore`) is refined further.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Dict, List, Literal, Sequence, Tuple
+from typing import Dict, List, Literal, Optional, Sequence, Tuple
 
 import numpy as np
 from jaxtyping import Float
+from scipy.spatial import cKDTree
 
 from tomato_nerf.errors import InputError
 
@@ -35,8 +35,10 @@ class AlignmentResult:
     method: str
     transform: Float[np.ndarray, "4 4"] = field(default_factory=lambda: np.eye(4))
     start: str = "identity"
-    icp_inlier_rmse: float = 0.0
-    icp_fitness: float = 1.0
+    icp_inlier_rmse: Optional[float] = None
+    """open3d's RMSE of the final ICP's correspondences (None without ICP)."""
+    icp_fitness: Optional[float] = None
+    """open3d's fitness of the final ICP: share of source points with a correspondence (None without ICP)."""
 
     @property
     def scale(self) -> float:
@@ -112,30 +114,28 @@ def _icp(source, target, init: np.ndarray, distances: Sequence[float], with_scal
     return transform, result
 
 
-def inlier_fscore(pred: np.ndarray, ref: np.ndarray, distance: float) -> Tuple[float, float, float]:
-    """(share of pred within ``distance`` of ref, share of ref within ``distance`` of pred, their harmonic mean).
+class _OverlapScore:
+    """Symmetric inlier score of a candidate transform: the harmonic mean of the share of (sampled) predicted
+    points within ``distance`` of the reference and the share of (sampled) reference points within ``distance``
+    of the moved prediction. Symmetric, so a prediction shrunk onto a small part of the reference (a degenerate
+    similarity) scores low. The samples are drawn once, so every candidate is judged on the same points."""
 
-    Symmetric, so a prediction shrunk onto a small part of the reference (a degenerate similarity) scores low.
-    """
-    from tomato_nerf.geometry.distances import nearest_distances
+    def __init__(self, pred: np.ndarray, ref: np.ndarray, distance: float, count: int, rng: np.random.Generator):
+        self.pred, self.distance = pred, distance
+        self.pred_index = _sample_index(len(pred), count, rng)
+        self.ref_sample = ref[_sample_index(len(ref), count, rng)]
+        self.ref_tree = cKDTree(ref)
 
-    pred_share = float(np.mean(nearest_distances(pred, ref) <= distance))
-    ref_share = float(np.mean(nearest_distances(ref, pred) <= distance))
-    total = pred_share + ref_share
-    return pred_share, ref_share, (0.0 if total == 0 else 2.0 * pred_share * ref_share / total)
+    def __call__(self, transform: np.ndarray) -> float:
+        moved = self.pred @ transform[:3, :3].T + transform[:3, 3]
+        pred_share = float(np.mean(self.ref_tree.query(moved[self.pred_index], workers=-1)[0] <= self.distance))
+        ref_share = float(np.mean(cKDTree(moved).query(self.ref_sample, workers=-1)[0] <= self.distance))
+        total = pred_share + ref_share
+        return 0.0 if total == 0 else 2.0 * pred_share * ref_share / total
 
 
-def _sampled_inlier_fscore(pred: np.ndarray, ref: np.ndarray, rng, count: int, distance: float) -> float:
-    """:func:`inlier_fscore` with each direction's query points subsampled to ``count`` (targets complete)."""
-    from tomato_nerf.geometry.distances import nearest_distances
-
-    def some(points):
-        return points if len(points) <= count else points[rng.choice(len(points), count, replace=False)]
-
-    pred_share = float(np.mean(nearest_distances(some(pred), ref) <= distance))
-    ref_share = float(np.mean(nearest_distances(some(ref), pred) <= distance))
-    total = pred_share + ref_share
-    return 0.0 if total == 0 else 2.0 * pred_share * ref_share / total
+def _sample_index(n: int, count: int, rng: np.random.Generator) -> np.ndarray:
+    return np.arange(n) if n <= count else rng.choice(n, count, replace=False)
 
 
 def align(
@@ -150,7 +150,7 @@ def align(
 ) -> AlignmentResult:
     """Find the transform taking ``pred`` onto ``ref``.
 
-    ``diagonal``: the reference's bounding-box diagonal; starts are ranked by :func:`inlier_fscore` at
+    ``diagonal``: the reference's bounding-box diagonal; starts are ranked by :class:`_OverlapScore` at
     ``inlier_fraction * diagonal`` on subsamples of ``max_search_points`` points; the final refinement uses
     at most ``max_refine_points`` points of each cloud.
     """
@@ -167,11 +167,11 @@ def align(
         return o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.ascontiguousarray(points, dtype=np.float64)))
 
     def subsample(points: np.ndarray, count: int) -> np.ndarray:
-        return points if len(points) <= count else points[rng.choice(len(points), count, replace=False)]
+        return points[_sample_index(len(points), count, rng)]
 
     rng = np.random.default_rng(seed)
-    sample = subsample(pred, max_search_points)
-    source, target = cloud(sample), cloud(subsample(ref, 4 * max_search_points))
+    source, target = cloud(subsample(pred, max_search_points)), cloud(subsample(ref, 4 * max_search_points))
+    score = _OverlapScore(pred, ref, inlier_fraction * diagonal, max_search_points, rng)
 
     best = None
     for name, start in coarse_starts(pred, ref, with_scaling):
@@ -179,30 +179,30 @@ def align(
         transform, _ = _icp(source, target, start, distances[:-1], with_scaling, iterations=20)
         if not _usable(transform):
             continue  # ICP with scale can collapse the source onto a point
-        moved = pred @ transform[:3, :3].T + transform[:3, 3]
-        score = _sampled_inlier_fscore(moved, ref, rng, max_search_points, inlier_fraction * diagonal)
-        if best is None or score > best[0]:
-            best = (score, name, transform)
-        if score >= EARLY_ACCEPT_SCORE:
+        value = score(transform)
+        if best is None or value > best[0]:
+            best = (value, name, transform)
+        if value >= EARLY_ACCEPT_SCORE:
             break  # near-complete overlap: no other start can do meaningfully better
     if best is None:
         raise InputError(f"clouds could not be aligned: {method} diverged from every start", fix="try --align icp or a crop box")
     _, name, transform = best
 
-    # Refine the winner: the finest level on the subsample, then on the full clouds.
-    transform, _ = _icp(source, target, transform, distances[-1:], with_scaling, iterations=50)
-    refined, result = _icp(
-        cloud(subsample(pred, max_refine_points)), cloud(subsample(ref, max_refine_points)),
-        transform, distances[-1:], with_scaling, iterations=100,
-    )
-    if _usable(refined):
-        transform = refined
+    # Refine the winner at the finest level: on the search samples, then on (up to) max_refine_points.
+    result = None
+    for source_points, target_points, iterations in (
+        (source, target, 50),
+        (cloud(subsample(pred, max_refine_points)), cloud(subsample(ref, max_refine_points)), 100),
+    ):
+        refined, step = _icp(source_points, target_points, transform, distances[-1:], with_scaling, iterations)
+        if _usable(refined):
+            transform, result = refined, step
     return AlignmentResult(
         method=method,
         transform=transform,
         start=name,
-        icp_inlier_rmse=float(result.inlier_rmse),
-        icp_fitness=float(result.fitness),
+        icp_inlier_rmse=None if result is None else float(result.inlier_rmse),
+        icp_fitness=None if result is None else float(result.fitness),
     )
 
 
