@@ -1,0 +1,230 @@
+"""From frames to a training-ready scene: SfM poses, masks, sparse depth, multiscale copies.
+
+Scene layout (nerfstudio's, plus our extras)::
+
+    SCENE/transforms.json        OPENCV camera, OpenGL c2w per frame, mask_path, sparse_depth_path
+    SCENE/images/frame_00001.png ...           the registered frames
+    SCENE/images_{2,4,8}/ masks/ masks_{2,4,8}/  multiscale copies (nerfstudio's downscale_factor)
+    SCENE/sparse_pc.ply          SfM points (``ply_file_path``)
+    SCENE/sparse_depth/*.npy     per-frame SfM depth (see :func:`tomato_nerf.capture.sfm.write_sparse_depth`)
+    SCENE/masks_preview.png      contact sheet of the masks
+    SCENE/colmap/sparse/0/       the chosen COLMAP model
+    SCENE/process_data.json      input, options and the summary below
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Dict, List, Literal, Optional, Sequence, Tuple
+
+import numpy as np
+from rich.table import Table
+
+from tomato_nerf.capture import masks as masks_lib
+from tomato_nerf.capture.frames import FrameSet, read_frames
+from tomato_nerf.capture.progress import CONSOLE, progress_bar
+from tomato_nerf.capture.pyramid import write_pyramid
+from tomato_nerf.capture.sfm import SfmOptions, run_sfm, write_sparse_depth, write_transforms
+from tomato_nerf.capture.staging import RECORD_NAME
+from tomato_nerf.errors import InputError
+
+MaskMethod = Literal["plant", "none"]
+
+
+@dataclass
+class SceneOptions:
+    """What to write besides images and poses."""
+
+    mask_method: MaskMethod = "plant"
+    """plant: colour segmentation (ExG + red index, Otsu); none: no masks (ignored with --masks)."""
+    masks: Optional[Path] = None
+    """Folder of user masks (one single-channel image per input image, same size); overrides --mask-method."""
+    mask_options: masks_lib.MaskOptions = field(default_factory=masks_lib.MaskOptions)
+    pyramid: Tuple[int, ...] = (2, 4, 8)
+    """Downscale factors of the images_N / masks_N copies (empty: none)."""
+    sparse_depth: bool = True
+    """Write per-frame SfM depth (sparse_depth/*.npy) for a depth loss."""
+
+
+@dataclass
+class ProcessSummary:
+    """The numbers printed at the end and stored in process_data.json."""
+
+    frames_considered: int
+    frames_kept: int
+    frames_dropped_blurry: int
+    images_registered: int
+    mean_reprojection_error_px: float
+    num_sparse_points: int
+    camera_orbit_radius: float
+    """Mean distance of the camera centres from their centroid (SfM units)."""
+    points_extent: List[float]
+    """Size of the sparse points' 2nd-98th percentile box along x, y, z (SfM units)."""
+    mask_coverage: Optional[float]
+    """Mean fraction of image pixels inside the masks."""
+    image_size: Tuple[int, int]
+    seconds: float
+
+    def table(self) -> Table:
+        table = Table(title="process-data summary", show_header=False)
+        table.add_row("frames kept", f"{self.frames_kept} of {self.frames_considered}"
+                      + (f" ({self.frames_dropped_blurry} blurry dropped)" if self.frames_dropped_blurry else ""))
+        table.add_row("images registered", f"{self.images_registered} of {self.frames_kept}")
+        table.add_row("mean reprojection error", f"{self.mean_reprojection_error_px:.3f} px")
+        table.add_row("sparse points", str(self.num_sparse_points))
+        table.add_row("camera orbit radius", f"{self.camera_orbit_radius:.3f} (SfM units)")
+        table.add_row("sparse points extent", " x ".join(f"{v:.3f}" for v in self.points_extent))
+        if self.mask_coverage is not None:
+            table.add_row("mask coverage", f"{100 * self.mask_coverage:.1f} % of pixels")
+        table.add_row("image size", f"{self.image_size[0]} x {self.image_size[1]}")
+        table.add_row("time", f"{self.seconds:.1f} s")
+        return table
+
+
+def scene_extent(transforms: Dict[str, Any], points: np.ndarray) -> Tuple[float, List[float]]:
+    """(camera orbit radius, sparse-point 2-98 % box size) in transforms.json's world units."""
+    centres = np.array([np.array(f["transform_matrix"])[:3, 3] for f in transforms["frames"]])
+    radius = float(np.linalg.norm(centres - centres.mean(0), axis=1).mean()) if len(centres) else 0.0
+    if len(points) == 0:
+        return radius, [0.0, 0.0, 0.0]
+    low, high = np.percentile(points, [2, 98], axis=0)
+    return radius, [float(v) for v in high - low]
+
+
+def _read_ply_points(path: Path) -> np.ndarray:
+    """xyz of nerfstudio's ASCII sparse_pc.ply (or our binary one)."""
+    with open(path, "rb") as file:
+        header = file.read(200)
+    if b"ascii" in header:
+        lines = path.read_text().splitlines()
+        start = lines.index("end_header") + 1
+        return np.array([[float(v) for v in line.split()[:3]] for line in lines[start:]]).reshape(-1, 3)
+    from tomato_nerf.capture.pointcloud import read_ply
+
+    return read_ply(path)[0]
+
+
+def validate_user_masks(mask_dir: Path, frames: FrameSet) -> Dict[str, Path]:
+    """Match user masks to the frames and check each one (size, channels) before the slow steps."""
+    matched = masks_lib.match_user_masks(mask_dir, frames.sources, frames.names, frames.num_candidates)
+    for name in frames.names:
+        masks_lib.user_mask(matched[name], frames.source_size, frames.size)
+    return matched
+
+
+def write_masks(
+    scene_dir: Path,
+    names: Sequence[str],
+    options: SceneOptions,
+    user_masks: Optional[Dict[str, Path]],
+    frame_size: Tuple[int, int],
+    source_size: Tuple[int, int],
+) -> Optional[float]:
+    """``masks/<name>`` for every frame and ``masks_preview.png``; returns the mean coverage."""
+    if user_masks is None and options.mask_method == "none":
+        return None
+    (scene_dir / "masks").mkdir(exist_ok=True)
+    coverage = []
+    preview_every = max(1, len(names) // 12)
+    preview_images, preview_masks = [], []
+    with progress_bar() as progress:
+        description = "Loading user masks" if user_masks is not None else "Computing plant masks (ExG + red, Otsu)"
+        for index, (name, image) in enumerate(progress.track(
+            zip(names, read_frames(scene_dir / "images", names)), total=len(names), description=description
+        )):
+            if user_masks is not None:
+                mask = masks_lib.user_mask(user_masks[name], source_size, frame_size)
+            else:
+                mask = masks_lib.plant_mask(image, options.mask_options)
+            masks_lib.save_mask(scene_dir / "masks" / name, mask)
+            coverage.append(float(mask.mean()))
+            if index % preview_every == 0 and len(preview_images) < 12:
+                preview_images.append(image)
+                preview_masks.append(mask)
+    masks_lib.contact_sheet(preview_images, preview_masks).save(scene_dir / "masks_preview.png")
+    return float(np.mean(coverage)) if coverage else 0.0
+
+
+def process_frames(
+    scene_dir: Path,
+    frames: FrameSet,
+    is_video: bool,
+    sfm_options: SfmOptions,
+    scene_options: SceneOptions,
+    record: Dict[str, Any],
+    start_time: float,
+) -> ProcessSummary:
+    """Everything after the frames are in ``scene_dir/images``: poses, masks, depth, pyramid, record."""
+    user_masks = None
+    if scene_options.masks is not None:
+        user_masks = validate_user_masks(scene_options.masks, frames)
+    result = run_sfm(scene_dir / "images", frames.names, scene_dir / "colmap", is_video, sfm_options)
+    transforms = write_transforms(result, scene_dir)
+    (scene_dir / "colmap" / "database.db").unlink(missing_ok=True)
+    for leftover in ("models", "loop_pairs.txt"):
+        path = scene_dir / "colmap" / leftover
+        if path.is_dir():
+            import shutil
+
+            shutil.rmtree(path)
+        elif path.exists():
+            path.unlink()
+    registered = [Path(frame["file_path"]).name for frame in transforms["frames"]]
+    for name in set(frames.names) - set(registered):
+        (scene_dir / "images" / name).unlink()
+    sources = dict(zip(frames.names, frames.sources))
+    coverage = write_masks(scene_dir, registered, scene_options, user_masks, frames.size, frames.source_size)
+    depth_paths = write_sparse_depth(result.reconstruction, scene_dir) if scene_options.sparse_depth else {}
+    for frame in transforms["frames"]:
+        name = Path(frame["file_path"]).name
+        frame.pop("colmap_im_id", None)
+        if coverage is not None:
+            frame["mask_path"] = f"masks/{name}"
+        if name in depth_paths:
+            frame["sparse_depth_path"] = depth_paths[name]
+    if scene_options.pyramid:
+        write_pyramid(scene_dir, registered, scene_options.pyramid, "images")
+        if coverage is not None:
+            write_pyramid(scene_dir, registered, scene_options.pyramid, "masks", is_mask=True)
+    write_json(scene_dir / "transforms.json", transforms)
+    points = _read_ply_points(scene_dir / "sparse_pc.ply")
+    radius, extent = scene_extent(transforms, points)
+    summary = ProcessSummary(
+        frames_considered=frames.num_candidates,
+        frames_kept=len(frames.names),
+        frames_dropped_blurry=frames.dropped_blurry,
+        images_registered=len(registered),
+        mean_reprojection_error_px=result.mean_reprojection_error,
+        num_sparse_points=len(points),
+        camera_orbit_radius=radius,
+        points_extent=extent,
+        mask_coverage=coverage,
+        image_size=frames.size,
+        seconds=time.perf_counter() - start_time,
+    )
+    record.update(summary=asdict(summary), frames={name: sources[name] for name in registered})
+    write_json(scene_dir / RECORD_NAME, record)
+    return summary
+
+
+def write_json(path: Path, content: Dict[str, Any]) -> None:
+    path.write_text(json.dumps(content, indent=2, default=_json_default))
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, Path):
+        return str(value)
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    if isinstance(value, tuple):
+        return list(value)
+    raise TypeError(f"not JSON serialisable: {type(value)}")
+
+
+def print_summary(summary: ProcessSummary, output_dir: Path) -> None:
+    CONSOLE.print(summary.table())
+    CONSOLE.print(f"[bold green]Scene written to {output_dir}[/bold green]  (train: ns-train <method> --data {output_dir})")
+

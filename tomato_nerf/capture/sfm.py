@@ -1,0 +1,254 @@
+"""Camera poses by structure-from-motion with pycolmap (COLMAP's library; no binary, CPU SIFT).
+
+Steps (Schoenberger & Frahm 2016, "Structure-from-Motion Revisited"): SIFT feature extraction
+with one shared camera, feature matching (sequential for video frames, exhaustive for small image
+sets), incremental mapping; the model with the most registered images is kept. The result is
+written as nerfstudio's ``transforms.json`` with ``nerfstudio.process_data.colmap_utils.colmap_to_json``
+(OPENCV intrinsics and distortion kept, OpenGL camera axes, ``applied_transform``), its sparse
+points as ``sparse_pc.ply`` and, optionally, per-image sparse depth (:func:`write_sparse_depth`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Dict, Iterator, List, Literal, Optional, Sequence
+
+import numpy as np
+
+from tomato_nerf.capture.progress import progress_bar, step
+from tomato_nerf.errors import InputError
+
+Matching = Literal["auto", "sequential", "exhaustive"]
+CameraModelName = Literal["OPENCV", "SIMPLE_RADIAL", "RADIAL", "PINHOLE", "SIMPLE_PINHOLE"]
+
+
+@dataclass
+class SfmOptions:
+    """What can be tuned in the SfM step (defaults suit a phone video of one plant)."""
+
+    matching: Matching = "auto"
+    """sequential (neighbouring frames + the loop closing last->first frames) or exhaustive (all pairs);
+    auto: sequential for video, exhaustive for image sets up to ``exhaustive_max_images``."""
+    exhaustive_max_images: int = 150
+    sequential_overlap: int = 10
+    """Each frame is matched with this many following frames (and quadratically spaced ones further on)."""
+    camera_model: CameraModelName = "OPENCV"
+    """COLMAP camera model shared by all frames; OPENCV keeps k1, k2, p1, p2 for nerfstudio."""
+    max_num_features: int = 8192
+    min_registered_fraction: float = 0.5
+    """Fail when fewer than this fraction of the frames get a pose."""
+    num_threads: int = -1
+    seed: int = 0
+    verbose: bool = False
+    """Show COLMAP's own log."""
+
+
+@dataclass
+class SfmResult:
+    """The chosen reconstruction and how it went."""
+
+    reconstruction: "pycolmap.Reconstruction"  # noqa: F821
+    num_images: int
+    num_models: int
+
+    @property
+    def num_registered(self) -> int:
+        return self.reconstruction.num_reg_images()
+
+    @property
+    def mean_reprojection_error(self) -> float:
+        return float(self.reconstruction.compute_mean_reprojection_error())
+
+
+@contextlib.contextmanager
+def _colmap_log(verbose: bool) -> Iterator[None]:
+    import pycolmap
+
+    previous = pycolmap.logging.minloglevel
+    pycolmap.logging.minloglevel = 0 if verbose else 2
+    try:
+        yield
+    finally:
+        pycolmap.logging.minloglevel = previous
+
+
+def _extract_features(database: Path, image_dir: Path, names: Sequence[str], options: SfmOptions) -> None:
+    """SIFT on the CPU, in chunks so that a progress bar can follow; one camera for all frames."""
+    import pycolmap
+
+    reader = pycolmap.ImageReaderOptions()
+    reader.camera_model = options.camera_model
+    extraction = pycolmap.FeatureExtractionOptions()
+    extraction.num_threads = options.num_threads
+    extraction.use_gpu = False
+    extraction.sift.max_num_features = options.max_num_features
+    chunk = 8
+    with progress_bar() as progress:
+        task = progress.add_task("Extracting SIFT features", total=len(names))
+        for start in range(0, len(names), chunk):
+            pycolmap.extract_features(
+                database,
+                image_dir,
+                image_names=list(names[start : start + chunk]),
+                camera_mode=pycolmap.CameraMode.SINGLE,
+                reader_options=reader,
+                extraction_options=extraction,
+                device=pycolmap.Device.cpu,
+            )
+            if start == 0:
+                db = pycolmap.Database.open(database)
+                try:
+                    reader.existing_camera_id = db.read_all_cameras()[0].camera_id
+                finally:
+                    db.close()
+            progress.update(task, completed=min(start + chunk, len(names)))
+
+
+def loop_closure_pairs(names: Sequence[str], overlap: int) -> List[tuple]:
+    """Pairs between the first and last ``overlap`` frames: an orbit ends where it started."""
+    count = len(names)
+    if count <= 2 * overlap:
+        return []
+    head, tail = names[:overlap], names[count - overlap :]
+    return [(a, b) for a in head for b in tail]
+
+
+def _match(database: Path, work_dir: Path, names: Sequence[str], matching: str, options: SfmOptions) -> None:
+    import pycolmap
+
+    matcher = pycolmap.FeatureMatchingOptions()
+    matcher.num_threads = options.num_threads
+    matcher.use_gpu = False
+    if matching == "exhaustive":
+        with step(f"Matching all {len(names) * (len(names) - 1) // 2} image pairs"):
+            pycolmap.match_exhaustive(database, matching_options=matcher, device=pycolmap.Device.cpu)
+        return
+    pairing = pycolmap.SequentialPairingOptions()
+    pairing.overlap = options.sequential_overlap
+    pairing.quadratic_overlap = True
+    pairing.loop_detection = False  # needs a vocabulary tree download; the pairs below close the orbit
+    with step(f"Matching neighbouring frames (overlap {pairing.overlap})"):
+        pycolmap.match_sequential(database, matching_options=matcher, pairing_options=pairing, device=pycolmap.Device.cpu)
+    pairs = loop_closure_pairs(names, options.sequential_overlap)
+    if pairs:
+        pair_file = work_dir / "loop_pairs.txt"
+        pair_file.write_text("".join(f"{a} {b}\n" for a, b in pairs))
+        imported = pycolmap.ImportedPairingOptions()
+        imported.match_list_path = str(pair_file)
+        with step(f"Matching {len(pairs)} loop-closure pairs (last frames -> first frames)"):
+            pycolmap.match_image_pairs(
+                database, matching_options=matcher, pairing_options=imported, device=pycolmap.Device.cpu
+            )
+
+
+def _map(database: Path, image_dir: Path, work_dir: Path, num_images: int, options: SfmOptions) -> Dict[int, object]:
+    import pycolmap
+
+    mapping = pycolmap.IncrementalPipelineOptions()
+    mapping.num_threads = options.num_threads
+    mapping.random_seed = options.seed
+    mapping.multiple_models = True
+    mapping.min_model_size = 3
+    with progress_bar() as progress:
+        task = progress.add_task("Incremental mapping (registered images)", total=num_images)
+        return pycolmap.incremental_mapping(
+            database,
+            image_dir,
+            work_dir / "models",
+            options=mapping,
+            next_image_callback=lambda: progress.advance(task),
+        )
+
+
+def run_sfm(
+    image_dir: Path, names: Sequence[str], work_dir: Path, is_video: bool, options: Optional[SfmOptions] = None
+) -> SfmResult:
+    """Solve the poses of ``image_dir/<names>``; InputError when too few images get one."""
+    import pycolmap
+
+    options = options or SfmOptions()
+    work_dir.mkdir(parents=True, exist_ok=True)
+    database = work_dir / "database.db"
+    if database.exists():
+        database.unlink()
+    matching = options.matching
+    if matching == "auto":
+        matching = "sequential" if is_video or len(names) > options.exhaustive_max_images else "exhaustive"
+    pycolmap.set_random_seed(options.seed)
+    with _colmap_log(options.verbose):
+        _extract_features(database, image_dir, names, options)
+        _match(database, work_dir, names, matching, options)
+        models = _map(database, image_dir, work_dir, len(names), options)
+    need = max(3, int(np.ceil(options.min_registered_fraction * len(names))))
+    best = max(models.values(), key=lambda r: r.num_reg_images()) if models else None
+    registered = best.num_reg_images() if best is not None else 0
+    if registered < need:
+        why = (
+            "no two images share enough features"
+            if registered == 0
+            else f"the largest of {len(models)} models has {registered}"
+        )
+        raise InputError(
+            f"{registered} of {len(names)} images registered ({why}); the capture needs more overlap",
+            path=image_dir,
+            fix="film slower / closer, keep more frames (smaller --every) or use sharper images",
+        )
+    return SfmResult(reconstruction=best, num_images=len(names), num_models=len(models))
+
+
+def camera_centres_and_points(reconstruction) -> tuple:
+    """(camera centres (n, 3), sparse points (m, 3)) in COLMAP world coordinates."""
+    centres = np.array([image.projection_center() for image in reconstruction.images.values() if image.has_pose])
+    points = np.array([p.xyz for p in reconstruction.points3D.values()]).reshape(-1, 3)
+    return centres, points
+
+
+def write_sparse_depth(reconstruction, scene_dir: Path, folder: str = "sparse_depth") -> Dict[str, str]:
+    """One ``<folder>/<image stem>.npy`` per registered image; returns {image name: relative path}.
+
+    Format: a float32 array of shape (K, 4), one row per SfM point seen in the image:
+    ``u, v, depth, error``. ``u, v`` are pixel coordinates in ``images/`` (full resolution) with
+    (0, 0) the top-left corner of the top-left pixel, i.e. pixel (row i, column j) spans
+    [j, j+1) x [i, i+1) (COLMAP's and nerfstudio's convention: its ray through pixel (i, j) uses
+    (j + 0.5, i + 0.5)); divide u, v by N for ``images_N``. ``depth`` is the z-depth of the point
+    along the camera's optical axis (not the ray length), in the units of ``transforms.json``
+    before nerfstudio's ``dataparser_scale`` (multiply by it). ``error`` is the point's mean
+    reprojection error in pixels (a confidence: DS-NeRF weights by it). transforms.json names the
+    file of each frame under ``sparse_depth_path``.
+    """
+    (scene_dir / folder).mkdir(parents=True, exist_ok=True)
+    points = reconstruction.points3D
+    paths: Dict[str, str] = {}
+    for image in reconstruction.images.values():
+        if not image.has_pose:
+            continue
+        cam_from_world = image.cam_from_world()
+        rows = []
+        for point2d in image.points2D:
+            if not point2d.has_point3D():
+                continue
+            point = points[point2d.point3D_id]
+            depth = float((cam_from_world * point.xyz)[2])
+            if depth <= 0:
+                continue
+            rows.append((point2d.xy[0], point2d.xy[1], depth, point.error))
+        relative = f"{folder}/{Path(image.name).stem}.npy"
+        np.save(scene_dir / relative, np.asarray(rows, dtype=np.float32).reshape(-1, 4))
+        paths[image.name] = relative
+    return paths
+
+
+def write_transforms(result: SfmResult, scene_dir: Path) -> Dict:
+    """``colmap/sparse/0`` (the chosen model), ``transforms.json`` and ``sparse_pc.ply`` via nerfstudio."""
+    from nerfstudio.process_data.colmap_utils import colmap_to_json
+
+    model_dir = scene_dir / "colmap" / "sparse" / "0"
+    model_dir.mkdir(parents=True, exist_ok=True)
+    result.reconstruction.write(model_dir)
+    colmap_to_json(recon_dir=model_dir, output_dir=scene_dir, ply_filename="sparse_pc.ply")
+    transforms = json.loads((scene_dir / "transforms.json").read_text())
+    transforms["frames"] = sorted(transforms["frames"], key=lambda frame: frame["file_path"])
+    return transforms
