@@ -1,0 +1,119 @@
+"""Every training pixel at every scale, in one flat uint8 table, sampled uniformly.
+
+The pool is a list of blocks, one per (scale, image), stored scale-major: block ``k * N + i`` is image i
+downscaled by ``scales[k]``; its pixels are row-major after ``offsets[block]``. So a flat pixel index is
+turned back into (block, y, x) with one ``searchsorted``, and no per-pixel index table is stored
+(1 byte per channel per pixel, plus 1 for the mask).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Iterable, Optional, Sequence, Tuple
+
+import torch
+from jaxtyping import Bool, Float, Int, UInt8
+from torch import Tensor
+
+from tomato_nerf.data.multiscale import area_downscale, downscale_mask
+
+
+@dataclass
+class PixelPool:
+    """Flat pixel storage over (scale, image) blocks; see the module docstring for the layout."""
+
+    colors: UInt8[Tensor, "p c"]
+    """Straight (not premultiplied) colours, RGB or RGBA."""
+    masks: Optional[Bool[Tensor, "p"]]
+    """Plant silhouette per pixel (None when the scene has no masks)."""
+    offsets: Int[Tensor, "b1"]
+    """Start of each block in the flat table, plus the total at the end."""
+    widths: Int[Tensor, "b"]
+    heights: Int[Tensor, "b"]
+    block_scales: Int[Tensor, "b"]
+    block_images: Int[Tensor, "b"]
+    """Index of the source image of each block."""
+
+    @property
+    def num_pixels(self) -> int:
+        return int(self.offsets[-1])
+
+    @cached_property
+    def block_loss_weights(self) -> Float[Tensor, "b"]:
+        """s^2 (the full-res area one pixel covers), normalised to mean 1 over all pixels of the pool."""
+        area = self.block_scales.double() ** 2
+        counts = (self.offsets[1:] - self.offsets[:-1]).double()
+        mean = float((area * counts).sum() / counts.sum())
+        return (area / mean).float()
+
+    def sample(self, num: int, generator: Optional[torch.Generator] = None) -> Int[Tensor, "n"]:
+        """Uniform flat indices over the whole pool (every pixel, plant or background, equally likely)."""
+        return torch.randint(self.num_pixels, (num,), generator=generator)
+
+    def locate(self, flat: Int[Tensor, "n"]) -> Tuple[Int[Tensor, "n"], Int[Tensor, "n"], Int[Tensor, "n"]]:
+        """(block, y, x) of flat pixel indices."""
+        block = torch.searchsorted(self.offsets[1:], flat, right=True)
+        local = flat - self.offsets[block]
+        width = self.widths[block]
+        return block, torch.div(local, width, rounding_mode="floor"), local % width
+
+
+def build_pixel_pool(
+    views: Iterable[Tuple[UInt8[Tensor, "h w c"], Optional[Bool[Tensor, "h w"]]]],
+    heights: Sequence[int],
+    widths: Sequence[int],
+    scales: Sequence[int],
+) -> PixelPool:
+    """Downscale every (image, mask) view to every scale and pack them (see :class:`PixelPool`).
+
+    Args:
+        views: one (uint8 image, optional bool mask) per image, in camera order, at full resolution.
+        heights, widths: full-resolution size of each image (the cameras'), used to preallocate.
+        scales: integer downscale factors, e.g. (1, 2, 4, 8).
+    Raises:
+        ValueError: when an image's size or channel count does not match the others / its camera.
+    """
+    num_images = len(heights)
+    block_h = [height // scale for scale in scales for height in heights]
+    block_w = [width // scale for scale in scales for width in widths]
+    block_scales = [scale for scale in scales for _ in range(num_images)]
+    block_images = [index for _ in scales for index in range(num_images)]
+    counts = torch.tensor([h * w for h, w in zip(block_h, block_w)], dtype=torch.int64)
+    offsets = torch.cat([torch.zeros(1, dtype=torch.int64), torch.cumsum(counts, 0)])
+    colors: Optional[Tensor] = None
+    masks: Optional[Tensor] = None
+    seen = 0
+    for index, (image, mask) in enumerate(views):
+        if index >= num_images:
+            raise ValueError(f"more views than the {num_images} cameras")
+        if tuple(image.shape[:2]) != (heights[index], widths[index]):
+            raise ValueError(
+                f"image {index} is {tuple(image.shape[:2])} (h, w) but its camera says {(heights[index], widths[index])}"
+            )
+        if colors is None:
+            colors = torch.empty((int(offsets[-1]), image.shape[2]), dtype=torch.uint8)
+            if mask is not None:
+                masks = torch.empty(int(offsets[-1]), dtype=torch.bool)
+        if image.shape[2] != colors.shape[1]:
+            raise ValueError(f"image {index} has {image.shape[2]} channels, the first image {colors.shape[1]}")
+        if (mask is None) != (masks is None):
+            raise ValueError(f"image {index}: either every image has a mask or none has")
+        for k, scale in enumerate(scales):
+            block = k * num_images + index
+            start, stop = int(offsets[block]), int(offsets[block + 1])
+            colors[start:stop] = area_downscale(image, scale).reshape(-1, image.shape[2])
+            if masks is not None:
+                masks[start:stop] = downscale_mask(mask, scale).reshape(-1)
+        seen += 1
+    if colors is None or seen != num_images:
+        raise ValueError(f"got {seen} views for {num_images} cameras")
+    return PixelPool(
+        colors=colors,
+        masks=masks,
+        offsets=offsets,
+        widths=torch.tensor(block_w, dtype=torch.int64),
+        heights=torch.tensor(block_h, dtype=torch.int64),
+        block_scales=torch.tensor(block_scales, dtype=torch.int64),
+        block_images=torch.tensor(block_images, dtype=torch.int64),
+    )

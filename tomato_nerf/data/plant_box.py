@@ -1,0 +1,182 @@
+"""The plant's bounding box: visual hull of the masks, or robust bounds of SfM points (paper IV.A).
+
+Pure tensor functions, no nerfstudio objects, so each step can be tested on a hand-made case.
+Cameras follow nerfstudio's convention: ``c2w`` is a 3x4 camera-to-world matrix in OpenGL axes
+(x right, y up, the camera looks along -z), and pixel ``(u, v)`` (u along the width, v down the
+height, pixel centres at +0.5) sees the direction ``R @ ((u - cx) / fx, -(v - cy) / fy, -1)``.
+"""
+
+from __future__ import annotations
+
+from typing import Iterable, Optional, Tuple
+
+import math
+
+import numpy as np
+import torch
+from jaxtyping import Bool, Float
+from scipy.ndimage import distance_transform_edt
+from torch import Tensor
+
+
+def voxel_centres(aabb: Float[Tensor, "2 3"], resolution: int) -> Float[Tensor, "n 3"]:
+    """Centres of a ``resolution^3`` grid filling ``aabb``, in x-major (i, j, k) order."""
+    axes = [
+        aabb[0, d] + (torch.arange(resolution, dtype=torch.float32) + 0.5) * (aabb[1, d] - aabb[0, d]) / resolution
+        for d in range(3)
+    ]
+    grid = torch.stack(torch.meshgrid(*axes, indexing="ij"), dim=-1)
+    return grid.reshape(-1, 3)
+
+
+def project_points(
+    points: Float[Tensor, "n 3"], c2w: Float[Tensor, "3 4"], fx: float, fy: float, cx: float, cy: float
+) -> Tuple[Float[Tensor, "n 2"], Float[Tensor, "n"]]:
+    """Pinhole projection in nerfstudio's OpenGL convention: returns pixel coords (u, v) and depth.
+
+    camera coords p_c = R^T (p - t); depth = -z_c; u = cx + fx x_c / depth; v = cy - fy y_c / depth.
+    Points behind the camera get depth <= 0 (their (u, v) is meaningless).
+    """
+    rotation, origin = c2w[:3, :3], c2w[:3, 3]
+    local = (points - origin) @ rotation  # (R^T (p - t))^T = (p - t)^T R
+    depth = -local[:, 2]
+    safe = torch.where(depth.abs() > 1e-9, depth, torch.full_like(depth, 1e-9))
+    u = cx + fx * local[:, 0] / safe
+    v = cy - fy * local[:, 1] / safe
+    return torch.stack([u, v], dim=-1), depth
+
+
+def mask_distance_map(mask: Bool[Tensor, "h w"]) -> Float[Tensor, "h w"]:
+    """Euclidean distance (pixels) from each pixel to the nearest mask pixel (0 on the mask).
+
+    An empty mask gives +inf everywhere.
+    """
+    mask_np = mask.detach().cpu().numpy().astype(bool)
+    if not mask_np.any():
+        return torch.full(mask.shape, float("inf"))
+    return torch.from_numpy(distance_transform_edt(~mask_np).astype(np.float32))
+
+
+def carve_hull(
+    points: Float[Tensor, "n 3"],
+    voxel_radius: float,
+    c2ws: Float[Tensor, "c 3 4"],
+    intrinsics: Float[Tensor, "c 4"],
+    masks: Iterable[Bool[Tensor, "h w"]],
+    dilation_px: float = 1.0,
+    min_views: int = 1,
+    min_view_fraction: float = 0.0,
+    max_outside_fraction: float = 0.0,
+    near: float = 1e-6,
+) -> Tuple[Bool[Tensor, "n"], Float[Tensor, "n"]]:
+    """Visual hull by space carving: which voxels lie inside the silhouette of every camera that sees them.
+
+    A camera sees a voxel when the voxel centre is in front of it and projects inside its image.
+    The voxel counts as inside the silhouette when the distance from its projected centre to the nearest
+    mask pixel is at most its projected half-diagonal ``fx * voxel_radius / depth`` plus
+    ``dilation_px`` (so a voxel whose cube touches the silhouette cone is kept: the hull is conservative).
+
+    Args:
+        voxel_radius: half the diagonal of one voxel (sqrt(3)/2 x the edge of a cube).
+        intrinsics: per camera (fx, fy, cx, cy), in the pixel units of its mask.
+        masks: one boolean silhouette per camera (any size), consumed lazily in camera order.
+        min_views, min_view_fraction: a voxel seen by fewer than max(min_views, min_view_fraction x cameras)
+            cameras is dropped: few views cannot carve it, and the edges of the frusta would otherwise fill
+            the box with voxels that only one side of the capture sees.
+        max_outside_fraction: tolerated fraction of the seeing cameras that may put the voxel outside their
+            silhouette (0 = the classic hull: every camera must agree).
+    Returns:
+        (occupied, seen_count) per voxel.
+    """
+    num_points = points.shape[0]
+    seen = torch.zeros(num_points, dtype=torch.int32)
+    outside = torch.zeros(num_points, dtype=torch.int32)
+    count = 0
+    for index, mask in enumerate(masks):
+        count += 1
+        fx, fy, cx, cy = (float(value) for value in intrinsics[index])
+        uv, depth = project_points(points, c2ws[index].float(), fx, fy, cx, cy)
+        height, width = mask.shape[-2:]
+        col = torch.floor(uv[:, 0])
+        row = torch.floor(uv[:, 1])
+        visible = (depth > near) & (col >= 0) & (col < width) & (row >= 0) & (row < height)
+        distances = mask_distance_map(mask.reshape(height, width))
+        flat = (row.clamp(0, height - 1) * width + col.clamp(0, width - 1)).long()
+        radius_px = max(fx, fy) * voxel_radius / depth.clamp_min(near) + dilation_px
+        is_outside = visible & (distances.reshape(-1)[flat] > radius_px)
+        seen += visible.int()
+        outside += is_outside.int()
+    if count != c2ws.shape[0]:
+        raise ValueError(f"carve_hull: {c2ws.shape[0]} cameras but {count} masks")
+    needed = max(min_views, math.ceil(min_view_fraction * count - 1e-9))
+    occupied = (seen >= needed) & (outside.float() <= max_outside_fraction * seen.float())
+    return occupied, seen.float()
+
+
+def visual_hull(
+    aabb: Float[Tensor, "2 3"],
+    resolution: int,
+    c2ws: Float[Tensor, "c 3 4"],
+    intrinsics: Float[Tensor, "c 4"],
+    masks: Iterable[Bool[Tensor, "h w"]],
+    dilation_px: float = 1.0,
+    min_views: int = 1,
+    min_view_fraction: float = 0.0,
+    max_outside_fraction: float = 0.0,
+) -> Bool[Tensor, "r r r"]:
+    """Occupancy of a ``resolution^3`` voxel grid over ``aabb`` (see :func:`carve_hull`), indexed [i, j, k] = (x, y, z)."""
+    cell = (aabb[1] - aabb[0]) / resolution
+    occupied, _ = carve_hull(
+        voxel_centres(aabb, resolution),
+        0.5 * float(torch.linalg.norm(cell)),
+        c2ws,
+        intrinsics,
+        masks,
+        dilation_px=dilation_px,
+        min_views=min_views,
+        min_view_fraction=min_view_fraction,
+        max_outside_fraction=max_outside_fraction,
+    )
+    return occupied.reshape(resolution, resolution, resolution)
+
+
+def occupancy_bounds(occupancy: Bool[Tensor, "r r r"], aabb: Float[Tensor, "2 3"]) -> Optional[Float[Tensor, "2 3"]]:
+    """Tight box around the occupied voxels (their full cubes, not only the centres); None when empty."""
+    if not bool(occupancy.any()):
+        return None
+    resolution = torch.tensor(occupancy.shape, dtype=torch.float32)
+    cell = (aabb[1] - aabb[0]) / resolution
+    indices = torch.nonzero(occupancy).float()
+    low = aabb[0] + indices.min(dim=0).values * cell
+    high = aabb[0] + (indices.max(dim=0).values + 1.0) * cell
+    return torch.stack([low, high])
+
+
+def percentile_bounds(
+    points: Float[Tensor, "n 3"], low_percentile: float = 1.0, high_percentile: float = 99.0
+) -> Optional[Float[Tensor, "2 3"]]:
+    """Per-axis robust bounds of a point cloud (default 1st-99th percentiles); None for no points."""
+    if points.shape[0] == 0:
+        return None
+    array = points.detach().cpu().numpy().astype(np.float64)
+    bounds = np.percentile(array, [low_percentile, high_percentile], axis=0)
+    return torch.from_numpy(bounds.astype(np.float32))
+
+
+def expand_box(
+    box: Float[Tensor, "2 3"], margin_fraction: float, clip_to: Optional[Float[Tensor, "2 3"]] = None
+) -> Float[Tensor, "2 3"]:
+    """Grow each side by ``margin_fraction`` x the box's size along that axis, then clip to ``clip_to``."""
+    margin = (box[1] - box[0]) * margin_fraction
+    grown = torch.stack([box[0] - margin, box[1] + margin])
+    if clip_to is not None:
+        grown = torch.stack([torch.maximum(grown[0], clip_to[0]), torch.minimum(grown[1], clip_to[1])])
+    return grown
+
+
+def pixel_footprint(
+    camera_origins: Float[Tensor, "c 3"], focal_lengths: Float[Tensor, "c"], centre: Float[Tensor, "3"]
+) -> float:
+    """Median over cameras of distance(camera, centre) / fx: the world size of one pixel at the object."""
+    distances = torch.linalg.norm(camera_origins - centre[None, :], dim=-1)
+    return float(torch.median(distances / focal_lengths))
