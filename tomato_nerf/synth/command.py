@@ -1,0 +1,78 @@
+"""`tomato-nerf synth OUTPUT`: render a synthetic tomato plant as a nerfstudio dataset with exact ground truth."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import tyro
+from typing_extensions import Annotated
+
+from tomato_nerf.synth.scene import SceneInfo
+
+
+@dataclass
+class Synth:
+    """Render a procedural tomato plant in a pot from cameras circling it at constant height.
+
+    Writes images/, masks/, depth/ (uint16 mm), transforms.json (nerfstudio), gt_points.ply (the true
+    surface), scene.json and preview.png to OUTPUT. Train with e.g. `ns-train tomato-nerf --data OUTPUT`.
+    """
+
+    output: Annotated[tyro.conf.Positional[Path], tyro.conf.arg(metavar="OUTPUT")]
+    """Folder to create (or an earlier synth scene to replace)."""
+    kind: Literal["tomato", "cherry"] = "tomato"
+    """tomato: 6-10 large fruit (radius 3-4 cm); cherry: 30-60 small fruit (radius 1-1.5 cm)."""
+    views: int = 100
+    """Number of camera views, evenly spaced around the plant (every 8th is a test view)."""
+    res: int = 128
+    """Image width and height in pixels."""
+    seed: int = 0
+    """Random seed: the same seed and kind give the same plant and images."""
+    fov: float = 50.0
+    """Field of view of the (square) pinhole camera, degrees."""
+    elevation: float = 10.0
+    """Cameras look down at the plant's centre from this angle (degrees); their height is constant."""
+    height_jitter: float = 0.0
+    """Random camera height offsets in [-j, j] metres (a hand-held phone); 0 = exact circle."""
+    supersample: int = 3
+    """s x s rays per pixel for colour (odd; mask and depth use the centre ray)."""
+    gt_points: int = 200_000
+    """Number of points in gt_points.ply."""
+
+    def main(self) -> SceneInfo:
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+        from tomato_nerf.synth.scene import make_scene
+
+        columns = (TextColumn("rendering views"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn())
+        with Progress(*columns, transient=True) as bar:
+            task = bar.add_task("render", total=self.views)
+            info = make_scene(
+                self.output,
+                kind=self.kind,
+                views=self.views,
+                res=self.res,
+                seed=self.seed,
+                fov_deg=self.fov,
+                elevation_deg=self.elevation,
+                height_jitter=self.height_jitter,
+                supersample=self.supersample,
+                gt_points=self.gt_points,
+                progress=lambda done, total: bar.update(task, completed=done),
+            )
+        print(summary(info))
+        return info
+
+
+def summary(info: SceneInfo) -> str:
+    """One paragraph describing a written scene."""
+    size = [hi - lo for lo, hi in zip(info.bbox_min, info.bbox_max)]
+    return (
+        f"Wrote a {info.kind} plant (seed {info.seed}) to {info.path}: {info.plant_height:.2f} m tall incl. pot, "
+        f"{size[0]:.2f} x {size[1]:.2f} m wide, {info.fruit_count} fruit; {info.views} views of {info.res}x{info.res} px "
+        f"({len(info.train_indices)} train, {len(info.test_indices)} test) from a {info.orbit_radius:.2f} m orbit at "
+        f"{info.camera_height:.2f} m height, field of view {info.fov_deg:g} deg, in {info.seconds:.1f} s. "
+        f"Ground truth: masks/, depth/ (uint16 mm), gt_points.ply; contact sheet: {info.preview.name}."
+    )

@@ -1,0 +1,299 @@
+"""Exact CPU ray caster for the analytic plant: z-buffer over primitives, culled by projected bounds.
+
+For each primitive only the rays inside the image rectangle of its bounding sphere are intersected, so
+the cost grows with the area the plant covers, not with rays x primitives. Shading is Lambertian under
+a fixed sun (with a shadow map rendered once per scene) plus a sky term ``a + b n_z``; leaflets also
+let some sunlight through from behind. Nothing depends on the view except visibility, so a surface point
+has one colour from every camera (sheets: one per side). Colour is averaged over ``s x s`` sub-pixel rays
+in linear light; mask and depth come from the pixel-centre ray alone (``s`` odd), so they are exact.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional, Protocol
+
+import numpy as np
+from jaxtyping import Bool, Float, UInt8
+
+from tomato_nerf.synth.cameras import PinholeCamera
+from tomato_nerf.synth.materials import Materials
+from tomato_nerf.synth.plant import Plant
+
+SUN_ELEVATION_DEG, SUN_AZIMUTH_DEG = 50.0, 35.0
+SUN_STRENGTH = 0.85
+SKY_BASE, SKY_UP = 0.30, 0.12
+LEAF_TRANSMISSION = 0.35
+
+
+def sun_direction() -> np.ndarray:
+    el, az = np.radians(SUN_ELEVATION_DEG), np.radians(SUN_AZIMUTH_DEG)
+    return np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+
+
+def srgb_to_linear(c: np.ndarray) -> np.ndarray:
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def linear_to_srgb(c: np.ndarray) -> np.ndarray:
+    c = np.clip(c, 0.0, 1.0)
+    return np.where(c <= 0.0031308, 12.92 * c, 1.055 * c ** (1 / 2.4) - 0.055)
+
+
+class RayGrid(Protocol):
+    shape: tuple[int, int]
+
+    def rects(self, centers: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, ...]: ...
+
+    def rays_at(self, flat: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+class PinholeGrid:
+    """Sub-pixel rays of one camera."""
+
+    def __init__(self, camera: PinholeCamera, supersample: int):
+        self.camera, self.s = camera, supersample
+        self.directions = camera.pixel_directions(supersample)
+        self.shape = self.directions.shape[:2]
+        self._flat = self.directions.reshape(-1, 3)
+
+    def rects(self, centers, radii):
+        return self.camera.sphere_rects(centers, radii, self.s)
+
+    def rays_at(self, flat):
+        return self.camera.position, self._flat[flat]
+
+
+class OrthoGrid:
+    """Parallel rays along ``-direction`` covering the disc of radius ``extent`` about ``center``."""
+
+    def __init__(self, center: np.ndarray, extent: float, direction: np.ndarray, size: int):
+        helper = np.array([1.0, 0.0, 0.0]) if abs(direction[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+        self.e1 = np.cross(direction, helper)
+        self.e1 /= np.linalg.norm(self.e1)
+        self.e2 = np.cross(direction, self.e1)
+        self.center, self.extent, self.direction = center, extent, direction
+        self.texel = 2.0 * extent / size
+        self.start = center + direction * (extent + 0.05)  # the plane the rays leave from
+        coord = (np.arange(size) + 0.5) * self.texel - extent
+        xx, yy = np.meshgrid(coord, coord)
+        self._origins = (self.start + xx[..., None] * self.e1 + yy[..., None] * self.e2).reshape(-1, 3)
+        self.shape = (size, size)
+
+    def coords(self, points):
+        """Grid (col, row) as floats and distance from the start plane."""
+        rel = points - self.start
+        x = (rel @ self.e1 + self.extent) / self.texel - 0.5
+        y = (rel @ self.e2 + self.extent) / self.texel - 0.5
+        return x, y, -(rel @ self.direction)
+
+    def rects(self, centers, radii):
+        x, y, _ = self.coords(np.asarray(centers))
+        r = radii / self.texel + 1.0
+        h, w = self.shape
+        c0, c1 = np.maximum(np.floor(x - r), 0), np.minimum(np.ceil(x + r) + 1, w)
+        r0, r1 = np.maximum(np.floor(y - r), 0), np.minimum(np.ceil(y + r) + 1, h)
+        return tuple(v.astype(np.int64) for v in (r0, r1, c0, c1))
+
+    def rays_at(self, flat):
+        return self._origins[flat], np.broadcast_to(-self.direction, (len(flat), 3))
+
+
+@dataclass
+class Hits:
+    t: Float[np.ndarray, "h w"]  # ray parameter of the first hit, inf on background
+    group: np.ndarray  # (h, w) int8 index into the group list, -1 on background
+    index: np.ndarray  # (h, w) int32 primitive within its group
+
+
+def _ray_primitive_pairs(r0, r1, c0, c1, width, prims):
+    """All (flat ray index, primitive) pairs inside the primitives' rectangles, without a Python loop."""
+    cols = np.maximum(c1 - c0, 0)
+    counts = np.maximum(r1 - r0, 0) * cols
+    counts_p = counts[prims]
+    prim = np.repeat(prims, counts_p)
+    start = np.cumsum(counts_p) - counts_p
+    k = np.arange(len(prim)) - np.repeat(start, counts_p)
+    cw = cols[prim]
+    return (r0[prim] + k // cw) * width + (c0[prim] + k % cw), prim
+
+
+def cast(groups: list, grid: RayGrid, budget: int = 2_000_000) -> Hits:
+    """First hit of every ray of ``grid`` with the primitives of ``groups`` (z-buffer).
+
+    Every primitive is tested only against the rays in the image rectangle of its bounding sphere; the
+    (ray, primitive) pairs are intersected in batches of at most ``budget`` and the nearest hit per ray wins.
+    """
+    h, w = grid.shape
+    found_t, found_ray, found_group, found_index = [], [], [], []
+    for gi, group in enumerate(groups):
+        centers, radii = group.bounding_spheres()
+        r0, r1, c0, c1 = grid.rects(centers, radii)
+        counts = np.maximum(r1 - r0, 0) * np.maximum(c1 - c0, 0)
+        prims = np.flatnonzero(counts)
+        # Split the primitives so that each batch holds at most ``budget`` pairs (one primitive at least).
+        batch_of = np.cumsum(counts[prims]) // budget
+        for b in np.unique(batch_of):
+            ray, prim = _ray_primitive_pairs(r0, r1, c0, c1, w, prims[batch_of == b])
+            origin, dirs = grid.rays_at(ray)
+            t = group.intersect(prim, origin, dirs)
+            hit = np.isfinite(t)
+            found_t.append(t[hit])
+            found_ray.append(ray[hit])
+            found_index.append(prim[hit])
+            found_group.append(np.full(int(hit.sum()), gi, dtype=np.int8))
+    t_buf = np.full(h * w, np.inf)
+    g_buf = np.full(h * w, -1, dtype=np.int8)
+    i_buf = np.zeros(h * w, dtype=np.int32)
+    if found_t:
+        t, ray = np.concatenate(found_t), np.concatenate(found_ray)
+        order = np.lexsort((t, ray))  # by ray, nearest first
+        ray_sorted = ray[order]
+        first = order[np.r_[True, ray_sorted[1:] != ray_sorted[:-1]]] if len(ray) else order
+        t_buf[ray[first]] = t[first]
+        g_buf[ray[first]] = np.concatenate(found_group)[first]
+        i_buf[ray[first]] = np.concatenate(found_index)[first]
+    return Hits(t_buf.reshape(h, w), g_buf.reshape(h, w), i_buf.reshape(h, w))
+
+
+class ShadowMap:
+    """Depth map of the plant seen from the sun (orthographic); 3x3 percentage-closer filtering."""
+
+    def __init__(self, plant: Plant, direction: np.ndarray, size: int = 512):
+        center, radius = plant.bounding_sphere()
+        self.grid = OrthoGrid(center, radius, direction, size)
+        self.depth = cast(list(plant.groups().values()), self.grid).t
+        self.bias = 1.5 * self.grid.texel + 0.002
+
+    def visibility(self, points: Float[np.ndarray, "n 3"]) -> Float[np.ndarray, " n"]:
+        x, y, d = self.grid.coords(points)
+        col, row = np.round(x).astype(int), np.round(y).astype(int)
+        h, w = self.depth.shape
+        lit = np.zeros(len(points))
+        for dr in (-1, 0, 1):
+            for dc in (-1, 0, 1):
+                rr, cc = np.clip(row + dr, 0, h - 1), np.clip(col + dc, 0, w - 1)
+                lit += d <= self.depth[rr, cc] + self.bias
+        return lit / 9.0
+
+
+class EnvironmentMap:
+    """The background tabulated on an (elevation, azimuth) grid with bilinear lookup.
+
+    Still a function of the ray direction alone, but evaluated once per scene instead of once per ray
+    (the background covers most pixels). Texels are one pixel's angle wide (the sub-pixel rays then
+    interpolate between them); only the band of elevations the cameras see is stored (clamped outside).
+    """
+
+    MAX_TEXELS = 6_000_000
+
+    def __init__(self, function, texel: float, elevation_lo: float, elevation_hi: float):
+        area = 2 * np.pi * max(elevation_hi - elevation_lo, texel)
+        texel = max(texel, np.sqrt(area / self.MAX_TEXELS))
+        self.n_az = int(np.ceil(2 * np.pi / texel))
+        self.n_el = int(np.ceil((elevation_hi - elevation_lo) / texel)) + 2
+        self.el_lo, self.el_step = elevation_lo, (elevation_hi - elevation_lo) / (self.n_el - 1)
+        az = -np.pi + (np.arange(self.n_az) + 0.5) * (2 * np.pi / self.n_az)
+        el = elevation_lo + np.arange(self.n_el) * self.el_step
+        ee, aa = np.meshgrid(el, az, indexing="ij")
+        dirs = np.stack([np.cos(ee) * np.cos(aa), np.cos(ee) * np.sin(aa), np.sin(ee)], axis=-1).reshape(-1, 3)
+        self.table = srgb_to_linear(function(dirs)).reshape(self.n_el, self.n_az, 3).astype(np.float32)
+
+    @classmethod
+    def for_cameras(cls, function, cameras: list[PinholeCamera]) -> "EnvironmentMap":
+        elevations = []
+        for cam in cameras:
+            edge = np.linspace(0.0, 1.0, 33)
+            u = np.concatenate([edge, edge, np.zeros(33), np.ones(33)]) * cam.width
+            v = np.concatenate([np.zeros(33), np.ones(33), edge, edge]) * cam.height
+            d = np.stack([(u - cam.cx) / cam.fx, -(v - cam.cy) / cam.fy, -np.ones_like(u)], 1) @ cam.c2w[:3, :3].T
+            d /= np.linalg.norm(d, axis=1, keepdims=True)
+            elevations.append(np.arcsin(np.clip(d[:, 2], -1, 1)))
+            elevations.append([np.arcsin(np.clip(cam.forward[2], -1, 1))])
+        elevations = np.concatenate(elevations)
+        texel = 1.0 / max(max(c.fx, c.fy) for c in cameras)  # one pixel's angle at the image centre
+        lo = max(float(elevations.min()) - 4 * texel, -np.pi / 2)
+        hi = min(float(elevations.max()) + 4 * texel, np.pi / 2)
+        return cls(function, texel, lo, hi)
+
+    def __call__(self, directions: Float[np.ndarray, "n 3"]) -> Float[np.ndarray, "n 3"]:
+        """Linear RGB for unit directions (bilinear, periodic in azimuth)."""
+        az = np.arctan2(directions[:, 1], directions[:, 0])
+        el = np.arcsin(np.clip(directions[:, 2], -1.0, 1.0))
+        x = (az + np.pi) * (self.n_az / (2 * np.pi)) - 0.5
+        y = np.clip((el - self.el_lo) / self.el_step, 0.0, self.n_el - 1.000001)
+        x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
+        fx, fy = (x - x0).astype(np.float32)[:, None], (y - y0).astype(np.float32)[:, None]
+        x0 %= self.n_az
+        x1 = (x0 + 1) % self.n_az
+        t = self.table
+        top = t[y0, x0] * (1 - fx) + t[y0, x1] * fx
+        bottom = t[y0 + 1, x0] * (1 - fx) + t[y0 + 1, x1] * fx
+        return top * (1 - fy) + bottom * fy
+
+
+@dataclass
+class Render:
+    rgb: UInt8[np.ndarray, "h w 3"]
+    mask: Bool[np.ndarray, "h w"]
+    depth: Float[np.ndarray, "h w"]  # z-depth in metres, 0 on background
+
+
+class Renderer:
+    """Renders views of one plant; build once per scene (materials, shadow map), call per camera."""
+
+    def __init__(self, plant: Plant, seed: int, cameras: list[PinholeCamera], supersample: int = 3, shadow_size: int | None = None):
+        if supersample < 1 or supersample % 2 == 0:
+            raise ValueError("supersample must be odd so that a sub-pixel ray sits at the pixel centre")
+        self.plant, self.s = plant, supersample
+        self.names = list(plant.groups())
+        self.groups = list(plant.groups().values())
+        self.materials = Materials(plant, seed)
+        self.sun = sun_direction()
+        # Shadow texels about as fine as the image pixels: 4 x res, 128..1024.
+        shadow_size = shadow_size or int(np.clip(4 * max(c.width for c in cameras), 128, 1024))
+        self.shadow = ShadowMap(plant, self.sun, shadow_size)
+        self.environment = EnvironmentMap.for_cameras(self.materials.background, cameras)
+
+    def radiance(self, hits: Hits, grid: RayGrid) -> Float[np.ndarray, "n 3"]:
+        """Linear RGB of every ray of ``grid``, flattened."""
+        t, g, idx = hits.t.reshape(-1), hits.group.reshape(-1), hits.index.reshape(-1)
+        out = np.empty((len(t), 3), dtype=np.float32)
+        bg = np.flatnonzero(g < 0)
+        out[bg] = self.environment(grid.rays_at(bg)[1])
+        for gi, (name, group) in enumerate(zip(self.names, self.groups)):
+            sel = np.flatnonzero(g == gi)
+            if len(sel) == 0:
+                continue
+            origin, d = grid.rays_at(sel)
+            p = origin + t[sel, None] * d
+            index = idx[sel]
+            n = np.broadcast_to(group.normals(index, p), p.shape)
+            back = np.einsum("ij,ij->i", n, d) > 0.0
+            if group.two_sided:
+                n = np.where(back[:, None], -n, n)
+            else:
+                back = np.zeros(len(sel), dtype=bool)
+            albedo = srgb_to_linear(self.materials.albedo(name, index, p, back))
+            ndl = n @ self.sun
+            vis = self.shadow.visibility(p)
+            light = SKY_BASE + SKY_UP * n[:, 2] + SUN_STRENGTH * np.maximum(ndl, 0.0) * vis
+            colour = albedo * light[:, None].astype(np.float32)
+            if name == "leaflets":
+                through = (LEAF_TRANSMISSION * np.maximum(-ndl, 0.0) * vis)[:, None] * np.array([1.0, 1.1, 0.55])
+                colour += albedo * through.astype(np.float32)
+            out[sel] = colour
+        return out
+
+    def render(self, camera: PinholeCamera) -> Render:
+        grid = PinholeGrid(camera, self.s)
+        hits = cast(self.groups, grid)
+        linear = self.radiance(hits, grid).reshape(*grid.shape, 3)
+        s, h, w = self.s, camera.height, camera.width
+        linear = linear.reshape(h, s, w, s, 3).mean(axis=(1, 3))
+        rgb = np.round(linear_to_srgb(linear) * 255.0).astype(np.uint8)
+        centre = s // 2
+        t_centre = hits.t[centre::s, centre::s]
+        mask = np.isfinite(t_centre)
+        z = np.where(mask, t_centre, 0.0) * (grid.directions[centre::s, centre::s] @ camera.forward)
+        return Render(rgb=rgb, mask=mask, depth=z)

@@ -1,0 +1,314 @@
+"""``make_scene``: render a synthetic plant to a nerfstudio dataset folder with exact ground truth.
+
+Folder layout (written to a temporary folder next to ``output`` and renamed into place at the end)::
+
+    images/frame_00000.png   RGB
+    masks/frame_00000.png    uint8, 255 = plant or pot, 0 = background
+    depth/frame_00000.png    uint16 z-depth in millimetres (nerfstudio depth_unit_scale_factor 1e-3), 0 = background
+    transforms.json          nerfstudio format, OpenGL camera-to-world, train/val/test_filenames
+    gt_points.ply            the true surface, metres, same world frame, normals + albedo + part labels
+    scene.json               metadata (kind, seed, sizes, bounding box, orbit, fruit list)
+    preview.png              contact sheet of a few views
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable, Optional
+
+import cv2
+import numpy as np
+from PIL import Image
+
+from tomato_nerf.errors import InputError
+from tomato_nerf.synth.cameras import PinholeCamera, fit_orbit_radius, orbit_cameras
+from tomato_nerf.synth.plant import KINDS, PART_NAMES, Plant, build_plant
+from tomato_nerf.synth.render import Renderer, sun_direction
+from tomato_nerf.synth.surface_points import sample_surface, write_ply
+
+GENERATOR = "tomato-nerf synth"
+TEST_EVERY = 8  # every 8th view (0, 8, 16, ...) is a test view, as in the paper's 7/8 : 1/8 split
+FRAME_FILE = "frame_{:05d}.png"
+
+
+@dataclass
+class SceneInfo:
+    """Where a synthetic scene lies and what is in it (also stored in ``scene.json``)."""
+
+    path: Path
+    kind: str
+    seed: int
+    views: int
+    res: int
+    fov_deg: float
+    elevation_deg: float
+    plant_height: float  # m, ground (pot base, z = 0) to the highest point
+    bbox_min: list[float]  # plant and pot, m
+    bbox_max: list[float]
+    orbit_center: list[float]
+    orbit_radius: float  # m, horizontal
+    camera_height: float  # m above the ground
+    fruit_count: int
+    train_indices: list[int] = field(default_factory=list)
+    test_indices: list[int] = field(default_factory=list)
+    seconds: float = 0.0
+
+    @property
+    def transforms(self) -> Path:
+        return self.path / "transforms.json"
+
+    @property
+    def gt_points(self) -> Path:
+        return self.path / "gt_points.ply"
+
+    @property
+    def scene_json(self) -> Path:
+        return self.path / "scene.json"
+
+    @property
+    def preview(self) -> Path:
+        return self.path / "preview.png"
+
+    @classmethod
+    def load(cls, path: Path) -> "SceneInfo":
+        """Read a scene written by :func:`make_scene`."""
+        path = Path(path)
+        meta = _read_marker(path)
+        if meta is None:
+            raise InputError("not a synthetic scene folder (no scene.json written by 'tomato-nerf synth')", path=path)
+        names = cls.__dataclass_fields__
+        return cls(path=path, **{k: v for k, v in meta.items() if k in names and k != "path"})
+
+
+def _read_marker(path: Path) -> Optional[dict]:
+    try:
+        meta = json.loads((path / "scene.json").read_text())
+    except (OSError, ValueError):
+        return None
+    return meta if isinstance(meta, dict) and meta.get("generator") == GENERATOR else None
+
+
+def validate(output: Path, kind: str, views: int, res: int, fov_deg: float, supersample: int, gt_points: int, height_jitter: float) -> None:
+    """Raise :class:`InputError` for unusable settings or an output path we must not overwrite."""
+    if kind not in KINDS:
+        raise InputError(f"unknown plant kind '{kind}'", fix=f"use one of {', '.join(KINDS)}")
+    if views < 2:
+        raise InputError(f"--views must be at least 2 (got {views})", fix="give e.g. --views 100")
+    if res < 8:
+        raise InputError(f"--res must be at least 8 pixels (got {res})", fix="give e.g. --res 128")
+    if not 10.0 <= fov_deg <= 120.0:
+        raise InputError(f"--fov must be between 10 and 120 degrees (got {fov_deg})")
+    if supersample < 1 or supersample % 2 == 0:
+        raise InputError(f"--supersample must be an odd number >= 1 (got {supersample})", fix="use 1 or 3")
+    if gt_points < 100:
+        raise InputError(f"--gt-points must be at least 100 (got {gt_points})")
+    if not 0.0 <= height_jitter <= 0.2:
+        raise InputError(f"--height-jitter must be between 0 and 0.2 m (got {height_jitter})")
+    if output.exists() or output.is_symlink():
+        if not output.is_dir():
+            raise InputError("output exists and is not a folder", path=output, fix="choose a new folder name")
+        if any(output.iterdir()) and _read_marker(output) is None:
+            raise InputError(
+                "output folder exists, is not empty and is not an earlier synth scene",
+                path=output,
+                fix="choose a new folder, or remove this one",
+            )
+    ancestor = output.parent
+    while not ancestor.exists():
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise InputError(f"cannot create the output folder: {ancestor} is not a folder", path=output)
+    if not os.access(ancestor, os.W_OK | os.X_OK):
+        raise InputError(f"cannot write the output folder: no write permission in {ancestor}", path=output)
+
+
+def make_scene(
+    output: Path,
+    kind: str = "tomato",
+    views: int = 100,
+    res: int = 128,
+    seed: int = 0,
+    fov_deg: float = 50.0,
+    elevation_deg: float = 10.0,
+    height_jitter: float = 0.0,
+    supersample: int = 3,
+    gt_points: int = 200_000,
+    fill: float = 0.92,
+    progress: Optional[Callable[[int, int], None]] = None,
+) -> SceneInfo:
+    """Build the ``kind`` plant for ``seed``, render ``views`` orbit views of ``res x res`` and write the folder.
+
+    ``elevation_deg``: the cameras' constant height is ``centre_z + radius * tan(elevation)``, looking at the
+    plant's centre; the horizontal orbit radius is the smallest at which the plant keeps within ``fill`` of
+    the half-frame. ``supersample`` (odd): ``s x s`` rays per pixel for colour; mask/depth use the centre ray.
+    ``progress(done, total)`` is called after each view.
+    """
+    start = time.perf_counter()
+    output = Path(output).expanduser().absolute()
+    validate(output, kind, views, res, fov_deg, supersample, gt_points, height_jitter)
+
+    plant = build_plant(kind, seed)
+    lo, hi = plant.aabb()
+    center = 0.5 * (lo + hi)
+    cloud = sample_surface(plant, gt_points, seed)
+    fit_points = cloud.points[:: max(len(cloud.points) // 20000, 1)]
+    radius = fit_orbit_radius(fit_points, center, fov_deg, elevation_deg, fill)
+    camera_height = float(center[2] + radius * np.tan(np.radians(elevation_deg)))
+    cameras = orbit_cameras(center, radius, camera_height, views, res, fov_deg, height_jitter, np.random.default_rng([seed, 5]))
+    renderer = Renderer(plant, seed, cameras, supersample)
+
+    output.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        tmp = Path(tempfile.mkdtemp(prefix=f".{output.name}.synth-", dir=output.parent))
+    except OSError as error:
+        raise InputError(f"cannot write next to the output folder ({error.strerror})", path=output) from error
+    try:
+        tmp.chmod(0o777 & ~_umask())  # mkdtemp makes it private; give the final folder the usual mode
+        for sub in ("images", "masks", "depth"):
+            (tmp / sub).mkdir()
+        previews = set(np.linspace(0, views - 1, min(views, 8)).round().astype(int).tolist())
+        tiles = {}
+        for k, cam in enumerate(cameras):
+            out = renderer.render(cam)
+            name = FRAME_FILE.format(k)
+            Image.fromarray(out.rgb).save(tmp / "images" / name)
+            Image.fromarray(np.where(out.mask, 255, 0).astype(np.uint8), mode="L").save(tmp / "masks" / name)
+            depth_mm = np.clip(np.round(out.depth * 1000.0), 0, 65535).astype(np.uint16)
+            if not cv2.imwrite(str(tmp / "depth" / name), depth_mm):
+                raise OSError(f"could not write {tmp / 'depth' / name}")
+            if k in previews:
+                tiles[k] = out.rgb
+            if progress is not None:
+                progress(k + 1, views)
+        test = [k for k in range(views) if k % TEST_EVERY == 0]
+        train = [k for k in range(views) if k % TEST_EVERY != 0]
+        _write_transforms(tmp / "transforms.json", cameras, train, test)
+        write_ply(tmp / "gt_points.ply", cloud)
+        _write_preview(tmp / "preview.png", [tiles[k] for k in sorted(tiles)])
+        info = SceneInfo(
+            path=output,
+            kind=kind,
+            seed=seed,
+            views=views,
+            res=res,
+            fov_deg=float(fov_deg),
+            elevation_deg=float(elevation_deg),
+            plant_height=float(hi[2]),
+            bbox_min=lo.tolist(),
+            bbox_max=hi.tolist(),
+            orbit_center=center.tolist(),
+            orbit_radius=float(radius),
+            camera_height=camera_height,
+            fruit_count=plant.fruit.n,
+            train_indices=train,
+            test_indices=test,
+        )
+        info.seconds = time.perf_counter() - start
+        _write_scene_json(tmp / "scene.json", info, plant, cloud, supersample, height_jitter)
+        _move_into_place(tmp, output)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return info
+
+
+def _write_transforms(path: Path, cameras: list[PinholeCamera], train: list[int], test: list[int]) -> None:
+    cam = cameras[0]
+    frames = [
+        {
+            "file_path": f"images/{FRAME_FILE.format(k)}",
+            "mask_path": f"masks/{FRAME_FILE.format(k)}",
+            "depth_file_path": f"depth/{FRAME_FILE.format(k)}",
+            "transform_matrix": c.c2w.tolist(),
+        }
+        for k, c in enumerate(cameras)
+    ]
+    test_files = [frames[k]["file_path"] for k in test]
+    meta = {
+        "camera_model": "OPENCV",
+        "fl_x": cam.fx,
+        "fl_y": cam.fy,
+        "cx": cam.cx,
+        "cy": cam.cy,
+        "w": cam.width,
+        "h": cam.height,
+        "k1": 0.0,
+        "k2": 0.0,
+        "p1": 0.0,
+        "p2": 0.0,
+        "frames": frames,
+        "train_filenames": [frames[k]["file_path"] for k in train],
+        # nerfstudio asks for the "val" split during training and "test" in ns-eval: same views for both.
+        "val_filenames": test_files,
+        "test_filenames": test_files,
+    }
+    path.write_text(json.dumps(meta, indent=2))
+
+
+def _write_scene_json(path: Path, info: SceneInfo, plant: Plant, cloud, supersample: int, height_jitter: float) -> None:
+    lo, hi = plant.aabb(include_pot=False)
+    meta = {"generator": GENERATOR, "format_version": 1}
+    meta.update({k: v for k, v in asdict(info).items() if k != "path"})
+    radii = np.array([f.radii[0] for f in plant.fruit_info]) if plant.fruit_info else np.zeros(0)
+    meta.update(
+        {
+            "units": "metres",
+            "up": [0.0, 0.0, 1.0],
+            "supersample": supersample,
+            "height_jitter": height_jitter,
+            "stem_top": plant.stem_top,
+            "canopy_bbox_min": lo.tolist(),
+            "canopy_bbox_max": hi.tolist(),
+            "look_at": info.orbit_center,
+            "test_every": TEST_EVERY,
+            "depth": {"file_format": "uint16 png", "unit_scale_factor": 1e-3, "kind": "z-depth along the camera axis"},
+            "gt_points": {"file": "gt_points.ply", "count": int(len(cloud.points)), "colors": "albedo (unlit)", "parts": {str(k): v for k, v in PART_NAMES.items()}},
+            "fruit_radius_mean": float(radii.mean()) if len(radii) else 0.0,
+            "fruit": [asdict(f) for f in plant.fruit_info],
+            "pot": {
+                "height": float(plant.pot.height[0]),
+                "radius_bottom": float(plant.pot.r_bottom[0]),
+                "radius_top": float(plant.pot.r_top[0]),
+                "soil_z": float(plant.soil.centers[0, 2]),
+            },
+            "sun_direction": sun_direction().tolist(),
+        }
+    )
+    path.write_text(json.dumps(meta, indent=2))
+
+
+def _write_preview(path: Path, tiles: list[np.ndarray], columns: int = 4) -> None:
+    """Contact sheet: up to 8 views in rows of ``columns``, each tile at least 128 px (nearest upscaling)."""
+    h = tiles[0].shape[0]
+    scale = max(1, int(np.ceil(128 / h)))
+    tiles = [t.repeat(scale, 0).repeat(scale, 1) for t in tiles]
+    while len(tiles) % columns:
+        tiles.append(np.full_like(tiles[0], 255))
+    rows = [np.concatenate(tiles[i : i + columns], axis=1) for i in range(0, len(tiles), columns)]
+    Image.fromarray(np.concatenate(rows, axis=0)).save(path)
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def _move_into_place(tmp: Path, output: Path) -> None:
+    """Rename ``tmp`` to ``output``; an earlier scene there is moved aside first and deleted after."""
+    old = None
+    if output.exists():
+        if any(output.iterdir()):
+            old = output.parent / f"{tmp.name}.old"
+            os.replace(output, old)
+        else:
+            output.rmdir()
+    os.replace(tmp, output)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
