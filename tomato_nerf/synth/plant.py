@@ -10,7 +10,7 @@ follows from ``numpy.random.default_rng(seed)`` and the kind's parameters.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Callable, Literal
 
 import numpy as np
 
@@ -162,7 +162,7 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.linalg.norm(v)
 
 
-def _stem_path(rng: np.random.Generator, z0: float, z1: float) -> tuple[np.ndarray, callable]:
+def _stem_path(rng: np.random.Generator, z0: float, z1: float) -> tuple[np.ndarray, Callable[[np.ndarray], np.ndarray]]:
     """Stem centreline as a function of height: two random sine bends of ~1.5 cm in x and y."""
     amp = rng.uniform(0.006, 0.016, size=(2, 2))
     wavelength = rng.uniform(0.35, 0.8, size=(2, 2))
