@@ -7,9 +7,11 @@ its cell:  f_l(x) = sum_c w_c(x) * table[index_l(c)], w_c = prod_k (t_k if c_k e
 index_l is 1:1 (dense) when the level's (n_l + 1)^3 vertices fit in T entries, as in Instant-NGP, and the
 spatial hash  (c_x * 1) xor (c_y * 2654435761) xor (c_z * 805459861) mod T  otherwise.
 
-CPU speed: the 8 corners x L levels are looked up by ONE ``index_select`` (whose backward is one
-``index_add_``) and blended by one weighted sum, instead of 8 gathers and 7 lerps per level as in
-nerfstudio's torch HashEncoding (``embedding_bag`` was measured slower: its backward sorts). ``level_weights`` lets a caller attenuate levels finer than a
+CPU speed: dense levels are stored as 3D feature volumes and interpolated by ``grid_sample`` (one
+fused C++ kernel per level, forward and backward); the hashed levels' 8 corners x levels are looked up
+by ONE ``index_select`` (whose backward is one ``index_add_``) and blended by one batched matrix
+product, instead of 8 gathers and 7 lerps per level as in nerfstudio's torch HashEncoding
+(``embedding_bag`` was measured slower: its backward sorts). ``level_weights`` lets a caller attenuate levels finer than a
 sample's footprint (Zip-NeRF's anti-aliasing idea) without recomputing anything.
 """
 
@@ -19,6 +21,7 @@ import math
 from typing import Optional
 
 import torch
+import torch.nn.functional as F
 from jaxtyping import Float
 from torch import Tensor, nn
 
@@ -60,13 +63,20 @@ class CPUHashEncoding(nn.Module):
         self.hash_table_size = 2**log2_hashmap_size
         resolutions = level_resolutions(num_levels, min_res, max_res)
         vertices = (resolutions.long() + 1) ** 3
-        dense = vertices <= self.hash_table_size
-        sizes = torch.where(dense, vertices, torch.full_like(vertices, self.hash_table_size))
-        offsets = torch.cat([torch.zeros(1, dtype=torch.int64), torch.cumsum(sizes, 0)[:-1]])
+        self.num_dense = int((vertices <= self.hash_table_size).sum())  # resolutions grow: dense levels come first
+        hashed_resolutions = resolutions[self.num_dense :]
         self.register_buffer("resolutions", resolutions, persistent=False)
-        self.register_buffer("dense", dense, persistent=False)
+        self.register_buffer("hashed_resolutions", hashed_resolutions, persistent=False)
+        offsets = torch.arange(len(hashed_resolutions), dtype=torch.int64) * self.hash_table_size
         self.register_buffer("offsets", offsets, persistent=False)
-        self.table = nn.Parameter((torch.rand(int(sizes.sum()), features_per_level) * 2 - 1) * init_scale)
+        # dense level l: a [1, F, n+1, n+1, n+1] volume indexed [z, y, x], vertex i at x = i / n
+        self.dense_grids = nn.ParameterList(
+            nn.Parameter((torch.rand(1, features_per_level, side, side, side) * 2 - 1) * init_scale)
+            for side in (resolutions[: self.num_dense].long() + 1).tolist()
+        )
+        self.table = nn.Parameter(
+            (torch.rand(len(hashed_resolutions) * self.hash_table_size, features_per_level) * 2 - 1) * init_scale
+        )
 
     def get_out_dim(self) -> int:
         return self.num_levels * self.features_per_level
@@ -74,14 +84,14 @@ class CPUHashEncoding(nn.Module):
     def corner_indices_and_weights(
         self, positions: Float[Tensor, "n 3"]
     ) -> tuple[Tensor, Float[Tensor, "n levels 8"]]:
-        """Table rows of the 8 cell vertices at every level and their trilinear weights.
+        """Table rows of the 8 cell vertices at every hashed level and their trilinear weights.
 
         Built per axis on [n, L, 2] tensors and combined by broadcasting into [n, L, 2, 2, 2], so the
         big [n, L, 8] tensors are touched by only two integer ops and one product.
         """
-        scaled = positions[:, None, :] * self.resolutions[None, :, None]  # [n, L, 3]
-        cell = torch.floor(scaled).clamp_min(0)
-        cell = torch.minimum(cell, (self.resolutions - 1).clamp_min(0)[None, :, None])  # x = 1 stays in the last cell
+        resolutions = self.hashed_resolutions
+        scaled = positions[:, None, :] * resolutions[None, :, None]  # [n, L, 3]
+        cell = torch.minimum(torch.floor(scaled).clamp_min(0), (resolutions - 1)[None, :, None])  # x=1: last cell
         frac = scaled - cell  # gradients flow through here (normals)
         low = cell.long()
         axis_vertices = torch.stack([low, low + 1], dim=-1)  # [n, L, 3, 2]
@@ -91,30 +101,34 @@ class CPUHashEncoding(nn.Module):
             * axis_weights[:, :, 1, None, :, None]
             * axis_weights[:, :, 0, None, None, :]
         ).reshape(*frac.shape[:2], 8)  # corner order c_x + 2 c_y + 4 c_z
-        num_dense = int(self.dense.sum())
-        parts = []
-        if num_dense:
-            v = axis_vertices[:, :num_dense]
-            side = (self.resolutions[:num_dense].long() + 1)[None, :, None]
-            x, y, z = v[:, :, 0], v[:, :, 1] * side, v[:, :, 2] * side * side
-            parts.append(z[..., :, None, None] + y[..., None, :, None] + x[..., None, None, :])
-        if num_dense < self.num_levels:
-            v = axis_vertices[:, num_dense:]
-            x, y, z = v[:, :, 0] * _PRIMES[0], v[:, :, 1] * _PRIMES[1], v[:, :, 2] * _PRIMES[2]
-            hashed = z[..., :, None, None] ^ y[..., None, :, None] ^ x[..., None, None, :]
-            parts.append(hashed % self.hash_table_size)
-        index = torch.cat(parts, dim=1).reshape(*frac.shape[:2], 8) + self.offsets[None, :, None]
-        return index, weights
+        x = axis_vertices[:, :, 0] * _PRIMES[0]
+        y = axis_vertices[:, :, 1] * _PRIMES[1]
+        z = axis_vertices[:, :, 2] * _PRIMES[2]
+        hashed = (z[..., :, None, None] ^ y[..., None, :, None] ^ x[..., None, None, :]) % self.hash_table_size
+        return hashed.reshape(*frac.shape[:2], 8) + self.offsets[None, :, None], weights
 
-    def forward(
-        self, positions: Float[Tensor, "*bs 3"], level_weights: Optional[Float[Tensor, "*bs levels"]] = None
-    ) -> Float[Tensor, "*bs features"]:
+    def dense_features(self, positions: Float[Tensor, "n 3"]) -> list[Float[Tensor, "n F"]]:
+        """Trilinear features of every dense level (grid_sample, align_corners: -1 -> vertex 0, 1 -> vertex n)."""
+        grid = (positions * 2.0 - 1.0).view(1, -1, 1, 1, 3)
+        return [
+            F.grid_sample(volume, grid, mode="bilinear", padding_mode="border", align_corners=True)
+            .view(self.features_per_level, -1)
+            .t()
+            for volume in self.dense_grids
+        ]
+
+    def hashed_features(self, positions: Float[Tensor, "n 3"]) -> Float[Tensor, "n hashed_levels_x_F"]:
+        index, weights = self.corner_indices_and_weights(positions)
+        # index_select's backward is a plain index_add_ (no sort), the fastest scatter on the CPU
+        corners = self.table.index_select(0, index.reshape(-1)).view(-1, 8, self.features_per_level)
+        blended = torch.bmm(weights.reshape(-1, 1, 8), corners)  # [n * L, 1, F]
+        return blended.view(positions.shape[0], -1)
+
+    def forward(self, positions: Float[Tensor, "*bs 3"]) -> Float[Tensor, "*bs features"]:
         batch_shape = positions.shape[:-1]
         flat = positions.reshape(-1, 3).float()
-        index, weights = self.corner_indices_and_weights(flat)
-        if level_weights is not None:
-            weights = weights * level_weights.reshape(-1, self.num_levels, 1).to(weights.dtype)
-        # index_select's backward is a plain index_add_ (no sort), the fastest scatter on the CPU
-        corner_features = self.table.index_select(0, index.reshape(-1)).view(*index.shape, self.features_per_level)
-        features = (corner_features * weights[..., None]).sum(dim=-2)
+        parts = self.dense_features(flat)
+        if len(self.hashed_resolutions):
+            parts.append(self.hashed_features(flat))
+        features = parts[0] if len(parts) == 1 else torch.cat(parts, dim=-1)
         return features.reshape(*batch_shape, self.num_levels * self.features_per_level)

@@ -1,0 +1,376 @@
+"""Tomato-NeRF (paper section III): hash-grid plant field, proposal sampler, RGB + silhouette + density +
+smoothness losses, trained on multiscale rays.
+
+What the model builds depends on what the scene carries ("model only what a scene requires"):
+
+==================  ===========================================  ==========================================
+scene has           plant field covers                           background
+==================  ===========================================  ==========================================
+plant masks         the tight plant box (visual hull / SfM pts)   direction-only field (or RGBA alpha)
+RGBA images         the object box from the alpha hull            nerfstudio's random-colour blending
+neither             the whole scene, L-inf contracted            last sample (as nerfacto)
+==================  ===========================================  ==========================================
+
+The silhouette loss needs masks, the sparse-depth term needs SfM depth; each is off when its data is
+missing, and :meth:`TomatoNeRFModel.populate_modules` logs once which parts are on and why.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Dict, List, Literal, Optional, Tuple, Type
+
+import numpy as np
+import torch
+from torch import Tensor
+from torch.nn import Parameter
+
+from nerfstudio.cameras.rays import RayBundle
+from nerfstudio.data.scene_box import SceneBox
+from nerfstudio.engine.callbacks import TrainingCallback, TrainingCallbackAttributes, TrainingCallbackLocation
+from nerfstudio.field_components.field_heads import FieldHeadNames
+from nerfstudio.field_components.spatial_distortions import SceneContraction
+from nerfstudio.model_components.losses import interlevel_loss
+from nerfstudio.model_components.ray_samplers import ProposalNetworkSampler, UniformSampler
+from nerfstudio.model_components.renderers import AccumulationRenderer, DepthRenderer, NormalsRenderer, RGBRenderer
+from nerfstudio.model_components.scene_colliders import AABBBoxCollider, NearFarCollider
+from nerfstudio.model_components.shaders import NormalsShader
+from nerfstudio.models.base_model import Model, ModelConfig
+from nerfstudio.utils.rich_utils import CONSOLE
+
+from tomato_nerf.fields.background_field import DirectionalBackgroundField
+from tomato_nerf.fields.plant_field import PlantField, PositionNormalizer, ProposalDensityField, choose_implementation
+from tomato_nerf.model_components.losses import (
+    density_mse_loss,
+    silhouette_loss,
+    smoothness_loss,
+    sparse_depth_loss,
+    weighted_mse,
+)
+from tomato_nerf.model_components.rendering import optical_depth, render_weights
+from tomato_nerf.models.evaluation import rgb_eval_metrics_and_images
+
+
+@dataclass
+class TomatoNeRFModelConfig(ModelConfig):
+    """Tomato-NeRF; the presets in method_configs.py differ only in these values."""
+
+    _target: Type = field(default_factory=lambda: TomatoNeRFModel)
+    implementation: Literal["auto", "tcnn", "torch"] = "auto"
+    """Hash grid / MLP backend: auto = tcnn with tiny-cuda-nn on CUDA, our CPU hash grid otherwise."""
+    scene_model: Literal["auto", "plant-box", "unbounded"] = "auto"
+    """auto: a plant box when the scene has masks (or alpha), scene contraction otherwise."""
+    # hash grid (paper III.A: T, F, L)
+    num_levels: int = 12
+    """L: number of hash-grid levels."""
+    features_per_level: int = 2
+    """F: features per level."""
+    log2_hashmap_size: int = 17
+    """log2 of T, the per-level table size."""
+    min_res: int = 16
+    """Coarsest grid resolution."""
+    max_res: Optional[int] = None
+    """Finest grid resolution; None = from the pixel footprint: box size / footprint (no cell finer than a pixel)."""
+    max_res_cap: int = 2048
+    """Upper bound on the automatic max_res."""
+    hidden_dim: int = 64
+    """Width of the density MLP."""
+    geo_feat_dim: int = 15
+    """Features passed from the density MLP to the colour MLP."""
+    hidden_dim_color: int = 64
+    """Width of the colour MLP."""
+    num_layers_color: int = 2
+    """Layers of the colour MLP."""
+    sh_levels: int = 4
+    """Spherical-harmonics levels of the view-direction encoding."""
+    footprint_attenuation: bool = True
+    """Fade hash levels finer than a sample's pixel footprint (Zip-NeRF), so coarse views do not blur fine ones."""
+    # proposal sampler (paper III.B)
+    num_proposal_samples_per_ray: Tuple[int, ...] = (64,)
+    """Samples per ray for each proposal network (one entry per network)."""
+    num_nerf_samples_per_ray: int = 24
+    """Samples per ray of the plant field."""
+    proposal_net_args_list: List[Dict] = field(
+        default_factory=lambda: [
+            # res <= 96 with T = 2^20: every level is dense (grid_sample), 7x faster than hashing on a CPU
+            {"num_levels": 5, "max_res": 96, "log2_hashmap_size": 20, "hidden_dim": 16},
+            {"num_levels": 5, "max_res": 96, "log2_hashmap_size": 20, "hidden_dim": 16},
+        ]
+    )
+    """Arguments of each proposal density field (the last entry is reused when there are more networks)."""
+    proposal_update_every: int = 5
+    """Update the proposal networks' sampling schedule every n steps (after warm-up)."""
+    proposal_warmup: int = 500
+    """Steps over which that n grows from 1."""
+    use_proposal_weight_anneal: bool = True
+    """Anneal the proposal weights before PDF sampling (Mip-NeRF 360 eq. 18)."""
+    proposal_weights_anneal_max_num_iters: int = 500
+    """Steps of that annealing."""
+    proposal_weights_anneal_slope: float = 10.0
+    """Slope of that annealing."""
+    near_plane: float = 0.05
+    """Nearest sample distance from a camera."""
+    far_plane: float = 1000.0
+    """Farthest sample distance (unbounded scenes)."""
+    # losses (paper III.C), each logged separately
+    rgb_loss_mult: float = 1.0
+    """Eq. (2): pixel-area-weighted MSE."""
+    silhouette_loss_mult: float = 0.01
+    """Silhouette BCE between accumulation and plant mask (needs masks)."""
+    density_loss_mult: float = 0.001
+    """Eq. (4): proposal density vs. field density on the final samples."""
+    smoothness_loss_mult: float = 1e-5
+    """Eq. (5): mean |grad log(1 + sigma)| by finite differences."""
+    smoothness_num_points: int = 1024
+    """Samples per step the smoothness term is evaluated on (4 density queries each)."""
+    interlevel_loss_mult: float = 1.0
+    """Proposal networks' interlevel loss (Mip-NeRF 360)."""
+    depth_loss_mult: float = 0.01
+    """Expected depth vs. SfM point depth on the pixels SfM points land on (needs batch['sfm_depth'])."""
+    background_color: Literal["random", "last_sample", "black", "white"] = "random"
+    """Background behind the samples when there is no background field (RGBA scenes train with random)."""
+    predict_normals: bool = True
+    """Output normals (-grad sigma) when rendering for eval/export (never in training: it costs a backward)."""
+
+
+class TomatoNeRFModel(Model):
+    """Proposal sampler -> plant field -> volume rendering over a background (see module docstring)."""
+
+    config: TomatoNeRFModelConfig
+
+    # ----------------------------------------------------------------------------------------------------
+    # construction
+    def populate_modules(self) -> None:
+        metadata = self.kwargs.get("metadata") or {}
+        plant_box: Optional[SceneBox] = metadata.get("plant_box")
+        self.has_masks = bool(metadata.get("has_masks", False))
+        self.has_alpha = bool(metadata.get("has_alpha", False))
+        device_is_cuda = str(self.kwargs.get("device", "cpu")).startswith("cuda")
+        implementation = choose_implementation(self.config.implementation, device_is_cuda)
+
+        use_box = self.config.scene_model == "plant-box" or (
+            self.config.scene_model == "auto" and plant_box is not None and (self.has_masks or self.has_alpha)
+        )
+        if use_box:
+            box = plant_box if plant_box is not None else self.scene_box
+            normalizer = PositionNormalizer(box.aabb)
+            self.collider = AABBBoxCollider(box, near_plane=self.config.near_plane)
+        else:
+            normalizer = PositionNormalizer(self.scene_box.aabb, spatial_distortion=SceneContraction(order=float("inf")))
+            self.collider = NearFarCollider(near_plane=self.config.near_plane, far_plane=self.config.far_plane)
+        self.uses_plant_box = use_box
+
+        max_res = self.config.max_res or self._max_res_from_footprint(metadata.get("pixel_footprint"), normalizer)
+        self.field = PlantField(
+            normalizer,
+            num_levels=self.config.num_levels,
+            min_res=self.config.min_res,
+            max_res=max_res,
+            log2_hashmap_size=self.config.log2_hashmap_size,
+            features_per_level=self.config.features_per_level,
+            hidden_dim=self.config.hidden_dim,
+            geo_feat_dim=self.config.geo_feat_dim,
+            hidden_dim_color=self.config.hidden_dim_color,
+            num_layers_color=self.config.num_layers_color,
+            sh_levels=self.config.sh_levels,
+            footprint_attenuation=self.config.footprint_attenuation,
+            implementation=implementation,
+        )
+        self.finest_resolution = max_res
+
+        num_proposals = len(self.config.num_proposal_samples_per_ray)
+        args = self.config.proposal_net_args_list
+        self.proposal_networks = torch.nn.ModuleList(
+            ProposalDensityField(normalizer, implementation=implementation, **args[min(i, len(args) - 1)])
+            for i in range(num_proposals)
+        )
+        self.density_fns = [network.density_at for network in self.proposal_networks]
+
+        def update_schedule(step: int) -> float:
+            n = self.config.proposal_update_every
+            return float(np.clip(np.interp(step, [0, self.config.proposal_warmup], [0, n]), 1, n))
+
+        self.proposal_sampler = ProposalNetworkSampler(
+            num_nerf_samples_per_ray=self.config.num_nerf_samples_per_ray,
+            num_proposal_samples_per_ray=self.config.num_proposal_samples_per_ray,
+            num_proposal_network_iterations=num_proposals,
+            single_jitter=False,
+            update_sched=update_schedule,
+            # bounded box: uniform first samples; unbounded: nerfstudio's piecewise (near linear, far disparity)
+            initial_sampler=UniformSampler(single_jitter=False) if use_box else None,
+        )
+
+        self.background_field = DirectionalBackgroundField() if (use_box and self.has_masks and not self.has_alpha) else None
+        self.renderer_rgb = RGBRenderer(background_color=self._background_color())
+        self.renderer_accumulation = AccumulationRenderer()
+        self.renderer_depth = DepthRenderer(method="median")
+        self.renderer_expected_depth = DepthRenderer(method="expected")
+        self.renderer_normals = NormalsRenderer()
+        self.normals_shader = NormalsShader()
+        self.step = 0
+        self._log_active_parts(metadata, implementation)
+
+    def _background_color(self) -> str:
+        if self.background_field is not None:
+            return "black"  # the background field is composited by hand; the renderer adds nothing
+        if self.has_alpha:
+            return "random"
+        return "last_sample" if not self.uses_plant_box else self.config.background_color
+
+    def _max_res_from_footprint(self, pixel_footprint: Optional[float], normalizer: PositionNormalizer) -> int:
+        """n_max = box side / pixel footprint at the plant: no grid cell finer than what a pixel sees."""
+        if pixel_footprint is None or pixel_footprint <= 0 or normalizer.spatial_distortion is not None:
+            return min(512, self.config.max_res_cap)
+        cells = float(normalizer.box_size) / float(pixel_footprint)
+        return int(np.clip(math.ceil(cells), 2 * self.config.min_res, self.config.max_res_cap))
+
+    @property
+    def active_losses(self) -> Dict[str, bool]:
+        return {
+            "rgb": self.config.rgb_loss_mult > 0,
+            "silhouette": self.has_masks and self.config.silhouette_loss_mult > 0,
+            "density": self.config.density_loss_mult > 0,
+            "smoothness": self.config.smoothness_loss_mult > 0,
+            "interlevel": self.config.interlevel_loss_mult > 0,
+            "sparse_depth": bool(self.kwargs.get("metadata", {}).get("has_sfm_depth")) and self.config.depth_loss_mult > 0,
+        }
+
+    def _log_active_parts(self, metadata: dict, implementation: str) -> None:
+        box_reason = metadata.get("plant_box_source", "no plant box")
+        lines = [
+            f"scene model: {'plant box' if self.uses_plant_box else 'unbounded (scene contraction)'} ({box_reason})",
+            "background: "
+            + (
+                "direction-only field (masks)"
+                if self.background_field is not None
+                else ("random colours (RGBA images)" if self.has_alpha else self.renderer_rgb.background_color)
+            ),
+            f"hash grid: L={self.config.num_levels} F={self.config.features_per_level} "
+            f"T=2^{self.config.log2_hashmap_size} res {self.config.min_res}..{self.finest_resolution} "
+            f"({implementation}{', footprint-attenuated' if self.config.footprint_attenuation else ''})",
+            f"samples/ray: proposals {tuple(self.config.num_proposal_samples_per_ray)}, field {self.config.num_nerf_samples_per_ray}",
+        ]
+        reasons = {"silhouette": "needs plant masks", "sparse_depth": "needs SfM depth"}
+        for name, on in self.active_losses.items():
+            lines.append(f"loss {name}: {'on' if on else 'off'}" + ("" if on else f" ({reasons.get(name, 'multiplier is 0')})"))
+        CONSOLE.print("[bold green]Tomato-NeRF[/bold green] " + "; ".join(lines))
+
+    def get_param_groups(self) -> Dict[str, List[Parameter]]:
+        groups = {"proposal_networks": list(self.proposal_networks.parameters()), "fields": list(self.field.parameters())}
+        if self.background_field is not None:
+            groups["fields"] += list(self.background_field.parameters())
+        return groups
+
+    def get_training_callbacks(self, training_callback_attributes: TrainingCallbackAttributes) -> List[TrainingCallback]:
+        def set_anneal(step: int) -> None:
+            self.step = step
+            fraction = np.clip(step / self.config.proposal_weights_anneal_max_num_iters, 0, 1)
+            slope = self.config.proposal_weights_anneal_slope
+            self.proposal_sampler.set_anneal(slope * fraction / ((slope - 1) * fraction + 1))
+
+        callbacks = [
+            TrainingCallback([TrainingCallbackLocation.AFTER_TRAIN_ITERATION], self.proposal_sampler.step_cb, 1)
+        ]
+        if self.config.use_proposal_weight_anneal:
+            callbacks.insert(0, TrainingCallback([TrainingCallbackLocation.BEFORE_TRAIN_ITERATION], set_anneal, 1))
+        return callbacks
+
+    # ----------------------------------------------------------------------------------------------------
+    # rendering
+    def get_outputs(self, ray_bundle: RayBundle) -> Dict[str, Tensor]:
+        ray_samples, weights_list, ray_samples_list = self.proposal_sampler(ray_bundle, density_fns=self.density_fns)
+        compute_normals = self.config.predict_normals and not self.training
+        field_outputs = self.field(ray_samples, compute_normals=compute_normals)
+        density = field_outputs[FieldHeadNames.DENSITY]
+        weights = render_weights(density, ray_samples.deltas)
+        weights_list.append(weights)
+        ray_samples_list.append(ray_samples)
+
+        plant_rgb = torch.sum(weights * field_outputs[FieldHeadNames.RGB], dim=-2)
+        accumulation = self.renderer_accumulation(weights)
+        if self.background_field is not None:
+            rgb = plant_rgb + (1.0 - accumulation) * self.background_field(ray_bundle.directions)
+        else:
+            rgb = self.renderer_rgb(rgb=field_outputs[FieldHeadNames.RGB], weights=weights)
+        outputs: Dict[str, Tensor] = {
+            "rgb": rgb,
+            "plant_rgb": plant_rgb,
+            "accumulation": accumulation,
+            "total_optical_depth": optical_depth(density, ray_samples.deltas).sum(dim=-2),
+            "depth": self.renderer_depth(weights=weights, ray_samples=ray_samples),
+            "expected_depth": self.renderer_expected_depth(weights=weights, ray_samples=ray_samples),
+        }
+        if compute_normals:
+            normals = self.renderer_normals(normals=field_outputs[FieldHeadNames.NORMALS], weights=weights.detach())
+            outputs["normals"] = self.normals_shader(normals).detach()
+        if self.training:
+            outputs["weights_list"] = weights_list
+            outputs["ray_samples_list"] = ray_samples_list
+            outputs["field_density"] = density
+            outputs["sample_positions"] = ray_samples.frustums.get_positions().detach()
+        return outputs
+
+    def get_rgba_image(self, outputs: Dict[str, Tensor], output_name: str = "rgb") -> Tensor:
+        """RGBA of the plant alone: alpha = plant accumulation, so ns-export keeps plant points only."""
+        if self.background_field is None:
+            return super().get_rgba_image(outputs, output_name)
+        accumulation = outputs["accumulation"]
+        return torch.cat([outputs["plant_rgb"] / accumulation.clamp_min(1e-10), accumulation], dim=-1)
+
+    # ----------------------------------------------------------------------------------------------------
+    # losses and metrics
+    def _prediction_and_target(self, outputs: Dict[str, Tensor], batch: Dict[str, Tensor]) -> Tuple[Tensor, Tensor]:
+        image = batch["image"].to(self.device)
+        if self.background_field is not None:
+            return outputs["rgb"], image[..., :3]
+        return self.renderer_rgb.blend_background_for_loss_computation(
+            pred_image=outputs["rgb"], pred_accumulation=outputs["accumulation"], gt_image=image
+        )
+
+    def get_metrics_dict(self, outputs: Dict[str, Tensor], batch: Dict[str, Tensor]) -> Dict[str, Tensor]:
+        pred, target = self._prediction_and_target(outputs, batch)
+        mse = torch.mean((pred.detach() - target) ** 2)
+        return {"psnr": -10.0 * torch.log10(mse.clamp_min(1e-10))}
+
+    def get_loss_dict(
+        self, outputs: Dict[str, Tensor], batch: Dict[str, Tensor], metrics_dict: Optional[Dict[str, Tensor]] = None
+    ) -> Dict[str, Tensor]:
+        config = self.config
+        pixel_weight = batch.get("loss_weight")
+        pixel_weight = pixel_weight.to(self.device) if pixel_weight is not None else None
+        pred, target = self._prediction_and_target(outputs, batch)
+        losses = {"rgb_loss": config.rgb_loss_mult * weighted_mse(pred, target, pixel_weight)}
+        if not self.training:
+            return losses
+        active = self.active_losses
+        if active["silhouette"] and "mask" in batch:
+            mask = batch["mask"].to(self.device).float()
+            losses["silhouette_loss"] = config.silhouette_loss_mult * silhouette_loss(
+                outputs["total_optical_depth"], mask, pixel_weight
+            )
+        if active["interlevel"]:
+            losses["interlevel_loss"] = config.interlevel_loss_mult * interlevel_loss(
+                outputs["weights_list"], outputs["ray_samples_list"]
+            )
+        positions = outputs["sample_positions"]
+        if active["density"]:
+            truth = outputs["field_density"]
+            losses["density_loss"] = config.density_loss_mult * sum(
+                density_mse_loss(density_fn(positions), truth) for density_fn in self.density_fns
+            ) / len(self.density_fns)
+        if active["smoothness"]:
+            flat = positions.reshape(-1, 3)
+            chosen = flat[torch.randint(0, flat.shape[0], (min(config.smoothness_num_points, flat.shape[0]),), device=flat.device)]
+            step = float(self.field.normalizer.box_size) * 0.5 / self.finest_resolution
+            losses["smoothness_loss"] = config.smoothness_loss_mult * smoothness_loss(self.field.density_at, chosen, step)
+        if active["sparse_depth"] and "sfm_depth" in batch:
+            losses["depth_loss"] = config.depth_loss_mult * sparse_depth_loss(
+                outputs["expected_depth"], batch["sfm_depth"].to(self.device), batch["sfm_depth_valid"].to(self.device)
+            )
+        return losses
+
+    def get_image_metrics_and_images(
+        self, outputs: Dict[str, Tensor], batch: Dict[str, Tensor]
+    ) -> Tuple[Dict[str, float], Dict[str, Tensor]]:
+        return rgb_eval_metrics_and_images(self.renderer_rgb, outputs, batch)
