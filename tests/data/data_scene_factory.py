@@ -1,7 +1,7 @@
 """Tiny nerfstudio-data scenes with known geometry: a coloured sphere seen from an orbit.
 
 Rendered with nerfstudio's own ray generation (``Cameras.generate_rays``) from the poses written to
-``transforms.json``, 4x4 supersampled, so the scene's pixels, masks and poses agree in nerfstudio's
+``transforms.json``, 2x2 supersampled, so the scene's pixels, masks and poses agree in nerfstudio's
 convention by construction, and the ground-truth surface is known exactly.
 """
 
@@ -36,7 +36,7 @@ def look_at_c2w(position: Sequence[float], target: Sequence[float] = (0, 0, 0), 
 
 
 def render_sphere(
-    c2w: np.ndarray, focal: float, resolution: int, centre=SPHERE_CENTRE, radius=SPHERE_RADIUS, supersample: int = 4
+    c2w: np.ndarray, focal: float, resolution: int, centre=SPHERE_CENTRE, radius=SPHERE_RADIUS, supersample: int = 2
 ) -> Tuple[np.ndarray, np.ndarray]:
     """(colour [H, W, 3], coverage [H, W]) in [0, 1]: colour = 0.5 + 0.5 normal on the sphere, a sky gradient off it."""
     size = resolution * supersample

@@ -26,7 +26,7 @@ from nerfstudio.utils import profiler
 from nerfstudio.utils.rich_utils import CONSOLE
 
 from tomato_nerf.data.multiscale import area_downscale, downscale_mask, scaled_cameras
-from tomato_nerf.data.multiscale_datamanager import TomatoDataManagerConfig, load_view
+from tomato_nerf.data.multiscale_datamanager import TomatoDataManager, TomatoDataManagerConfig, load_view
 
 
 @dataclass
@@ -84,9 +84,8 @@ class TomatoPipeline(VanillaPipeline):
 
     def eval_scales(self) -> Tuple[int, ...]:
         """The data manager's active scales ((1,) for a data manager without them, or multiscale off)."""
-        config = getattr(self.datamanager, "config", None)
-        if isinstance(config, TomatoDataManagerConfig):
-            return config.active_scales()
+        if isinstance(self.datamanager, TomatoDataManager):
+            return self.datamanager.scales
         return (1,)
 
     def _scaled_batch(self, batch: Dict, scale: int, has_masks: bool) -> Dict:
@@ -105,15 +104,18 @@ class TomatoPipeline(VanillaPipeline):
     def get_average_eval_image_metrics(
         self, step: Optional[int] = None, output_path: Optional[Path] = None, get_std: bool = False
     ):
-        """Average metrics over the eval images at every scale (plain nerfstudio behaviour with scale 1 only).
+        """Average metrics over the eval images at every scale of the data manager.
 
         Returns ``{metric}_{s}x`` per scale, ``{metric}`` = mean over scales, and ``_std`` over images when
-        ``get_std``; rendered images go to ``output_path`` as ``eval_{key}_{idx:04d}.png`` at 1x and
+        ``get_std``. With one scale (multiscale off) only nerfstudio's plain keys, at full resolution; the
+        model's batch holds ``image``, ``image_idx`` and (when the scene has masks, from files or alpha)
+        ``mask`` either way. With a data manager other than ours (e.g. ``eval_setup`` swapped in the registered method's
+        data manager class): VanillaPipeline's behaviour. Rendered images go to ``output_path`` as ``eval_{key}_{idx:04d}.png`` at 1x and
         ``eval_{key}_{idx:04d}_{s}x.png`` at the other scales.
         """
-        scales = self.eval_scales()
-        if scales == (1,):
+        if not isinstance(self.datamanager, TomatoDataManager):
             return super().get_average_eval_image_metrics(step=step, output_path=output_path, get_std=get_std)
+        scales = self.eval_scales()
         assert hasattr(self.datamanager, "fixed_indices_eval_dataloader"), "datamanager must have 'fixed_indices_eval_dataloader'"
         data_loader = self.datamanager.fixed_indices_eval_dataloader
         has_masks = bool(self.datamanager.eval_dataset.metadata.get("has_masks", False))
@@ -157,4 +159,7 @@ class TomatoPipeline(VanillaPipeline):
         self.train()
         if not per_image:
             raise ValueError("no eval images to evaluate")
-        return aggregate_multiscale_metrics(per_image, scales, get_std=get_std)
+        metrics = aggregate_multiscale_metrics(per_image, scales, get_std=get_std)
+        if scales == (1,):  # single scale: nerfstudio's plain keys only
+            metrics = {key: value for key, value in metrics.items() if scale_suffix(1) not in key}
+        return metrics
