@@ -190,3 +190,46 @@ def test_lego_hull_box_is_small_and_every_object_ray_crosses_it(lego32_scene):
     t_far = torch.maximum(t0, t1).min(dim=-1).values
     assert on_object.sum() > 50
     assert torch.all(t_far >= torch.clamp(t_near, min=0.0))
+
+
+def test_synthetic_tomato_plant_inside_its_hull_box(tmp_path):
+    """The synth engineer's procedural plant (thin stems, leaves, fruit): every true surface point is in the box."""
+    from tomato_nerf.synth.scene import make_scene
+    from tomato_nerf.synth.surface_points import read_ply
+
+    info = make_scene(tmp_path / "plant", views=16, res=32, gt_points=3000, supersample=1)
+    dm = build_datamanager(info.path)
+    meta = dm.train_dataset.metadata
+    assert meta["plant_box_source"] == "masks"
+    box = meta["plant_box"].aabb
+    points = to_normalised_frame(read_ply(info.gt_points).points, dm.train_dataparser_outputs)
+    assert _inside(points, box).float().mean() > 0.995
+    tight = torch.stack([points.min(0).values, points.max(0).values])
+    # at most ~1.5 x the plant's own box per axis (32 px masks, conservative dilation, 5% margin)
+    assert torch.all((box[1] - box[0]) < 1.5 * (tight[1] - tight[0]))
+    assert _box_volume_fraction(box, dm.train_dataset.scene_box.aabb) < 0.1
+
+
+def test_inference_mode_rebuilds_the_box_training_saw(tmp_path):
+    """nerfstudio's inference mode reads full-size images; the box and footprint must still be training's."""
+    import shutil
+
+    from PIL import Image
+
+    from nerfstudio.data.dataparsers.nerfstudio_dataparser import NerfstudioDataParserConfig
+    from tests.data.data_scene_factory import make_sphere_scene
+    from tomato_nerf.data.multiscale_datamanager import TomatoDataManagerConfig
+
+    scene = make_sphere_scene(tmp_path / "scene", resolution=32, views=(8, 1, 1), mode="rgba")
+    (scene / "images_2").mkdir()
+    for path in (scene / "images").iterdir():
+        Image.open(path).resize((16, 16), Image.BOX).save(scene / "images_2" / path.name)
+
+    def metadata(test_mode):
+        config = TomatoDataManagerConfig(data=scene, dataparser=NerfstudioDataParserConfig(downscale_factor=2))
+        return config.setup(device="cpu", test_mode=test_mode).train_dataset.metadata
+
+    trained, inferred = metadata("val"), metadata("inference")
+    torch.testing.assert_close(inferred["plant_box"].aabb, trained["plant_box"].aabb)
+    assert inferred["pixel_footprint"] == pytest.approx(trained["pixel_footprint"], rel=1e-6)
+    shutil.rmtree(scene / "images_2")

@@ -237,10 +237,21 @@ class TomatoDataManager(VanillaDataManager):
         return self._sample(self.eval_pool, self.eval_ray_generator, self.eval_pixel_sampler.num_rays_per_batch)
 
     # ------------------------------------------------------------------------------------- plant box
-    def _full_res_masks(self) -> Iterator[Optional[Tensor]]:
+    def _box_reference_dataset(self) -> InputDataset:
+        """The training images as training saw them.
+
+        In ``inference`` mode nerfstudio forces the dataparser's downscale factor to 1 (full-size images), which
+        would change the hull's masks and the per-pixel footprint the model is built from; a fresh dataparser
+        with the configured (or automatic) factor gives back exactly what training used.
+        """
+        if self.test_mode != "inference":
+            return self.train_dataset
+        outputs = self.dataparser_config.setup().get_dataparser_outputs(split="train")
+        return self.dataset_type(dataparser_outputs=outputs, scale_factor=self.config.camera_res_scale_factor)
+
+    def _full_res_masks(self, dataset: InputDataset) -> Iterator[Optional[Tensor]]:
         """Training masks at full resolution, from the pool when it holds scale 1, else from the files."""
-        dataset = self.train_dataset
-        pool = self.train_pool
+        pool = self.train_pool if dataset is self.train_dataset else None
         if pool is not None and 1 in self.scales:
             if pool.masks is None:
                 return
@@ -254,12 +265,12 @@ class TomatoDataManager(VanillaDataManager):
             return
         yield from (mask for _, mask in _ordered_parallel(lambda index: load_view(dataset, index), len(dataset)))
 
-    def _hull_masks(self) -> Optional[Tuple[List[Tensor], Tensor]]:
+    def _hull_masks(self, dataset: InputDataset) -> Optional[Tuple[List[Tensor], Tensor]]:
         """Masks max-pooled to at most ~8 x hull_resolution px per side, and the matching (fx, fy, cx, cy)."""
-        cameras = self.train_dataset.cameras
+        cameras = dataset.cameras
         masks: List[Tensor] = []
         factors: List[int] = []
-        for mask in self._full_res_masks():
+        for mask in self._full_res_masks(dataset):
             if mask is None:
                 return None
             factor = max(1, max(mask.shape) // (8 * self.config.hull_resolution))
@@ -271,11 +282,11 @@ class TomatoDataManager(VanillaDataManager):
         intrinsics = torch.cat([cameras.fx, cameras.fy, cameras.cx, cameras.cy], dim=-1).cpu() / factor_tensor
         return masks, intrinsics
 
-    def _hull_box(self, masks: List[Tensor], intrinsics: Tensor) -> Tuple[Optional[Tensor], str]:
+    def _hull_box(self, dataset: InputDataset, masks: List[Tensor], intrinsics: Tensor) -> Tuple[Optional[Tensor], str]:
         """Plant box (before the margin) from the visual hull, and a sentence saying how it was found."""
         start = time.perf_counter()
-        aabb = self.train_dataset.scene_box.aabb.float().cpu()
-        c2ws = self.train_dataset.cameras.camera_to_worlds.float().cpu()
+        aabb = dataset.scene_box.aabb.float().cpu()
+        c2ws = dataset.cameras.camera_to_worlds.float().cpu()
         resolution = self.config.hull_resolution
         occupancy = box_math.visual_hull(
             aabb,
@@ -304,8 +315,9 @@ class TomatoDataManager(VanillaDataManager):
     def _attach_plant_box(self) -> None:
         """Computes the plant box and writes the metadata keys into both datasets (see the report in CONSOLE)."""
         source = self.config.plant_box_source
-        scene_aabb = self.train_dataset.scene_box.aabb.float().cpu()
-        hull_inputs = self._hull_masks()
+        reference = self._box_reference_dataset()
+        scene_aabb = reference.scene_box.aabb.float().cpu()
+        hull_inputs = self._hull_masks(reference)
         has_masks = hull_inputs is not None
         box: Optional[Tensor] = None
         chosen = "none"
@@ -314,7 +326,7 @@ class TomatoDataManager(VanillaDataManager):
             if hull_inputs is None:
                 reasons.append("no masks (no mask_path, no alpha channel)")
             else:
-                box, why = self._hull_box(*hull_inputs)
+                box, why = self._hull_box(reference, *hull_inputs)
                 reasons.append(why)
                 chosen = "masks" if box is not None else "none"
             if source == "masks" and box is None:
@@ -335,7 +347,7 @@ class TomatoDataManager(VanillaDataManager):
         if box is not None:
             plant_box = SceneBox(aabb=box_math.expand_box(box, self.config.plant_box_margin, clip_to=scene_aabb))
         centre = (plant_box.aabb if plant_box is not None else scene_aabb).mean(dim=0)
-        cameras = self.train_dataset.cameras
+        cameras = reference.cameras
         footprint = box_math.pixel_footprint(
             cameras.camera_to_worlds[:, :3, 3].float().cpu(), cameras.fx[:, 0].float().cpu(), centre
         )
