@@ -34,6 +34,7 @@ class Materials:
         self.mottle = WaveNoise(rng, 40.0, octaves=4)
         self.fine = WaveNoise(rng, 160.0, octaves=3)
         self.speckle = WaveNoise(rng, 300.0, octaves=2, waves_per_octave=10)
+        self.spots = WaveNoise(rng, 120.0, octaves=2, waves_per_octave=10)
         self.grit = WaveNoise(rng, 110.0, octaves=3, waves_per_octave=8)
         self.sky = WaveNoise(rng, 2.0, octaves=4, waves_per_octave=12)
         self.far = WaveNoise(rng, 9.0, octaves=4, waves_per_octave=12)
@@ -50,10 +51,10 @@ class Materials:
         q /= np.linalg.norm(q, axis=1, keepdims=True)
         ripeness = attrs["ripeness"][index]
         colour = RIPE_COLOURS[ripeness] * attrs["shade"][index].astype(np.float32)
-        colour *= (1.0 + 0.12 * self.blotch(p))[:, None]
+        colour *= (1.0 + 0.25 * self.blotch(p))[:, None]
         shoulder = smoothstep(0.55, 0.9, q[:, 2]) * np.where(ripeness == 2, 0.0, 0.35)
         colour = _mix(colour, [0.62, 0.60, 0.18], shoulder)
-        colour = _mix(colour, [1.0, 0.92, 0.72], 0.55 * smoothstep(1.6, 2.2, self.speckle(p)))
+        colour = _mix(colour, [1.0, 0.92, 0.72], 0.6 * smoothstep(1.2, 1.8, self.spots(p)))
         # Calyx: five sepals around the top pole, polar angle below theta_c (phi).
         theta = np.arccos(np.clip(q[:, 2], -1.0, 1.0))
         phi = np.arctan2(q[:, 1], q[:, 0]) + attrs["calyx_turn"][index]
@@ -68,13 +69,17 @@ class Materials:
         s, v = g.local(index, p)
         av = np.abs(v)
         colour = np.array([0.24, 0.44, 0.12], dtype=np.float32) * attrs["tint"][index].astype(np.float32)
-        colour *= (1.0 + 0.13 * self.mottle(p) + 0.06 * self.fine(p))[:, None]
+        colour *= (1.0 + 0.22 * self.mottle(p) + 0.1 * self.fine(p))[:, None]
         light = np.array([0.58, 0.72, 0.36], dtype=np.float32)
         colour = _mix(colour, light, 0.6 * smoothstep(0.09, 0.03, av))  # midrib
         q = 7.0 * s + 2.2 * av  # lateral veins run towards the tip
         vein = smoothstep(0.40, 0.47, np.abs(np.mod(q, 1.0) - 0.5)) * smoothstep(0.04, 0.12, av) * smoothstep(1.0, 0.6, av)
-        colour = _mix(colour, light, 0.4 * vein)
-        colour = _mix(colour, [0.45, 0.42, 0.15], 0.5 * smoothstep(1.3, 1.9, self.blotch(p + 3.0)))  # yellowed spots
+        colour = _mix(colour, light, 0.45 * vein)
+        # Minor veins: a net of lighter lines between the laterals, wobbling with the noise.
+        wobble = 0.15 * self.fine(p * 0.5)
+        net = np.minimum(np.abs(np.mod(18.0 * s - 3.0 * av + wobble, 1.0) - 0.5), np.abs(np.mod(9.0 * av + 4.0 * s + wobble, 1.0) - 0.5))
+        colour = _mix(colour, light, 0.3 * smoothstep(0.36, 0.46, net) * smoothstep(0.05, 0.15, av))
+        colour = _mix(colour, [0.50, 0.46, 0.15], 0.5 * smoothstep(1.3, 1.8, self.blotch(p + 3.0)))  # yellowed spots
         pale = (colour * np.float32(1.15) + np.float32(0.05)) * np.array([1.0, 1.05, 0.95], dtype=np.float32)
         return np.where(back[:, None], pale, colour)
 
@@ -98,7 +103,8 @@ class Materials:
         chevron = np.mod(arc / 0.025 + np.abs(z - 0.115) / 0.03, 1.0) < 0.4
         band = smoothstep(0.088, 0.092, z) * smoothstep(0.142, 0.138, z)
         colour = _mix(colour, [0.92, 0.86, 0.70], band * chevron)
-        colour = _mix(colour, [0.36, 0.25, 0.17], 0.8 * smoothstep(1.2, 1.6, self.blotch(p * 1.5)))  # dirt spots
+        colour = _mix(colour, [0.30, 0.20, 0.14], 0.85 * smoothstep(0.7, 1.1, self.blotch(p * 1.5)))  # dirt spots
+        colour = _mix(colour, [0.85, 0.70, 0.55], 0.7 * smoothstep(-0.9, -1.3, self.blotch(p * 1.5)))  # salt bloom
         colour = _mix(colour, [0.50, 0.24, 0.14], smoothstep(top - 0.014, top - 0.010, z))  # rim
         inner = np.array([0.33, 0.21, 0.13], dtype=np.float32) * (1.0 + 0.15 * self.grit(p))[:, None]
         return np.where(back[:, None], inner, colour)

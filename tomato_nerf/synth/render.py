@@ -11,7 +11,7 @@ in linear light; mask and depth come from the pixel-centre ray alone (``s`` odd)
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional, Protocol
+from typing import Protocol
 
 import numpy as np
 from jaxtyping import Bool, Float, UInt8

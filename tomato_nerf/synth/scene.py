@@ -60,6 +60,18 @@ class SceneInfo:
     seconds: float = 0.0
 
     @property
+    def images_dir(self) -> Path:
+        return self.path / "images"
+
+    @property
+    def masks_dir(self) -> Path:
+        return self.path / "masks"
+
+    @property
+    def depth_dir(self) -> Path:
+        return self.path / "depth"
+
+    @property
     def transforms(self) -> Path:
         return self.path / "transforms.json"
 
