@@ -155,6 +155,13 @@ def test_exporter_style_rays_per_batch(masked_sphere_dm):
     assert eval_rays.shape == (dm.config.eval_num_rays_per_batch,) and "loss_weight" in eval_batch
 
 
+def test_full_eval_image_carries_the_alpha_mask(rgba_sphere_dm):
+    camera, batch = rgba_sphere_dm.next_eval_image(0)
+    assert batch["mask"].shape == (int(camera.height), int(camera.width), 1)
+    expected = batch["image"][..., 3:] > 0.5  # nerfstudio keeps RGBA here: the mask is its alpha > 0.5
+    assert torch.equal(batch["mask"].bool(), expected)
+
+
 def test_single_scale_mode(masked_sphere_scene):
     dm = build_datamanager(masked_sphere_scene, multiscale=False, plant_box_source="none")
     assert dm.scales == (1,)

@@ -236,6 +236,15 @@ class TomatoDataManager(VanillaDataManager):
         assert self.eval_pool is not None and self.eval_pixel_sampler is not None
         return self._sample(self.eval_pool, self.eval_ray_generator, self.eval_pixel_sampler.num_rays_per_batch)
 
+    def next_eval_image(self, step: int):
+        """nerfstudio's random full eval image; adds ``mask`` [H, W, 1] (float) when it comes from the alpha channel."""
+        camera, batch = super().next_eval_image(step)
+        if "mask" not in batch and self.eval_dataset.metadata.get("has_masks", False):
+            _, mask = load_view(self.eval_dataset, int(batch["image_idx"]))
+            if mask is not None:
+                batch["mask"] = mask.float().unsqueeze(-1).to(self.device)
+        return camera, batch
+
     # ------------------------------------------------------------------------------------- plant box
     def _box_reference_dataset(self) -> InputDataset:
         """The training images as training saw them.

@@ -53,11 +53,13 @@ def aggregate_multiscale_metrics(
     Args:
         per_image: one dict per image with keys ``{metric}_{s}x`` for every s in ``scales``.
     Returns:
-        ``{metric}_{s}x`` (mean over images) and ``{metric}`` (mean over images of the mean over scales),
-        each with ``_std`` (standard deviation over images) when ``get_std``.
+        ``{metric}_{s}x`` (mean over the images that have it) and ``{metric}`` (mean over images of the mean
+        over scales, only for metrics present at every scale: e.g. LPIPS, which needs >= 31 px, is left out
+        of the mean when the smallest scale lacks it), each with ``_std`` (over images) when ``get_std``.
     """
+    keys = list(dict.fromkeys(key for values in per_image for key in values))
     first_suffix = scale_suffix(scales[0])
-    names = [key[: -len(first_suffix)] for key in per_image[0] if key.endswith(first_suffix)]
+    names = [key[: -len(first_suffix)] for key in keys if key.endswith(first_suffix)]
     rows: List[Dict[str, float]] = []
     for values in per_image:
         row = dict(values)
@@ -66,8 +68,8 @@ def aggregate_multiscale_metrics(
                 row[name] = sum(values[f"{name}{scale_suffix(scale)}"] for scale in scales) / len(scales)
         rows.append(row)
     result: Dict[str, float] = {}
-    for key in rows[0]:
-        column = torch.tensor([row[key] for row in rows], dtype=torch.float64)
+    for key in list(dict.fromkeys(key for row in rows for key in row)):
+        column = torch.tensor([row[key] for row in rows if key in row], dtype=torch.float64)
         if get_std:
             std, mean = torch.std_mean(column)
             result[key] = float(mean)
