@@ -69,7 +69,10 @@ class VideoCommand:
             frames = extract_video_frames(
                 self.data, scene_dir / "images", self.every, self.min_sharpness_ratio, self.max_frames, self.max_size
             )
-            CONSOLE.log(f"Kept {len(frames.names)} of {frames.num_candidates} frames ({frames.size[0]}x{frames.size[1]})")
+            CONSOLE.log(
+                f"Kept {len(frames.names)} frames (every {self.every}th of {frames.num_source_frames} decoded, "
+                f"{frames.dropped_blurry} blurry dropped), {frames.size[0]}x{frames.size[1]}"
+            )
             record = {"source": source, "options": _options_record(self)}
             summary = process_frames(scene_dir, frames, True, self.sfm, self.scene, record, start)
         print_summary(summary, self.output_dir)

@@ -46,6 +46,8 @@ class FrameSet:
     dropped_blurry: int
     source_size: Tuple[int, int]
     """(width, height) of the source images / video frames (upright), before resizing."""
+    num_source_frames: int
+    """Frames decoded from the video (images: the number of images)."""
 
 
 def sharpness(image: UInt8[np.ndarray, "h w 3"]) -> float:
@@ -177,11 +179,13 @@ def extract_video_frames(
     staged: List[Tuple[Path, str, float]] = []
     size: Optional[Tuple[int, int]] = None
     source_size: Tuple[int, int] = (0, 0)
+    decoded = 0
     try:
         with progress_bar() as progress:
             task = progress.add_task("Decoding video frames", total=total)
             for index, array, rotation in _decoded_frames(container, video):
                 progress.advance(task)
+                decoded = index + 1
                 if index % every:
                     continue
                 quarter_turns = int(round(rotation / 90.0)) % 4
@@ -198,7 +202,7 @@ def extract_video_frames(
     if not staged or size is None:
         raise InputError("video holds no decodable frames", path=video, fix="re-export the video")
     names, sources, scores, dropped = _select_and_rename(staged, image_dir, min_sharpness_ratio, max_frames)
-    return FrameSet(image_dir, names, sources, scores, size, len(staged), dropped, source_size)
+    return FrameSet(image_dir, names, sources, scores, size, len(staged), dropped, source_size, decoded)
 
 
 def import_image_folder(
@@ -238,7 +242,7 @@ def import_image_folder(
             image.save(target)
             staged.append((target, path.name, sharpness(np.asarray(image))))
     names, sources, scores, dropped = _select_and_rename(staged, image_dir, min_sharpness_ratio, max_frames)
-    return FrameSet(image_dir, names, sources, scores, size, len(files), dropped, source_size)
+    return FrameSet(image_dir, names, sources, scores, size, len(files), dropped, source_size, len(files))
 
 
 def read_frames(image_dir: Path, names: Sequence[str]) -> Iterator[Float[np.ndarray, "h w 3"]]:

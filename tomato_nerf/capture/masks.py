@@ -3,7 +3,8 @@
 Colour segmentation on chromatic coordinates r, g, b = (R, G, B) / (R + G + B):
 - foliage: excess green ExG = 2g - r - b (Woebbecke et al. 1995), Otsu threshold (Otsu 1979);
 - red fruit: excess red ExR = 1.4r - g (Meyer & Neto 2008), Otsu threshold;
-each threshold is floored so that an image without foliage (or fruit) does not get half of its
+each threshold is used with hysteresis (weaker pixels join when connected to strong ones) and
+floored so that an image without foliage (or fruit) does not get half of its
 background labelled by Otsu. The union is cleaned by morphological closing and opening, holes are
 filled and only the largest connected components are kept (the plant; specks of grass and
 reflections are dropped). Masks are written as 8-bit PNGs, 255 = plant, 0 = background,
@@ -35,6 +36,9 @@ class MaskOptions:
     """Floor of the ExR threshold: pixels redder than this can be fruit."""
     min_brightness: float = 0.04
     """Pixels darker than this (mean of R, G, B in [0, 1]) have no reliable colour: background."""
+    hysteresis: float = 0.5
+    """Pixels above this x the Otsu threshold (but below it) count when connected to ones above it
+    (hysteresis, Canny 1986): shaded leaf parts and stems attached to lit leaves."""
     smoothing: float = 0.004
     """Radius of the closing/opening disk, as a fraction of the image's long side."""
     keep_ratio: float = 0.05
@@ -63,8 +67,10 @@ def plant_mask(image: Float[np.ndarray, "h w 3"], options: Optional[MaskOptions]
         image = image / 255.0
     exg, exr, brightness = chromatic_indices(image[..., :3])
     lit = brightness >= options.min_brightness
-    foliage = lit & (exg > _otsu_or_floor(exg[lit], options.min_exg))
-    fruit = lit & (exr > _otsu_or_floor(exr[lit], options.min_exr))
+    exg_high = _otsu_or_floor(exg[lit], options.min_exg)
+    exr_high = _otsu_or_floor(exr[lit], options.min_exr)
+    foliage = lit & filters.apply_hysteresis_threshold(exg, max(options.min_exg, options.hysteresis * exg_high), exg_high)
+    fruit = lit & filters.apply_hysteresis_threshold(exr, max(options.min_exr, options.hysteresis * exr_high), exr_high)
     mask = foliage | fruit
     radius = max(1, int(round(options.smoothing * max(mask.shape))))
     disk = morphology.disk(radius)

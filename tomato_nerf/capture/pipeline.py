@@ -53,7 +53,10 @@ class SceneOptions:
 class ProcessSummary:
     """The numbers printed at the end and stored in process_data.json."""
 
+    frames_decoded: int
+    """Video frames decoded (images: the number of images)."""
     frames_considered: int
+    """Frames looked at (video: every Nth) before blur filtering and capping."""
     frames_kept: int
     frames_dropped_blurry: int
     images_registered: int
@@ -70,8 +73,12 @@ class ProcessSummary:
 
     def table(self) -> Table:
         table = Table(title="process-data summary", show_header=False)
-        table.add_row("frames kept", f"{self.frames_kept} of {self.frames_considered}"
-                      + (f" ({self.frames_dropped_blurry} blurry dropped)" if self.frames_dropped_blurry else ""))
+        kept = f"{self.frames_kept} of {self.frames_considered}"
+        if self.frames_decoded != self.frames_considered:
+            kept += f" (every Nth of {self.frames_decoded} video frames)"
+        if self.frames_dropped_blurry:
+            kept += f", {self.frames_dropped_blurry} blurry dropped"
+        table.add_row("frames kept", kept)
         table.add_row("images registered", f"{self.images_registered} of {self.frames_kept}")
         table.add_row("mean reprojection error", f"{self.mean_reprojection_error_px:.3f} px")
         table.add_row("sparse points", str(self.num_sparse_points))
@@ -161,7 +168,8 @@ def process_frames(
     user_masks = None
     if scene_options.masks is not None:
         user_masks = validate_user_masks(scene_options.masks, frames)
-    result = run_sfm(scene_dir / "images", frames.names, scene_dir / "colmap", is_video, sfm_options)
+    source = Path(record["source"]["data"])
+    result = run_sfm(scene_dir / "images", frames.names, scene_dir / "colmap", is_video, sfm_options, source)
     transforms = write_transforms(result, scene_dir)
     (scene_dir / "colmap" / "database.db").unlink(missing_ok=True)
     for leftover in ("models", "loop_pairs.txt"):
@@ -193,6 +201,7 @@ def process_frames(
     points = _read_ply_points(scene_dir / "sparse_pc.ply")
     radius, extent = scene_extent(transforms, points)
     summary = ProcessSummary(
+        frames_decoded=frames.num_source_frames,
         frames_considered=frames.num_candidates,
         frames_kept=len(frames.names),
         frames_dropped_blurry=frames.dropped_blurry,

@@ -35,13 +35,24 @@ class SfmOptions:
     exhaustive_max_images: int = 150
     sequential_overlap: int = 10
     """Each frame is matched with this many following frames (and quadratically spaced ones further on)."""
-    camera_model: CameraModelName = "OPENCV"
-    """COLMAP camera model shared by all frames; OPENCV keeps k1, k2, p1, p2 for nerfstudio."""
+    camera_model: CameraModelName = "SIMPLE_RADIAL"
+    """COLMAP camera model shared by all frames, written to transforms.json as nerfstudio's OPENCV model.
+    SIMPLE_RADIAL (f, cx, cy, k1; COLMAP's default) is stable at any resolution; OPENCV (fx, fy, k1, k2, p1, p2)
+    suits large sharp frames but is ill-conditioned on small ones; SIMPLE_PINHOLE for distortion-free renders."""
     max_num_features: int = 8192
+    """Most SIFT features kept per image."""
+    affine_features: Optional[bool] = None
+    """Affine-adapted SIFT with domain-size pooling (more and better matches on leaves, ~3x slower
+    extraction); None: on for frames up to ``affine_max_size`` px on the long side."""
+    affine_max_size: int = 1024
+    guided_matching: bool = True
+    """Re-match each verified pair guided by its epipolar geometry (more inliers, more accurate poses)."""
     min_registered_fraction: float = 0.5
     """Fail when fewer than this fraction of the frames get a pose."""
     num_threads: int = -1
+    """CPU threads for COLMAP (-1: all)."""
     seed: int = 0
+    """Random seed of COLMAP's RANSAC and mapper."""
     verbose: bool = False
     """Show COLMAP's own log."""
 
@@ -75,6 +86,15 @@ def _colmap_log(verbose: bool) -> Iterator[None]:
         pycolmap.logging.minloglevel = previous
 
 
+def _use_affine(image_dir: Path, names: Sequence[str], options: SfmOptions) -> bool:
+    if options.affine_features is not None:
+        return options.affine_features
+    from PIL import Image
+
+    with Image.open(image_dir / names[0]) as image:
+        return max(image.size) <= options.affine_max_size
+
+
 def _extract_features(database: Path, image_dir: Path, names: Sequence[str], options: SfmOptions) -> None:
     """SIFT on the CPU, in chunks so that a progress bar can follow; one camera for all frames."""
     import pycolmap
@@ -85,6 +105,9 @@ def _extract_features(database: Path, image_dir: Path, names: Sequence[str], opt
     extraction.num_threads = options.num_threads
     extraction.use_gpu = False
     extraction.sift.max_num_features = options.max_num_features
+    if _use_affine(image_dir, names, options):
+        extraction.sift.estimate_affine_shape = True
+        extraction.sift.domain_size_pooling = True
     chunk = 8
     with progress_bar() as progress:
         task = progress.add_task("Extracting SIFT features", total=len(names))
@@ -122,6 +145,7 @@ def _match(database: Path, work_dir: Path, names: Sequence[str], matching: str, 
     matcher = pycolmap.FeatureMatchingOptions()
     matcher.num_threads = options.num_threads
     matcher.use_gpu = False
+    matcher.guided_matching = options.guided_matching
     if matching == "exhaustive":
         with step(f"Matching all {len(names) * (len(names) - 1) // 2} image pairs"):
             pycolmap.match_exhaustive(database, matching_options=matcher, device=pycolmap.Device.cpu)
@@ -164,9 +188,14 @@ def _map(database: Path, image_dir: Path, work_dir: Path, num_images: int, optio
 
 
 def run_sfm(
-    image_dir: Path, names: Sequence[str], work_dir: Path, is_video: bool, options: Optional[SfmOptions] = None
+    image_dir: Path,
+    names: Sequence[str],
+    work_dir: Path,
+    is_video: bool,
+    options: Optional[SfmOptions] = None,
+    source: Optional[Path] = None,
 ) -> SfmResult:
-    """Solve the poses of ``image_dir/<names>``; InputError when too few images get one."""
+    """Solve the poses of ``image_dir/<names>``; InputError (naming ``source``) when too few get one."""
     import pycolmap
 
     options = options or SfmOptions()
@@ -193,7 +222,7 @@ def run_sfm(
         )
         raise InputError(
             f"{registered} of {len(names)} images registered ({why}); the capture needs more overlap",
-            path=image_dir,
+            path=source or image_dir,
             fix="film slower / closer, keep more frames (smaller --every) or use sharper images",
         )
     return SfmResult(reconstruction=best, num_images=len(names), num_models=len(models))
