@@ -8,11 +8,13 @@ from typing import Optional, Union
 INPUT_ERROR_EXIT_CODE = 2
 
 
-class InputError(Exception):
+class InputError(SystemExit):
     """A problem with what the user gave us (a file, a flag), not a bug.
 
     The message names the file, what is wrong and what to do; the CLI prints it as one line and
-    exits with :data:`INPUT_ERROR_EXIT_CODE`, without a traceback.
+    exits with :data:`INPUT_ERROR_EXIT_CODE`, without a traceback. It is a SystemExit so that raised
+    inside nerfstudio's own commands (``ns-train`` setting up our datamanager) it also ends the program
+    with that one line and a non-zero status instead of a traceback.
     """
 
     def __init__(self, problem: str, path: Optional[Union[str, Path]] = None, fix: Optional[str] = None):

@@ -6,7 +6,9 @@ loadable under torch's weights-only default (see :mod:`tomato_nerf.checkpoints`)
 
 from __future__ import annotations
 
-from nerfstudio.configs.base_config import ViewerConfig
+import torch
+
+from nerfstudio.configs.base_config import MachineConfig, ViewerConfig
 from nerfstudio.data.datamanagers.base_datamanager import VanillaDataManagerConfig
 from nerfstudio.data.dataparsers.nerfstudio_dataparser import NerfstudioDataParserConfig
 from nerfstudio.data.pixel_samplers import PixelSamplerConfig
@@ -15,13 +17,18 @@ from nerfstudio.engine.schedulers import ExponentialDecaySchedulerConfig
 from nerfstudio.pipelines.base_pipeline import VanillaPipelineConfig
 from nerfstudio.plugins.types import MethodSpecification
 
-from tomato_nerf.checkpoints import TomatoTrainerConfig, allow_numpy_in_checkpoints
+from tomato_nerf.trainer import TomatoTrainerConfig, allow_numpy_in_checkpoints
 from tomato_nerf.data.multiscale_datamanager import TomatoDataManagerConfig
 from tomato_nerf.data.pipeline import TomatoPipelineConfig
 from tomato_nerf.models.tiny_nerf import TinyNeRFModelConfig
 from tomato_nerf.models.tomato_nerf import TomatoNeRFModelConfig
 
 allow_numpy_in_checkpoints()
+
+
+def _machine() -> MachineConfig:
+    """CPU first: nerfstudio defaults to CUDA, which fails outright on a machine without a GPU."""
+    return MachineConfig(device_type="cuda" if torch.cuda.is_available() else "cpu")
 
 
 def _tiny_nerf_trainer() -> TomatoTrainerConfig:
@@ -51,6 +58,7 @@ def _tiny_nerf_trainer() -> TomatoTrainerConfig:
         },
         viewer=ViewerConfig(num_rays_per_chunk=4096),
         vis="viewer",
+        machine=_machine(),
     )
 
 
@@ -90,6 +98,7 @@ def _tomato_nerf_trainer(
         optimizers={"proposal_networks": adam(1e-2), "fields": adam(1e-2)},
         viewer=ViewerConfig(num_rays_per_chunk=1 << 14),
         vis="viewer",
+        machine=_machine(),
     )
 
 

@@ -174,9 +174,20 @@ class LlffCommand:
         self.run()
 
 
-ProcessData = Union[
-    Annotated[VideoCommand, tyro.conf.subcommand(name="video")],
-    Annotated[ImagesCommand, tyro.conf.subcommand(name="images")],
-    Annotated[LlffCommand, tyro.conf.subcommand(name="llff")],
-]
-"""The ``process-data`` subcommand: one of video / images / llff."""
+@dataclass
+class ProcessData:
+    """Make a training-ready nerfstudio scene from a phone video, a folder of photos or an LLFF scene:
+    frames, pycolmap poses, plant masks, sparse depth and images_2/4/8, without COLMAP or ffmpeg binaries."""
+
+    command: tyro.conf.OmitArgPrefixes[
+        tyro.conf.OmitSubcommandPrefixes[
+            Union[
+                Annotated[VideoCommand, tyro.conf.subcommand(name="video")],
+                Annotated[ImagesCommand, tyro.conf.subcommand(name="images")],
+                Annotated[LlffCommand, tyro.conf.subcommand(name="llff")],
+            ]
+        ]
+    ]
+
+    def main(self) -> None:
+        self.command.main()

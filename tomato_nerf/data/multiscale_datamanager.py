@@ -366,6 +366,8 @@ class TomatoDataManager(VanillaDataManager):
             "plant_box_source": chosen,
             "plant_box_reason": reason,
             "has_masks": has_masks,
+            # RGBA images carry their own background (alpha); the model then needs no background field
+            "has_alpha": len(reference) > 0 and reference.get_numpy_image(0).shape[-1] == 4,
             "pixel_footprint": footprint,
             "scales": tuple(self.scales),
         }

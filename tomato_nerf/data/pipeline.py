@@ -54,8 +54,9 @@ def aggregate_multiscale_metrics(
         per_image: one dict per image with keys ``{metric}_{s}x`` for every s in ``scales``.
     Returns:
         ``{metric}_{s}x`` (mean over the images that have it) and ``{metric}`` (mean over images of the mean
-        over scales, only for metrics present at every scale: e.g. LPIPS, which needs >= 31 px, is left out
-        of the mean when the smallest scale lacks it), each with ``_std`` (over images) when ``get_std``.
+        over the scales where the metric is defined: LPIPS needs >= 32 px, so a small scene's 1/8 scale has
+        none), with ``{metric}_num_scales`` saying how many scales that mean covers when it is not all of
+        them, and ``_std`` (over images) when ``get_std``.
     """
     keys = list(dict.fromkeys(key for values in per_image for key in values))
     first_suffix = scale_suffix(scales[0])
@@ -64,8 +65,11 @@ def aggregate_multiscale_metrics(
     for values in per_image:
         row = dict(values)
         for name in names:
-            if all(f"{name}{scale_suffix(scale)}" in values for scale in scales):
-                row[name] = sum(values[f"{name}{scale_suffix(scale)}"] for scale in scales) / len(scales)
+            present = [values[f"{name}{scale_suffix(scale)}"] for scale in scales if f"{name}{scale_suffix(scale)}" in values]
+            if present:
+                row[name] = sum(present) / len(present)
+                if len(present) < len(scales):
+                    row[f"{name}_num_scales"] = float(len(present))
         rows.append(row)
     result: Dict[str, float] = {}
     for key in list(dict.fromkeys(key for row in rows for key in row)):

@@ -13,8 +13,9 @@ import torch
 from jaxtyping import Float
 from torch import Tensor
 
-SILHOUETTE_MIN_DEPTH = 1e-6
-"""Optical depth floor in the silhouette BCE: log(1 - exp(-tau)) is -inf at tau = 0."""
+SILHOUETTE_DEPTH_SHIFT = 1e-4
+"""Added to the optical depth in the silhouette BCE: log(1 - exp(-tau)) is -inf at tau = 0. A shift (not a
+clamp) keeps the gradient alive at tau = 0, bounded by ~1 / shift."""
 
 
 def weighted_mse(
@@ -35,9 +36,9 @@ def silhouette_loss(
     With accumulation a = 1 - exp(-tau) (tau = the ray's total optical depth through the plant) the BCE
     terms are exact and finite in log space:  log(1 - a) = -tau,  log(a) = log(-expm1(-tau)).
     No clamping of a is needed, so the gradient never vanishes at a = 0 or a = 1 (a clamped BCE has zero
-    gradient exactly where it is most wrong).
+    gradient exactly where it is most wrong); tau is shifted by SILHOUETTE_DEPTH_SHIFT to stay finite at 0.
     """
-    tau = total_optical_depth.clamp_min(SILHOUETTE_MIN_DEPTH)
+    tau = total_optical_depth + SILHOUETTE_DEPTH_SHIFT  # >= 0 by construction (optical_depth clamps)
     log_acc = torch.log(-torch.expm1(-tau))
     log_one_minus_acc = -tau
     bce = -(mask * log_acc + (1.0 - mask) * log_one_minus_acc)

@@ -1,0 +1,141 @@
+"""The main job as plain functions: train -> evaluate -> export the point cloud -> compare with the truth.
+
+Used by ``tomato-nerf demo`` and by the benchmarks; each step goes through nerfstudio's own machinery
+(Trainer, eval_setup, ExportPointCloud) so what is measured is what ``ns-train`` / ``ns-eval`` /
+``ns-export`` give a user.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Dict, Optional
+
+from nerfstudio.engine.trainer import TrainerConfig
+
+from tomato_nerf.trainer import TomatoTrainerConfig, as_tomato_trainer_config
+
+
+@dataclass
+class TrainResult:
+    config_path: Path
+    steps: int
+    seconds: float
+    skipped_steps: int = 0
+    peak_rss_mib: float = 0.0
+
+
+@dataclass
+class ReconstructionReport:
+    """What a run produced: image metrics, cloud accuracy against the truth, and where the files are."""
+
+    train: TrainResult
+    image_metrics: Dict[str, float] = field(default_factory=dict)
+    cloud_metrics: Dict[str, object] = field(default_factory=dict)
+    point_cloud: Optional[Path] = None
+
+    def to_dict(self) -> Dict[str, object]:
+        return {
+            "config": str(self.train.config_path),
+            "steps": self.train.steps,
+            "train_seconds": self.train.seconds,
+            "skipped_steps": self.train.skipped_steps,
+            "peak_rss_mib": self.train.peak_rss_mib,
+            "image_metrics": self.image_metrics,
+            "cloud_metrics": self.cloud_metrics,
+            "point_cloud": str(self.point_cloud) if self.point_cloud else None,
+        }
+
+
+def peak_rss_mib() -> float:
+    """Peak resident memory of this process so far (ru_maxrss is in KiB on Linux)."""
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def method_trainer_config(
+    method: str,
+    data: Path,
+    output_dir: Path,
+    max_iterations: Optional[int] = None,
+    max_seconds: Optional[float] = None,
+    rays_per_batch: Optional[int] = None,
+) -> TomatoTrainerConfig:
+    """A registered method's config for an unattended run: no viewer, CPU if no GPU, our trainer."""
+    import torch
+    from nerfstudio.configs.method_configs import all_methods
+
+    base: TrainerConfig = all_methods[method]
+    config = base if isinstance(base, TomatoTrainerConfig) else as_tomato_trainer_config(base)
+    config.pipeline.datamanager.data = Path(data)
+    config.output_dir = Path(output_dir)
+    config.vis = "tensorboard"
+    config.machine.device_type = "cuda" if torch.cuda.is_available() else "cpu"
+    config.max_train_seconds = max_seconds
+    if max_iterations is not None:
+        config.max_num_iterations = max_iterations
+        config.steps_per_save = min(config.steps_per_save, max(max_iterations, 1))
+    if rays_per_batch is not None:
+        config.pipeline.datamanager.train_num_rays_per_batch = rays_per_batch
+    config.steps_per_eval_image = 1_000_000  # evaluation is done once, at the end, by evaluate()
+    config.steps_per_eval_batch = 1_000_000
+    config.steps_per_eval_all_images = 1_000_000
+    config.set_timestamp()
+    return config
+
+
+def train(config: TomatoTrainerConfig) -> TrainResult:
+    """Run nerfstudio's training loop in this process; returns where the config was saved."""
+    from nerfstudio.scripts.train import _set_random_seed
+
+    _set_random_seed(config.machine.seed)
+    start = time.perf_counter()
+    config.save_config()
+    trainer = config.setup(local_rank=0, world_size=1)
+    trainer.setup()
+    trainer.train()
+    return TrainResult(
+        config_path=config.get_base_dir() / "config.yml",
+        steps=int(trainer.step) + 1,
+        seconds=time.perf_counter() - start,
+        skipped_steps=getattr(trainer, "skipped_steps", 0),
+        peak_rss_mib=peak_rss_mib(),
+    )
+
+
+def evaluate(config_path: Path, output_json: Optional[Path] = None) -> Dict[str, float]:
+    """ns-eval in-process: mean metrics over the test images (over the four scales when multiscale)."""
+    from nerfstudio.utils.eval_utils import eval_setup
+
+    _, pipeline, _, _ = eval_setup(config_path, test_mode="test")
+    metrics = pipeline.get_average_eval_image_metrics(get_std=False)
+    metrics = {k: float(v) for k, v in metrics.items()}
+    if output_json is not None:
+        output_json.write_text(json.dumps(metrics, indent=1))
+    return metrics
+
+
+def export_point_cloud(config_path: Path, output_dir: Path, num_points: int = 200_000) -> Path:
+    """ns-export pointcloud in the input poses' frame (--save-world-frame True), model normals."""
+    from nerfstudio.scripts.exporter import ExportPointCloud
+
+    ExportPointCloud(
+        load_config=config_path,
+        output_dir=output_dir,
+        num_points=num_points,
+        save_world_frame=True,
+        num_rays_per_batch=16384,
+    ).main()
+    return output_dir / "point_cloud.ply"
+
+
+def cloud_accuracy(point_cloud: Path, truth: Path, output_dir: Path, sor_neighbors: int = 50) -> Dict[str, object]:
+    """tomato-nerf compare, same frame (no alignment), metres: C2C prediction -> truth and back, F-scores."""
+    from tomato_nerf.geometry import CompareOptions, compare_files
+
+    options = CompareOptions(align="none", units="m", sor_neighbors=sor_neighbors)
+    result = compare_files(point_cloud, truth, output_dir=output_dir, options=options)
+    return result.to_dict()
