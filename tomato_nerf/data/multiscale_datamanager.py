@@ -36,6 +36,7 @@ from tomato_nerf.data import plant_box as box_math
 from tomato_nerf.data.multiscale import max_downscale_mask, multiscale_cameras
 from tomato_nerf.data.pixel_pool import PixelPool, build_pixel_pool
 from tomato_nerf.errors import InputError
+from tomato_nerf.validation import reads_nerfstudio_data, validate_scene
 
 PlantBoxSource = Literal["auto", "masks", "sfm", "none"]
 View = Tuple[UInt8[Tensor, "h w c"], Optional[Bool[Tensor, "h w"]]]
@@ -138,6 +139,9 @@ class TomatoDataManager(VanillaDataManager):
         local_rank: int = 0,
         **kwargs,
     ):
+        if reads_nerfstudio_data(config.dataparser):  # one clear line for a broken scene, before nerfstudio reads it
+            split = "test" if test_mode in ("test", "inference") else "val"
+            validate_scene(config.data if config.data is not None else config.dataparser.data, splits=("train", split))
         self.scales = config.active_scales()  # setup_train (called by the base constructor) needs it
         super().__init__(config, device=device, test_mode=test_mode, world_size=world_size, local_rank=local_rank, **kwargs)
         self._attach_plant_box()

@@ -28,6 +28,19 @@ from torch import Tensor, nn
 _PRIMES = (1, 2654435761, 805459861)
 
 
+def check_finite_positions(positions: Tensor, where: str) -> None:
+    """Raise ValueError when any coordinate is NaN or infinite: a NaN position would silently make every
+    feature, density and gradient NaN downstream (grid_sample and the hash index have no NaN semantics)."""
+    finite = torch.isfinite(positions)
+    if not bool(finite.all()):
+        bad = (~finite).reshape(-1, positions.shape[-1]).any(dim=-1)
+        first = positions.reshape(-1, positions.shape[-1])[bad][0].tolist()
+        raise ValueError(
+            f"{where}: {int(bad.sum())} of {bad.numel()} positions are NaN or infinite (first: {first}); "
+            "positions must be finite -- check the camera poses and the near/far planes"
+        )
+
+
 def level_resolutions(num_levels: int, min_res: int, max_res: int) -> Tensor:
     """n_l = floor(n_min * b^l) with the growth factor b spanning [min_res, max_res] (Instant-NGP eq. 2-3)."""
     if num_levels == 1:
@@ -125,8 +138,15 @@ class CPUHashEncoding(nn.Module):
         return blended.view(positions.shape[0], -1)
 
     def forward(self, positions: Float[Tensor, "*bs 3"]) -> Float[Tensor, "*bs features"]:
+        """Features of positions in [0, 1]^3; outside it, those of the nearest point of the cube.
+
+        The clamp makes the hashed levels agree with the dense levels' ``border`` padding (instead of
+        extrapolating the trilinear weights, which grow as |x|^3 and overflow to inf far outside).
+        NaN / inf positions raise ValueError.
+        """
+        check_finite_positions(positions, "CPUHashEncoding")
         batch_shape = positions.shape[:-1]
-        flat = positions.reshape(-1, 3).float()
+        flat = positions.reshape(-1, 3).float().clamp(0.0, 1.0)
         parts = self.dense_features(flat)
         if len(self.hashed_resolutions):
             parts.append(self.hashed_features(flat))

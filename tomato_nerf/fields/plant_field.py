@@ -23,7 +23,7 @@ from nerfstudio.field_components.mlp import MLP
 from nerfstudio.field_components.spatial_distortions import SpatialDistortion
 from nerfstudio.fields.base_field import Field, get_normalized_directions
 
-from tomato_nerf.field_components.hash_encoding import CPUHashEncoding, level_resolutions
+from tomato_nerf.field_components.hash_encoding import CPUHashEncoding, check_finite_positions, level_resolutions
 
 MAX_LOG_DENSITY = 15.0
 """sigma = exp(min(raw, 15)): up to 3.3e6 per unit length, never inf (paper's density head, clamped)."""
@@ -53,8 +53,11 @@ def make_hash_encoding(
 
 
 def density_from_raw(raw: Tensor) -> Tensor:
-    """sigma = exp(raw) with raw clamped at MAX_LOG_DENSITY so sigma stays finite."""
-    return torch.exp(raw.clamp(max=MAX_LOG_DENSITY))
+    """sigma = exp(raw) with raw clamped at MAX_LOG_DENSITY so sigma stays finite.
+
+    Computed in float32 even under float16 autocast: exp(15) = 3.3e6 overflows float16 (max 65504).
+    """
+    return torch.exp(raw.float().clamp(max=MAX_LOG_DENSITY))
 
 
 def footprint_level_weights(
@@ -83,6 +86,7 @@ class PositionNormalizer(nn.Module):
         return (self.aabb[1] - self.aabb[0]).max() if self.spatial_distortion is None else torch.tensor(4.0)
 
     def forward(self, positions: Float[Tensor, "*bs 3"]) -> Tuple[Float[Tensor, "*bs 3"], Float[Tensor, "*bs"]]:
+        check_finite_positions(positions, "PositionNormalizer (sample positions entering the field)")
         if self.spatial_distortion is not None:
             unit = (self.spatial_distortion(positions) + 2.0) / 4.0
         else:

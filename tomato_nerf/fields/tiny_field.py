@@ -18,6 +18,8 @@ from nerfstudio.field_components.field_heads import FieldHeadNames
 from nerfstudio.field_components.mlp import MLP
 from nerfstudio.fields.base_field import Field
 
+from tomato_nerf.field_components.hash_encoding import check_finite_positions
+
 
 class TinyNeRFField(Field):
     """sigma(x), c(x) = heads(MLP(gamma(x))), gamma the sin/cos encoding of the citrus study's eq. (1).
@@ -66,6 +68,7 @@ class TinyNeRFField(Field):
         self.density_activation = nn.Softplus() if density_activation == "softplus" else nn.ReLU()
 
     def encode(self, positions: Float[Tensor, "*bs 3"]) -> Float[Tensor, "*bs enc"]:
+        check_finite_positions(positions, "TinyNeRFField")
         unit = SceneBox.get_normalized_positions(positions, self.aabb) * 2.0 - 1.0
         return self.position_encoding(unit * 0.5)
 

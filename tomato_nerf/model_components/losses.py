@@ -16,6 +16,8 @@ from torch import Tensor
 SILHOUETTE_DEPTH_SHIFT = 1e-4
 """Added to the optical depth in the silhouette BCE: log(1 - exp(-tau)) is -inf at tau = 0. A shift (not a
 clamp) keeps the gradient alive at tau = 0, bounded by ~1 / shift."""
+ACCUMULATION_CEILING = 1.0 - 1e-7
+"""accumulation_silhouette_loss scales a by this, so a = 1 maps to a finite tau (~16) with a finite gradient."""
 
 
 def weighted_mse(
@@ -50,8 +52,14 @@ def silhouette_loss(
 def accumulation_silhouette_loss(
     accumulation: Float[Tensor, "n 1"], mask: Float[Tensor, "n 1"], weight: Optional[Float[Tensor, "n 1"]] = None
 ) -> Tensor:
-    """Same BCE for a given accumulation a in [0, 1]: tau = -log1p(-a), exact for a < 1."""
-    tau = -torch.log1p(-accumulation.clamp(0.0, 1.0 - 1e-7))
+    """Same BCE for a given accumulation a in [0, 1]: tau = -log1p(-c a), c = ACCUMULATION_CEILING.
+
+    Scaling a (instead of clamping it below 1) keeps d tau / d a = c / (1 - c a) finite and non-zero at
+    a = 1, so an opaque background pixel is still pushed back; a clamp has zero gradient there.
+    """
+    # clamp to [0, 1] in value only: torch's clamp has zero gradient AT its bounds, i.e. exactly at a = 0 and 1
+    accumulation = accumulation + (accumulation.clamp(0.0, 1.0) - accumulation).detach()
+    tau = -torch.log1p(-accumulation * ACCUMULATION_CEILING)
     return silhouette_loss(tau, mask, weight)
 
 

@@ -25,9 +25,17 @@ TAU_MAX = 1e4
 def optical_depth(
     densities: Float[Tensor, "*bs num_samples 1"], deltas: Float[Tensor, "*bs num_samples 1"]
 ) -> Float[Tensor, "*bs num_samples 1"]:
-    """tau = sigma * delta, with NaN from ``inf * 0`` mapped to 0 and the result clamped to [0, TAU_MAX]."""
-    tau = torch.nan_to_num(densities.clamp_min(0.0) * deltas.clamp_min(0.0), nan=0.0, posinf=TAU_MAX)
-    return tau.clamp(0.0, TAU_MAX)
+    """tau = sigma * delta, with NaN from ``inf * 0`` mapped to 0 and the result clamped to [0, TAU_MAX].
+
+    Negative sigma or delta (near > far) count as 0. The bounds are applied with ``torch.where``, not
+    ``clamp``: torch's clamp has zero gradient AT its bounds, which would zero d tau / d sigma = delta at
+    exactly sigma = 0 (an empty sample that should be allowed to fill).
+    """
+    zero = densities.new_zeros(())
+    sigma = torch.where(densities >= 0, densities, zero)
+    delta = torch.where(deltas >= 0, deltas, zero)
+    tau = torch.nan_to_num(sigma * delta, nan=0.0, posinf=TAU_MAX)
+    return torch.where(tau < TAU_MAX, tau, torch.full_like(tau, TAU_MAX))
 
 
 def render_weights_and_transmittance(
