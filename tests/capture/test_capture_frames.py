@@ -155,3 +155,20 @@ def test_staged_output_is_atomic(tmp_path: Path):
         (staging / "new.txt").write_text("new")
     assert sorted(p.name for p in target.iterdir()) == ["new.txt"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["scene"]
+
+
+def test_process_data_flags_parse():
+    import tyro
+
+    from tomato_nerf.capture.command import ImagesCommand, LlffCommand, ProcessData, VideoCommand
+
+    parsed = tyro.cli(
+        ProcessData,
+        args=["video", "--data", "a.mp4", "--output-dir", "s", "--every", "3", "--masks", "m", "--camera-model", "OPENCV"],
+    )
+    assert isinstance(parsed.command, VideoCommand)
+    assert (parsed.command.every, parsed.command.scene.masks, parsed.command.sfm.camera_model) == (3, Path("m"), "OPENCV")
+    images = tyro.cli(ProcessData, args=["images", "--data", "d", "--output-dir", "s", "--pyramid"]).command
+    assert isinstance(images, ImagesCommand) and images.scene.pyramid == () and images.sfm.matching == "auto"
+    llff = tyro.cli(ProcessData, args=["llff", "--data", "d", "--output-dir", "s", "--downscale", "8"]).command
+    assert isinstance(llff, LlffCommand) and llff.downscale == 8 and llff.scene.mask_method == "none"
