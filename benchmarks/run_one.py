@@ -1,25 +1,34 @@
 """One benchmark run in its own process: train a method for a wall-clock budget, evaluate, export, compare.
 
-    python -m benchmarks.run_one --method tomato-nerf-fast --scene synth-tomato-128 --budget-s 600 --output X.jsonl
+    python -m benchmarks.run_one --method tomato-nerf-fast --scene synth-tomato-128 --budget-s 600 --output X.jsonl \
+        [--set silhouette_loss_mult=0 datamanager.multiscale=False] [--tag ablation/silhouette-off] [--threads 1]
 
-Appends one JSON line: method, preset flags, scene, budget, iterations done, rays/s, peak RSS, PSNR/SSIM/LPIPS
-(per scale when multiscale), cloud accuracy against the true surface, the machine. A run that diverges is recorded
-with ``"diverged": true``, not dropped.
+Appends one JSON line: method, preset flags (overrides), scene, budget, iterations done, rays/s, peak RSS,
+PSNR/SSIM/LPIPS (per scale when multiscale), cloud accuracy against the true surface, the machine, and a
+training curve (wall time, step, training-batch PSNR) sampled every few seconds. A run that diverges is
+recorded with ``"diverged": true``, not dropped.
+
+``--set key=value`` (python literal) sets ``config.pipeline.model.key``; ``datamanager.key=value`` sets the
+data manager's field instead (e.g. ``datamanager.multiscale=False``).
 """
 
 from __future__ import annotations
 
 import argparse
+import ast
 import json
 import os
 import tempfile
 import time
 from pathlib import Path
+from typing import Dict, List
 
 import torch
 
 from benchmarks.harness import machine_info
 from benchmarks.scenes import get_scene
+
+CURVE_EVERY_S = 5.0  # seconds between two points of the training curve
 
 
 def _configure_peer(config) -> None:
@@ -42,8 +51,97 @@ def _configure_peer(config) -> None:
     )
 
 
+def parse_overrides(items: List[str]) -> Dict[str, object]:
+    """``["a=1", "datamanager.b=False"]`` -> ``{"a": 1, "datamanager.b": False}`` (values are python literals)."""
+    overrides: Dict[str, object] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise SystemExit(f"error: --set {item!r}: expected key=value")
+        try:
+            overrides[key] = ast.literal_eval(value)
+        except (ValueError, SyntaxError):
+            overrides[key] = value  # a bare word, e.g. a Literal choice
+    return overrides
+
+
+def apply_overrides(config, overrides: Dict[str, object]) -> None:
+    """Set model (or ``datamanager.``-prefixed data manager) fields; unknown names are an error, not a no-op."""
+    for key, value in overrides.items():
+        target, name = config.pipeline.model, key
+        if key.startswith("datamanager."):
+            target, name = config.pipeline.datamanager, key.split(".", 1)[1]
+        elif key.startswith("model."):
+            name = key.split(".", 1)[1]
+        if not hasattr(target, name):
+            raise SystemExit(f"error: --set {key}: {type(target).__name__} has no field {name!r}")
+        if isinstance(getattr(target, name), tuple) and isinstance(value, list):
+            value = tuple(value)
+        setattr(target, name, value)
+
+
+def train_with_curve(config, curve: List[dict]):
+    """workflow.train, plus (seconds, step, train-batch PSNR) appended to ``curve`` every CURVE_EVERY_S."""
+    from nerfstudio.scripts.train import _set_random_seed
+
+    from tomato_nerf.workflow import TrainResult, peak_rss_mib
+
+    _set_random_seed(config.machine.seed)
+    start = time.perf_counter()
+    config.save_config()
+    trainer = config.setup(local_rank=0, world_size=1)
+    trainer.setup()
+    setup_seconds = time.perf_counter() - start
+    inner = trainer.train_iteration
+    state = {"t0": None, "next": 0.0}
+
+    def train_iteration(step: int):
+        if state["t0"] is None:
+            state["t0"] = time.perf_counter()
+        loss, loss_dict, metrics_dict = inner(step)
+        elapsed = time.perf_counter() - state["t0"]
+        if elapsed >= state["next"] or trainer.stop_training:
+            psnr = metrics_dict.get("psnr")
+            curve.append(
+                {
+                    "t": round(elapsed, 2),
+                    "step": int(step),
+                    "train_psnr": float(psnr) if psnr is not None else None,
+                    "loss": float(loss),
+                }
+            )
+            state["next"] = elapsed + CURVE_EVERY_S
+        return loss, loss_dict, metrics_dict
+
+    trainer.train_iteration = train_iteration  # instance attribute: Trainer.train() calls self.train_iteration
+    trainer.train()
+    result = TrainResult(
+        config_path=config.get_base_dir() / "config.yml",
+        steps=int(trainer.step) + 1,
+        seconds=time.perf_counter() - (state["t0"] or start),
+        skipped_steps=getattr(trainer, "skipped_steps", 0),
+        peak_rss_mib=peak_rss_mib(),
+    )
+    return result, setup_seconds
+
+
+def export_cloud(config_path: Path, output_dir: Path, num_points: int, model_normals: bool) -> Path:
+    """ns-export pointcloud (world frame); models without a normals output get open3d normals."""
+    from nerfstudio.scripts.exporter import ExportPointCloud
+
+    ExportPointCloud(
+        load_config=config_path,
+        output_dir=output_dir,
+        num_points=num_points,
+        save_world_frame=True,
+        num_rays_per_batch=16384,
+        normal_method="model_output" if model_normals else "open3d",
+    ).main()
+    return output_dir / "point_cloud.ply"
+
+
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--method", required=True)
     parser.add_argument("--scene", required=True)
     parser.add_argument("--budget-s", type=float, required=True)
@@ -52,7 +150,8 @@ def main() -> None:
     parser.add_argument("--export-points", type=int, default=100_000)
     parser.add_argument("--output", type=Path, required=True)
     parser.add_argument("--work-dir", type=Path, default=None)
-    parser.add_argument("--set", nargs="*", default=[], help="model overrides key=value (python literals)")
+    parser.add_argument("--tag", default="", help="free label stored with the row (e.g. ablation/silhouette-off)")
+    parser.add_argument("--set", nargs="*", default=[], help="overrides key=value (python literals)")
     args = parser.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -63,38 +162,40 @@ def main() -> None:
     scene = get_scene(args.scene)
     work = args.work_dir or Path(tempfile.mkdtemp(prefix=f"bench-{args.method}-"))
     config = workflow.method_trainer_config(args.method, scene.path, work / "runs", 10**9, args.budget_s, args.rays)
-    if args.method.startswith("nerfacto"):
+    is_peer = args.method.startswith("nerfacto")
+    if is_peer:
         _configure_peer(config)
-    import ast
-
-    overrides = {}
-    for item in args.set:
-        key, value = item.split("=", 1)
-        overrides[key] = ast.literal_eval(value)
-        setattr(config.pipeline.model, key, overrides[key])
-    row = {
+    overrides = parse_overrides(args.set)
+    apply_overrides(config, overrides)
+    row: Dict[str, object] = {
         "time": time.strftime("%Y-%m-%dT%H:%M:%S"),
         "method": args.method,
         "overrides": overrides,
+        "tag": args.tag,
         "scene": args.scene,
         "budget_s": args.budget_s,
         "rays_per_batch": config.pipeline.datamanager.train_num_rays_per_batch,
+        "multiscale": bool(getattr(config.pipeline.datamanager, "multiscale", False)),
+        "plant_height_m": scene.plant_height,
         "load_average_at_start": os.getloadavg()[0],
         "machine": machine_info(),
         "diverged": False,
     }
+    curve: List[dict] = []
+    trained = None
     try:
-        trained = workflow.train(config)
+        trained, setup_seconds = train_with_curve(config, curve)
+        row["setup_seconds"] = setup_seconds
     except TrainingDiverged as error:
         row.update({"diverged": True, "error": str(error)})
-        trained = None
+    row["train_curve"] = curve
     if trained is not None:
         row.update(
             {
                 "iterations": trained.steps,
                 "train_seconds": trained.seconds,
                 "rays_per_s": trained.steps * row["rays_per_batch"] / trained.seconds,
-                "peak_rss_mib": workflow.peak_rss_mib(),
+                "peak_rss_train_mib": workflow.peak_rss_mib(),
             }
         )
         start = time.perf_counter()
@@ -102,7 +203,8 @@ def main() -> None:
         row["eval_seconds"] = time.perf_counter() - start
         if scene.truth is not None:
             start = time.perf_counter()
-            cloud = workflow.export_point_cloud(trained.config_path, work / "export", args.export_points)
+            model_normals = not is_peer or bool(getattr(config.pipeline.model, "predict_normals", False))
+            cloud = export_cloud(trained.config_path, work / "export", args.export_points, model_normals)
             from tomato_nerf.geometry import CompareOptions, compare_files
 
             options = CompareOptions(
@@ -120,7 +222,7 @@ def main() -> None:
     args.output.parent.mkdir(parents=True, exist_ok=True)
     with open(args.output, "a") as out:
         out.write(json.dumps(row) + "\n")
-    print(json.dumps(row, indent=1))
+    print(json.dumps({k: v for k, v in row.items() if k != "train_curve"}, indent=1))
 
 
 if __name__ == "__main__":

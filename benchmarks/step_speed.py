@@ -1,6 +1,7 @@
 """One training step of tomato-nerf-fast (and friends) against nerfacto: same scene, same rays, same run.
 
-    python -m benchmarks.step_speed --data SCENE [--rays 4096] [--steps 5] [--methods nerfacto tomato-nerf-fast ...]
+    python -m benchmarks.step_speed --scene synth-tomato-128 [--rays 4096] [--steps 5] [--methods nerfacto tomato-nerf-fast ...]
+    python -m benchmarks.step_speed --data FOLDER ...
 
 The methods' steps are interleaved (A B C A B C ...) so machine noise hits all of them alike; the ratio
 of medians is the result. Writes benchmarks/results/step_speed.jsonl (one line per method, appended).
@@ -19,12 +20,23 @@ from benchmarks.harness import StepRunner, build_pipeline, machine_info
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--data", type=Path, required=True)
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument("--data", type=Path, help="a nerfstudio-data folder")
+    source.add_argument("--scene", help="a benchmark scene (benchmarks/scenes.py)")
     parser.add_argument("--rays", type=int, default=4096)
     parser.add_argument("--steps", type=int, default=5)
     parser.add_argument("--methods", nargs="+", default=["nerfacto", "tomato-nerf-fast", "tomato-nerf"])
     parser.add_argument("--output", type=Path, default=Path(__file__).parent / "results" / "step_speed.jsonl")
+    parser.add_argument("--threads", type=int, default=None)
     args = parser.parse_args()
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
+    if args.scene:
+        from benchmarks.scenes import get_scene
+
+        args.data = get_scene(args.scene).path
 
     runners = {}
     for method in args.methods:
@@ -44,7 +56,7 @@ def main() -> None:
             row = {
                 "time": stamp,
                 "method": method,
-                "scene": str(args.data),
+                "scene": args.scene or str(args.data),
                 "rays_per_batch": args.rays,
                 "steps": args.steps,
                 "median_step_s": median,

@@ -1,0 +1,211 @@
+"""The benchmark suite: methods x scenes x budgets, one process per run (``make bench`` calls this).
+
+    python -m benchmarks                          # every block, in order (see benchmarks/suite.py)
+    python -m benchmarks --blocks equal-10min ablation --parallel 2
+    python -m benchmarks --quick                  # smoke run: every method, one small scene, 20 s each
+    python -m benchmarks --methods tomato-nerf-fast nerfacto --scenes lego-100 --budgets 60 180 \\
+        --output benchmarks/results/custom.jsonl  # an ad-hoc grid
+    python -m benchmarks.report                   # tables and plots from the results files
+
+Every run is ``python -m benchmarks.run_one`` in a fresh process (its peak RSS is its own); with
+``--parallel 2`` two runs go side by side with one thread each, so the pair being compared sees the same
+load. Runs whose key is already in their results file are skipped (resume after a kill); failed runs
+(crash, timeout) get a row with ``"failed": true`` and are retried by the next invocation. Logs go to
+.cache/bench_logs/.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Dict, List, Optional, Sequence
+
+from benchmarks.run_one import parse_overrides
+from benchmarks.suite import METHODS, RESULTS, Block, RunSpec, blocks, row_key
+
+REPO = Path(__file__).resolve().parents[1]
+LOGS = REPO / ".cache" / "bench_logs"
+WORK = REPO / ".cache" / "bench_runs"
+
+
+def done_keys(path: Path) -> set:
+    """Keys of the finished (or diverged) runs in a results file; failed runs are not 'done'."""
+    if not path.exists():
+        return set()
+    keys = set()
+    for line in path.read_text().splitlines():
+        if line.strip():
+            row = json.loads(line)
+            if not row.get("failed"):
+                keys.add(row_key(row))
+    return keys
+
+
+def _slug(spec: RunSpec) -> str:
+    text = f"{spec.method}_{spec.scene}_{spec.budget_s:g}s_{spec.tag or 'default'}"
+    return "".join(c if c.isalnum() or c in "-_." else "-" for c in text)
+
+
+def _command(spec: RunSpec, output: Path, threads: Optional[int], work: Path) -> List[str]:
+    command = [sys.executable, "-m", "benchmarks.run_one", "--method", spec.method, "--scene", spec.scene]
+    command += ["--budget-s", f"{spec.budget_s:g}", "--output", str(output), "--work-dir", str(work)]
+    if threads:
+        command += ["--threads", str(threads)]
+    if spec.tag:
+        command += ["--tag", spec.tag]
+    if spec.overrides:
+        command += ["--set", *spec.set_args()]
+    return command
+
+
+def _failure_row(spec: RunSpec, returncode: int, log: Path, seconds: float) -> dict:
+    tail = log.read_text(errors="replace").splitlines()[-5:] if log.exists() else []
+    return {
+        "time": time.strftime("%Y-%m-%dT%H:%M:%S"),
+        "method": spec.method,
+        "overrides": dict(spec.overrides),
+        "tag": spec.tag,
+        "scene": spec.scene,
+        "budget_s": spec.budget_s,
+        "failed": True,
+        "diverged": False,
+        "returncode": returncode,
+        "wall_seconds": seconds,
+        "error": " | ".join(tail)[-800:],
+        "log": str(log),
+    }
+
+
+def run_group(group: Sequence[RunSpec], results_dir: Path, threads: Optional[int], keep_work: bool, timeout_factor: float) -> None:
+    """Start the runs of ``group`` at once, wait for all; a crashed or timed-out run leaves a failure row."""
+    LOGS.mkdir(parents=True, exist_ok=True)
+    procs = []
+    for spec in group:
+        output = results_dir / spec.results
+        work = WORK / f"{_slug(spec)}-{os.getpid()}"
+        log = LOGS / f"{_slug(spec)}.log"
+        handle = open(log, "w")
+        env = dict(os.environ, OMP_NUM_THREADS=str(threads or os.cpu_count() or 1), PYTHONUNBUFFERED="1")
+        proc = subprocess.Popen(_command(spec, output, threads, work), cwd=REPO, stdout=handle, stderr=subprocess.STDOUT, env=env)
+        procs.append((spec, proc, handle, log, work, output, time.time()))
+    for spec, proc, handle, log, work, output, started in procs:
+        limit = spec.budget_s * timeout_factor + 1200.0  # set-up, evaluation and export come on top of the budget
+        try:
+            returncode = proc.wait(timeout=max(limit - (time.time() - started), 1.0))
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            returncode = proc.wait()
+        handle.close()
+        if returncode != 0:
+            output.parent.mkdir(parents=True, exist_ok=True)
+            with open(output, "a") as out:
+                out.write(json.dumps(_failure_row(spec, returncode, log, time.time() - started)) + "\n")
+        if not keep_work:
+            shutil.rmtree(work, ignore_errors=True)
+
+
+def run_step_block(results_dir: Path, threads: Optional[int]) -> None:
+    """The step-speed benchmark (benchmarks/step_speed.py) on synth-tomato-128 at 4096 rays."""
+    command = [sys.executable, "-m", "benchmarks.step_speed", "--scene", "synth-tomato-128", "--rays", "4096"]
+    command += ["--steps", "5", "--output", str(results_dir / "step_speed.jsonl")]
+    if threads:
+        command += ["--threads", str(threads)]
+    LOGS.mkdir(parents=True, exist_ok=True)
+    with open(LOGS / "step_speed.log", "w") as log:
+        subprocess.run(command, cwd=REPO, stdout=log, stderr=subprocess.STDOUT, check=False)
+
+
+def step_done(results_dir: Path) -> bool:
+    """Whether step_speed.jsonl already holds a synth-tomato-128 measurement (resume)."""
+    path = results_dir / "step_speed.jsonl"
+    return path.exists() and any(
+        json.loads(line).get("scene") == "synth-tomato-128" for line in path.read_text().splitlines() if line.strip()
+    )
+
+
+def pending(block: Block, results_dir: Path) -> List[RunSpec]:
+    seen: Dict[str, set] = {}
+    out = []
+    for spec in block.runs:
+        keys = seen.setdefault(spec.results, done_keys(results_dir / spec.results))
+        if spec.key not in keys:
+            out.append(spec)
+    return out
+
+
+def main(argv: Optional[Sequence[str]] = None) -> None:
+    parser = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--blocks", nargs="*", default=None, help="blocks to run (default: all): step equal-10min ablation long coverage citrus")
+    parser.add_argument("--quick", action="store_true", help="smoke run: every method on synth-tomato-64, 20 s")
+    parser.add_argument("--methods", nargs="*", default=None, help=f"ad-hoc grid: methods ({', '.join(METHODS)})")
+    parser.add_argument("--scenes", nargs="*", default=None, help="ad-hoc grid: scenes (benchmarks/scenes.py)")
+    parser.add_argument("--budgets", nargs="*", type=float, default=None, help="ad-hoc grid: budgets in seconds")
+    parser.add_argument("--set", nargs="*", default=[], help="ad-hoc grid: overrides key=value for every run")
+    parser.add_argument("--tag", default="", help="ad-hoc grid: tag stored with every run")
+    parser.add_argument("--output", type=Path, default=None, help="ad-hoc grid: results file (default results/suite.jsonl)")
+    parser.add_argument("--coverage-budget", type=float, default=150.0)
+    parser.add_argument("--citrus-budget", type=float, default=150.0)
+    parser.add_argument("--parallel", type=int, default=1, choices=(1, 2), help="runs side by side (1 thread each when 2)")
+    parser.add_argument("--threads", type=int, default=None, help="torch threads per run (default: all cores; 1 with --parallel 2)")
+    parser.add_argument("--results-dir", type=Path, default=RESULTS)
+    parser.add_argument("--keep-work", action="store_true", help="keep each run's checkpoints and exported cloud")
+    parser.add_argument("--timeout-factor", type=float, default=2.0, help="a run is killed after factor x budget + 20 min")
+    parser.add_argument("--dry-run", action="store_true", help="list the pending runs and exit")
+    args = parser.parse_args(argv)
+
+    if args.methods or args.scenes or args.budgets:
+        if not (args.methods and args.scenes and args.budgets):
+            parser.error("an ad-hoc grid needs --methods, --scenes and --budgets")
+        overrides = tuple(sorted(parse_overrides(args.set).items()))
+        results = (args.output.name if args.output else "suite.jsonl")
+        if args.output:
+            args.results_dir = args.output.parent
+        runs = [RunSpec(m, s, b, overrides, args.tag, results) for b in args.budgets for s in args.scenes for m in args.methods]
+        todo = [Block("custom", "ad-hoc grid", runs)]
+    else:
+        todo = blocks(args.quick, args.coverage_budget, args.citrus_budget)
+        if args.blocks:
+            unknown = set(args.blocks) - {b.name for b in todo}
+            if unknown:
+                parser.error(f"unknown blocks {sorted(unknown)}; known: {[b.name for b in todo]}")
+            todo = [b for b in todo if b.name in args.blocks]
+    threads = 1 if args.parallel == 2 else args.threads
+
+    plan = [(block, pending(block, args.results_dir)) for block in todo]
+    if args.dry_run:
+        for block, runs in plan:
+            print(f"{block.name}: {block.description}" + ("" if block.kind == "runs" else " (step benchmark)"))
+            for spec in runs:
+                print(f"  {spec.label} -> {spec.results}")
+        return
+
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    total = sum(len(runs) if block.kind == "runs" else 1 for block, runs in plan)
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn()) as progress:
+        task = progress.add_task("benchmarks", total=total)
+        for block, runs in plan:
+            if block.kind == "step":
+                if step_done(args.results_dir):
+                    progress.advance(task)
+                    continue
+                progress.update(task, description=f"[{block.name}] step speed")
+                run_step_block(args.results_dir, args.threads)
+                progress.advance(task)
+                continue
+            for start in range(0, len(runs), args.parallel):
+                group = runs[start : start + args.parallel]
+                progress.update(task, description=f"[{block.name}] " + " | ".join(s.label for s in group))
+                run_group(group, args.results_dir, threads, args.keep_work, args.timeout_factor)
+                progress.advance(task, len(group))
+    print("done; tables and plots: python -m benchmarks.report")
+
+
+if __name__ == "__main__":
+    main()

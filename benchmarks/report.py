@@ -1,0 +1,486 @@
+"""Tables and plots from the benchmark results: docs/benchmarks.md, docs/figures/*.png, the README's results.
+
+    python -m benchmarks.report [--results benchmarks/results] [--docs docs] [--readme README.md]
+
+Every number written comes from a row of ``benchmarks/results/*.jsonl``; each table says which command made
+its rows. The README section between ``<!-- results:start -->`` and ``<!-- results:end -->`` is replaced
+(or, without those markers, ``docs/readme_results.md`` is written). ``benchmarks/results/notes.md``, when
+present, is copied into docs/benchmarks.md as the hand-written commentary (what was skipped, and why).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import tempfile
+from collections import defaultdict
+from pathlib import Path
+from typing import Dict, Iterable, List, Optional, Sequence, Tuple
+
+from benchmarks.suite import METHODS, RESULTS, blocks, row_key
+
+REPO = Path(__file__).resolve().parents[1]
+START, END = "<!-- results:start -->", "<!-- results:end -->"
+
+COMMANDS = {
+    "step_speed.jsonl": "python -m benchmarks.step_speed --scene synth-tomato-128 --rays 4096 --steps 5  (or: python -m benchmarks --blocks step)",
+    "equal_budget.jsonl": "python -m benchmarks --blocks equal-10min --parallel 2",
+    "ablation.jsonl": "python -m benchmarks --blocks ablation --parallel 2",
+    "long.jsonl": "python -m benchmarks --blocks long --parallel 2",
+    "coverage.jsonl": "python -m benchmarks --blocks coverage --parallel 2 --coverage-budget {budget}",
+    "citrus.jsonl": "python -m benchmarks --blocks citrus --parallel 2 --citrus-budget {budget}",
+    "quick.jsonl": "python -m benchmarks --quick",
+}
+
+
+# ------------------------------------------------------------------------------------------------------------
+# reading rows
+def read_rows(path: Path) -> List[dict]:
+    rows = []
+    for line in path.read_text().splitlines():
+        if line.strip():
+            row = json.loads(line)
+            row["_file"] = path.name
+            rows.append(row)
+    return rows
+
+
+def latest_per_key(rows: Iterable[dict]) -> List[dict]:
+    """The last row of each run key: a rerun (e.g. a retried failure) replaces the earlier one."""
+    by_key: Dict[str, dict] = {}
+    for row in rows:
+        by_key[row_key(row)] = row
+    return list(by_key.values())
+
+
+def metric(row: dict, name: str, scale: Optional[str] = "1x") -> Optional[float]:
+    """An image metric at one scale (``name_1x``; single-scale runs store the plain name), or the scale mean."""
+    values = row.get("image_metrics") or {}
+    if scale is None:
+        return values.get(name)
+    return values.get(f"{name}_{scale}", values.get(name) if not row.get("multiscale") else None)
+
+
+def cloud(row: dict, name: str) -> Optional[float]:
+    values = (row.get("cloud_metrics") or {}).get("pred_to_truth_mm") or {}
+    return values.get(name)
+
+
+def fscore(row: dict) -> Tuple[Optional[float], Optional[float]]:
+    """(F-score, its threshold in mm) at the first threshold compare reports."""
+    scores = (row.get("cloud_metrics") or {}).get("fscore") or []
+    if not scores:
+        return None, None
+    return scores[0].get("fscore"), scores[0].get("threshold")
+
+
+def status(row: dict) -> str:
+    if row.get("failed"):
+        return "FAILED"
+    if row.get("diverged"):
+        return "DIVERGED"
+    return "ok"
+
+
+def fmt(value, digits: int = 2) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "-"
+    if isinstance(value, int):
+        return str(value)
+    return f"{value:.{digits}f}"
+
+
+def describe(row: dict) -> str:
+    overrides = row.get("overrides") or {}
+    return ", ".join(f"{k}={v}" for k, v in overrides.items()) or "preset"
+
+
+# ------------------------------------------------------------------------------------------------------------
+# tables
+def table(header: Sequence[str], lines: Sequence[Sequence[str]]) -> str:
+    out = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    out += ["| " + " | ".join(str(c) for c in line) + " |" for line in lines]
+    return "\n".join(out)
+
+
+RUN_HEADER = [
+    "scene", "method", "variant", "budget", "iters", "rays/s", "peak RSS MiB", "PSNR 1x", "SSIM 1x", "LPIPS 1x",
+    "PSNR 4-scale", "C2C mean mm", "C2C std mm", "F-score", "status",
+]
+
+
+def run_line(row: dict, variant: Optional[str] = None) -> List[str]:
+    f, _ = fscore(row)
+    return [
+        row["scene"],
+        row["method"],
+        variant if variant is not None else (row.get("tag") or describe(row)),
+        f"{row['budget_s'] / 60:g} min",
+        fmt(row.get("iterations")),
+        fmt(row.get("rays_per_s"), 0),
+        fmt(row.get("peak_rss_mib"), 0),
+        fmt(metric(row, "psnr")),
+        fmt(metric(row, "ssim"), 3),
+        fmt(metric(row, "lpips"), 3),
+        fmt(metric(row, "psnr", None)) if row.get("multiscale") else "-",
+        fmt(cloud(row, "mean")),
+        fmt(cloud(row, "std")),
+        fmt(f, 3),
+        status(row),
+    ]
+
+
+def runs_table(rows: Sequence[dict], variant_of=None) -> str:
+    order = {m: i for i, m in enumerate(METHODS)}
+    rows = sorted(rows, key=lambda r: (r["scene"], r["budget_s"], order.get(r["method"], 99), r.get("tag", "")))
+    return table(RUN_HEADER, [run_line(r, variant_of(r) if variant_of else None) for r in rows])
+
+
+def step_table(rows: Sequence[dict]) -> str:
+    rows = [r for r in rows if r.get("scene") == "synth-tomato-128"]
+    if not rows:
+        return "_no step-speed rows on synth-tomato-128 yet_"
+    stamp = max(r["time"] for r in rows)
+    rows = [r for r in rows if r["time"] == stamp]
+    reference = next((r for r in rows if r["method"] == "nerfacto"), None)
+    lines = []
+    for r in rows:
+        ratio = reference["median_step_s"] / r["median_step_s"] if reference else None
+        lines.append(
+            [r["method"], str(r["rays_per_batch"]), str(r["steps"]), fmt(r["median_step_s"], 3), fmt(r["rays_per_s"], 0), f"x{fmt(ratio)}"]
+        )
+    machine = rows[0]["machine"]
+    note = f"\n\nMachine: {machine['cpu']}, {machine['cores']} cores, {machine['torch_threads']} torch threads, torch {machine['torch']}; measured {stamp}."
+    return table(["method", "rays/batch", "steps", "median s/step", "rays/s", "speed-up vs nerfacto"], lines) + note
+
+
+def targets(rows: Sequence[dict]) -> str:
+    """The issue's absolute targets for tomato-nerf-fast at 10 min, and the win over nerfacto."""
+    fast = next((r for r in rows if r["method"] == "tomato-nerf-fast" and status(r) == "ok"), None)
+    peer = next((r for r in rows if r["method"] == "nerfacto" and status(r) == "ok"), None)
+    if fast is None:
+        return ""
+    height_mm = (fast.get("plant_height_m") or float("nan")) * 1000.0
+    checks = [
+        ("test PSNR (1x) >= 25 dB", metric(fast, "psnr"), 25.0, True),
+        (f"C2C mean <= 1% of plant height ({height_mm / 100:.1f} mm)", cloud(fast, "mean"), height_mm / 100.0, False),
+        ("peak RSS <= 4 GiB (4096 MiB)", fast.get("peak_rss_mib"), 4096.0, False),
+    ]
+    lines = []
+    for name, value, goal, higher in checks:
+        met = value is not None and (value >= goal if higher else value <= goal)
+        lines.append([name, fmt(value), "met" if met else "missed"])
+    if peer is not None:
+        for name, a, b, higher in (
+            ("beats nerfacto on PSNR (1x)", metric(fast, "psnr"), metric(peer, "psnr"), True),
+            ("beats nerfacto on C2C mean", cloud(fast, "mean"), cloud(peer, "mean"), False),
+            ("beats nerfacto on C2C std", cloud(fast, "std"), cloud(peer, "std"), False),
+        ):
+            met = a is not None and b is not None and (a > b if higher else a < b)
+            lines.append([name, f"{fmt(a)} vs {fmt(b)}", "met" if met else "missed"])
+    return table(["target (tomato-nerf-fast, 10 min)", "value", "result"], lines)
+
+
+def ablation_table(rows: Sequence[dict]) -> str:
+    full = next((r for r in rows if r.get("tag") == "ablation/full"), None)
+    lines = []
+    for r in sorted(rows, key=lambda r: (r.get("tag") != "ablation/full", r.get("tag", ""))):
+        def delta(a, b):
+            return fmt(a - b) if a is not None and b is not None else "-"
+
+        lines.append(
+            [
+                r.get("tag", "").split("/", 1)[-1],
+                describe(r),
+                fmt(r.get("iterations")),
+                fmt(metric(r, "psnr")),
+                fmt(metric(r, "psnr", None)) if r.get("multiscale") else "-",
+                fmt(cloud(r, "mean")),
+                fmt(cloud(r, "std")),
+                fmt(fscore(r)[0], 3),
+                delta(metric(r, "psnr"), metric(full, "psnr") if full else None),
+                delta(cloud(r, "mean"), cloud(full, "mean") if full else None),
+                status(r),
+            ]
+        )
+    return table(
+        ["variant", "flags", "iters", "PSNR 1x", "PSNR 4-scale", "C2C mean mm", "C2C std mm", "F-score", "dPSNR vs full", "dC2C vs full", "status"],
+        lines,
+    )
+
+
+def citrus_table(rows: Sequence[dict]) -> str:
+    lines = []
+    for r in sorted(rows, key=lambda r: r.get("tag", "")):
+        seconds = r.get("train_seconds")
+        lines.append(
+            [
+                r.get("tag", "").split("/", 1)[-1],
+                r["scene"],
+                describe(r),
+                fmt(r.get("iterations")),
+                fmt(seconds, 0),
+                fmt(r.get("iterations") / seconds if seconds else None),
+                fmt(metric(r, "psnr")),
+                fmt(metric(r, "ssim"), 3),
+                status(r),
+            ]
+        )
+    return table(["experiment", "scene", "flags", "iters", "train s", "iters/s", "test PSNR", "SSIM", "status"], lines)
+
+
+# ------------------------------------------------------------------------------------------------------------
+# plots
+def pareto_front(points: Sequence[Tuple[float, float]], higher_is_better: bool) -> List[Tuple[float, float]]:
+    """Points not beaten by another that is both faster and better (sorted by time)."""
+    front, best = [], None
+    for t, v in sorted(points):
+        if best is None or (v > best if higher_is_better else v < best):
+            front.append((t, v))
+            best = v
+    return front
+
+
+def plot_pareto(rows: Sequence[dict], scene: str, out: Path) -> Optional[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [r for r in rows if r["scene"] == scene and status(r) == "ok" and not r.get("overrides")]
+    if not rows:
+        return None
+    has_cloud = any(cloud(r, "mean") is not None for r in rows)
+    fig, axes = plt.subplots(1, 2 if has_cloud else 1, figsize=(10 if has_cloud else 5.5, 4), squeeze=False)
+    panels = [("PSNR 1x (dB), higher is better", lambda r: metric(r, "psnr"), True)]
+    if has_cloud:
+        panels.append(("C2C mean to truth (mm), lower is better", lambda r: cloud(r, "mean"), False))
+    for ax, (label, get, higher) in zip(axes[0], panels):
+        everything = []
+        for method in METHODS:
+            points = [(r["train_seconds"] / 60.0, get(r)) for r in rows if r["method"] == method and get(r) is not None]
+            if points:
+                xs, ys = zip(*sorted(points))
+                ax.plot(xs, ys, "o-", label=method)
+                everything += points
+        front = pareto_front(everything, higher)
+        if len(front) > 1:
+            xs, ys = zip(*front)
+            ax.plot(xs, ys, "k--", lw=0.8, label="Pareto front")
+        ax.set_xscale("log")
+        ax.set_xlabel("training time (min, log)")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0][0].legend(fontsize=8)
+    fig.suptitle(f"{scene}: accuracy vs training time (this CPU)")
+    fig.tight_layout()
+    path = out / f"pareto_{scene}.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_curves(rows: Sequence[dict], scene: str, out: Path) -> Optional[Path]:
+    """Training-batch PSNR against wall time (from each run's train_curve) + test PSNR at the end of runs."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [r for r in rows if r["scene"] == scene and status(r) == "ok" and not r.get("overrides") and r.get("train_curve")]
+    if not rows:
+        return None
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    colours = {m: f"C{i}" for i, m in enumerate(METHODS)}
+    for method in METHODS:
+        mine = sorted((r for r in rows if r["method"] == method), key=lambda r: r["budget_s"])
+        if not mine:
+            continue
+        longest = mine[-1]
+        curve = [p for p in longest["train_curve"] if p.get("train_psnr") is not None]
+        if curve:
+            ax.plot([p["t"] / 60 for p in curve], [p["train_psnr"] for p in curve], "-", color=colours[method], alpha=0.6, lw=1,
+                    label=f"{method} (train batch)")
+        tests = [(r["train_seconds"] / 60, metric(r, "psnr")) for r in mine if metric(r, "psnr") is not None]
+        if tests:
+            xs, ys = zip(*tests)
+            ax.plot(xs, ys, "s", color=colours[method], ms=7, label=f"{method} (test, end of run)")
+    ax.set_xlabel("training time (min)")
+    ax.set_ylabel("PSNR (dB)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title(f"{scene}: PSNR vs time")
+    fig.tight_layout()
+    path = out / f"psnr_vs_time_{scene}.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_citrus(rows: Sequence[dict], out: Path) -> Optional[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [r for r in rows if status(r) == "ok" and r.get("train_curve")]
+    if not rows:
+        return None
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for r in sorted(rows, key=lambda r: r.get("tag", "")):
+        curve = [p for p in r["train_curve"] if p.get("train_psnr") is not None]
+        name = r.get("tag", "").split("/", 1)[-1]
+        line = axes[0].plot([p["step"] for p in curve], [p["train_psnr"] for p in curve], lw=1, label=name)[0]
+        axes[1].plot([p["t"] / 60 for p in curve], [p["train_psnr"] for p in curve], lw=1, color=line.get_color(), label=name)
+        if metric(r, "psnr") is not None:
+            axes[0].plot([r["iterations"]], [metric(r, "psnr")], "s", color=line.get_color())
+            axes[1].plot([r["train_seconds"] / 60], [metric(r, "psnr")], "s", color=line.get_color())
+    axes[0].set_xlabel("iterations")
+    axes[1].set_xlabel("training time (min)")
+    for ax in axes:
+        ax.set_ylabel("PSNR (dB): lines train batch, squares test")
+        ax.grid(alpha=0.3)
+    axes[1].legend(fontsize=7)
+    fig.suptitle("citrus study with tiny-nerf")
+    fig.tight_layout()
+    path = out / "citrus_psnr.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+# ------------------------------------------------------------------------------------------------------------
+# documents
+def write_atomic(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    with os.fdopen(handle, "w") as out:
+        out.write(text)
+    os.replace(temporary, path)
+
+
+def skipped_runs(by_file: Dict[str, List[dict]], coverage_budget: float, citrus_budget: float) -> List[str]:
+    done = {row_key(r) for rows in by_file.values() for r in rows if not r.get("failed")}
+    out = []
+    for block in blocks(False, coverage_budget, citrus_budget):
+        if block.kind == "step":
+            continue
+        out += [f"{block.name}: {spec.label}" for spec in block.runs if spec.key not in done]
+    return out
+
+
+def budget_of(rows: Sequence[dict]) -> str:
+    budgets = sorted({r["budget_s"] for r in rows})
+    return "/".join(f"{b:g}" for b in budgets) if budgets else "?"
+
+
+def build(results: Path, docs: Path, readme: Optional[Path]) -> str:
+    by_file: Dict[str, List[dict]] = {}
+    for path in sorted(results.glob("*.jsonl")):
+        by_file[path.name] = read_rows(path) if path.name == "step_speed.jsonl" else latest_per_key(read_rows(path))
+    figures = docs / "figures"
+    figures.mkdir(parents=True, exist_ok=True)
+    budgeted = [r for name, rows in by_file.items() if name not in ("step_speed.jsonl", "quick.jsonl") for r in rows]
+    main_rows = [r for r in budgeted if r["_file"] in ("equal_budget.jsonl", "long.jsonl", "coverage.jsonl", "suite.jsonl")]
+
+    parts = [
+        "# Benchmarks",
+        "",
+        "Generated by `python -m benchmarks.report` from `benchmarks/results/*.jsonl`; do not edit by hand "
+        "(commentary lives in `benchmarks/results/notes.md`). Every run is one `python -m benchmarks.run_one` process: "
+        "train for a wall-clock budget, then `ns-eval`-style evaluation on the test split, `ns-export pointcloud` and "
+        "`tomato-nerf compare` against the true surface (synthetic scenes). With `--parallel 2`, the runs being compared "
+        "ran side by side with one torch thread each, so they saw the same load.",
+        "",
+        "Columns: *PSNR/SSIM/LPIPS 1x* on the full-resolution test images (the same images for every method); "
+        "*PSNR 4-scale* is the Mip-NeRF-style mean over scales 1, 1/2, 1/4, 1/8 (multiscale runs only); *C2C* = mean/std "
+        "of the nearest-neighbour distance from the exported cloud to the true surface (cropped to the plant box + 10 %), "
+        "*F-score* at compare's first threshold; *peak RSS* of the run's process; *rays/s* = iterations x rays per batch / "
+        "training seconds.",
+        "",
+    ]
+    notes = results / "notes.md"
+    if notes.exists():
+        parts += ["## Notes", "", notes.read_text().strip(), ""]
+
+    parts += ["## Step speed (one training step, same scene, same rays)", "", f"Command: `{COMMANDS['step_speed.jsonl']}`", ""]
+    parts += [step_table(by_file.get("step_speed.jsonl", [])), ""]
+
+    equal = by_file.get("equal_budget.jsonl", [])
+    parts += ["## Equal budget: 10 minutes on synth-tomato-128", "", f"Command: `{COMMANDS['equal_budget.jsonl']}`", ""]
+    parts += [runs_table(equal) if equal else "_not run yet_", "", targets(equal), ""]
+
+    ablation = by_file.get("ablation.jsonl", [])
+    parts += ["## Ablation: tomato-nerf-fast, 5 minutes, synth-tomato-128", "", f"Command: `{COMMANDS['ablation.jsonl']}`", ""]
+    parts += [ablation_table(ablation) if ablation else "_not run yet_", ""]
+
+    long_rows = by_file.get("long.jsonl", [])
+    parts += ["## 30-minute budget: nerfacto vs tomato-nerf", "", f"Command: `{COMMANDS['long.jsonl']}`", ""]
+    parts += [runs_table(long_rows) if long_rows else "_not run yet_", ""]
+
+    coverage = by_file.get("coverage.jsonl", [])
+    parts += ["## Coverage: every method on every scene", "", f"Command: `{COMMANDS['coverage.jsonl'].format(budget=budget_of(coverage))}`", ""]
+    parts += [runs_table(coverage) if coverage else "_not run yet_", ""]
+
+    citrus = by_file.get("citrus.jsonl", [])
+    parts += ["## Citrus study with tiny-nerf", "", f"Command: `{COMMANDS['citrus.jsonl'].format(budget=budget_of(citrus))}`", ""]
+    parts += [citrus_table(citrus) if citrus else "_not run yet_", ""]
+    if citrus and plot_citrus(citrus, figures):
+        parts += ["![citrus study](figures/citrus_psnr.png)", ""]
+
+    parts += ["## All budgeted runs per scene (preset flags), with Pareto and PSNR-vs-time plots", ""]
+    for scene in sorted({r["scene"] for r in main_rows}):
+        scene_rows = [r for r in main_rows if r["scene"] == scene]
+        parts += [f"### {scene}", "", runs_table(scene_rows), ""]
+        pareto = plot_pareto(scene_rows, scene, figures)
+        curves = plot_curves(scene_rows, scene, figures)
+        if pareto:
+            parts += [f"![Pareto {scene}](figures/{pareto.name})", ""]
+        if curves:
+            parts += [f"![PSNR vs time {scene}](figures/{curves.name})", ""]
+
+    coverage_budget = max((r["budget_s"] for r in coverage), default=150.0)
+    citrus_budget = max((r["budget_s"] for r in citrus), default=150.0)
+    skipped = skipped_runs(by_file, coverage_budget, citrus_budget)
+    parts += ["## Not run (yet)", ""]
+    parts += [f"- {line}" for line in skipped] if skipped else ["Every run of the suite has a result."]
+    parts.append("")
+    write_atomic(docs / "benchmarks.md", "\n".join(parts))
+
+    summary = readme_section(equal, long_rows, by_file.get("step_speed.jsonl", []))
+    if readme is not None and readme.exists() and START in readme.read_text() and END in readme.read_text():
+        text = readme.read_text()
+        head, rest = text.split(START, 1)
+        _, tail = rest.split(END, 1)
+        write_atomic(readme, f"{head}{START}\n{summary}\n{END}{tail}")
+        return f"wrote {docs / 'benchmarks.md'}, {figures}/*.png and the README results section"
+    write_atomic(docs / "readme_results.md", summary + "\n")
+    return f"wrote {docs / 'benchmarks.md'}, {figures}/*.png and {docs / 'readme_results.md'} (README has no markers)"
+
+
+def readme_section(equal: Sequence[dict], long_rows: Sequence[dict], steps: Sequence[dict]) -> str:
+    """The README's results: step speed, the 10-minute and 30-minute tables on synth-tomato-128, the Pareto plot."""
+    lines = ["Measured on this repository's 2-core CPU machine; every number is from `benchmarks/results/*.jsonl` "
+             "(full tables, ablation and citrus study: [docs/benchmarks.md](docs/benchmarks.md)).", ""]
+    lines += ["**One training step** (`python -m benchmarks.step_speed --scene synth-tomato-128 --rays 4096`):", "", step_table(steps), ""]
+    rows = [r for r in list(equal) + list(long_rows) if r["scene"] == "synth-tomato-128"]
+    if rows:
+        lines += ["**Equal wall-clock budgets on synth-tomato-128** (`python -m benchmarks --blocks equal-10min long --parallel 2`):", ""]
+        lines += [runs_table(rows), ""]
+    lines += ["![Pareto: accuracy vs training time, synth-tomato-128](docs/figures/pareto_synth-tomato-128.png)"]
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--results", type=Path, default=RESULTS)
+    parser.add_argument("--docs", type=Path, default=REPO / "docs")
+    parser.add_argument("--readme", type=Path, default=REPO / "README.md")
+    args = parser.parse_args()
+    print(build(args.results, args.docs, args.readme))
+
+
+if __name__ == "__main__":
+    main()
