@@ -51,7 +51,14 @@ class Demo:
     def _check(self) -> Path:
         if self.views < 8 or self.res < 16 or self.iterations < 1 or self.rays_per_batch < 1:
             raise InputError("--views >= 8, --res >= 16, --iterations >= 1 and --rays-per-batch >= 1 are needed")
+        from nerfstudio.configs.method_configs import all_methods
+
+        from tomato_nerf.validation import check_output_dir
+
+        if self.method not in all_methods:
+            raise InputError(f"unknown method {self.method!r}", fix=f"use one of {', '.join(sorted(all_methods))}")
         target = self.output_dir.resolve()
+        check_output_dir(target)  # a file in the way, or no write permission: said before any work
         if target.exists() and any(target.iterdir()) and not (target / "report.json").exists():
             raise InputError(
                 "exists and does not hold an earlier demo", path=target, fix="choose an empty or new --output-dir"

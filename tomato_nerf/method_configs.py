@@ -9,7 +9,6 @@ from __future__ import annotations
 import torch
 
 from nerfstudio.configs.base_config import MachineConfig, ViewerConfig
-from nerfstudio.data.datamanagers.base_datamanager import VanillaDataManagerConfig
 from nerfstudio.data.dataparsers.nerfstudio_dataparser import NerfstudioDataParserConfig
 from nerfstudio.data.pixel_samplers import PixelSamplerConfig
 from nerfstudio.engine.optimizers import AdamOptimizerConfig
@@ -19,6 +18,7 @@ from nerfstudio.plugins.types import MethodSpecification
 
 from tomato_nerf.trainer import TomatoTrainerConfig, allow_numpy_in_checkpoints
 from tomato_nerf.data.multiscale_datamanager import TomatoDataManagerConfig
+from tomato_nerf.data.validated_datamanager import ValidatedDataManagerConfig
 from tomato_nerf.data.pipeline import TomatoPipelineConfig
 from tomato_nerf.models.tiny_nerf import TinyNeRFModelConfig
 from tomato_nerf.models.tomato_nerf import TomatoNeRFModelConfig
@@ -41,7 +41,7 @@ def _tiny_nerf_trainer() -> TomatoTrainerConfig:
         max_num_iterations=2000,
         mixed_precision=False,
         pipeline=VanillaPipelineConfig(
-            datamanager=VanillaDataManagerConfig(
+            datamanager=ValidatedDataManagerConfig(
                 dataparser=NerfstudioDataParserConfig(),
                 train_num_rays_per_batch=1024,
                 eval_num_rays_per_batch=1024,

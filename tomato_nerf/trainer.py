@@ -135,6 +135,14 @@ class TomatoTrainerConfig(TrainerConfig):
     max_train_seconds: Optional[float] = None
     """Stop training after this much wall-clock time (None: run max_num_iterations)."""
 
+    def save_config(self) -> None:
+        """Check the output folder and the scene first: ``ns-train`` calls this before anything else is
+        written, so a bad input ends in one line (:class:`InputError`) and leaves no half-made run folder."""
+        from tomato_nerf.validation import validate_training_inputs
+
+        validate_training_inputs(self)
+        super().save_config()
+
 
 def as_tomato_trainer_config(config: TrainerConfig) -> TomatoTrainerConfig:
     """Any method's TrainerConfig (e.g. nerfacto's) run by our trainer: same fields, our guarantees."""

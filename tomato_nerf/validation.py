@@ -16,7 +16,8 @@ reads the file once and checks, in order:
    truncated file is caught without decoding it), is L/RGB/RGBA and has the size ``w x h`` says;
 5. ``mask_path`` is given for every frame or none; each mask exists, decodes, has its image's size and
    one channel (what ``nerfstudio.data.utils.data_utils.get_image_mask_tensor_from_path`` accepts);
-6. ``train/val/test_filenames`` (when given) exist for the splits used and name frames of the file.
+6. ``train/val/test_filenames`` (when given) exist for the splits used and name frames of the file;
+7. (``check_points``) ``ply_file_path`` is a PLY file with at least one vertex.
 
 Checks on all frames are cheap: PIL reads headers and chunk checksums, it does not decode pixels.
 """
@@ -60,7 +61,7 @@ def is_nerfstudio_scene(data: PathLike) -> bool:
 
 
 def validate_scene(
-    data_dir: PathLike, splits: Sequence[str] = ("train", "val"), check_files: bool = True
+    data_dir: PathLike, splits: Sequence[str] = ("train", "val"), check_files: bool = True, check_points: bool = False
 ) -> None:
     """Raise :class:`InputError` naming the file and the problem for the first thing wrong with the scene.
 
@@ -68,12 +69,18 @@ def validate_scene(
         data_dir: what ``ns-train --data`` gets: a folder with transforms.json, or the .json file itself.
         splits: the dataparser splits that will be read (training reads train + val, ns-eval test).
         check_files: also open every image and mask (off: only transforms.json itself is checked).
+        check_points: also check ``ply_file_path`` (the dataparser reads it when ``load_3D_points`` is on).
     """
     data_dir = Path(data_dir)
     if not data_dir.exists():
         raise InputError(
             "the scene folder does not exist", path=data_dir,
             fix="give --data the folder written by 'tomato-nerf process-data' or 'tomato-nerf synth'",
+        )
+    if data_dir.is_file() and data_dir.suffix != ".json":
+        raise InputError(
+            f"is a {data_dir.suffix or 'plain'} file, not a scene folder", path=data_dir,
+            fix="give --data the scene folder holding transforms.json (or transforms.json itself)",
         )
     transforms = transforms_path(data_dir)
     root = transforms.parent
@@ -98,6 +105,8 @@ def validate_scene(
             if "mask_path" in frame:
                 _check_mask(root / str(frame["mask_path"]), image, transforms, index)
     _check_splits(meta, frames, splits, root, transforms)
+    if check_points and "ply_file_path" in meta:
+        _check_ply(root / str(meta["ply_file_path"]), transforms)
 
 
 def check_output_dir(output_dir: PathLike) -> None:
@@ -133,7 +142,7 @@ def validate_training_inputs(config: Any) -> None:
     if data is None and dataparser is not None:
         data = getattr(dataparser, "data", None)
     if data is not None and reads_nerfstudio_data(dataparser):
-        validate_scene(data)
+        validate_scene(data, check_points=bool(getattr(dataparser, "load_3D_points", False)))
 
 
 def reads_nerfstudio_data(dataparser_config: Any) -> bool:
@@ -324,6 +333,35 @@ def _check_mask(path: Path, image_size, transforms: Path, index: int) -> None:
     if size != tuple(image_size):
         raise InputError(
             f"mask is {size[0]}x{size[1]} but its image is {image_size[0]}x{image_size[1]}", path=path, fix=_MASK_FIX
+        )
+
+
+def _check_ply(path: Path, transforms: Path) -> None:
+    """The sparse point cloud ``ply_file_path`` names: exists, is a PLY with at least one vertex.
+
+    Only the header is read (``element vertex N``): cheap, and it catches the empty and the non-PLY file
+    that open3d would silently read as an empty cloud.
+    """
+    if not path.is_file():
+        raise InputError(
+            f"point cloud file is missing (ply_file_path in {transforms.name})", path=path,
+            fix="restore it, or remove ply_file_path from transforms.json",
+        )
+    with open(path, "rb") as handle:
+        header = handle.read(4096)
+    if not header.startswith(b"ply"):
+        raise InputError("is not a PLY file (no 'ply' magic line)", path=path, fix="give a .ply point cloud")
+    vertices = None
+    for line in header.split(b"\n"):
+        words = line.split()
+        if len(words) == 3 and words[:2] == [b"element", b"vertex"] and words[2].isdigit():
+            vertices = int(words[2])
+        if line.strip() == b"end_header":
+            break
+    if not vertices:
+        raise InputError(
+            "point cloud has no points", path=path,
+            fix="re-run process-data (SfM found no points), or remove ply_file_path from transforms.json",
         )
 
 

@@ -32,6 +32,10 @@ class Compare(CompareOptions):
     def main(self) -> ComparisonResult:
         from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
+        from tomato_nerf.validation import check_output_dir
+
+        check_output_dir(self.output_dir)  # before the (slow) comparison, not after it
+
         with Progress(SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn(), transient=True) as bar:
             task = bar.add_task("comparing", total=None)
             result = compare_files(
