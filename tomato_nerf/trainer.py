@@ -114,11 +114,15 @@ class TomatoTrainer(Trainer):
             "schedulers": {k: v.state_dict() for (k, v) in self.optimizers.schedulers.items()},
             "scalers": self.grad_scaler.state_dict(),
         }
-        with open(temporary_path, "wb") as handle:
-            torch.save(state, handle)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(temporary_path, final_path)
+        try:
+            with open(temporary_path, "wb") as handle:
+                torch.save(state, handle)
+                handle.flush()
+                os.fsync(handle.fileno())
+            os.replace(temporary_path, final_path)
+        except BaseException:  # an error or Ctrl-C mid-save: the previous checkpoint stays the latest
+            temporary_path.unlink(missing_ok=True)
+            raise
         if self.config.save_only_latest_checkpoint:
             for old in self.checkpoint_dir.glob("step-*.ckpt"):
                 if old != final_path:
