@@ -82,6 +82,13 @@ def _failure_row(spec: RunSpec, returncode: int, log: Path, seconds: float) -> d
     }
 
 
+def _has_errors(output: Path, spec: RunSpec) -> bool:
+    """Whether the run's row says its evaluation or export failed (its work folder is then kept to redo them)."""
+    rows = [json.loads(line) for line in output.read_text().splitlines() if line.strip()] if output.exists() else []
+    mine = [row for row in rows if row_key(row) == spec.key]
+    return not mine or any(key in mine[-1] for key in ("eval_error", "export_error"))
+
+
 def run_group(group: Sequence[RunSpec], results_dir: Path, threads: Optional[int], keep_work: bool, timeout_factor: float) -> None:
     """Start the runs of ``group`` at once, wait for all; a crashed or timed-out run leaves a failure row."""
     LOGS.mkdir(parents=True, exist_ok=True)
@@ -106,7 +113,7 @@ def run_group(group: Sequence[RunSpec], results_dir: Path, threads: Optional[int
             output.parent.mkdir(parents=True, exist_ok=True)
             with open(output, "a") as out:
                 out.write(json.dumps(_failure_row(spec, returncode, log, time.time() - started)) + "\n")
-        if not keep_work:
+        if not keep_work and returncode == 0 and not _has_errors(output, spec):
             shutil.rmtree(work, ignore_errors=True)
 
 

@@ -362,7 +362,7 @@ def write_atomic(path: Path, text: str) -> None:
 
 
 def skipped_runs(by_file: Dict[str, List[dict]], coverage_budget: float, citrus_budget: float) -> List[str]:
-    done = {row_key(r) for rows in by_file.values() for r in rows if not r.get("failed")}
+    done = {row_key(r) for name, rows in by_file.items() if name != "step_speed.jsonl" for r in rows if not r.get("failed")}
     out = []
     for block in blocks(False, coverage_budget, citrus_budget):
         if block.kind == "step":

@@ -16,8 +16,10 @@ from __future__ import annotations
 
 import argparse
 import ast
+import contextlib
 import json
 import os
+import signal
 import tempfile
 import time
 from pathlib import Path
@@ -106,8 +108,8 @@ def train_with_curve(config, curve: List[dict]):
                 {
                     "t": round(elapsed, 2),
                     "step": int(step),
-                    "train_psnr": float(psnr) if psnr is not None else None,
-                    "loss": float(loss),
+                    "train_psnr": float(psnr.detach()) if isinstance(psnr, torch.Tensor) else psnr,
+                    "loss": float(loss.detach()),
                 }
             )
             state["next"] = elapsed + CURVE_EVERY_S
@@ -140,6 +142,33 @@ def export_cloud(config_path: Path, output_dir: Path, num_points: int, model_nor
     return output_dir / "point_cloud.ply"
 
 
+@contextlib.contextmanager
+def time_limit(seconds: float):
+    """Raise TimeoutError in the main thread after ``seconds`` (ns-export spins while too few points pass its filter)."""
+
+    def expire(signum, frame):
+        raise TimeoutError(f"gave up after {seconds:g} s")
+
+    previous = signal.signal(signal.SIGALRM, expire)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+
+
+def cloud_accuracy(config_path: Path, scene, work: Path, num_points: int, method: str) -> Dict[str, object]:
+    """Export the cloud and compare it with the scene's true surface (same frame, cropped to the plant box)."""
+    from tomato_nerf.geometry import CompareOptions, compare_files
+
+    # only our Tomato-NeRF presets output normals; tiny-nerf and nerfacto get open3d's
+    cloud = export_cloud(config_path, work / "export", num_points, model_normals=method.startswith("tomato-nerf"))
+    options = CompareOptions(align="none", units="m", sor_neighbors=20, crop_min=scene.crop[0], crop_max=scene.crop[1])
+    result = compare_files(cloud, scene.truth, output_dir=work / "compare", options=options).to_dict()
+    return {"pred_to_truth_mm": result["pred_to_ref"], "truth_to_pred_mm": result["ref_to_pred"], "fscore": result["fscore"]}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--method", required=True)
@@ -147,7 +176,8 @@ def main() -> None:
     parser.add_argument("--budget-s", type=float, required=True)
     parser.add_argument("--rays", type=int, default=None, help="rays per batch (default: the preset's)")
     parser.add_argument("--threads", type=int, default=None)
-    parser.add_argument("--export-points", type=int, default=100_000)
+    parser.add_argument("--export-points", type=int, default=40_000, help="points ns-export keeps (the plant only, for our models)")
+    parser.add_argument("--export-timeout-s", type=float, default=420.0, help="give up the export after this long")
     parser.add_argument("--output", type=Path, required=True)
     parser.add_argument("--work-dir", type=Path, default=None)
     parser.add_argument("--tag", default="", help="free label stored with the row (e.g. ablation/silhouette-off)")
@@ -199,23 +229,18 @@ def main() -> None:
             }
         )
         start = time.perf_counter()
-        row["image_metrics"] = workflow.evaluate(trained.config_path)
+        try:  # a failure after training is recorded; the trained model stays in work_dir to redo it
+            row["image_metrics"] = workflow.evaluate(trained.config_path)
+        except Exception as error:
+            row["eval_error"] = f"{type(error).__name__}: {error}"
         row["eval_seconds"] = time.perf_counter() - start
         if scene.truth is not None:
             start = time.perf_counter()
-            model_normals = not is_peer or bool(getattr(config.pipeline.model, "predict_normals", False))
-            cloud = export_cloud(trained.config_path, work / "export", args.export_points, model_normals)
-            from tomato_nerf.geometry import CompareOptions, compare_files
-
-            options = CompareOptions(
-                align="none", units="m", sor_neighbors=20, crop_min=scene.crop[0], crop_max=scene.crop[1]
-            )
-            result = compare_files(cloud, scene.truth, output_dir=work / "compare", options=options).to_dict()
-            row["cloud_metrics"] = {
-                "pred_to_truth_mm": result["pred_to_ref"],
-                "truth_to_pred_mm": result["ref_to_pred"],
-                "fscore": result["fscore"],
-            }
+            try:
+                with time_limit(args.export_timeout_s):
+                    row["cloud_metrics"] = cloud_accuracy(trained.config_path, scene, work, args.export_points, args.method)
+            except (Exception, SystemExit) as error:  # keep the image metrics of a run whose export fails
+                row["export_error"] = f"{type(error).__name__}: {error}"
             row["export_seconds"] = time.perf_counter() - start
         row["work_dir"] = str(work)
     row["peak_rss_mib"] = workflow.peak_rss_mib()

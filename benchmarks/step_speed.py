@@ -50,6 +50,9 @@ def main() -> None:
     reference = statistics.median(times[args.methods[0]])
     args.output.parent.mkdir(parents=True, exist_ok=True)
     stamp = time.strftime("%Y-%m-%dT%H:%M:%S")
+    import os
+
+    load = os.getloadavg()[0]  # other processes on the machine slow every method alike (steps interleaved)
     with open(args.output, "a") as out:
         for method in args.methods:
             median = statistics.median(times[method])
@@ -63,6 +66,7 @@ def main() -> None:
                 "rays_per_s": args.rays / median,
                 f"speedup_vs_{args.methods[0]}": reference / median,
                 "machine": machine_info(),
+                "load_average": load,
             }
             out.write(json.dumps(row) + "\n")
             print(f"{method:20s} {median:7.3f} s/step  {args.rays / median:8.0f} rays/s  x{reference / median:5.2f}")
