@@ -20,6 +20,9 @@ LPIPS_MIN_SIZE = 32
 """AlexNet's strided conv + two max-pools leave no pixels for images below ~32 px on a side."""
 SSIM_MIN_SIZE = 11
 """torchmetrics' SSIM uses an 11 x 11 Gaussian window."""
+PSNR_CAP = 100.0
+"""PSNR of a perfect prediction (MSE 0, e.g. an all-black test image) is +inf; capped at -10 log10(1e-10),
+as the models' training PSNR is, so a mean over test images stays finite."""
 
 
 @torch.no_grad()
@@ -29,7 +32,7 @@ def image_metrics(pred: Float[Tensor, "B 3 H W"], gt: Float[Tensor, "B 3 H W"]) 
         raise ValueError(f"image_metrics expects two [B, 3, H, W] images of one shape, got "
                          f"{tuple(pred.shape)} and {tuple(gt.shape)}")
     pred, gt = pred.float(), gt.float()
-    metrics = {"psnr": float(peak_signal_noise_ratio(pred, gt, data_range=1.0))}
+    metrics = {"psnr": min(float(peak_signal_noise_ratio(pred, gt, data_range=1.0)), PSNR_CAP)}
     if min(pred.shape[-2:]) >= SSIM_MIN_SIZE:
         metrics["ssim"] = float(structural_similarity_index_measure(pred, gt, data_range=1.0))
     lpips = get_lpips() if min(pred.shape[-2:]) >= LPIPS_MIN_SIZE else None
