@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -41,7 +42,7 @@ def train_briefly(scene: Path, steps: int, rays: int = 512, lr: float = 1e-2, se
     from nerfstudio.configs.method_configs import all_methods
 
     torch.manual_seed(seed)
-    config = all_methods["tomato-nerf-fast"]
+    config = copy.deepcopy(all_methods["tomato-nerf-fast"])  # the registry's config is shared by the session
     config.machine.device_type = "cpu"
     config.pipeline.datamanager.data = scene
     config.pipeline.datamanager.train_num_rays_per_batch = rays
