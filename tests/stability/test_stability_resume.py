@@ -167,6 +167,7 @@ def tiny_trainer_config(tiny_plant_scene, tmp_path):
         config.pipeline.model.num_layers = 2
         config.pipeline.model.layer_width = 32
         config.pipeline.model.num_samples = 8
+        config.pipeline.model.density_activation = "softplus"  # no dead-ReLU start: every step moves the weights
         for key, value in overrides.items():
             setattr(config, key, value)
         return config
@@ -176,6 +177,7 @@ def tiny_trainer_config(tiny_plant_scene, tmp_path):
 
 def run_with_poison(config, poison, monkeypatch) -> TomatoTrainer:
     """Set up a TomatoTrainer from ``config`` whose model's loss dict passes through ``poison(step, losses)``."""
+    torch.manual_seed(0)
     config.save_config()
     trainer = config.setup(local_rank=0, world_size=1)
     trainer.setup()
