@@ -47,10 +47,14 @@ class Demo:
     """Wall-clock cap on training."""
     seed: int = 0
     """Seed of the synthetic plant."""
+    num_points: int = 30_000
+    """Points in the exported cloud (a 64 px scene has ~40k plant pixels: more only resamples them)."""
 
     def _check(self) -> Path:
-        if self.views < 8 or self.res < 16 or self.iterations < 1 or self.rays_per_batch < 1:
-            raise InputError("--views >= 8, --res >= 16, --iterations >= 1 and --rays-per-batch >= 1 are needed")
+        if self.views < 8 or self.res < 16 or self.iterations < 1 or self.rays_per_batch < 1 or self.num_points < 100:
+            raise InputError(
+                "--views >= 8, --res >= 16, --iterations >= 1, --rays-per-batch >= 1 and --num-points >= 100 are needed"
+            )
         from nerfstudio.configs.method_configs import all_methods
 
         from tomato_nerf.validation import check_output_dir
@@ -114,7 +118,7 @@ class Demo:
             image_metrics = workflow.evaluate(trained.config_path, work / "eval.json")
             progress.advance(task)
             stage("point cloud export")
-            cloud = workflow.export_point_cloud(trained.config_path, work / "export", num_points=100_000)
+            cloud = workflow.export_point_cloud(trained.config_path, work / "export", num_points=self.num_points)
             progress.advance(task)
             stage("comparison with the truth")
             cloud_metrics = workflow.cloud_accuracy(cloud, scene.path / "gt_points.ply", work / "compare", sor_neighbors=20)

@@ -123,8 +123,10 @@ def test_aggregate_multiscale_metrics():
     assert out["psnr_std"] == pytest.approx(np.std([31.0, 23.0], ddof=1))
 
 
-def test_aggregate_leaves_out_metrics_missing_at_some_scale():
+def test_aggregate_means_each_metric_over_the_scales_that_define_it():
     rows = [{"psnr_1x": 30.0, "psnr_2x": 32.0, "lpips_1x": 0.2}, {"psnr_1x": 20.0, "psnr_2x": 26.0, "lpips_1x": 0.4}]
     out = aggregate_multiscale_metrics(rows, (1, 2))
-    assert out["lpips_1x"] == pytest.approx(0.3) and "lpips" not in out and "lpips_2x" not in out
+    assert out["lpips_1x"] == pytest.approx(0.3) and "lpips_2x" not in out
+    # defined at 1x only: the plain key is the mean over that one scale, and says so
+    assert out["lpips"] == pytest.approx(0.3) and out["lpips_num_scales"] == 1.0
     assert out["psnr"] == pytest.approx(27.0)

@@ -1,0 +1,65 @@
+"""Helpers for the model tests: build a registered method's pipeline in-process and train it briefly."""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+from typing import Dict, List
+
+import torch
+
+
+def build_pipeline(method: str, data: Path, rays: int, **model_overrides):
+    from nerfstudio.configs.method_configs import all_methods
+
+    config = all_methods[method]
+    config.machine.device_type = "cpu"
+    config.pipeline.datamanager.data = data
+    config.pipeline.datamanager.train_num_rays_per_batch = rays
+    config.pipeline.datamanager.eval_num_rays_per_batch = rays
+    for key, value in model_overrides.items():
+        setattr(config.pipeline.model, key, value)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        pipeline = config.pipeline.setup(device="cpu", test_mode="val")
+    pipeline.train()
+    return pipeline
+
+
+def train_steps(pipeline, steps: int, lr: float) -> List[Dict[str, float]]:
+    """Adam on all parameters with the model's own callbacks; returns every step's loss terms."""
+    from nerfstudio.engine.callbacks import TrainingCallbackAttributes, TrainingCallbackLocation
+
+    model = pipeline.model
+    optimizer = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=lr, eps=1e-15)
+    callbacks = model.get_training_callbacks(TrainingCallbackAttributes(optimizers=None, grad_scaler=None, pipeline=pipeline, trainer=None))
+    history = []
+    for step in range(steps):
+        for callback in callbacks:
+            callback.run_callback_at_location(step, TrainingCallbackLocation.BEFORE_TRAIN_ITERATION)
+        optimizer.zero_grad(set_to_none=True)
+        _, losses, _ = pipeline.get_train_loss_dict(step=step)
+        sum(losses.values()).backward()
+        optimizer.step()
+        for callback in callbacks:
+            callback.run_callback_at_location(step, TrainingCallbackLocation.AFTER_TRAIN_ITERATION)
+        history.append({k: float(v) for k, v in losses.items()})
+    return history
+
+
+@torch.no_grad()
+def psnr_on_fixed_rays(pipeline, seed: int = 0) -> float:
+    """PSNR of the model on one fixed batch of training rays (same rays before and after training)."""
+    torch.manual_seed(seed)
+    ray_bundle, batch = pipeline.datamanager.next_train(0)
+    model = pipeline.model
+    was_training = model.training
+    model.eval()
+    outputs = model(ray_bundle)
+    model.train(was_training)
+    prediction, target = model.renderer_rgb.blend_background_for_loss_computation(
+        pred_image=outputs["rgb"], pred_accumulation=outputs["accumulation"], gt_image=batch["image"]
+    )
+    if getattr(model, "background_field", None) is not None:
+        prediction, target = outputs["rgb"], batch["image"][..., :3]
+    return float(-10 * torch.log10(torch.mean((prediction - target) ** 2)))

@@ -1,0 +1,149 @@
+"""tomato-nerf end to end: which parts a scene switches on, every active loss going down, and a real
+`ns-train` -> `ns-export pointcloud` whose cloud lies on the true surface of the synthetic plant."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from tests.conftest import ns_command
+from tests.models.model_training import build_pipeline, train_steps
+
+LOSSES_WITH_MASKS = {"rgb_loss", "silhouette_loss", "density_loss", "smoothness_loss", "interlevel_loss"}
+
+
+def _scene_without_masks(scene: Path, out: Path) -> Path:
+    """The same views with the mask paths removed from transforms.json (the images folder linked, not copied)."""
+    meta = json.loads((scene / "transforms.json").read_text())
+    for frame in meta["frames"]:
+        frame.pop("mask_path", None)
+    meta.pop("mask_path", None)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "images").symlink_to((scene / "images").resolve(), target_is_directory=True)
+    (out / "transforms.json").write_text(json.dumps(meta))
+    return out
+
+
+@pytest.fixture(scope="module")
+def warm_pipeline(tiny_plant_scene):
+    """tomato-nerf-fast after 40 steps on the 32 px scene (past the proposal warm-up's start)."""
+    torch.manual_seed(0)
+    pipeline = build_pipeline("tomato-nerf-fast", tiny_plant_scene, 512)
+    history = train_steps(pipeline, 40, lr=1e-2)
+    return pipeline, history
+
+
+def test_masked_scene_switches_on_plant_box_background_field_and_silhouette(warm_pipeline):
+    pipeline, history = warm_pipeline
+    model = pipeline.model
+    assert model.uses_plant_box and model.background_field is not None
+    assert set(history[0]) == LOSSES_WITH_MASKS  # no SfM depth in the synthetic scene: no depth term
+    box = model.kwargs["metadata"]["plant_box"].aabb
+    assert bool(((box[1] - box[0]) > 0).all())
+
+
+def test_scene_without_masks_falls_back_to_contraction_and_drops_the_silhouette(tiny_plant_scene, tmp_path):
+    pipeline = build_pipeline("tomato-nerf-fast", _scene_without_masks(tiny_plant_scene, tmp_path / "nomask"), 64)
+    assert not pipeline.model.uses_plant_box and pipeline.model.background_field is None
+    losses = train_steps(pipeline, 1, lr=1e-3)[0]
+    assert "silhouette_loss" not in losses and "rgb_loss" in losses
+
+
+def test_short_training_lowers_the_photometric_and_silhouette_losses(warm_pipeline):
+    _, history = warm_pipeline
+    for key, factor in (("rgb_loss", 0.5), ("silhouette_loss", 0.9)):  # measured after 40 steps: 0.1x, 0.74x
+        first, last = np.mean([h[key] for h in history[:5]]), np.mean([h[key] for h in history[-5:]])
+        assert last < factor * first, (key, first, last)
+
+
+@pytest.mark.parametrize("term", sorted(LOSSES_WITH_MASKS))
+def test_every_active_loss_goes_down_when_trained_on(warm_pipeline, term):
+    """Regularisers start near 0 on an empty field and grow as geometry forms, so "lowered" is measured where it
+    means something: from the trained state, a few steps on that term alone (same rays, same random points)."""
+    pipeline, _ = warm_pipeline
+    model = pipeline.model
+    saved = {k: v.clone() for k, v in model.state_dict().items()}
+    torch.manual_seed(1)
+    ray_bundle, batch = pipeline.datamanager.next_train(40)
+
+    def term_value() -> torch.Tensor:
+        torch.manual_seed(2)  # same stratified jitter and smoothness points at every evaluation
+        model.proposal_sampler.step_cb(0)  # sampler steps < 10 evaluate the proposals with gradients
+        outputs = model(ray_bundle)
+        return model.get_loss_dict(outputs, batch, model.get_metrics_dict(outputs, batch))[term]
+
+    optimizer = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=1e-3, eps=1e-15)
+    try:
+        values = []
+        for _ in range(6):
+            optimizer.zero_grad(set_to_none=True)
+            value = term_value()
+            values.append(float(value))
+            value.backward()
+            optimizer.step()
+        assert np.isfinite(values).all() and values[-1] < values[0], (term, values)
+    finally:
+        model.load_state_dict(saved)
+
+
+@pytest.fixture(scope="module")
+def trained_tomato_nerf(tiny_plant_scene, tmp_path_factory) -> Path:
+    """A real `ns-train tomato-nerf-fast` run on the 32 px scene (CPU); returns its config.yml."""
+    out = tmp_path_factory.mktemp("tomato_nerf_run")
+    command = [
+        ns_command("ns-train"), "tomato-nerf-fast", "--data", str(tiny_plant_scene), "--output-dir", str(out),
+        "--max-num-iterations", "250", "--vis", "tensorboard", "--machine.device-type", "cpu",
+        "--pipeline.datamanager.train-num-rays-per-batch", "1024",
+    ]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=900)
+    assert result.returncode == 0, result.stderr[-3000:]
+    configs = list(out.rglob("config.yml"))
+    assert len(configs) == 1
+    return configs[0]
+
+
+@pytest.mark.slow
+def test_ns_export_pointcloud_lies_on_the_true_surface_and_holds_no_background(trained_tomato_nerf, tiny_plant_scene, tmp_path):
+    result = subprocess.run(
+        [
+            ns_command("ns-export"), "pointcloud", "--load-config", str(trained_tomato_nerf), "--output-dir", str(tmp_path),
+            "--num-points", "5000", "--save-world-frame", "True",
+        ],
+        capture_output=True, text=True, timeout=900,
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    import open3d as o3d
+    from scipy.spatial import cKDTree
+
+    from tomato_nerf.synth import SceneInfo
+
+    info = SceneInfo.load(tiny_plant_scene)
+    points = np.asarray(o3d.io.read_point_cloud(str(tmp_path / "point_cloud.ply")).points)
+    truth = np.asarray(o3d.io.read_point_cloud(str(tiny_plant_scene / "gt_points.ply")).points)
+    assert len(points) >= 2500
+    distance, _ = cKDTree(truth).query(points)
+    # a 32 px scene after 250 steps: most points within 5% of the plant's height of the surface
+    assert np.median(distance) < 0.05 * info.plant_height, np.median(distance) / info.plant_height
+    # no background: (almost) nothing outside the plant's bounding box grown by 10% of its height
+    margin = 0.1 * info.plant_height
+    outside = np.any((points < np.asarray(info.bbox_min) - margin) | (points > np.asarray(info.bbox_max) + margin), axis=1)
+    assert outside.mean() < 0.02, outside.mean()
+
+
+@pytest.mark.slow
+def test_ns_eval_reports_metrics_averaged_over_the_four_scales(trained_tomato_nerf, tmp_path):
+    output = tmp_path / "eval.json"
+    result = subprocess.run(
+        [ns_command("ns-eval"), "--load-config", str(trained_tomato_nerf), "--output-path", str(output)],
+        capture_output=True, text=True, timeout=900,
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    metrics = json.loads(output.read_text())["results"]
+    assert {"psnr_1x", "psnr_2x", "psnr_4x", "psnr_8x"} <= set(metrics)
+    per_scale = [metrics[f"psnr_{s}x"] for s in (1, 2, 4, 8)]
+    assert metrics["psnr"] == pytest.approx(np.mean(per_scale), rel=1e-4) and metrics["psnr"] > 15.0
