@@ -1,60 +1,20 @@
-"""Rendered tomato scenes for the SfM tests, and how to score recovered poses against the truth.
+"""How to score poses that process-data recovered from rendered tomato views against the true ones.
 
-``tomato_nerf.synth.make_scene`` draws its greenhouse background "at infinity" (a function of the
-ray direction only, floor included). Such texture has no parallax: it fixes camera rotations but
-says nothing about positions, and COLMAP cannot initialise from it (its pairs are classified
-planar/panoramic) - 36 views at 224 px registered 5 to 28 views with errors of tens of degrees
-(measured, see the capture report). A phone capture sees a real floor. :func:`orbit_scene`
-therefore renders with the floor below the ray's hit on the ground plane z = 0 (the pot base),
-textured with the scene's own 3D noise, so the floor has true parallax; the plant, pot, cameras,
-masks and poses are make_scene's, unchanged.
+Measured on make_scene's tomato orbit (seed 0, supersample 3, 2 busy cores): 32 views at 320 px
+register all views with rotation errors < 0.4 deg and centre errors < 1 % of the orbit radius; 24
+views at 320 px register 18, and supersample 1 (aliased renders) registers 5 to 8. The greenhouse
+background lies at infinity (no parallax), so only the plant and pot constrain the cameras' positions.
 """
 
 from __future__ import annotations
 
 import json
-from contextlib import contextmanager
 from pathlib import Path
-from typing import Dict, Iterator
+from typing import Dict
 
 import numpy as np
-import pytest
 
 from tomato_nerf.capture.align import PoseErrors, aligned_pose_errors
-
-
-@contextmanager
-def finite_floor() -> Iterator[None]:
-    """Patch the synth renderer so that downward background rays hit a textured plane z = 0."""
-    from tomato_nerf.synth import render
-
-    original = render.Renderer.radiance
-
-    def radiance(self, hits, grid):
-        out = original(self, hits, grid)
-        background = np.flatnonzero(hits.group.reshape(-1) < 0)
-        origin, direction = grid.rays_at(background)
-        origin = np.broadcast_to(origin, direction.shape)
-        down = direction[:, 2] < -1e-3
-        rays, origin, direction = background[down], origin[down], direction[down]
-        points = origin - (origin[:, 2] / direction[:, 2])[:, None] * direction
-        noise = self.materials
-        albedo = np.array([0.52, 0.49, 0.45], dtype=np.float32)
-        colour = albedo * (1.0 + 0.25 * noise.far(points) + 0.15 * noise.grit(0.2 * points))[:, None]
-        out[rays] = render.srgb_to_linear(np.clip(colour, 0.0, 1.0))
-        return out
-
-    with pytest.MonkeyPatch.context() as patch:
-        patch.setattr(render.Renderer, "radiance", radiance)
-        yield
-
-
-def orbit_scene(path: Path, views: int, res: int, seed: int = 0):
-    """make_scene's tomato orbit with a parallax-correct floor (see the module docstring)."""
-    from tomato_nerf.synth import make_scene
-
-    with finite_floor():
-        return make_scene(path, kind="tomato", views=views, res=res, seed=seed, gt_points=2000)
 
 
 def true_poses(scene: Path) -> Dict[str, np.ndarray]:

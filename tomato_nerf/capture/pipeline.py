@@ -15,6 +15,7 @@ Scene layout (nerfstudio's, plus our extras)::
 from __future__ import annotations
 
 import json
+import shutil
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -29,7 +30,6 @@ from tomato_nerf.capture.progress import CONSOLE, progress_bar
 from tomato_nerf.capture.pyramid import write_pyramid
 from tomato_nerf.capture.sfm import SfmOptions, run_sfm, write_sparse_depth, write_transforms
 from tomato_nerf.capture.staging import RECORD_NAME
-from tomato_nerf.errors import InputError
 
 MaskMethod = Literal["plant", "none"]
 
@@ -65,7 +65,7 @@ class ProcessSummary:
     camera_orbit_radius: float
     """Mean distance of the camera centres from their centroid (SfM units)."""
     points_extent: List[float]
-    """Size of the sparse points' 2nd-98th percentile box along x, y, z (SfM units)."""
+    """Size along x, y, z of the 2-98 % box of the sparse points inside the camera orbit (SfM units)."""
     mask_coverage: Optional[float]
     """Mean fraction of image pixels inside the masks."""
     image_size: Tuple[int, int]
@@ -83,7 +83,7 @@ class ProcessSummary:
         table.add_row("mean reprojection error", f"{self.mean_reprojection_error_px:.3f} px")
         table.add_row("sparse points", str(self.num_sparse_points))
         table.add_row("camera orbit radius", f"{self.camera_orbit_radius:.3f} (SfM units)")
-        table.add_row("sparse points extent", " x ".join(f"{v:.3f}" for v in self.points_extent))
+        table.add_row("scene extent (points inside the orbit)", " x ".join(f"{v:.3f}" for v in self.points_extent))
         if self.mask_coverage is not None:
             table.add_row("mask coverage", f"{100 * self.mask_coverage:.1f} % of pixels")
         table.add_row("image size", f"{self.image_size[0]} x {self.image_size[1]}")
@@ -92,11 +92,20 @@ class ProcessSummary:
 
 
 def scene_extent(transforms: Dict[str, Any], points: np.ndarray) -> Tuple[float, List[float]]:
-    """(camera orbit radius, sparse-point 2-98 % box size) in transforms.json's world units."""
+    """(camera orbit radius r, 2-98 % box size of the sparse points within r of the cameras' centroid).
+
+    r is the mean distance of the camera centres from their centroid. Only points inside the orbit
+    count towards the extent: a far background (sky, greenhouse walls) is triangulated at tens of r
+    and would hide the size of the plant the cameras circle. All points count when fewer than 10 lie inside.
+    """
     centres = np.array([np.array(f["transform_matrix"])[:3, 3] for f in transforms["frames"]])
-    radius = float(np.linalg.norm(centres - centres.mean(0), axis=1).mean()) if len(centres) else 0.0
+    centroid = centres.mean(0) if len(centres) else np.zeros(3)
+    radius = float(np.linalg.norm(centres - centroid, axis=1).mean()) if len(centres) else 0.0
     if len(points) == 0:
         return radius, [0.0, 0.0, 0.0]
+    inside = points[np.linalg.norm(points - centroid, axis=1) < radius]
+    if len(inside) >= 10:
+        points = inside
     low, high = np.percentile(points, [2, 98], axis=0)
     return radius, [float(v) for v in high - low]
 
@@ -171,15 +180,12 @@ def process_frames(
     source = Path(record["source"]["data"])
     result = run_sfm(scene_dir / "images", frames.names, scene_dir / "colmap", is_video, sfm_options, source)
     transforms = write_transforms(result, scene_dir)
-    (scene_dir / "colmap" / "database.db").unlink(missing_ok=True)
-    for leftover in ("models", "loop_pairs.txt"):
+    for leftover in ("database.db", "loop_pairs.txt", "models"):  # keep only colmap/sparse/0
         path = scene_dir / "colmap" / leftover
         if path.is_dir():
-            import shutil
-
             shutil.rmtree(path)
-        elif path.exists():
-            path.unlink()
+        else:
+            path.unlink(missing_ok=True)
     registered = [Path(frame["file_path"]).name for frame in transforms["frames"]]
     for name in set(frames.names) - set(registered):
         (scene_dir / "images" / name).unlink()

@@ -215,11 +215,12 @@ def run_sfm(
     best = max(models.values(), key=lambda r: r.num_reg_images()) if models else None
     registered = best.num_reg_images() if best is not None else 0
     if registered < need:
-        why = (
-            "no two images share enough features"
-            if registered == 0
-            else f"the largest of {len(models)} models has {registered}"
-        )
+        if registered == 0:
+            why = "no two images share enough features"
+        elif len(models) > 1:
+            why = f"the views split into {len(models)} separate models"
+        else:
+            why = "the other images share too few features with them"
         raise InputError(
             f"{registered} of {len(names)} images registered ({why}); the capture needs more overlap",
             path=source or image_dir,
