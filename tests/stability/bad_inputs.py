@@ -310,6 +310,17 @@ def process_output_holds_another_scene(tmp: Path, scene: Path) -> Case:
                 r"already holds other files", out)
 
 
+def process_output_under_a_file(tmp: Path, scene: Path) -> Case:
+    photos = tmp / "photos"
+    photos.mkdir()
+    shutil.copy(frame_file(scene, 0), photos / "a.png")
+    blocker = tmp / "blocker"
+    blocker.write_text("a file where a folder should be")
+    out = blocker / "scene"
+    return Case(["process-data", "images", "--data", str(photos), "--output-dir", str(out)], "blocker",
+                r"is a file, not a folder", out, extra_watch=[blocker])
+
+
 def compare_pred_missing(tmp: Path, scene: Path) -> Case:
     ref = write_ply(tmp / "ref.ply", np.random.default_rng(0).normal(size=(200, 3)))
     out = tmp / "report"
@@ -385,6 +396,7 @@ TOMATO_NERF_CASES: Dict[str, Builder] = {
     "process-data/video-not-a-video": process_video_not_a_video,
     "process-data/llff-without-poses": process_llff_without_poses,
     "process-data/output-holds-another-scene": process_output_holds_another_scene,
+    "process-data/output-under-a-file": process_output_under_a_file,
     "compare/pred-missing": compare_pred_missing,
     "compare/wrong-file-type": compare_wrong_file_type,
     "compare/empty-cloud": compare_empty_cloud,
