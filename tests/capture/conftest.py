@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-
 import pytest
 
 ORBIT_VIEWS, ORBIT_RES = 32, 320
