@@ -26,8 +26,7 @@ import time
 from pathlib import Path
 from typing import Dict, List, Optional, Sequence
 
-from benchmarks.run_one import parse_overrides
-from benchmarks.suite import METHODS, RESULTS, Block, RunSpec, blocks, row_key
+from benchmarks.suite import METHODS, RESULTS, Block, RunSpec, blocks, parse_overrides, row_key
 
 REPO = Path(__file__).resolve().parents[1]
 LOGS = REPO / ".cache" / "bench_logs"

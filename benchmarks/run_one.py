@@ -29,6 +29,7 @@ import torch
 
 from benchmarks.harness import machine_info
 from benchmarks.scenes import get_scene
+from benchmarks.suite import parse_overrides
 
 CURVE_EVERY_S = 5.0  # seconds between two points of the training curve
 
@@ -42,6 +43,8 @@ def _configure_peer(config) -> None:
 
     offline_lpips_for_nerfstudio()
     config.pipeline.model.implementation = "torch"
+    # memory only (outputs are the same): 32768-ray eval chunks take ~8 GiB in nerfacto on a CPU
+    config.pipeline.model.eval_num_rays_per_chunk = 1 << 13
     config.mixed_precision = False
     old = config.pipeline.datamanager
     config.pipeline.datamanager = VanillaDataManagerConfig(
@@ -51,20 +54,6 @@ def _configure_peer(config) -> None:
         eval_num_rays_per_batch=old.eval_num_rays_per_batch,
         pixel_sampler=PixelSamplerConfig(ignore_mask=True),
     )
-
-
-def parse_overrides(items: List[str]) -> Dict[str, object]:
-    """``["a=1", "datamanager.b=False"]`` -> ``{"a": 1, "datamanager.b": False}`` (values are python literals)."""
-    overrides: Dict[str, object] = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise SystemExit(f"error: --set {item!r}: expected key=value")
-        try:
-            overrides[key] = ast.literal_eval(value)
-        except (ValueError, SyntaxError):
-            overrides[key] = value  # a bare word, e.g. a Literal choice
-    return overrides
 
 
 def apply_overrides(config, overrides: Dict[str, object]) -> None:
@@ -175,7 +164,8 @@ def main() -> None:
     parser.add_argument("--scene", required=True)
     parser.add_argument("--budget-s", type=float, required=True)
     parser.add_argument("--rays", type=int, default=None, help="rays per batch (default: the preset's)")
-    parser.add_argument("--threads", type=int, default=None)
+    parser.add_argument("--threads", type=int, default=None, help="torch threads while training")
+    parser.add_argument("--eval-threads", type=int, default=None, help="torch threads for eval/export (default: all cores)")
     parser.add_argument("--export-points", type=int, default=40_000, help="points ns-export keeps (the plant only, for our models)")
     parser.add_argument("--export-timeout-s", type=float, default=420.0, help="give up the export after this long")
     parser.add_argument("--output", type=Path, required=True)
@@ -228,6 +218,8 @@ def main() -> None:
                 "peak_rss_train_mib": workflow.peak_rss_mib(),
             }
         )
+        # evaluation and export are not timed against the budget: use every core (the partner run may be done)
+        torch.set_num_threads(args.eval_threads or os.cpu_count() or 1)
         start = time.perf_counter()
         try:  # a failure after training is recorded; the trained model stays in work_dir to redo it
             row["image_metrics"] = workflow.evaluate(trained.config_path)

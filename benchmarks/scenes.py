@@ -6,7 +6,7 @@ scene               source                                          test views
 synth-tomato-128    ``tomato-nerf synth`` tomato, 100 views, 128 px  every 8th view (13), true surface known
 synth-cherry-128    ``tomato-nerf synth`` cherry, 100 views, 128 px  every 8th view (13), true surface known
 synth-tomato-64     ``tomato-nerf synth`` tomato, 48 views, 64 px    every 8th view (6), true surface known
-lego-100, lego-200  ../shared/data/lego400 resized to 100 / 200 px   official test split (25 of its 200,
+lego-100, lego-200  ../shared/data/lego400 resized to 100 / 200 px   official test split (8 of its 200,
                                                                     evenly spaced, to keep CPU eval short)
 lego-100-train25/50 lego-100 with the first 25 / 50 official train   as lego-100
                     images (citrus study: number of train images)
@@ -29,6 +29,7 @@ REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = REPO.parent / "shared" / "data"
 CACHE = REPO / ".cache" / "benchmark_scenes"
 LLFF_HOLD = 8  # LLFF / NeRF convention: every 8th image is held out for testing
+LEGO_TEST_VIEWS = 8  # of the official 200 test views, evenly spaced: nerfacto renders ~1k rays/s on this CPU
 
 
 @dataclass
@@ -57,7 +58,7 @@ def _lego(res: int) -> Callable[[Path], Scene]:
         from tomato_nerf.data.blender_scene import blender_to_nerfstudio
 
         if not (folder / "transforms.json").exists():
-            blender_to_nerfstudio(SHARED_DATA / "lego400", folder, res, max_frames={"val": 4, "test": 25})
+            blender_to_nerfstudio(SHARED_DATA / "lego400", folder, res, max_frames={"val": 4, "test": LEGO_TEST_VIEWS})
         return Scene(folder.name, folder, None)
 
     return build

@@ -7,6 +7,7 @@ that key is not run again (resume).
 
 from __future__ import annotations
 
+import ast
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -38,6 +39,20 @@ class RunSpec:
 
     def set_args(self) -> List[str]:
         return [f"{key}={value!r}" for key, value in self.overrides]
+
+
+def parse_overrides(items: List[str]) -> Dict[str, object]:
+    """``["a=1", "datamanager.b=False"]`` -> ``{"a": 1, "datamanager.b": False}`` (values are python literals)."""
+    overrides: Dict[str, object] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise SystemExit(f"error: --set {item!r}: expected key=value")
+        try:
+            overrides[key] = ast.literal_eval(value)
+        except (ValueError, SyntaxError):
+            overrides[key] = value  # a bare word, e.g. a Literal choice
+    return overrides
 
 
 def run_key(method: str, scene: str, budget_s: float, overrides: Dict[str, object], tag: str) -> str:
@@ -86,6 +101,13 @@ def _runs(methods: Sequence[str], scenes: Sequence[str], budgets: Sequence[float
     return [RunSpec(m, s, float(b), (), tag, results) for b in budgets for s in scenes for m in methods]
 
 
+def coverage_runs(budget: float) -> List[RunSpec]:
+    """Our presets on every scene first, then nerfacto's (its CPU evaluation alone takes many minutes)."""
+    scenes = ["synth-cherry-128", "lego-100", "lego-200", "fern"]
+    ours = [m for m in METHODS if m != "nerfacto"]
+    return _runs(ours, scenes, [budget], "coverage.jsonl") + _runs(["nerfacto"], scenes, [budget], "coverage.jsonl")
+
+
 def blocks(quick: bool = False, coverage_budget: float = 150.0, citrus_budget: float = 150.0) -> List[Block]:
     """The suite, in the order it runs (a: step speed ... f: citrus study)."""
     if quick:
@@ -120,7 +142,7 @@ def blocks(quick: bool = False, coverage_budget: float = 150.0, citrus_budget: f
         Block(
             "coverage",
             f"every method on every other scene at {coverage_budget:g} s",
-            _runs(METHODS, ["synth-cherry-128", "lego-100", "lego-200", "fern"], [coverage_budget], "coverage.jsonl"),
+            coverage_runs(coverage_budget),
         ),
         Block("citrus", f"citrus study with tiny-nerf at {citrus_budget:g} s", citrus),
     ]
