@@ -6,7 +6,8 @@ rescaled by 1/s, so ``ray_bundle.pixel_area`` is the footprint of the pixel at i
 multiscale training). Loss weights s^2 (normalised to mean 1) give every scale the same total weight.
 
 It also puts the plant's bounding box in the datasets' metadata (visual hull of the masks, or robust
-bounds of SfM points), for the model to sample in.
+bounds of SfM points), for the model to sample in, and, when transforms.json frames carry ``sparse_depth_path``
+(``tomato-nerf process-data``), appends SfM depth rays to every training batch (see :mod:`.sparse_depth`).
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ from nerfstudio.utils.rich_utils import CONSOLE
 from tomato_nerf.data import plant_box as box_math
 from tomato_nerf.data.multiscale import max_downscale_mask, multiscale_cameras
 from tomato_nerf.data.pixel_pool import PixelPool, build_pixel_pool
+from tomato_nerf.data.sparse_depth import SparseDepthSampler, cat_ray_bundles, inside_box, load_sparse_depth
 from tomato_nerf.errors import InputError
 from tomato_nerf.validation import reads_nerfstudio_data, validate_scene
 
@@ -62,6 +64,10 @@ class TomatoDataManagerConfig(VanillaDataManagerConfig):
     """Voxels per axis of the visual-hull grid over the scene box."""
     hull_min_view_fraction: float = 0.5
     """A hull voxel must project into at least this fraction of the training images (see plant_box.carve_hull)."""
+    sfm_depth_rays_per_batch: int = 256
+    """SfM depth rays appended to each training batch when frames have sparse_depth_path files (0 = off)."""
+    sfm_depth_plant_box_only: bool = True
+    """Keep only the SfM observations whose point lies in the plant box (the plant field cannot fit the others)."""
 
     def active_scales(self) -> Tuple[int, ...]:
         """The scales in use: ``scales`` when multiscale, else (1,)."""
@@ -122,6 +128,8 @@ class TomatoDataManager(VanillaDataManager):
 
     Attributes beyond nerfstudio's:
         train_pool, eval_pool: the :class:`PixelPool` of each split (absent in ``inference`` mode).
+        train_sparse_depth: the SfM depth observations of the training images and their ray maker (None when the
+            scene has none, ``sfm_depth_rays_per_batch`` is 0, or in ``inference`` mode).
         train_multiscale_cameras, eval_multiscale_cameras: the cameras at every scale, scale-major
             (index ``k * N + i`` = image i at ``scales[k]``); ``batch["indices"][:, 0]`` indexes them.
     """
@@ -129,6 +137,7 @@ class TomatoDataManager(VanillaDataManager):
     config: TomatoDataManagerConfig
     train_pool: Optional[PixelPool] = None
     eval_pool: Optional[PixelPool] = None
+    train_sparse_depth: Optional[SparseDepthSampler] = None
 
     def __init__(
         self,
@@ -180,10 +189,23 @@ class TomatoDataManager(VanillaDataManager):
         CONSOLE.print("Setting up training dataset...")
         if self.config.patch_size > 1:
             CONSOLE.print("[bold yellow]TomatoDataManager samples single pixels; patch_size is ignored.")
+        self.train_sparse_depth = self._load_sparse_depth()  # before the images: a bad file stops at once
         self.train_pool = self._build_pool(self.train_dataset, "train")
         self.train_multiscale_cameras = multiscale_cameras(self.train_dataset.cameras, self.scales)
         self.train_pixel_sampler = self._get_pixel_sampler(self.train_dataset, self.config.train_num_rays_per_batch)
         self.train_ray_generator = RayGenerator(self.train_multiscale_cameras.to(self.device))
+
+    def _load_sparse_depth(self) -> Optional[SparseDepthSampler]:
+        """The training frames' SfM depth (nerfstudio-data scenes with sparse_depth_path), or None."""
+        if self.config.sfm_depth_rays_per_batch <= 0 or not reads_nerfstudio_data(self.dataparser_config):
+            return None
+        assert self.train_dataset is not None
+        observations = load_sparse_depth(
+            self.dataparser_config.data, self.train_dataparser_outputs, self.train_dataset.cameras
+        )
+        if observations is None:
+            return None
+        return SparseDepthSampler(observations, self.train_dataset.cameras, device=self.device)
 
     def setup_eval(self):
         """Builds the eval pool (for ``next_eval``) and nerfstudio's full-image eval dataloaders."""
@@ -218,6 +240,17 @@ class TomatoDataManager(VanillaDataManager):
             batch["mask"] = pool.masks[flat].float().unsqueeze(-1)
         return ray_bundle, {key: value.to(self.device) for key, value in batch.items()}
 
+    def _append_sparse_depth(self, ray_bundle: RayBundle, batch: Dict) -> Tuple[RayBundle, Dict]:
+        """Appends ``sfm_depth_rays_per_batch`` SfM depth rays; adds ``sfm_depth`` and ``sfm_depth_valid``."""
+        assert self.train_sparse_depth is not None
+        depth_rays, target = self.train_sparse_depth.sample(self.config.sfm_depth_rays_per_batch)
+        num_pixels = len(ray_bundle)
+        batch["sfm_depth"] = torch.cat([torch.zeros((num_pixels, 1), device=target.device), target]).to(self.device)
+        batch["sfm_depth_valid"] = torch.cat(
+            [torch.zeros((num_pixels, 1), device=target.device), torch.ones_like(target)]
+        ).to(self.device)
+        return cat_ray_bundles(ray_bundle, depth_rays.to(self.device)), batch
+
     def next_train(self, step: int) -> Tuple[RayBundle, Dict]:
         """``train_pixel_sampler.num_rays_per_batch`` rays drawn uniformly over every pixel at every scale.
 
@@ -229,10 +262,22 @@ class TomatoDataManager(VanillaDataManager):
             indices [N, 3] (int64): (multiscale camera index, y, x), as nerfstudio's pixel sampler.
         ``ray_bundle.camera_indices`` holds the training-image index (as nerfstudio's rays do), and
         ``ray_bundle.pixel_area`` the pixel's footprint at its scale.
+
+        With SfM depth (``metadata["has_sfm_depth"]``), M = ``sfm_depth_rays_per_batch`` rays through SfM
+        observations (full resolution, exact sub-pixel (u, v)) follow the N pixel rays in ``ray_bundle``
+        (N + M rays), and the batch gains, over all N + M rays:
+            sfm_depth [N + M, 1]: target distance along the unit ray direction (dataparser units), 0 on pixel rays;
+            sfm_depth_valid [N + M, 1]: 1 on the M depth rays, 0 on the N pixel rays.
+        The pixel-ray keys above keep N rows: the image rays are the first ``len(batch["image"])`` outputs.
         """
         self.train_count += 1
         assert self.train_pool is not None and self.train_pixel_sampler is not None
-        return self._sample(self.train_pool, self.train_ray_generator, self.train_pixel_sampler.num_rays_per_batch)
+        ray_bundle, batch = self._sample(
+            self.train_pool, self.train_ray_generator, self.train_pixel_sampler.num_rays_per_batch
+        )
+        if self.train_sparse_depth is not None and self.train_dataset.metadata.get("has_sfm_depth", False):
+            ray_bundle, batch = self._append_sparse_depth(ray_bundle, batch)
+        return ray_bundle, batch
 
     def next_eval(self, step: int) -> Tuple[RayBundle, Dict]:
         """Like :meth:`next_train`, from the eval images (same keys)."""
@@ -325,6 +370,26 @@ class TomatoDataManager(VanillaDataManager):
             return None, "no SfM points (the dataparser needs load_3D_points=True and ply_file_path in transforms.json)"
         return box_math.percentile_bounds(points.float()), f"1st-99th percentiles of {len(points)} SfM points"
 
+    def _restrict_sparse_depth(self, plant_box: Optional[SceneBox]) -> str:
+        """Drops SfM observations outside the plant box (when asked and there is one); says what is left."""
+        sampler = self.train_sparse_depth
+        if self.test_mode == "inference":
+            return "not loaded in inference mode"
+        if self.config.sfm_depth_rays_per_batch <= 0:
+            return "off (sfm_depth_rays_per_batch = 0)"
+        if sampler is None:
+            return "none (no training frame has sparse_depth_path)"
+        total = len(sampler)
+        if plant_box is not None and self.config.sfm_depth_plant_box_only and total > 0:
+            keep = inside_box(sampler.points(), plant_box.aabb.float().cpu())
+            sampler.observations = sampler.observations.subset(keep)
+        kept = len(sampler)
+        if kept == 0:
+            self.train_sparse_depth = None
+            return f"none of {total} observations is in the plant box" if total else "the files hold no observations"
+        where = f", {kept} of {total} in the plant box" if kept != total else ""
+        return f"{kept} observations from {sampler.observations.num_files} frames{where}"
+
     def _attach_plant_box(self) -> None:
         """Computes the plant box and writes the metadata keys into both datasets (see the report in CONSOLE)."""
         source = self.config.plant_box_source
@@ -365,6 +430,7 @@ class TomatoDataManager(VanillaDataManager):
             cameras.camera_to_worlds[:, :3, 3].float().cpu(), cameras.fx[:, 0].float().cpu(), centre
         )
         reason = "; ".join(reasons)
+        depth_report = self._restrict_sparse_depth(plant_box)
         metadata = {
             "plant_box": plant_box,
             "plant_box_source": chosen,
@@ -374,6 +440,7 @@ class TomatoDataManager(VanillaDataManager):
             "has_alpha": len(reference) > 0 and reference.get_numpy_image(0).shape[-1] == 4,
             "pixel_footprint": footprint,
             "scales": tuple(self.scales),
+            "has_sfm_depth": self.train_sparse_depth is not None,
         }
         for dataset in (self.train_dataset, self.eval_dataset):
             if dataset is not None:
@@ -388,3 +455,5 @@ class TomatoDataManager(VanillaDataManager):
             )
         else:
             CONSOLE.log(f"No plant box ({reason}); pixel footprint {footprint:.2e} at the scene-box centre")
+        if self.test_mode != "inference":
+            CONSOLE.log(f"SfM depth: {depth_report}")

@@ -320,7 +320,14 @@ class TomatoNeRFModel(Model):
 
     # ----------------------------------------------------------------------------------------------------
     # losses and metrics
+    @staticmethod
+    def _pixel_rays(outputs: Dict[str, Tensor], batch: Dict[str, Tensor]) -> Dict[str, Tensor]:
+        """The per-ray outputs of the image rays: the first ``len(batch["image"])`` (SfM depth rays follow them)."""
+        count = batch["image"].shape[0]
+        return {key: outputs[key][:count] for key in ("rgb", "accumulation", "total_optical_depth")}
+
     def _prediction_and_target(self, outputs: Dict[str, Tensor], batch: Dict[str, Tensor]) -> Tuple[Tensor, Tensor]:
+        outputs = self._pixel_rays(outputs, batch)
         image = batch["image"].to(self.device)
         if self.background_field is not None:
             return outputs["rgb"], image[..., :3]
@@ -347,7 +354,7 @@ class TomatoNeRFModel(Model):
         if active["silhouette"] and "mask" in batch:
             mask = batch["mask"].to(self.device).float()
             losses["silhouette_loss"] = config.silhouette_loss_mult * silhouette_loss(
-                outputs["total_optical_depth"], mask, pixel_weight
+                self._pixel_rays(outputs, batch)["total_optical_depth"], mask, pixel_weight
             )
         if active["interlevel"]:
             losses["interlevel_loss"] = config.interlevel_loss_mult * interlevel_loss(
