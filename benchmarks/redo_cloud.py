@@ -1,0 +1,67 @@
+"""Redo the point-cloud export + comparison of finished runs whose export failed or timed out.
+
+    python -m benchmarks.redo_cloud benchmarks/results/equal_budget.jsonl [--method nerfacto] [--points 10000]
+
+nerfacto's ``ns-export pointcloud`` renders 16k-ray batches with ~400 samples per ray; on a busy 2-core CPU
+that can outlast run_one's export time limit. The trained model stays in the row's ``work_dir``, so this
+re-exports it (fewer points, longer limit) and writes the cloud metrics into the same row, noting
+``export_points`` and ``export_redone``. The results file is rewritten atomically.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import tempfile
+import time
+from pathlib import Path
+
+from benchmarks.run_one import cloud_accuracy, time_limit
+from benchmarks.scenes import get_scene
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("results", type=Path)
+    parser.add_argument("--method", default=None, help="only rows of this method")
+    parser.add_argument("--scene", default=None, help="only rows of this scene")
+    parser.add_argument("--points", type=int, default=10_000)
+    parser.add_argument("--timeout-s", type=float, default=1800.0)
+    args = parser.parse_args()
+
+    rows = [json.loads(line) for line in args.results.read_text().splitlines() if line.strip()]
+    for index, row in enumerate(rows):
+        wanted = (args.method in (None, row["method"])) and (args.scene in (None, row["scene"]))
+        if not wanted or "export_error" not in row or not row.get("work_dir"):
+            continue
+        scene = get_scene(row["scene"])
+        configs = sorted(Path(row["work_dir"]).glob("runs/*/*/*/config.yml"))
+        if scene.truth is None or not configs:
+            continue
+        print(f"re-exporting {row['method']} on {row['scene']} ({row['budget_s']:g} s) with {args.points} points")
+        start = time.perf_counter()
+        try:
+            with time_limit(args.timeout_s):
+                row["cloud_metrics"] = cloud_accuracy(configs[-1], scene, Path(row["work_dir"]), args.points, row["method"])
+            row["first_export_error"] = row.pop("export_error")
+            row["export_points"] = args.points
+            row["export_redone"] = time.strftime("%Y-%m-%dT%H:%M:%S")
+        except (Exception, SystemExit) as error:
+            row["export_error"] = f"{type(error).__name__}: {error} (redo with {args.points} points)"
+        row["export_seconds_redo"] = time.perf_counter() - start
+        # re-read and replace only this row: other processes may have appended rows meanwhile
+        current = [json.loads(line) for line in args.results.read_text().splitlines() if line.strip()]
+        for j, other in enumerate(current):
+            if other.get("time") == row["time"] and other["method"] == row["method"] and other["scene"] == row["scene"]:
+                current[j] = row
+        handle, temporary = tempfile.mkstemp(prefix=f".{args.results.name}.", dir=args.results.parent)
+        with os.fdopen(handle, "w") as out:
+            out.write("".join(json.dumps(r) + "\n" for r in current))
+        os.replace(temporary, args.results)
+        rows[index] = row
+        print(json.dumps(row.get("cloud_metrics", {}).get("pred_to_truth_mm"), indent=1) if "cloud_metrics" in row else row["export_error"])
+
+
+if __name__ == "__main__":
+    main()
