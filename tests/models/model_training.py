@@ -63,3 +63,32 @@ def psnr_on_fixed_rays(pipeline, seed: int = 0) -> float:
     if getattr(model, "background_field", None) is not None:
         prediction, target = outputs["rgb"], batch["image"][..., :3]
     return float(-10 * torch.log10(torch.mean((prediction - target) ** 2)))
+
+
+def run_ns(command: str, *args: str, timeout: int = 900) -> None:
+    """Run an installed ns-* command of this environment; fail with the tail of its stderr if it fails."""
+    import subprocess
+
+    from tests.conftest import ns_command
+
+    result = subprocess.run([ns_command(command), *args], capture_output=True, text=True, timeout=timeout)
+    assert result.returncode == 0, result.stderr[-3000:]
+
+
+def ns_train(method: str, data: Path, output_dir: Path, iterations: int, *flags: str) -> Path:
+    """A real CPU `ns-train METHOD` run (no viewer); returns its config.yml, checking a checkpoint was saved."""
+    run_ns(
+        "ns-train", method, "--data", str(data), "--output-dir", str(output_dir), "--max-num-iterations",
+        str(iterations), "--vis", "tensorboard", "--machine.device-type", "cpu", *flags,
+    )
+    configs = list(Path(output_dir).rglob("config.yml"))
+    assert len(configs) == 1 and list(configs[0].parent.glob("nerfstudio_models/step-*.ckpt"))
+    return configs[0]
+
+
+def ns_eval(config: Path, output: Path) -> Dict[str, float]:
+    """`ns-eval` on a trained run; returns its metrics."""
+    import json
+
+    run_ns("ns-eval", "--load-config", str(config), "--output-path", str(output))
+    return json.loads(output.read_text())["results"]

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import socket
 import subprocess
 import time
@@ -12,7 +11,7 @@ import pytest
 import torch
 
 from tests.conftest import ns_command
-from tests.models.model_training import build_pipeline, psnr_on_fixed_rays, train_steps
+from tests.models.model_training import build_pipeline, ns_eval, ns_train, psnr_on_fixed_rays, run_ns, train_steps
 
 SMALL = {"num_layers": 4, "layer_width": 64}
 
@@ -49,29 +48,16 @@ def test_30_iterations_on_a_32px_synthetic_scene_raise_psnr(tiny_plant_scene):
 @pytest.fixture(scope="module")
 def trained_tiny_nerf(tiny_plant_scene, tmp_path_factory) -> Path:
     """A checkpoint from a real `ns-train tiny-nerf` run (30 iterations, CPU); returns its config.yml."""
-    out = tmp_path_factory.mktemp("tiny_nerf_run")
-    command = [
-        ns_command("ns-train"), "tiny-nerf", "--data", str(tiny_plant_scene), "--output-dir", str(out),
-        "--max-num-iterations", "30", "--vis", "tensorboard", "--machine.device-type", "cpu",
+    return ns_train(
+        "tiny-nerf", tiny_plant_scene, tmp_path_factory.mktemp("tiny_nerf_run"), 30,
         "--pipeline.model.num-layers", "4", "--pipeline.model.layer-width", "64",
         "--pipeline.datamanager.train-num-rays-per-batch", "512",
-    ]
-    result = subprocess.run(command, capture_output=True, text=True, timeout=600)
-    assert result.returncode == 0, result.stderr[-3000:]
-    configs = list(out.rglob("config.yml"))
-    assert len(configs) == 1 and list(configs[0].parent.glob("nerfstudio_models/step-*.ckpt"))
-    return configs[0]
+    )
 
 
 @pytest.mark.slow
 def test_ns_eval_writes_psnr_ssim_lpips(trained_tiny_nerf, tmp_path):
-    output = tmp_path / "eval.json"
-    result = subprocess.run(
-        [ns_command("ns-eval"), "--load-config", str(trained_tiny_nerf), "--output-path", str(output)],
-        capture_output=True, text=True, timeout=600,
-    )
-    assert result.returncode == 0, result.stderr[-3000:]
-    metrics = json.loads(output.read_text())["results"]
+    metrics = ns_eval(trained_tiny_nerf, tmp_path / "eval.json")
     assert {"psnr", "ssim"} <= set(metrics) and 5.0 < metrics["psnr"] < 60.0
     from tomato_nerf.metrics import get_lpips
 
@@ -81,14 +67,10 @@ def test_ns_eval_writes_psnr_ssim_lpips(trained_tiny_nerf, tmp_path):
 
 @pytest.mark.slow
 def test_ns_export_pointcloud_writes_points(trained_tiny_nerf, tmp_path):
-    result = subprocess.run(
-        [
-            ns_command("ns-export"), "pointcloud", "--load-config", str(trained_tiny_nerf), "--output-dir", str(tmp_path),
-            "--num-points", "2000", "--normal-method", "open3d", "--remove-outliers", "False",
-        ],
-        capture_output=True, text=True, timeout=600,
+    run_ns(
+        "ns-export", "pointcloud", "--load-config", str(trained_tiny_nerf), "--output-dir", str(tmp_path),
+        "--num-points", "2000", "--normal-method", "open3d", "--remove-outliers", "False",
     )
-    assert result.returncode == 0, result.stderr[-3000:]
     import open3d as o3d
 
     cloud = o3d.io.read_point_cloud(str(tmp_path / "point_cloud.ply"))
@@ -134,3 +116,31 @@ def test_ns_viewer_serves_on_loopback_and_the_render_path_gives_rgb_depth_accumu
     assert outputs["rgb"].shape == (height, width, 3)
     assert outputs["depth"].shape == (height, width, 1) and outputs["accumulation"].shape == (height, width, 1)
     assert torch.isfinite(outputs["depth"]).all()
+
+
+@pytest.fixture(scope="module")
+def lego_50px(shared_data, tmp_path_factory) -> Path:
+    """The real lego400 scene (official split) at 50 x 50 px: 100 training views, 8 test views."""
+    from tomato_nerf.data.blender_scene import blender_to_nerfstudio
+
+    out = tmp_path_factory.mktemp("lego50") / "lego"
+    return blender_to_nerfstudio(shared_data / "lego400", out, 50, max_frames={"val": 8, "test": 8})
+
+
+@pytest.mark.slow
+def test_tiny_nerf_on_real_lego_beats_the_best_constant_colour_by_far(lego_50px):
+    """A broken model (no geometry, no view-dependent colour) can at best paint every pixel one colour; the
+    PSNR of the best such colour (the held-out views' own mean, on the black evaluation background) is the floor.
+    Measured (4 x 128 MLP, 512 rays, lr 5e-3): floor 12.1 dB; 16.5 / 17.8 / 20.4 dB after 75 / 150 / 225 steps in
+    one run, 16.9 dB after 225 in another (lr 5e-3 is noisy: the test uses 3e-3)."""
+    torch.manual_seed(0)
+    pipeline = build_pipeline("tiny-nerf", lego_50px, 512, num_layers=4, layer_width=128)
+    train_steps(pipeline, 250, lr=3e-3)
+    pipeline.eval()
+    metrics = pipeline.get_average_eval_image_metrics()
+    images = torch.stack([pipeline.datamanager.eval_dataset[i]["image"] for i in range(len(pipeline.datamanager.eval_dataset))])
+    on_black = images[..., :3] * images[..., 3:]
+    best_constant_mse = torch.mean((on_black - on_black.mean(dim=(0, 1, 2))) ** 2)
+    floor = float(-10 * torch.log10(best_constant_mse))
+    print(f"lego 50 px: {metrics['psnr']:.2f} dB vs best constant {floor:.2f} dB")
+    assert metrics["psnr"] > floor + 4.0, (metrics["psnr"], floor)

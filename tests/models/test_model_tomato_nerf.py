@@ -4,15 +4,13 @@
 from __future__ import annotations
 
 import json
-import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
-from tests.conftest import ns_command
-from tests.models.model_training import build_pipeline, train_steps
+from tests.models.model_training import build_pipeline, ns_eval, ns_train, run_ns, train_steps
 
 LOSSES_WITH_MASKS = {"rgb_loss", "silhouette_loss", "density_loss", "smoothness_loss", "interlevel_loss"}
 
@@ -94,29 +92,18 @@ def test_every_active_loss_goes_down_when_trained_on(warm_pipeline, term):
 @pytest.fixture(scope="module")
 def trained_tomato_nerf(tiny_plant_scene, tmp_path_factory) -> Path:
     """A real `ns-train tomato-nerf-fast` run on the 32 px scene (CPU); returns its config.yml."""
-    out = tmp_path_factory.mktemp("tomato_nerf_run")
-    command = [
-        ns_command("ns-train"), "tomato-nerf-fast", "--data", str(tiny_plant_scene), "--output-dir", str(out),
-        "--max-num-iterations", "250", "--vis", "tensorboard", "--machine.device-type", "cpu",
+    return ns_train(
+        "tomato-nerf-fast", tiny_plant_scene, tmp_path_factory.mktemp("tomato_nerf_run"), 250,
         "--pipeline.datamanager.train-num-rays-per-batch", "1024",
-    ]
-    result = subprocess.run(command, capture_output=True, text=True, timeout=900)
-    assert result.returncode == 0, result.stderr[-3000:]
-    configs = list(out.rglob("config.yml"))
-    assert len(configs) == 1
-    return configs[0]
+    )
 
 
 @pytest.mark.slow
 def test_ns_export_pointcloud_lies_on_the_true_surface_and_holds_no_background(trained_tomato_nerf, tiny_plant_scene, tmp_path):
-    result = subprocess.run(
-        [
-            ns_command("ns-export"), "pointcloud", "--load-config", str(trained_tomato_nerf), "--output-dir", str(tmp_path),
-            "--num-points", "5000", "--save-world-frame", "True",
-        ],
-        capture_output=True, text=True, timeout=900,
+    run_ns(
+        "ns-export", "pointcloud", "--load-config", str(trained_tomato_nerf), "--output-dir", str(tmp_path),
+        "--num-points", "5000", "--save-world-frame", "True",
     )
-    assert result.returncode == 0, result.stderr[-3000:]
     import open3d as o3d
     from scipy.spatial import cKDTree
 
@@ -137,13 +124,19 @@ def test_ns_export_pointcloud_lies_on_the_true_surface_and_holds_no_background(t
 
 @pytest.mark.slow
 def test_ns_eval_reports_metrics_averaged_over_the_four_scales(trained_tomato_nerf, tmp_path):
-    output = tmp_path / "eval.json"
-    result = subprocess.run(
-        [ns_command("ns-eval"), "--load-config", str(trained_tomato_nerf), "--output-path", str(output)],
-        capture_output=True, text=True, timeout=900,
-    )
-    assert result.returncode == 0, result.stderr[-3000:]
-    metrics = json.loads(output.read_text())["results"]
+    metrics = ns_eval(trained_tomato_nerf, tmp_path / "eval.json")
     assert {"psnr_1x", "psnr_2x", "psnr_4x", "psnr_8x"} <= set(metrics)
     per_scale = [metrics[f"psnr_{s}x"] for s in (1, 2, 4, 8)]
     assert metrics["psnr"] == pytest.approx(np.mean(per_scale), rel=1e-4) and metrics["psnr"] > 15.0
+
+
+@pytest.mark.slow
+def test_ns_export_poisson_meshes_the_plant_with_the_models_own_normals(trained_tomato_nerf, tmp_path):
+    run_ns(
+        "ns-export", "poisson", "--load-config", str(trained_tomato_nerf), "--output-dir", str(tmp_path),
+        "--num-points", "5000", "--texture-method", "point_cloud",
+    )
+    import trimesh
+
+    mesh = trimesh.load(tmp_path / "poisson_mesh.ply", force="mesh")
+    assert len(mesh.faces) > 1000 and np.isfinite(mesh.vertices).all()
