@@ -162,6 +162,7 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     parser.add_argument("--results-dir", type=Path, default=RESULTS)
     parser.add_argument("--keep-work", action="store_true", help="keep each run's checkpoints and exported cloud")
     parser.add_argument("--timeout-factor", type=float, default=2.0, help="a run is killed after factor x budget + 20 min")
+    parser.add_argument("--skip-methods", nargs="*", default=[], help="leave these methods' runs for a later invocation")
     parser.add_argument("--dry-run", action="store_true", help="list the pending runs and exit")
     args = parser.parse_args(argv)
 
@@ -183,7 +184,7 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
             todo = [b for b in todo if b.name in args.blocks]
     threads = 1 if args.parallel == 2 else args.threads
 
-    plan = [(block, pending(block, args.results_dir)) for block in todo]
+    plan = [(block, [s for s in pending(block, args.results_dir) if s.method not in args.skip_methods]) for block in todo]
     if args.dry_run:
         for block, runs in plan:
             print(f"{block.name}: {block.description}" + ("" if block.kind == "runs" else " (step benchmark)"))

@@ -17,7 +17,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from benchmarks.run_one import cloud_accuracy, time_limit
+from benchmarks.run_one import _configure_peer, cloud_accuracy, time_limit
 from benchmarks.scenes import get_scene
 
 
@@ -35,6 +35,11 @@ def main() -> None:
         wanted = (args.method in (None, row["method"])) and (args.scene in (None, row["scene"]))
         if not wanted or "export_error" not in row or not row.get("work_dir"):
             continue
+        if row["method"].startswith("nerfacto"):
+            # eval_setup takes the data manager class from the registry: make it the single-process one run_one used
+            from nerfstudio.configs.method_configs import all_methods
+
+            _configure_peer(all_methods[row["method"]])
         scene = get_scene(row["scene"])
         configs = sorted(Path(row["work_dir"]).glob("runs/*/*/*/config.yml"))
         if scene.truth is None or not configs:

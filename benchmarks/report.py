@@ -68,6 +68,15 @@ def cloud(row: dict, name: str) -> Optional[float]:
     return values.get(name)
 
 
+def no_plant_points(row: dict) -> bool:
+    """The exported cloud has no point inside the plant box (+10 %): nothing to measure, the model missed the plant."""
+    return (row.get("cloud_metrics") or {}).get("points_in_crop") == 0
+
+
+def cloud_cell(row: dict, name: str) -> str:
+    return "no points on plant" if no_plant_points(row) else fmt(cloud(row, name))
+
+
 def fscore(row: dict) -> Tuple[Optional[float], Optional[float]]:
     """(F-score, its threshold in mm) at the first threshold compare reports."""
     scores = (row.get("cloud_metrics") or {}).get("fscore") or []
@@ -81,7 +90,14 @@ def status(row: dict) -> str:
         return "FAILED"
     if row.get("diverged"):
         return "DIVERGED"
-    return "ok"
+    notes = []
+    if row.get("eval_error"):
+        notes.append("eval failed")
+    if row.get("export_error"):
+        notes.append("no cloud: " + ("export timed out" if "Timeout" in row["export_error"] else "export failed"))
+    if row.get("export_redone"):
+        notes.append(f"cloud re-exported with {row.get('export_points')} points")
+    return "ok" + (f" ({'; '.join(notes)})" if notes else "")
 
 
 def fmt(value, digits: int = 2) -> str:
@@ -106,7 +122,7 @@ def table(header: Sequence[str], lines: Sequence[Sequence[str]]) -> str:
 
 
 RUN_HEADER = [
-    "scene", "method", "variant", "budget", "iters", "rays/s", "peak RSS MiB", "PSNR 1x", "SSIM 1x", "LPIPS 1x",
+    "scene", "method", "variant", "budget", "iters", "rays/s", "peak RSS train / all MiB", "PSNR 1x", "SSIM 1x", "LPIPS 1x",
     "PSNR 4-scale", "C2C mean mm", "C2C std mm", "F-score", "status",
 ]
 
@@ -120,14 +136,14 @@ def run_line(row: dict, variant: Optional[str] = None) -> List[str]:
         f"{row['budget_s'] / 60:g} min",
         fmt(row.get("iterations")),
         fmt(row.get("rays_per_s"), 0),
-        fmt(row.get("peak_rss_mib"), 0),
+        f"{fmt(row.get('peak_rss_train_mib'), 0)} / {fmt(row.get('peak_rss_mib'), 0)}",
         fmt(metric(row, "psnr")),
         fmt(metric(row, "ssim"), 3),
         fmt(metric(row, "lpips"), 3),
         fmt(metric(row, "psnr", None)) if row.get("multiscale") else "-",
-        fmt(cloud(row, "mean")),
-        fmt(cloud(row, "std")),
-        fmt(f, 3),
+        cloud_cell(row, "mean"),
+        cloud_cell(row, "std"),
+        "0.000" if no_plant_points(row) else fmt(f, 3),
         status(row),
     ]
 
@@ -158,15 +174,15 @@ def step_table(rows: Sequence[dict]) -> str:
 
 def targets(rows: Sequence[dict]) -> str:
     """The issue's absolute targets for tomato-nerf-fast at 10 min, and the win over nerfacto."""
-    fast = next((r for r in rows if r["method"] == "tomato-nerf-fast" and status(r) == "ok"), None)
-    peer = next((r for r in rows if r["method"] == "nerfacto" and status(r) == "ok"), None)
+    fast = next((r for r in rows if r["method"] == "tomato-nerf-fast" and status(r).startswith("ok")), None)
+    peer = next((r for r in rows if r["method"] == "nerfacto" and status(r).startswith("ok")), None)
     if fast is None:
         return ""
     height_mm = (fast.get("plant_height_m") or float("nan")) * 1000.0
     checks = [
         ("test PSNR (1x) >= 25 dB", metric(fast, "psnr"), 25.0, True),
         (f"C2C mean <= 1% of plant height ({height_mm / 100:.1f} mm)", cloud(fast, "mean"), height_mm / 100.0, False),
-        ("peak RSS <= 4 GiB (4096 MiB)", fast.get("peak_rss_mib"), 4096.0, False),
+        ("peak RSS <= 4 GiB (4096 MiB), whole run", fast.get("peak_rss_mib"), 4096.0, False),
     ]
     lines = []
     for name, value, goal, higher in checks:
@@ -179,7 +195,11 @@ def targets(rows: Sequence[dict]) -> str:
             ("beats nerfacto on C2C std", cloud(fast, "std"), cloud(peer, "std"), False),
         ):
             met = a is not None and b is not None and (a > b if higher else a < b)
-            lines.append([name, f"{fmt(a)} vs {fmt(b)}", "met" if met else "missed"])
+            verdict = "n/a (nerfacto has no value)" if b is None and a is not None else ("met" if met else "missed")
+            shown = f"{fmt(a)} vs {fmt(b)}"
+            if not higher and no_plant_points(peer) and a is not None:
+                verdict, shown = "met", f"{fmt(a)} vs no nerfacto point within the plant box"
+            lines.append([name, shown, verdict])
     return table(["target (tomato-nerf-fast, 10 min)", "value", "result"], lines)
 
 
@@ -249,7 +269,7 @@ def plot_pareto(rows: Sequence[dict], scene: str, out: Path) -> Optional[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows = [r for r in rows if r["scene"] == scene and status(r) == "ok" and not r.get("overrides")]
+    rows = [r for r in rows if r["scene"] == scene and status(r).startswith("ok") and not r.get("overrides")]
     if not rows:
         return None
     has_cloud = any(cloud(r, "mean") is not None for r in rows)
@@ -289,7 +309,7 @@ def plot_curves(rows: Sequence[dict], scene: str, out: Path) -> Optional[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows = [r for r in rows if r["scene"] == scene and status(r) == "ok" and not r.get("overrides") and r.get("train_curve")]
+    rows = [r for r in rows if r["scene"] == scene and status(r).startswith("ok") and not r.get("overrides") and r.get("train_curve")]
     if not rows:
         return None
     fig, ax = plt.subplots(figsize=(6.5, 4))
@@ -325,7 +345,7 @@ def plot_citrus(rows: Sequence[dict], out: Path) -> Optional[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows = [r for r in rows if status(r) == "ok" and r.get("train_curve")]
+    rows = [r for r in rows if status(r).startswith("ok") and r.get("train_curve")]
     if not rows:
         return None
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
@@ -397,8 +417,9 @@ def build(results: Path, docs: Path, readme: Optional[Path]) -> str:
         "Columns: *PSNR/SSIM/LPIPS 1x* on the full-resolution test images (the same images for every method); "
         "*PSNR 4-scale* is the Mip-NeRF-style mean over scales 1, 1/2, 1/4, 1/8 (multiscale runs only); *C2C* = mean/std "
         "of the nearest-neighbour distance from the exported cloud to the true surface (cropped to the plant box + 10 %), "
-        "*F-score* at compare's first threshold; *peak RSS* of the run's process; *rays/s* = iterations x rays per batch / "
-        "training seconds.",
+        "*F-score* at compare's first threshold (1 % of the true surface's bounding-box diagonal); *peak RSS* of the run's "
+        "process during training / over the whole run (evaluation and export included); *rays/s* = iterations x rays per "
+        "batch / training seconds.",
         "",
     ]
     notes = results / "notes.md"
@@ -469,8 +490,41 @@ def readme_section(equal: Sequence[dict], long_rows: Sequence[dict], steps: Sequ
     if rows:
         lines += ["**Equal wall-clock budgets on synth-tomato-128** (`python -m benchmarks --blocks equal-10min long --parallel 2`):", ""]
         lines += [runs_table(rows), ""]
-    lines += ["![Pareto: accuracy vs training time, synth-tomato-128](docs/figures/pareto_synth-tomato-128.png)"]
+    lines += ["![Pareto: accuracy vs training time, synth-tomato-128](docs/figures/pareto_synth-tomato-128.png)", ""]
+    lines += [which_preset(rows, steps)]
     return "\n".join(lines)
+
+
+def which_preset(rows: Sequence[dict], steps: Sequence[dict]) -> str:
+    """One paragraph: which preset to pick when, with the numbers it rests on (all from the rows above)."""
+
+    def best(method: str) -> Optional[dict]:
+        mine = [r for r in rows if r["method"] == method and status(r).startswith("ok") and metric(r, "psnr") is not None]
+        return max(mine, key=lambda r: r["budget_s"]) if mine else None
+
+    def said(row: Optional[dict]) -> str:
+        if row is None:
+            return "not measured yet"
+        c = "" if cloud(row, "mean") is None else f", C2C mean {cloud(row, 'mean'):.1f} mm"
+        return f"{metric(row, 'psnr'):.1f} dB{c} after {row['budget_s'] / 60:g} min ({row.get('iterations')} iterations)"
+
+    fast, default, peer = best("tomato-nerf-fast"), best("tomato-nerf"), best("nerfacto")
+    step_rows = [r for r in steps if r.get("scene") == "synth-tomato-128"]
+    ratio, cost = "", ""
+    if step_rows:
+        stamp = max(r["time"] for r in step_rows)
+        by = {r["method"]: r["median_step_s"] for r in step_rows if r["time"] == stamp}
+        if "nerfacto" in by and "tomato-nerf-fast" in by:
+            ratio = f" (one step x{by['nerfacto'] / by['tomato-nerf-fast']:.1f} faster than nerfacto's)"
+        if "tomato-nerf" in by and "tomato-nerf-fast" in by:
+            cost = f"per step it costs {by['tomato-nerf'] / by['tomato-nerf-fast']:.1f}x the fast preset, "
+    return (
+        "**Which preset when.** On a CPU, pick `tomato-nerf-fast` when you have minutes"
+        f"{ratio}: {said(fast)}. Pick `tomato-nerf` (the paper's default) when you can leave it for half an hour "
+        f"or more, or have a GPU: {said(default)}; {cost}so at short budgets the fast preset is ahead. `tomato-nerf-big` is meant for a GPU (8192 rays, 16-level 2^19 tables); on a CPU it "
+        f"does few iterations per minute. nerfstudio's `nerfacto` is not usable on a CPU: {said(peer)}. "
+        "`tiny-nerf` is the citrus study's plain NeRF, kept for that comparison."
+    )
 
 
 def main() -> None:

@@ -153,9 +153,24 @@ def cloud_accuracy(config_path: Path, scene, work: Path, num_points: int, method
 
     # only our Tomato-NeRF presets output normals; tiny-nerf and nerfacto get open3d's
     cloud = export_cloud(config_path, work / "export", num_points, model_normals=method.startswith("tomato-nerf"))
+    import numpy as np
+    import open3d as o3d
+
+    points = np.asarray(o3d.io.read_point_cloud(str(cloud)).points)
+    low, high = np.asarray(scene.crop[0]), np.asarray(scene.crop[1])
+    inside = int(np.all((points >= low) & (points <= high), axis=1).sum())
+    if inside == 0:  # nothing to compare: say where the cloud is instead (e.g. an undertrained model's background)
+        distance = np.linalg.norm(points - 0.5 * (low + high), axis=1) if len(points) else np.zeros(1)
+        return {"points_exported": int(len(points)), "points_in_crop": 0, "median_distance_to_plant_centre_m": float(np.median(distance))}
     options = CompareOptions(align="none", units="m", sor_neighbors=20, crop_min=scene.crop[0], crop_max=scene.crop[1])
     result = compare_files(cloud, scene.truth, output_dir=work / "compare", options=options).to_dict()
-    return {"pred_to_truth_mm": result["pred_to_ref"], "truth_to_pred_mm": result["ref_to_pred"], "fscore": result["fscore"]}
+    return {
+        "pred_to_truth_mm": result["pred_to_ref"],
+        "truth_to_pred_mm": result["ref_to_pred"],
+        "fscore": result["fscore"],
+        "points_exported": int(len(points)),
+        "points_in_crop": inside,
+    }
 
 
 def main() -> None:
