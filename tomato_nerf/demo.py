@@ -153,8 +153,8 @@ class Demo:
         lines = [
             f"# Tomato-NeRF demo: {report['method']} on the synthetic {report['scene']['kind']} scene",
             "",
-            f"{report['scene']['views']} views at {report['scene']['res']} px, {report['steps']} steps, "
-            f"stage times (s): {report['seconds']}",
+            f"{report['scene']['views']} views at {report['scene']['res']} px, {report['steps']} steps; "
+            + ", ".join(f"{stage} {seconds:.0f} s" for stage, seconds in report["seconds"].items()),
             "",
             "| PSNR | SSIM | LPIPS | cloud->truth mean (mm) | std (mm) | mean / plant height |",
             "|---|---|---|---|---|---|",
@@ -162,7 +162,10 @@ class Demo:
             f"{m.get('lpips', float('nan')):.3f} | {c['mean']:.1f} | {c['std']:.1f} | "
             f"{report['cloud_to_truth_mean_percent_of_height']:.2f}% |",
             "",
-            f"Files: {report['files']}",
+            "PSNR/SSIM/LPIPS: held-out views, mean over the scales 1, 1/2, 1/4, 1/8. Cloud: `ns-export pointcloud` "
+            "(world frame) against the true surface, after SOR.",
+            "",
+            *(f"- {name.replace('_', ' ')}: `{path}`" for name, path in report["files"].items()),
         ]
         return "\n".join(lines) + "\n"
 
