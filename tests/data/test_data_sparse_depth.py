@@ -22,6 +22,7 @@ import torch
 
 from tests.data.conftest import build_datamanager
 from tests.data.data_scene_factory import to_normalised_frame
+from tests.models.model_training import descend_on_term
 from tomato_nerf.errors import InputError
 
 ROWS_PER_FRAME = 24
@@ -197,20 +198,7 @@ def test_model_depth_loss_is_finite_and_goes_down(depth_scene):
     assert torch.isfinite(metrics["psnr"])
     ray_bundle, batch = pipeline.datamanager.next_train(1)
 
-    def depth_loss() -> torch.Tensor:
-        torch.manual_seed(2)  # same stratified jitter at every evaluation
-        model.proposal_sampler.step_cb(0)
-        outputs = model(ray_bundle)
-        return model.get_loss_dict(outputs, batch, model.get_metrics_dict(outputs, batch))["depth_loss"]
-
-    optimizer = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=1e-2, eps=1e-15)
-    values = []
-    for _ in range(6):
-        optimizer.zero_grad(set_to_none=True)
-        value = depth_loss()
-        values.append(float(value))
-        value.backward()
-        optimizer.step()
+    values = descend_on_term(model, ray_bundle, batch, "depth_loss", steps=6, lr=1e-2)
     assert np.isfinite(values).all() and values[0] > 0, values
     assert all(b < a for a, b in zip(values, values[1:])) and values[-1] < 0.9 * values[0], values  # measured 0.81x
 

@@ -92,3 +92,23 @@ def ns_eval(config: Path, output: Path) -> Dict[str, float]:
 
     run_ns("ns-eval", "--load-config", str(config), "--output-path", str(output))
     return json.loads(output.read_text())["results"]
+
+
+def descend_on_term(model, ray_bundle, batch, term: str, steps: int = 6, lr: float = 1e-3) -> List[float]:
+    """Adam steps on ONE loss term of the model on a fixed batch; returns the term's value before each step.
+
+    Same rays, same stratified jitter and random points at every evaluation (fixed seed), and the proposal
+    sampler asked to evaluate its networks with gradients (sampler steps < 10 do), so the values are comparable.
+    """
+    optimizer = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=lr, eps=1e-15)
+    values = []
+    for _ in range(steps):
+        torch.manual_seed(2)
+        model.proposal_sampler.step_cb(0)
+        outputs = model(ray_bundle)
+        value = model.get_loss_dict(outputs, batch, model.get_metrics_dict(outputs, batch))[term]
+        values.append(float(value))
+        optimizer.zero_grad(set_to_none=True)
+        value.backward()
+        optimizer.step()
+    return values

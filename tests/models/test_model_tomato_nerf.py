@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from tests.models.model_training import build_pipeline, ns_eval, ns_train, run_ns, train_steps
+from tests.models.model_training import build_pipeline, descend_on_term, ns_eval, ns_train, run_ns, train_steps
 
 LOSSES_WITH_MASKS = {"rgb_loss", "silhouette_loss", "density_loss", "smoothness_loss", "interlevel_loss"}
 
@@ -68,22 +68,8 @@ def test_every_active_loss_goes_down_when_trained_on(warm_pipeline, term):
     saved = {k: v.clone() for k, v in model.state_dict().items()}
     torch.manual_seed(1)
     ray_bundle, batch = pipeline.datamanager.next_train(40)
-
-    def term_value() -> torch.Tensor:
-        torch.manual_seed(2)  # same stratified jitter and smoothness points at every evaluation
-        model.proposal_sampler.step_cb(0)  # sampler steps < 10 evaluate the proposals with gradients
-        outputs = model(ray_bundle)
-        return model.get_loss_dict(outputs, batch, model.get_metrics_dict(outputs, batch))[term]
-
-    optimizer = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=1e-3, eps=1e-15)
     try:
-        values = []
-        for _ in range(6):
-            optimizer.zero_grad(set_to_none=True)
-            value = term_value()
-            values.append(float(value))
-            value.backward()
-            optimizer.step()
+        values = descend_on_term(model, ray_bundle, batch, term, steps=6, lr=1e-3)
         assert np.isfinite(values).all() and values[-1] < values[0], (term, values)
     finally:
         model.load_state_dict(saved)
