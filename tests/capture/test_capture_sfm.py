@@ -20,6 +20,7 @@ from scipy.spatial import cKDTree
 from tests.capture.capture_scenes import encode_video, recovered_poses, score, true_poses
 from tests.capture.conftest import ORBIT_RES as RES
 from tests.capture.conftest import ORBIT_VIEWS as VIEWS
+from tomato_nerf.capture import masks as masks_lib
 from tomato_nerf.capture import pipeline
 from tomato_nerf.capture.command import ImagesCommand, VideoCommand
 from tomato_nerf.capture.sfm import SfmOptions, loop_closure_pairs
@@ -77,6 +78,30 @@ def test_video_recovers_the_true_poses(scene: Path, video_output: Path, orbit_ra
     result = score(np.stack([recovered[k] for k in keys]), np.stack([truth[n] for n in names]), len(truth), orbit_radius)
     print("video:", result)
     assert result["fraction_ok"] >= 0.9, result
+
+
+def _mask_ious(scene: Path, output: Path, source_name) -> np.ndarray:
+    """IoU of each written mask with the true mask of its source frame (plant + fruit + pot + soil)."""
+    frames = json.loads((output / "process_data.json").read_text())["frames"]
+    ious = []
+    for name, source in sorted(frames.items()):
+        truth = np.asarray(Image.open(scene / "masks" / source_name(source))) > 127
+        ious.append(masks_lib.mask_iou(masks_lib.load_mask(output / "masks" / name), truth))
+    return np.array(ious)
+
+
+@pytest.mark.parametrize("kind, min_iou", [("images", 0.9), ("video", 0.88)])
+def test_sfm_colour_masks_match_the_true_masks(kind: str, min_iou: float, scene: Path, request):
+    """The default masks (sfm-colour) against the true masks; colour indices alone (plant) reach IoU ~0.3
+    here (they take the green hedge and miss the pot). Measured: images mean 0.917, min 0.907; video
+    (H.264, 4:2:0 chroma blurs the thin leaves' edges) mean 0.901, min 0.886."""
+    output = request.getfixturevalue(f"{kind}_output")
+    record = json.loads((output / "process_data.json").read_text())
+    assert record["summary"]["mask_method"] == "sfm-colour"
+    video_name = lambda source: f"frame_{int(source.split('#')[1]) // EVERY:05d}.png"  # noqa: E731
+    ious = _mask_ious(scene, output, video_name if kind == "video" else lambda source: source)
+    print(kind, "mask IoU mean", ious.mean().round(4), "min", ious.min().round(4))
+    assert len(ious) >= 0.9 * VIEWS and (ious > min_iou).mean() >= 0.9, ious.round(3)
 
 
 def test_scene_layout_and_nerfstudio_loads_it(images_output: Path):

@@ -145,7 +145,7 @@ class LlffCommand:
             transforms = import_llff(self.data, scene_dir, self.downscale, self.max_size)
             names = [Path(frame["file_path"]).name for frame in transforms["frames"]]
             size = (transforms["w"], transforms["h"])
-            coverage = write_masks(scene_dir, names, self.scene, None, size, size)
+            coverage, mask_method = write_masks(scene_dir, names, self.scene, None, size, size)
             if coverage is not None:
                 for frame in transforms["frames"]:
                     frame["mask_path"] = f"masks/{Path(frame['file_path']).name}"
@@ -161,6 +161,7 @@ class LlffCommand:
                 "focal_px": transforms["fl_x"],
                 "sparse_points": "ply_file_path" in transforms,
                 "mask_coverage": coverage,
+                "mask_method": mask_method,
                 "seconds": time.perf_counter() - start,
             }
             write_json(scene_dir / RECORD_NAME, {"source": source, "options": _options_record(self), "summary": summary})

@@ -19,30 +19,34 @@ import shutil
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Dict, List, Literal, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Literal, Optional, Sequence, Tuple
 
 import numpy as np
 from rich.table import Table
 
 from tomato_nerf.capture import masks as masks_lib
 from tomato_nerf.capture.frames import FrameSet, read_frames
-from tomato_nerf.capture.progress import CONSOLE, progress_bar
+from tomato_nerf.capture.progress import CONSOLE, progress_bar, step
 from tomato_nerf.capture.pyramid import write_pyramid
 from tomato_nerf.capture.sfm import SfmOptions, run_sfm, write_sparse_depth, write_transforms
+from tomato_nerf.capture.sfm_masks import SfmMaskOptions, sfm_colour_classifier
 from tomato_nerf.capture.staging import RECORD_NAME
 
-MaskMethod = Literal["plant", "none"]
+MaskMethod = Literal["sfm-colour", "plant", "none"]
 
 
 @dataclass
 class SceneOptions:
     """What to write besides images and poses."""
 
-    mask_method: MaskMethod = "plant"
-    """plant: colour segmentation (ExG + red index, Otsu); none: no masks (ignored with --masks)."""
+    mask_method: MaskMethod = "sfm-colour"
+    """sfm-colour: colours labelled by the SfM points near / far from the orbit's axis, k-NN vote per pixel
+    (falls back to plant without an orbit); plant: colour indices (ExG + red index, Otsu); none: no masks
+    (ignored with --masks)."""
     masks: Optional[Path] = None
     """Folder of user masks (one single-channel image per input image, same size); overrides --mask-method."""
     mask_options: masks_lib.MaskOptions = field(default_factory=masks_lib.MaskOptions)
+    sfm_mask_options: SfmMaskOptions = field(default_factory=SfmMaskOptions)
     pyramid: Tuple[int, ...] = (2, 4, 8)
     """Downscale factors of the images_N / masks_N copies (empty: none)."""
     sparse_depth: bool = True
@@ -68,6 +72,8 @@ class ProcessSummary:
     """Size along x, y, z of the 2-98 % box of the sparse points inside the camera orbit (SfM units)."""
     mask_coverage: Optional[float]
     """Mean fraction of image pixels inside the masks."""
+    mask_method: str
+    """How the masks were made: user, sfm-colour, plant (also when sfm-colour fell back) or none."""
     image_size: Tuple[int, int]
     seconds: float
 
@@ -85,7 +91,7 @@ class ProcessSummary:
         table.add_row("camera orbit radius", f"{self.camera_orbit_radius:.3f} (SfM units)")
         table.add_row("scene extent (points inside the orbit)", " x ".join(f"{v:.3f}" for v in self.points_extent))
         if self.mask_coverage is not None:
-            table.add_row("mask coverage", f"{100 * self.mask_coverage:.1f} % of pixels")
+            table.add_row("mask coverage", f"{100 * self.mask_coverage:.1f} % of pixels ({self.mask_method})")
         table.add_row("image size", f"{self.image_size[0]} x {self.image_size[1]}")
         table.add_row("time", f"{self.seconds:.1f} s")
         return table
@@ -131,6 +137,24 @@ def validate_user_masks(mask_dir: Path, frames: FrameSet) -> Dict[str, Path]:
     return matched
 
 
+def _mask_maker(
+    scene_dir: Path, names: Sequence[str], options: SceneOptions, reconstruction: Optional[Any]
+) -> Tuple[str, Callable[[np.ndarray], np.ndarray]]:
+    """(method used, image -> mask) for computed masks; sfm-colour falls back to plant when it cannot fit."""
+    if options.mask_method == "sfm-colour":
+        classifier = None
+        if reconstruction is not None:
+            with step("Fitting the SfM-labelled colour classifier"):
+                classifier = sfm_colour_classifier(
+                    reconstruction, names, lambda name: next(read_frames(scene_dir / "images", [name])), options.sfm_mask_options
+                )
+        if classifier is not None:
+            return "sfm-colour", classifier.mask
+        why = "no SfM model" if reconstruction is None else "too few SfM points near / far from the orbit's axis"
+        CONSOLE.log(f"[yellow]sfm-colour masks: {why}; plant masks from colour indices instead[/yellow]")
+    return "plant", lambda image: masks_lib.plant_mask(image, options.mask_options)
+
+
 def write_masks(
     scene_dir: Path,
     names: Sequence[str],
@@ -138,30 +162,38 @@ def write_masks(
     user_masks: Optional[Dict[str, Path]],
     frame_size: Tuple[int, int],
     source_size: Tuple[int, int],
-) -> Optional[float]:
-    """``masks/<name>`` for every frame and ``masks_preview.png``; returns the mean coverage."""
+    reconstruction: Optional[Any] = None,
+) -> Tuple[Optional[float], str]:
+    """``masks/<name>`` for every frame and ``masks_preview.png``; returns (mean coverage, method used).
+
+    ``reconstruction`` (the pycolmap model of the frames) enables ``mask_method="sfm-colour"``.
+    """
     if user_masks is None and options.mask_method == "none":
-        return None
+        return None, "none"
     (scene_dir / "masks").mkdir(exist_ok=True)
+    if user_masks is not None:
+        method, description = "user", "Loading user masks"
+    else:
+        method, make_mask = _mask_maker(scene_dir, names, options, reconstruction)
+        description = {"sfm-colour": "Computing plant masks (SfM-labelled colours)", "plant": "Computing plant masks (ExG + red, Otsu)"}[method]
     coverage = []
     preview_every = max(1, len(names) // 12)
     preview_images, preview_masks = [], []
     with progress_bar() as progress:
-        description = "Loading user masks" if user_masks is not None else "Computing plant masks (ExG + red, Otsu)"
         for index, (name, image) in enumerate(progress.track(
             zip(names, read_frames(scene_dir / "images", names)), total=len(names), description=description
         )):
             if user_masks is not None:
                 mask = masks_lib.user_mask(user_masks[name], source_size, frame_size)
             else:
-                mask = masks_lib.plant_mask(image, options.mask_options)
+                mask = make_mask(image)
             masks_lib.save_mask(scene_dir / "masks" / name, mask)
             coverage.append(float(mask.mean()))
             if index % preview_every == 0 and len(preview_images) < 12:
                 preview_images.append(image)
                 preview_masks.append(mask)
     masks_lib.contact_sheet(preview_images, preview_masks).save(scene_dir / "masks_preview.png")
-    return float(np.mean(coverage)) if coverage else 0.0
+    return (float(np.mean(coverage)) if coverage else 0.0), method
 
 
 def process_frames(
@@ -190,7 +222,9 @@ def process_frames(
     for name in set(frames.names) - set(registered):
         (scene_dir / "images" / name).unlink()
     sources = dict(zip(frames.names, frames.sources))
-    coverage = write_masks(scene_dir, registered, scene_options, user_masks, frames.size, frames.source_size)
+    coverage, mask_method = write_masks(
+        scene_dir, registered, scene_options, user_masks, frames.size, frames.source_size, result.reconstruction
+    )
     depth_paths = write_sparse_depth(result.reconstruction, scene_dir) if scene_options.sparse_depth else {}
     for frame in transforms["frames"]:
         name = Path(frame["file_path"]).name
@@ -217,6 +251,7 @@ def process_frames(
         camera_orbit_radius=radius,
         points_extent=extent,
         mask_coverage=coverage,
+        mask_method=mask_method,
         image_size=frames.size,
         seconds=time.perf_counter() - start_time,
     )

@@ -1,0 +1,72 @@
+"""sfm-colour masks: orbit geometry, background pixels far from the plant's points, the Lab k-NN vote, fallback.
+
+The end-to-end check on the rendered orbit (IoU with the true masks) is in test_capture_sfm.py, which
+reuses its process-data run.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+from PIL import Image
+
+from tests.capture.capture_synthetic import plant_photo
+from tomato_nerf.capture.masks import mask_iou
+from tomato_nerf.capture.pipeline import SceneOptions, write_masks
+from tomato_nerf.capture.sfm_masks import ColourVote, SfmMaskOptions, far_from_points, orbit_frame, radial_distance, rgb_to_lab
+
+
+def test_orbit_frame_and_radial_distance_of_a_tilted_circle():
+    axis = np.array([0.2, -0.3, 1.0]) / np.linalg.norm([0.2, -0.3, 1.0])
+    e1 = np.cross(axis, [1.0, 0, 0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(axis, e1)
+    angles = np.linspace(0, 2 * np.pi, 40, endpoint=False)
+    centre = np.array([1.0, 2.0, 3.0])
+    centres = centre + 2.5 * (np.outer(np.cos(angles), e1) + np.outer(np.sin(angles), e2))
+    centroid, found_axis, radius = orbit_frame(centres)
+    assert abs(abs(found_axis @ axis) - 1) < 1e-9 and abs(radius - 2.5) < 1e-9
+    points = np.stack([centre + 4.0 * axis, centre + 1.25 * e1 - axis, centre + 5 * e2])
+    np.testing.assert_allclose(radial_distance(points, centroid, found_axis, radius), [0.0, 0.5, 2.0], atol=0.05)
+
+
+class _Camera:
+    """A pinhole camera looking down +z (the pycolmap calls far_from_points uses)."""
+
+    def img_from_cam(self, points: np.ndarray) -> np.ndarray:
+        return 50.0 * points[:, :2] / points[:, 2:] + np.array([40.0, 30.0])
+
+
+def test_far_from_points_marks_pixels_away_from_the_projections():
+    image = SimpleNamespace(cam_from_world=lambda: SimpleNamespace(matrix=lambda: np.eye(4)[:3]), camera=_Camera())
+    points = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, -1.0]])  # the second is behind the camera
+    far = far_from_points(image, points, (60, 80), margin=10.0)
+    assert not far[30, 40] and not far[30, 49] and far[30, 51] and far[0, 0]
+    assert far_from_points(image, points[1:], (60, 80), 10.0).all()  # nothing in front: all far
+
+
+def test_colour_vote_from_a_few_labelled_pixels_segments_the_photo():
+    image, truth = plant_photo(1)
+    rng = np.random.default_rng(0)
+    rows, cols = rng.integers(0, truth.shape[0], 400), rng.integers(0, truth.shape[1], 400)
+    pixels = np.round(image[rows, cols] * 255).astype(np.uint8)
+    options = SfmMaskOptions()
+    vote = ColourVote.fit(rgb_to_lab(pixels), truth[rows, cols].astype(np.int8), options)
+    assert vote is not None
+    fraction = vote.plant_fraction(image)
+    assert fraction.shape == truth.shape and fraction.min() >= 0 and fraction.max() <= 1
+    assert mask_iou(vote.mask(image), truth) > 0.9
+    only_background = np.zeros(400, np.int8)
+    assert ColourVote.fit(rgb_to_lab(pixels), only_background, options) is None
+
+
+def test_sfm_colour_without_a_model_falls_back_to_colour_indices(tmp_path: Path):
+    (tmp_path / "images").mkdir()
+    image, truth = plant_photo(2)
+    Image.fromarray(np.round(image * 255).astype(np.uint8)).save(tmp_path / "images" / "a.png")
+    coverage, method = write_masks(tmp_path, ["a.png"], SceneOptions(), None, (256, 192), (256, 192), None)
+    assert method == "plant" and coverage > 0.05
+    written = np.asarray(Image.open(tmp_path / "masks" / "a.png")) > 127
+    assert mask_iou(written, truth) > 0.9 and (tmp_path / "masks_preview.png").exists()

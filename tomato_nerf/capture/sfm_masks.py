@@ -1,0 +1,187 @@
+"""Plant masks from an orbit's own SfM points: geometry labels colour samples, colour labels pixels.
+
+A capture that circles a plant has its subject on the orbit's axis. With camera centres c_i
+(centroid c, orbit radius r = mean |c_i - c|) and the axis n through c normal to the best-fit
+plane of the c_i, an SfM point X lies at radial distance
+
+    rho(X) = |(X - c) - ((X - c) . n) n| / r.
+
+Well-triangulated points (track length >= ``min_track_length``, reprojection error <=
+``max_error_ratio`` x the median) with rho < ``inner_radius`` are the plant and its pot; those with
+rho > ``outer_radius`` are background (greenhouse, hedge, floor far from the plant). Their 2-D
+observations give, per capture, labelled colour samples (CIE Lab of the observed pixel). Every
+pixel is then labelled by a k-nearest-neighbour vote in Lab among those samples,
+
+    plant  <=>  #{plant samples among the k nearest} > k / 2,
+
+and holes smaller than ``hole_fraction`` of the image are filled. Colours are classified once
+per distinct 8-bit RGB value of an image, so the cost grows with the colours, not the pixels.
+Too few samples of either class (no orbit, a flat subject) -> None; callers fall back to the
+colour-index method (:func:`tomato_nerf.capture.masks.plant_mask`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Optional, Sequence, Tuple
+
+import numpy as np
+from jaxtyping import Bool, Float, UInt8
+from scipy import ndimage
+from scipy.spatial import cKDTree
+from skimage import color, morphology
+
+
+@dataclass
+class SfmMaskOptions:
+    """Settings of the SfM-labelled colour classifier; radii are fractions of the orbit radius."""
+
+    inner_radius: float = 0.4
+    """SfM points closer than this to the orbit's axis are plant/pot samples."""
+    outer_radius: float = 1.0
+    """SfM points farther than this from the orbit's axis (outside the camera circle) are background samples."""
+    min_track_length: int = 3
+    """Only points seen in at least this many images give samples (two-view points are often spurious)."""
+    max_error_ratio: float = 3.0
+    """Only points with reprojection error <= this x the median error give samples."""
+    neighbours: int = 9
+    """k of the k-nearest-neighbour vote (odd: no ties)."""
+    min_samples: int = 50
+    """Fewer plant or background samples than this: no classifier (fall back to colour indices)."""
+    far_margin: float = 0.1
+    """Pixels farther than this fraction of the long image side from every projected plant point are
+    background too: they sample the textureless background (sky, white panels) where SfM has no points."""
+    far_samples: int = 100
+    """How many such pixels each image contributes (a fixed, seeded random subset)."""
+    hole_fraction: float = 0.0005
+    """Fill holes smaller than this fraction of the image (leaf texture, specular spots)."""
+
+
+def orbit_frame(centres: Float[np.ndarray, "n 3"]) -> Tuple[np.ndarray, np.ndarray, float]:
+    """(centroid c, unit axis n, orbit radius r) of camera centres on a roughly circular orbit."""
+    centroid = centres.mean(axis=0)
+    offsets = centres - centroid
+    axis = np.linalg.svd(offsets, full_matrices=False)[2][-1]
+    radius = float(np.linalg.norm(offsets, axis=1).mean())
+    return centroid, axis, max(radius, 1e-12)
+
+
+def radial_distance(points: Float[np.ndarray, "m 3"], centroid: np.ndarray, axis: np.ndarray, radius: float) -> np.ndarray:
+    """rho: distance of each point from the axis through ``centroid`` along ``axis``, in orbit radii."""
+    offsets = points - centroid
+    return np.linalg.norm(offsets - np.outer(offsets @ axis, axis), axis=1) / radius
+
+
+def rgb_to_lab(rgb: UInt8[np.ndarray, "m 3"]) -> Float[np.ndarray, "m 3"]:
+    return color.rgb2lab(rgb.reshape(-1, 1, 3).astype(np.float32) / 255.0).reshape(-1, 3)
+
+
+def _as_uint8(image: np.ndarray) -> np.ndarray:
+    image = np.asarray(image)[..., :3]
+    if image.dtype == np.uint8:
+        return image
+    return np.clip(np.round(image * 255.0 if image.max() <= 1.0 else image), 0, 255).astype(np.uint8)
+
+
+def sfm_samples(
+    reconstruction, names: Sequence[str], load: Callable[[str], np.ndarray], options: SfmMaskOptions
+) -> Tuple[Optional[np.ndarray], Optional[np.ndarray]]:
+    """(Lab colours (m, 3), labels (m,) with 1 = plant) of the observations of labelled SfM points.
+
+    ``names`` are the images to sample, ``load(name)`` reads one (RGB, uint8 or [0, 1] floats)."""
+    centres = np.array([im.projection_center() for im in reconstruction.images.values() if im.has_pose])
+    point_ids = np.array(list(reconstruction.points3D.keys()))
+    if len(centres) < 3 or len(point_ids) == 0:
+        return None, None
+    points = reconstruction.points3D
+    xyz = np.array([points[i].xyz for i in point_ids])
+    errors = np.array([points[i].error for i in point_ids])
+    tracks = np.array([points[i].track.length() for i in point_ids])
+    rho = radial_distance(xyz, *orbit_frame(centres))
+    reliable = (tracks >= options.min_track_length) & (errors <= options.max_error_ratio * np.median(errors))
+    label = np.where(rho < options.inner_radius, 1, np.where(rho > options.outer_radius, 0, -1))
+    label_of = dict(zip(point_ids.tolist(), np.where(reliable, label, -1).tolist()))
+    plant_points = xyz[reliable & (label == 1)]
+    colours, labels = [], []
+    wanted = set(names)
+    rng = np.random.default_rng(0)
+    for image in reconstruction.images.values():
+        if not image.has_pose or image.name not in wanted:
+            continue
+        pixels = _as_uint8(load(image.name))
+        height, width = pixels.shape[:2]
+        far = far_from_points(image, plant_points, (height, width), options.far_margin * max(height, width))
+        rows, cols = np.nonzero(far)
+        pick = rng.choice(len(rows), size=min(options.far_samples, len(rows)), replace=False)
+        colours.extend(pixels[rows[pick], cols[pick]])
+        labels.extend([0] * len(pick))
+        for point2d in image.points2D:
+            if not point2d.has_point3D() or label_of.get(point2d.point3D_id, -1) < 0:
+                continue
+            u, v = int(point2d.xy[0]), int(point2d.xy[1])  # pixel (v, u) spans [u, u+1) x [v, v+1)
+            if 0 <= u < width and 0 <= v < height:
+                colours.append(pixels[v, u])
+                labels.append(label_of[point2d.point3D_id])
+    if not colours:
+        return None, None
+    return rgb_to_lab(np.array(colours, dtype=np.uint8)), np.array(labels, dtype=np.int8)
+
+
+def far_from_points(image, points: Float[np.ndarray, "m 3"], shape: Tuple[int, int], margin: float) -> Bool[np.ndarray, "h w"]:
+    """Pixels farther than ``margin`` px from the projection of every point in front of the camera."""
+    height, width = shape
+    if len(points) == 0:
+        return np.zeros(shape, dtype=bool)
+    cam_from_world = image.cam_from_world().matrix()
+    in_camera = points @ cam_from_world[:, :3].T + cam_from_world[:, 3]
+    in_camera = in_camera[in_camera[:, 2] > 0]
+    hits = np.zeros(shape, dtype=bool)
+    if len(in_camera):
+        uv = np.floor(image.camera.img_from_cam(in_camera)).astype(np.int64)
+        inside = (uv[:, 0] >= 0) & (uv[:, 0] < width) & (uv[:, 1] >= 0) & (uv[:, 1] < height)
+        hits[uv[inside, 1], uv[inside, 0]] = True
+    if not hits.any():
+        return np.ones(shape, dtype=bool)
+    return ndimage.distance_transform_edt(~hits) > margin
+
+
+class ColourVote:
+    """k-nearest-neighbour plant/background vote in Lab among labelled colour samples."""
+
+    def __init__(self, lab: Float[np.ndarray, "m 3"], labels: np.ndarray, options: SfmMaskOptions) -> None:
+        self.tree = cKDTree(lab)
+        self.labels = labels.astype(np.float32)
+        self.options = options
+
+    @classmethod
+    def fit(cls, lab: Optional[np.ndarray], labels: Optional[np.ndarray], options: SfmMaskOptions) -> Optional["ColourVote"]:
+        """None unless both classes have ``options.min_samples`` samples."""
+        if lab is None or labels is None:
+            return None
+        if min(int((labels == 1).sum()), int((labels == 0).sum())) < options.min_samples:
+            return None
+        return cls(lab, labels, options)
+
+    def plant_fraction(self, image: np.ndarray) -> Float[np.ndarray, "h w"]:
+        """Fraction of plant samples among the k nearest (in Lab) of every pixel's colour."""
+        pixels = _as_uint8(image)
+        packed = (pixels[..., 0].astype(np.int32) << 16) | (pixels[..., 1].astype(np.int32) << 8) | pixels[..., 2]
+        unique, inverse = np.unique(packed.ravel(), return_inverse=True)
+        rgb = np.stack([(unique >> 16) & 255, (unique >> 8) & 255, unique & 255], axis=1).astype(np.uint8)
+        k = min(self.options.neighbours, len(self.labels))
+        _, index = self.tree.query(rgb_to_lab(rgb), k=k)
+        votes = self.labels[index.reshape(len(unique), k)].mean(axis=1)
+        return votes[inverse].reshape(pixels.shape[:2])
+
+    def mask(self, image: np.ndarray) -> Bool[np.ndarray, "h w"]:
+        mask = self.plant_fraction(image) > 0.5
+        return morphology.remove_small_holes(mask, max_size=int(self.options.hole_fraction * mask.size) + 1)
+
+
+def sfm_colour_classifier(
+    reconstruction, names: Sequence[str], load: Callable[[str], np.ndarray], options: Optional[SfmMaskOptions] = None
+) -> Optional[ColourVote]:
+    """The capture's classifier from its SfM points, or None when the samples are too few (see module doc)."""
+    options = options or SfmMaskOptions()
+    lab, labels = sfm_samples(reconstruction, names, load, options)
+    return ColourVote.fit(lab, labels, options)
