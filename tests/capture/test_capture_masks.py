@@ -16,6 +16,7 @@ from tomato_nerf.capture.masks import (
     mask_iou,
     match_user_masks,
     plant_mask,
+    refine_edges,
     user_mask,
 )
 from tomato_nerf.capture.pyramid import downscale_image, downscale_mask, write_pyramid
@@ -125,3 +126,15 @@ def test_contact_sheet_tiles_the_images():
     masks = [plant_mask(image) for image in images]
     sheet = contact_sheet(images, masks, columns=4, thumb=80)
     assert sheet.size == (4 * 84, 2 * 64)
+
+
+def test_refine_edges_puts_the_edge_where_mixed_pixels_are_half_covered():
+    plant, background = np.array([0.2, 0.6, 0.1]), np.array([0.8, 0.8, 0.8])
+    coverage = np.clip(20.0 - np.arange(40), 0, 1)  # columns 0-19 plant; then mixed 0.7 / 0.3 below
+    coverage[19], coverage[20] = 0.7, 0.3
+    image = np.broadcast_to(coverage[None, :, None] * plant + (1 - coverage[None, :, None]) * background, (30, 40, 3))
+    truth = np.broadcast_to(coverage[None, :] > 0.5, (30, 40))
+    for last in (18, 20):  # a mask one pixel short of / past the true edge
+        mask = np.zeros((30, 40), dtype=bool)
+        mask[:, : last + 1] = True
+        np.testing.assert_array_equal(refine_edges(image, mask), truth)

@@ -20,6 +20,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import numpy as np
 from jaxtyping import Bool, Float
 from PIL import Image, UnidentifiedImageError
+from scipy import ndimage
 from skimage import filters, measure, morphology
 
 from tomato_nerf.capture.frames import IMAGE_EXTENSIONS
@@ -89,6 +90,37 @@ def keep_largest_components(mask: Bool[np.ndarray, "h w"], keep_ratio: float) ->
     keep = areas >= keep_ratio * areas.max()
     keep[0] = False
     return keep[labels]
+
+
+def refine_edges(
+    image: Float[np.ndarray, "h w 3"], mask: Bool[np.ndarray, "h w"], window: int = 7, band: int = 1
+) -> Bool[np.ndarray, "h w"]:
+    """Relabel the pixels within ``band`` px of the mask's edge by the compositing model of a mixed pixel.
+
+    An edge pixel of colour c is taken as c = alpha F + (1 - alpha) B, with F (B) the mean colour of the
+    plant (background) pixels off the band in the ``window`` x ``window`` box around it; least squares
+    gives alpha = (c - B) . (F - B) / |F - B|^2, and the pixel is plant when alpha > 1/2 (more than half
+    of it is covered). Pixels without both kinds of neighbours, or with F ~ B, keep their label.
+    """
+    colours = np.asarray(image, dtype=np.float32)[..., :3]
+    if colours.max() > 1.0:
+        colours = colours / 255.0
+    disk = morphology.disk(band)
+    edge = morphology.dilation(mask, disk) & ~morphology.erosion(mask, disk)
+    weights = [(mask & ~edge).astype(np.float32), (~mask & ~edge).astype(np.float32)]
+    totals = [ndimage.uniform_filter(w, window) for w in weights]
+    means = [
+        np.stack([ndimage.uniform_filter(colours[..., i] * w, window) for i in range(3)], axis=-1) / np.maximum(t, 1e-6)[..., None]
+        for w, t in zip(weights, totals)
+    ]
+    plant, background = means
+    difference = plant - background
+    squared = (difference * difference).sum(axis=-1)
+    alpha = ((colours - background) * difference).sum(axis=-1) / np.maximum(squared, 1e-6)
+    decidable = edge & (totals[0] > 0) & (totals[1] > 0) & (squared > 1e-4)
+    refined = mask.copy()
+    refined[decidable] = alpha[decidable] > 0.5
+    return refined
 
 
 def save_mask(path: Path, mask: Bool[np.ndarray, "h w"]) -> None:

@@ -14,7 +14,9 @@ pixel is then labelled by a k-nearest-neighbour vote in Lab among those samples,
 
     plant  <=>  #{plant samples among the k nearest} > k / 2,
 
-and holes smaller than ``hole_fraction`` of the image are filled. Colours are classified once
+then the pixels along the mask's edge are relabelled by the compositing model of a mixed pixel
+(:func:`tomato_nerf.capture.masks.refine_edges`: plant when more than half covered), and holes
+smaller than ``hole_fraction`` of the image are filled. Colours are classified once
 per distinct 8-bit RGB value of an image, so the cost grows with the colours, not the pixels.
 Too few samples of either class (no orbit, a flat subject) -> None; callers fall back to the
 colour-index method (:func:`tomato_nerf.capture.masks.plant_mask`).
@@ -30,6 +32,8 @@ from jaxtyping import Bool, Float, UInt8
 from scipy import ndimage
 from scipy.spatial import cKDTree
 from skimage import color, morphology
+
+from tomato_nerf.capture.masks import refine_edges
 
 
 @dataclass
@@ -53,6 +57,9 @@ class SfmMaskOptions:
     background too: they sample the textureless background (sky, white panels) where SfM has no points."""
     far_samples: int = 100
     """How many such pixels each image contributes (a fixed, seeded random subset)."""
+    edge_window: int = 7
+    """Box (px) of the plant / background colour means of the edge refinement
+    (:func:`tomato_nerf.capture.masks.refine_edges`); 0: no refinement."""
     hole_fraction: float = 0.0005
     """Fill holes smaller than this fraction of the image (leaf texture, specular spots)."""
 
@@ -175,6 +182,8 @@ class ColourVote:
 
     def mask(self, image: np.ndarray) -> Bool[np.ndarray, "h w"]:
         mask = self.plant_fraction(image) > 0.5
+        if self.options.edge_window > 0:
+            mask = refine_edges(image, mask, self.options.edge_window)
         return morphology.remove_small_holes(mask, max_size=int(self.options.hole_fraction * mask.size) + 1)
 
 
