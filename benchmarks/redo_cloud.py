@@ -46,10 +46,11 @@ def main() -> None:
             continue
         print(f"re-exporting {row['method']} on {row['scene']} ({row['budget_s']:g} s) with {args.points} points")
         start = time.perf_counter()
+        row.setdefault("first_export_error", row["export_error"])
         try:
             with time_limit(args.timeout_s):
                 row["cloud_metrics"] = cloud_accuracy(configs[-1], scene, Path(row["work_dir"]), args.points, row["method"])
-            row["first_export_error"] = row.pop("export_error")
+            row.pop("export_error")
             row["export_points"] = args.points
             row["export_redone"] = time.strftime("%Y-%m-%dT%H:%M:%S")
         except (Exception, SystemExit) as error:

@@ -233,8 +233,10 @@ def main() -> None:
                 "peak_rss_train_mib": workflow.peak_rss_mib(),
             }
         )
-        # evaluation and export are not timed against the budget: use every core (the partner run may be done)
+        # evaluation and export are not timed against the budget: use every core (the partner run may be done),
+        # at a low priority, so they slow down the timed training of a run beside them as little as possible
         torch.set_num_threads(args.eval_threads or os.cpu_count() or 1)
+        os.nice(10)
         start = time.perf_counter()
         try:  # a failure after training is recorded; the trained model stays in work_dir to redo it
             row["image_metrics"] = workflow.evaluate(trained.config_path)
