@@ -9,7 +9,8 @@
 
 Every run is ``python -m benchmarks.run_one`` in a fresh process (its peak RSS is its own); with
 ``--parallel 2`` two runs go side by side with one thread each, so the pair being compared sees the same
-load. Runs whose key is already in their results file are skipped (resume after a kill); failed runs
+load. The next pair starts when the current one has finished *training*: its evaluation and export (not
+timed, at low priority) overlap the next pair's training. Runs whose key is already in their results file are skipped (resume after a kill); failed runs
 (crash, timeout) get a row with ``"failed": true`` and are retried by the next invocation. Logs go to
 .cache/bench_logs/.
 """
@@ -26,6 +27,7 @@ import time
 from pathlib import Path
 from typing import Dict, List, Optional, Sequence
 
+from benchmarks.run_one_markers import TRAINED_MARKER
 from benchmarks.suite import METHODS, RESULTS, Block, RunSpec, blocks, parse_overrides, row_key
 
 REPO = Path(__file__).resolve().parents[1]
@@ -88,20 +90,23 @@ def _has_errors(output: Path, spec: RunSpec) -> bool:
     return not mine or any(key in mine[-1] for key in ("eval_error", "export_error"))
 
 
-def run_group(group: Sequence[RunSpec], results_dir: Path, threads: Optional[int], keep_work: bool, timeout_factor: float) -> None:
-    """Start the runs of ``group`` at once, wait for all; a crashed or timed-out run leaves a failure row."""
-    LOGS.mkdir(parents=True, exist_ok=True)
-    procs = []
-    for spec in group:
-        output = results_dir / spec.results
-        work = WORK / f"{_slug(spec)}-{os.getpid()}"
-        log = LOGS / f"{_slug(spec)}.log"
-        handle = open(log, "w")
-        env = dict(os.environ, OMP_NUM_THREADS=str(threads or os.cpu_count() or 1), PYTHONUNBUFFERED="1")
-        proc = subprocess.Popen(_command(spec, output, threads, work), cwd=REPO, stdout=handle, stderr=subprocess.STDOUT, env=env)
-        procs.append((spec, proc, handle, log, work, output, time.time()))
-    for spec, proc, handle, log, work, output, started in procs:
-        limit = spec.budget_s * timeout_factor + 1200.0  # set-up, evaluation and export come on top of the budget
+class Scheduler:
+    """Starts groups of runs; the next group starts once every run of the current one has *trained*.
+
+    A run's evaluation and export (untimed, at low priority: see run_one) overlap the next group's timed
+    training; at most ``max_untimed`` such tails are kept, older ones are waited for first.
+    """
+
+    def __init__(self, results_dir: Path, threads: Optional[int], keep_work: bool, timeout_factor: float, max_untimed: int = 3):
+        self.results_dir, self.threads, self.keep_work = results_dir, threads, keep_work
+        self.timeout_factor, self.max_untimed = timeout_factor, max_untimed
+        self.running: List[tuple] = []
+
+    def _finish(self, item: tuple, block: bool) -> bool:
+        spec, proc, handle, log, work, output, started = item
+        limit = spec.budget_s * self.timeout_factor + 1800.0  # set-up, evaluation and export come on top of the budget
+        if not block and proc.poll() is None and time.time() - started < limit:
+            return False
         try:
             returncode = proc.wait(timeout=max(limit - (time.time() - started), 1.0))
         except subprocess.TimeoutExpired:
@@ -112,8 +117,40 @@ def run_group(group: Sequence[RunSpec], results_dir: Path, threads: Optional[int
             output.parent.mkdir(parents=True, exist_ok=True)
             with open(output, "a") as out:
                 out.write(json.dumps(_failure_row(spec, returncode, log, time.time() - started)) + "\n")
-        if not keep_work and returncode == 0 and not _has_errors(output, spec):
+        if not self.keep_work and returncode == 0 and not _has_errors(output, spec):
             shutil.rmtree(work, ignore_errors=True)
+        return True
+
+    def reap(self) -> None:
+        self.running = [item for item in self.running if not self._finish(item, block=False)]
+
+    def run_group(self, group: Sequence[RunSpec]) -> None:
+        """Start ``group``; return when each of its runs has finished training (or exited)."""
+        self.reap()
+        while len(self.running) > self.max_untimed:
+            self._finish(self.running.pop(0), block=True)
+        LOGS.mkdir(parents=True, exist_ok=True)
+        mine = []
+        for spec in group:
+            output = self.results_dir / spec.results
+            work = WORK / f"{_slug(spec)}-{os.getpid()}"
+            log = LOGS / f"{_slug(spec)}.log"
+            handle = open(log, "w")
+            env = dict(os.environ, OMP_NUM_THREADS=str(self.threads or os.cpu_count() or 1), PYTHONUNBUFFERED="1")
+            command = _command(spec, output, self.threads, work)
+            proc = subprocess.Popen(command, cwd=REPO, stdout=handle, stderr=subprocess.STDOUT, env=env)
+            mine.append((spec, proc, handle, log, work, output, time.time()))
+        for item in mine:
+            spec, proc, _, _, work, _, started = item
+            limit = spec.budget_s * self.timeout_factor + 1800.0
+            while proc.poll() is None and not (work / TRAINED_MARKER).exists() and time.time() - started < limit:
+                time.sleep(2.0)
+        self.running += mine
+
+    def wait_all(self) -> None:
+        for item in self.running:
+            self._finish(item, block=True)
+        self.running = []
 
 
 def run_step_block(results_dir: Path, threads: Optional[int]) -> None:
@@ -162,6 +199,7 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     parser.add_argument("--results-dir", type=Path, default=RESULTS)
     parser.add_argument("--keep-work", action="store_true", help="keep each run's checkpoints and exported cloud")
     parser.add_argument("--timeout-factor", type=float, default=2.0, help="a run is killed after factor x budget + 20 min")
+    parser.add_argument("--skip-tags", nargs="*", default=[], help="leave runs with these tags (e.g. still evaluating elsewhere)")
     parser.add_argument("--skip-methods", nargs="*", default=[], help="leave these methods' runs for a later invocation")
     parser.add_argument("--dry-run", action="store_true", help="list the pending runs and exit")
     args = parser.parse_args(argv)
@@ -184,7 +222,7 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
             todo = [b for b in todo if b.name in args.blocks]
     threads = 1 if args.parallel == 2 else args.threads
 
-    plan = [(block, [s for s in pending(block, args.results_dir) if s.method not in args.skip_methods]) for block in todo]
+    plan = [(block, [s for s in pending(block, args.results_dir) if s.method not in args.skip_methods and s.tag not in args.skip_tags]) for block in todo]
     if args.dry_run:
         for block, runs in plan:
             print(f"{block.name}: {block.description}" + ("" if block.kind == "runs" else " (step benchmark)"))
@@ -195,6 +233,7 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     total = sum(len(runs) if block.kind == "runs" else 1 for block, runs in plan)
+    scheduler = Scheduler(args.results_dir, threads, args.keep_work, args.timeout_factor)
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn()) as progress:
         task = progress.add_task("benchmarks", total=total)
         for block, runs in plan:
@@ -209,8 +248,10 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
             for start in range(0, len(runs), args.parallel):
                 group = runs[start : start + args.parallel]
                 progress.update(task, description=f"[{block.name}] " + " | ".join(s.label for s in group))
-                run_group(group, args.results_dir, threads, args.keep_work, args.timeout_factor)
+                scheduler.run_group(group)
                 progress.advance(task, len(group))
+        progress.update(task, description="waiting for the last evaluations and exports")
+        scheduler.wait_all()
     print("done; tables and plots: python -m benchmarks.report")
 
 

@@ -451,6 +451,11 @@ def build(results: Path, docs: Path, readme: Optional[Path]) -> str:
     if citrus and plot_citrus(citrus, figures):
         parts += ["![citrus study](figures/citrus_psnr.png)", ""]
 
+    known = {"step_speed.jsonl", "equal_budget.jsonl", "ablation.jsonl", "long.jsonl", "coverage.jsonl", "citrus.jsonl", "quick.jsonl"}
+    for name in sorted(set(by_file) - known):
+        parts += [f"## Other runs: `{name}`", "", "Rows written by `python -m benchmarks.run_one --output benchmarks/results/"
+                  f"{name}` (flags in the variant column).", "", runs_table(by_file[name]), ""]
+
     parts += ["## All budgeted runs per scene (preset flags), with Pareto and PSNR-vs-time plots", ""]
     for scene in sorted({r["scene"] for r in main_rows}):
         scene_rows = [r for r in main_rows if r["scene"] == scene]

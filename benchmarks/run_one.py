@@ -28,10 +28,12 @@ from typing import Dict, List
 import torch
 
 from benchmarks.harness import machine_info
+from benchmarks.run_one_markers import TRAINED_MARKER
 from benchmarks.scenes import get_scene
 from benchmarks.suite import parse_overrides
 
 CURVE_EVERY_S = 5.0  # seconds between two points of the training curve
+
 
 
 def _configure_peer(config) -> None:
@@ -224,6 +226,8 @@ def main() -> None:
     except TrainingDiverged as error:
         row.update({"diverged": True, "error": str(error)})
     row["train_curve"] = curve
+    work.mkdir(parents=True, exist_ok=True)
+    (work / TRAINED_MARKER).touch()  # the suite runner may start the next timed runs beside this one's evaluation
     if trained is not None:
         row.update(
             {
