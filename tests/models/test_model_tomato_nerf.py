@@ -79,7 +79,7 @@ def test_every_active_loss_goes_down_when_trained_on(warm_pipeline, term):
 def trained_tomato_nerf(tiny_plant_scene, tmp_path_factory) -> Path:
     """A real `ns-train tomato-nerf-fast` run on the 32 px scene (CPU); returns its config.yml."""
     return ns_train(
-        "tomato-nerf-fast", tiny_plant_scene, tmp_path_factory.mktemp("tomato_nerf_run"), 250,
+        "tomato-nerf-fast", tiny_plant_scene, tmp_path_factory.mktemp("tomato_nerf_run"), 120,
         "--pipeline.datamanager.train-num-rays-per-batch", "1024",
     )
 
@@ -100,7 +100,7 @@ def test_ns_export_pointcloud_lies_on_the_true_surface_and_holds_no_background(t
     truth = np.asarray(o3d.io.read_point_cloud(str(tiny_plant_scene / "gt_points.ply")).points)
     assert len(points) >= 2500
     distance, _ = cKDTree(truth).query(points)
-    # a 32 px scene after 250 steps: most points within 5% of the plant's height of the surface
+    # 32 px scene, 120 steps: most points within 5% of the plant's height (measured after 250 steps: median 1.3%)
     assert np.median(distance) < 0.05 * info.plant_height, np.median(distance) / info.plant_height
     # no background: (almost) nothing outside the plant's bounding box grown by 10% of its height
     margin = 0.1 * info.plant_height
