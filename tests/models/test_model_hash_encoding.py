@@ -67,3 +67,15 @@ def test_level_resolutions_span_min_to_max_geometrically():
 def test_output_shape_keeps_batch_dimensions():
     encoding = CPUHashEncoding(num_levels=3, min_res=4, max_res=16, log2_hashmap_size=8, features_per_level=4)
     assert encoding(torch.rand(2, 5, 3)).shape == (2, 5, 12)
+
+
+def test_implementation_is_tcnn_only_with_tiny_cuda_nn_on_cuda(monkeypatch):
+    import tomato_nerf.fields.plant_field as plant_field
+    from tomato_nerf.field_components.hash_encoding import CPUHashEncoding
+
+    for available, cuda, expected in ((True, True, "tcnn"), (True, False, "torch"), (False, True, "torch"), (False, False, "torch")):
+        monkeypatch.setattr(plant_field, "TCNN_AVAILABLE", available)
+        assert plant_field.choose_implementation("auto", device_is_cuda=cuda) == expected
+    assert plant_field.choose_implementation("torch", device_is_cuda=True) == "torch"  # an explicit choice is kept
+    encoding = plant_field.make_hash_encoding("torch", 4, 16, 64, 12, 2)
+    assert isinstance(encoding, CPUHashEncoding) and encoding.get_out_dim() == 8
