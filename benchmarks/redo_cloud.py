@@ -49,9 +49,10 @@ def main() -> None:
         row.setdefault("first_export_error", row["export_error"])
         try:
             with time_limit(args.timeout_s):
-                row["cloud_metrics"] = cloud_accuracy(configs[-1], scene, Path(row["work_dir"]), args.points, row["method"])
+                reuse = "InputError" in row["export_error"]  # the export finished; its comparison failed
+                row["cloud_metrics"] = cloud_accuracy(configs[-1], scene, Path(row["work_dir"]), args.points, row["method"], reuse)
             row.pop("export_error")
-            row["export_points"] = args.points
+            row["export_points"] = row["cloud_metrics"].get("points_exported", args.points)
             row["export_redone"] = time.strftime("%Y-%m-%dT%H:%M:%S")
         except (Exception, SystemExit) as error:
             row["export_error"] = f"{type(error).__name__}: {error} (redo with {args.points} points)"

@@ -96,7 +96,7 @@ def status(row: dict) -> str:
     if row.get("export_error"):
         notes.append("no cloud: " + ("export timed out" if "Timeout" in row["export_error"] else "export failed"))
     if row.get("export_redone"):
-        notes.append(f"cloud re-exported with {row.get('export_points')} points")
+        notes.append(f"cloud measured again by redo_cloud, {row.get('export_points')} points")
     return "ok" + (f" ({'; '.join(notes)})" if notes else "")
 
 

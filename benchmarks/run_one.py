@@ -149,12 +149,14 @@ def time_limit(seconds: float):
         signal.signal(signal.SIGALRM, previous)
 
 
-def cloud_accuracy(config_path: Path, scene, work: Path, num_points: int, method: str) -> Dict[str, object]:
+def cloud_accuracy(config_path: Path, scene, work: Path, num_points: int, method: str, reuse: bool = False) -> Dict[str, object]:
     """Export the cloud and compare it with the scene's true surface (same frame, cropped to the plant box)."""
     from tomato_nerf.geometry import CompareOptions, compare_files
 
     # only our Tomato-NeRF presets output normals; tiny-nerf and nerfacto get open3d's
-    cloud = export_cloud(config_path, work / "export", num_points, model_normals=method.startswith("tomato-nerf"))
+    cloud = work / "export" / "point_cloud.ply"
+    if not (reuse and cloud.exists()):  # reuse: an earlier export finished, only its comparison failed
+        cloud = export_cloud(config_path, work / "export", num_points, model_normals=method.startswith("tomato-nerf"))
     import numpy as np
     import open3d as o3d
 
