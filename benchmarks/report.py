@@ -28,7 +28,9 @@ COMMANDS = {
     "step_speed.jsonl": "python -m benchmarks.step_speed --scene synth-tomato-128 --rays 4096 --steps 5  (or: python -m benchmarks --blocks step)",
     "equal_budget.jsonl": "python -m benchmarks --blocks equal-10min --parallel 2",
     "ablation.jsonl": "python -m benchmarks --blocks ablation --parallel 2",
-    "long.jsonl": "python -m benchmarks --blocks long --parallel 2",
+    "long.jsonl": "python -m benchmarks --blocks long --parallel 2` runs the two pairs one after the other; this session ran them at the same time: "
+    "`python -m benchmarks --methods nerfacto tomato-nerf --scenes synth-tomato-128 --budgets 1800 --output benchmarks/results/long.jsonl --parallel 2` "
+    "and the same with `--scenes fern`, side by side",
     "coverage.jsonl": "python -m benchmarks --blocks coverage --parallel 2 --coverage-budget {budget}",
     "citrus.jsonl": "python -m benchmarks --blocks citrus --parallel 2 --citrus-budget {budget}",
     "quick.jsonl": "python -m benchmarks --quick",
@@ -283,7 +285,7 @@ def plot_pareto(rows: Sequence[dict], scene: str, out: Path) -> Optional[Path]:
             points = [(r["train_seconds"] / 60.0, get(r)) for r in rows if r["method"] == method and get(r) is not None]
             if points:
                 xs, ys = zip(*sorted(points))
-                ax.plot(xs, ys, "o-", label=method)
+                ax.plot(xs, ys, "o-", color=f"C{METHODS.index(method)}", label=method)
                 everything += points
         front = pareto_front(everything, higher)
         if len(front) > 1:
@@ -436,6 +438,10 @@ def build(results: Path, docs: Path, readme: Optional[Path]) -> str:
     ablation = by_file.get("ablation.jsonl", [])
     parts += ["## Ablation: tomato-nerf-fast, 5 minutes, synth-tomato-128", "", f"Command: `{COMMANDS['ablation.jsonl']}`", ""]
     parts += [ablation_table(ablation) if ablation else "_not run yet_", ""]
+    if ablation:
+        parts += ["The pairs ran one after the other under different machine load, so iteration counts differ between pairs "
+                  "(see *iters*); the two runs of a pair (full + silhouette-off, density-off + smoothness-off, multiscale-off + "
+                  "footprint-off) saw the same load. multiscale-off trains and evaluates at 1x only (no 4-scale PSNR).", ""]
 
     long_rows = by_file.get("long.jsonl", [])
     parts += ["## 30-minute budget: nerfacto vs tomato-nerf", "", f"Command: `{COMMANDS['long.jsonl']}`", ""]
@@ -496,11 +502,11 @@ def readme_section(equal: Sequence[dict], long_rows: Sequence[dict], steps: Sequ
         lines += ["**Equal wall-clock budgets on synth-tomato-128** (`python -m benchmarks --blocks equal-10min long --parallel 2`):", ""]
         lines += [runs_table(rows), ""]
     lines += ["![Pareto: accuracy vs training time, synth-tomato-128](docs/figures/pareto_synth-tomato-128.png)", ""]
-    lines += [which_preset(rows, steps)]
+    lines += [which_preset(rows, steps, [r for r in long_rows if r["scene"] == "fern"])]
     return "\n".join(lines)
 
 
-def which_preset(rows: Sequence[dict], steps: Sequence[dict]) -> str:
+def which_preset(rows: Sequence[dict], steps: Sequence[dict], fern: Sequence[dict] = ()) -> str:
     """One paragraph: which preset to pick when, with the numbers it rests on (all from the rows above)."""
 
     def best(method: str) -> Optional[dict]:
@@ -529,6 +535,22 @@ def which_preset(rows: Sequence[dict], steps: Sequence[dict]) -> str:
         f"or more, or have a GPU: {said(default)}; {cost}so at short budgets the fast preset is ahead. `tomato-nerf-big` is meant for a GPU (8192 rays, 16-level 2^19 tables); on a CPU it "
         f"does few iterations per minute. nerfstudio's `nerfacto` is not usable on a CPU: {said(peer)}. "
         "`tiny-nerf` is the citrus study's plain NeRF, kept for that comparison."
+        + fern_sentence(fern)
+    )
+
+
+def fern_sentence(fern: Sequence[dict]) -> str:
+    """What the 30-minute fern pair says about scenes without masks (the plant box is the method's main lever)."""
+    by = {r["method"]: r for r in fern if status(r).startswith("ok") and metric(r, "psnr") is not None}
+    if "tomato-nerf" not in by or "nerfacto" not in by:
+        return ""
+    ours, peer = by["tomato-nerf"], by["nerfacto"]
+    verdict = "ahead of" if metric(ours, "psnr") > metric(peer, "psnr") else "not ahead of"
+    return (
+        f" On fern (no masks: scene contraction instead of a plant box), `tomato-nerf` is {verdict} nerfacto after 30 min "
+        f"({metric(ours, 'psnr'):.1f} vs {metric(peer, 'psnr'):.1f} dB, {ours.get('iterations')} vs {peer.get('iterations')} "
+        "iterations): without masks there is no plant box, and the extra iterations have not paid off on this "
+        "forward-facing scene yet."
     )
 
 
