@@ -431,6 +431,7 @@ def build(results: Path, docs: Path, readme: Optional[Path]) -> str:
     parts += ["## Step speed (one training step, same scene, same rays)", "", f"Command: `{COMMANDS['step_speed.jsonl']}`", ""]
     parts += [step_table(by_file.get("step_speed.jsonl", [])), ""]
 
+    parts += profile_section(results)
     equal = by_file.get("equal_budget.jsonl", [])
     parts += ["## Equal budget: 10 minutes on synth-tomato-128", "", f"Command: `{COMMANDS['equal_budget.jsonl']}`", ""]
     parts += [runs_table(equal) if equal else "_not run yet_", "", targets(equal), ""]
@@ -492,11 +493,48 @@ def build(results: Path, docs: Path, readme: Optional[Path]) -> str:
     return f"wrote {docs / 'benchmarks.md'}, {figures}/*.png and {docs / 'readme_results.md'} (README has no markers)"
 
 
+def profile_shares(results: Path, method: str = "tomato-nerf-fast") -> Tuple[str, List[Tuple[str, float]]]:
+    """(header line, [(operator, self-CPU %)]) from benchmarks/results/profile_<method>.txt."""
+    path = results / f"profile_{method}.txt"
+    if not path.exists():
+        return "", []
+    lines = path.read_text().splitlines()
+    shares = []
+    for line in lines[1:]:
+        cells = line.split()
+        if len(cells) >= 3 and cells[0].startswith("aten::") and cells[1].endswith("%"):
+            shares.append((cells[0], float(cells[1][:-1])))
+    return lines[0], shares
+
+
+def profile_section(results: Path) -> List[str]:
+    header, shares = profile_shares(results)
+    if not shares:
+        return []
+    grid = sum(v for k, v in shares if k.startswith("aten::grid_sampler"))
+    hashed = sum(v for k, v in shares if k in ("aten::scatter_add_", "aten::index_select", "aten::bitwise_xor", "aten::remainder"))
+    mlp = sum(v for k, v in shares if k in ("aten::bmm", "aten::mm", "aten::addmm"))
+    out = ["## Where tomato-nerf-fast's training step goes (profile)", "",
+           "Command: `python -m benchmarks.profile_step --method tomato-nerf-fast --scene synth-tomato-128 --steps 5 --threads 1` "
+           "(torch.profiler, self CPU time; full table in `benchmarks/results/profile_tomato-nerf-fast.txt`).", "",
+           f"`{header}`", "",
+           f"- dense grid levels (`grid_sampler_3d` forward + backward: the proposal network, all dense, and the field levels whose grid fits the table): {grid:.0f} %",
+           f"- hashed levels (index, xor, modulo, scatter-add of the gradient): {hashed:.0f} %",
+           f"- MLP matrix products: {mlp:.0f} %", "",
+           table(["operator", "self CPU %"], [[k, f"{v:.1f}"] for k, v in shares[:10]]), ""]
+    return out
+
+
 def readme_section(equal: Sequence[dict], long_rows: Sequence[dict], steps: Sequence[dict]) -> str:
     """The README's results: step speed, the 10-minute and 30-minute tables on synth-tomato-128, the Pareto plot."""
     lines = ["Measured on this repository's 2-core CPU machine; every number is from `benchmarks/results/*.jsonl` "
              "(full tables, ablation and citrus study: [docs/benchmarks.md](docs/benchmarks.md)).", ""]
     lines += ["**One training step** (`python -m benchmarks.step_speed --scene synth-tomato-128 --rays 4096`):", "", step_table(steps), ""]
+    _, shares = profile_shares(RESULTS)
+    if shares:
+        grid = sum(v for k, v in shares if k.startswith("aten::grid_sampler"))
+        lines += [f"Where a fast step's time goes (`python -m benchmarks.profile_step --scene synth-tomato-128 --threads 1`): "
+                  f"{grid:.0f} % in `grid_sample` (forward + backward) over the dense grid levels of the proposal network and the field; see docs/benchmarks.md.", ""]
     rows = [r for r in list(equal) + list(long_rows) if r["scene"] == "synth-tomato-128"]
     if rows:
         lines += ["**Equal wall-clock budgets on synth-tomato-128** (`python -m benchmarks --blocks equal-10min long --parallel 2`):", ""]
