@@ -19,7 +19,7 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 
-from benchmarks.suite import METHODS, RESULTS, blocks, row_key
+from benchmarks.suite import ABLATIONS, METHODS, RESULTS, blocks, row_key
 
 REPO = Path(__file__).resolve().parents[1]
 START, END = "<!-- results:start -->", "<!-- results:end -->"
@@ -207,8 +207,12 @@ def targets(rows: Sequence[dict]) -> str:
 
 def ablation_table(rows: Sequence[dict]) -> str:
     full = next((r for r in rows if r.get("tag") == "ablation/full"), None)
+    order = [f"ablation/{name}" for name in ABLATIONS]
+    pair_of = {tag: 1 + i // 2 for i, tag in enumerate(order)}  # the suite runs them two by two, in this order
+    pair_of.update({"ablation/full-rerun": "4 (rerun)", "ablation/multiscale-off-rerun": "4 (rerun)"})
+    order += ["ablation/full-rerun", "ablation/multiscale-off-rerun"]
     lines = []
-    for r in sorted(rows, key=lambda r: (r.get("tag") != "ablation/full", r.get("tag", ""))):
+    for r in sorted(rows, key=lambda r: order.index(r["tag"]) if r.get("tag") in order else 99):
         def delta(a, b):
             return fmt(a - b) if a is not None and b is not None else "-"
 
@@ -216,6 +220,8 @@ def ablation_table(rows: Sequence[dict]) -> str:
             [
                 r.get("tag", "").split("/", 1)[-1],
                 describe(r),
+                str(pair_of.get(r.get("tag"), "-")),
+                fmt(r.get("load_average_at_start"), 1),
                 fmt(r.get("iterations")),
                 fmt(metric(r, "psnr")),
                 fmt(metric(r, "psnr", None)) if r.get("multiscale") else "-",
@@ -228,7 +234,7 @@ def ablation_table(rows: Sequence[dict]) -> str:
             ]
         )
     return table(
-        ["variant", "flags", "iters", "PSNR 1x", "PSNR 4-scale", "C2C mean mm", "C2C std mm", "F-score", "dPSNR vs full", "dC2C vs full", "status"],
+        ["variant", "flags", "pair", "load at start", "iters", "PSNR 1x", "PSNR 4-scale", "C2C mean mm", "C2C std mm", "F-score", "dPSNR vs full", "dC2C vs full", "status"],
         lines,
     )
 
@@ -441,8 +447,10 @@ def build(results: Path, docs: Path, readme: Optional[Path]) -> str:
     parts += [ablation_table(ablation) if ablation else "_not run yet_", ""]
     if ablation:
         parts += ["The pairs ran one after the other under different machine load, so iteration counts differ between pairs "
-                  "(see *iters*); the two runs of a pair (full + silhouette-off, density-off + smoothness-off, multiscale-off + "
-                  "footprint-off) saw the same load. multiscale-off trains and evaluates at 1x only (no 4-scale PSNR).", ""]
+                  "(*iters*): only the two runs of a pair saw the same load. The deltas against `full` are like for like for "
+                  "silhouette-off only; the other variants did 20-55 % more iterations than `full` in the same 5 minutes, which "
+                  "accounts for part of their gain. Pair 4 reran `full` beside `multiscale-off` (same load) to check the biggest "
+                  "effect like for like. multiscale-off trains and evaluates at 1x only (no 4-scale PSNR).", ""]
 
     long_rows = by_file.get("long.jsonl", [])
     parts += ["## 30-minute budget: nerfacto vs tomato-nerf", "", f"Command: `{COMMANDS['long.jsonl']}`", ""]
