@@ -482,8 +482,8 @@ def build(results: Path, docs: Path, readme: Optional[Path]) -> str:
         if curves:
             parts += [f"![PSNR vs time {scene}](figures/{curves.name})", ""]
 
-    coverage_budget = max((r["budget_s"] for r in coverage), default=150.0)
-    citrus_budget = max((r["budget_s"] for r in citrus), default=150.0)
+    coverage_budget = max((r["budget_s"] for r in coverage), default=60.0)
+    citrus_budget = max((r["budget_s"] for r in citrus), default=60.0)
     skipped = skipped_runs(by_file, coverage_budget, citrus_budget)
     parts += ["## Not run (yet)", ""]
     parts += [f"- {line}" for line in skipped] if skipped else ["Every run of the suite has a result."]
