@@ -547,6 +547,12 @@ def readme_section(equal: Sequence[dict], long_rows: Sequence[dict], steps: Sequ
     if rows:
         lines += ["**Equal wall-clock budgets on synth-tomato-128** (`python -m benchmarks --blocks equal-10min long --parallel 2`):", ""]
         lines += [runs_table(rows), ""]
+        lines += ["The machine was shared with other jobs (load average 5-17), and the four 30-minute runs (these two and the "
+                  "fern pair) ran at the same time, so each got a small share of the 2 cores: compare methods within a budget, "
+                  "not across budgets (details: docs/benchmarks.md, Notes).", ""]
+        check = targets(equal)
+        if check:
+            lines += [check, ""]
     lines += ["![Pareto: accuracy vs training time, synth-tomato-128](docs/figures/pareto_synth-tomato-128.png)", ""]
     lines += [which_preset(rows, steps, [r for r in long_rows if r["scene"] == "fern"])]
     return "\n".join(lines)
