@@ -15,7 +15,6 @@ import json
 import math
 import os
 import tempfile
-from collections import defaultdict
 from pathlib import Path
 from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 

@@ -15,7 +15,6 @@ data manager's field instead (e.g. ``datamanager.multiscale=False``).
 from __future__ import annotations
 
 import argparse
-import ast
 import contextlib
 import json
 import os
