@@ -117,21 +117,6 @@ def train_with_curve(config, curve: List[dict]):
     return result, setup_seconds
 
 
-def export_cloud(config_path: Path, output_dir: Path, num_points: int, model_normals: bool) -> Path:
-    """ns-export pointcloud (world frame); models without a normals output get open3d normals."""
-    from nerfstudio.scripts.exporter import ExportPointCloud
-
-    ExportPointCloud(
-        load_config=config_path,
-        output_dir=output_dir,
-        num_points=num_points,
-        save_world_frame=True,
-        num_rays_per_batch=16384,
-        normal_method="model_output" if model_normals else "open3d",
-    ).main()
-    return output_dir / "point_cloud.ply"
-
-
 @contextlib.contextmanager
 def time_limit(seconds: float):
     """Raise TimeoutError in the main thread after ``seconds`` (ns-export spins while too few points pass its filter)."""
@@ -155,7 +140,9 @@ def cloud_accuracy(config_path: Path, scene, work: Path, num_points: int, method
     # only our Tomato-NeRF presets output normals; tiny-nerf and nerfacto get open3d's
     cloud = work / "export" / "point_cloud.ply"
     if not (reuse and cloud.exists()):  # reuse: an earlier export finished, only its comparison failed
-        cloud = export_cloud(config_path, work / "export", num_points, model_normals=method.startswith("tomato-nerf"))
+        from tomato_nerf.workflow import export_point_cloud
+
+        cloud = export_point_cloud(config_path, work / "export", num_points, model_normals=method.startswith("tomato-nerf"))
     import numpy as np
     import open3d as o3d
 

@@ -118,8 +118,11 @@ def evaluate(config_path: Path, output_json: Optional[Path] = None) -> Dict[str,
     return metrics
 
 
-def export_point_cloud(config_path: Path, output_dir: Path, num_points: int = 200_000) -> Path:
-    """ns-export pointcloud in the input poses' frame (--save-world-frame True), model normals."""
+def export_point_cloud(
+    config_path: Path, output_dir: Path, num_points: int = 200_000, model_normals: bool = True
+) -> Path:
+    """ns-export pointcloud in the input poses' frame (--save-world-frame True); normals from the model's
+    ``normals`` output, or from open3d for models without one (tiny-nerf, nerfacto)."""
     from nerfstudio.scripts.exporter import ExportPointCloud
 
     ExportPointCloud(
@@ -128,6 +131,7 @@ def export_point_cloud(config_path: Path, output_dir: Path, num_points: int = 20
         num_points=num_points,
         save_world_frame=True,
         num_rays_per_batch=16384,
+        normal_method="model_output" if model_normals else "open3d",
     ).main()
     return output_dir / "point_cloud.ply"
 

@@ -263,6 +263,14 @@ def process_images_missing_folder(tmp: Path, scene: Path) -> Case:
                 r"does not exist|not found|no such", out)
 
 
+def one_photo_folder(tmp: Path, scene: Path) -> Path:
+    """tmp/photos holding one good frame of the scene (an input that passes, so the output is what is tested)."""
+    photos = tmp / "photos"
+    photos.mkdir()
+    shutil.copy(frame_file(scene, 0), photos / "a.png")
+    return photos
+
+
 def process_images_wrong_file_types(tmp: Path, scene: Path) -> Case:
     photos = tmp / "photos"
     photos.mkdir()
@@ -302,18 +310,14 @@ def process_llff_without_poses(tmp: Path, scene: Path) -> Case:
 
 
 def process_output_holds_another_scene(tmp: Path, scene: Path) -> Case:
-    photos = tmp / "photos"
-    photos.mkdir()
-    shutil.copy(frame_file(scene, 0), photos / "a.png")
+    photos = one_photo_folder(tmp, scene)
     out = copy_scene(scene, tmp, "someone_elses_scene")
     return Case(["process-data", "images", "--data", str(photos), "--output-dir", str(out)], "someone_elses_scene",
                 r"already holds other files", out)
 
 
 def process_output_under_a_file(tmp: Path, scene: Path) -> Case:
-    photos = tmp / "photos"
-    photos.mkdir()
-    shutil.copy(frame_file(scene, 0), photos / "a.png")
+    photos = one_photo_folder(tmp, scene)
     blocker = tmp / "blocker"
     blocker.write_text("a file where a folder should be")
     out = blocker / "scene"
