@@ -346,6 +346,11 @@ def plot_curves(rows: Sequence[dict], scene: str, out: Path) -> Optional[Path]:
     return path
 
 
+def scene_family(scene: str) -> str:
+    """The scene a citrus variant belongs to: lego-100-train25 and lego-200 are both lego."""
+    return scene.split("-", 1)[0] if scene.startswith("lego") else scene
+
+
 def plot_citrus(rows: Sequence[dict], out: Path) -> Optional[Path]:
     import matplotlib
 
@@ -355,21 +360,24 @@ def plot_citrus(rows: Sequence[dict], out: Path) -> Optional[Path]:
     rows = [r for r in rows if status(r).startswith("ok") and r.get("train_curve")]
     if not rows:
         return None
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    for r in sorted(rows, key=lambda r: r.get("tag", "")):
-        curve = [p for p in r["train_curve"] if p.get("train_psnr") is not None]
-        name = r.get("tag", "").split("/", 1)[-1]
-        line = axes[0].plot([p["step"] for p in curve], [p["train_psnr"] for p in curve], lw=1, label=name)[0]
-        axes[1].plot([p["t"] / 60 for p in curve], [p["train_psnr"] for p in curve], lw=1, color=line.get_color(), label=name)
-        if metric(r, "psnr") is not None:
-            axes[0].plot([r["iterations"]], [metric(r, "psnr")], "s", color=line.get_color())
-            axes[1].plot([r["train_seconds"] / 60], [metric(r, "psnr")], "s", color=line.get_color())
-    axes[0].set_xlabel("iterations")
-    axes[1].set_xlabel("training time (min)")
-    for ax in axes:
-        ax.set_ylabel("PSNR (dB): lines train batch, squares test")
-        ax.grid(alpha=0.3)
-    axes[1].legend(fontsize=7)
+    families = sorted({scene_family(r["scene"]) for r in rows})
+    fig, axes = plt.subplots(len(families), 2, figsize=(11, 4 * len(families)), squeeze=False)
+    for family, (by_step, by_time) in zip(families, axes):
+        for r in sorted((r for r in rows if scene_family(r["scene"]) == family), key=lambda r: r.get("tag", "")):
+            curve = [p for p in r["train_curve"] if p.get("train_psnr") is not None]
+            name = r.get("tag", "").split("/", 1)[-1]
+            line = by_step.plot([p["step"] for p in curve], [p["train_psnr"] for p in curve], lw=1, label=name)[0]
+            by_time.plot([p["t"] / 60 for p in curve], [p["train_psnr"] for p in curve], lw=1, color=line.get_color(), label=name)
+            if metric(r, "psnr") is not None:
+                by_step.plot([r["iterations"]], [metric(r, "psnr")], "s", color=line.get_color())
+                by_time.plot([r["train_seconds"] / 60], [metric(r, "psnr")], "s", color=line.get_color())
+        by_step.set_xlabel("iterations")
+        by_time.set_xlabel("training time (min)")
+        for ax in (by_step, by_time):
+            ax.set_title(family)
+            ax.set_ylabel("PSNR (dB): lines train batch, squares test")
+            ax.grid(alpha=0.3)
+        by_time.legend(fontsize=7)
     fig.suptitle("citrus study with tiny-nerf")
     fig.tight_layout()
     path = out / "citrus_psnr.png"

@@ -93,6 +93,11 @@ CITRUS: List[Tuple[str, str, Dict[str, object]]] = [
     ("res-200", "lego-200", {}),
     ("train-25", "lego-100-train25", {}),
     ("train-50", "lego-100-train50", {}),
+    ("baseline", "synth-tomato-64", {}),
+    ("bands-24", "synth-tomato-64", {"num_frequencies": 24}),
+    ("layers-16", "synth-tomato-64", {"num_layers": 16}),
+    ("samples-32", "synth-tomato-64", {"num_samples": 32}),
+    ("samples-128", "synth-tomato-64", {"num_samples": 128}),
 ]
 
 

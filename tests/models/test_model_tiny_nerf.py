@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import random
 import socket
 import subprocess
 import time
@@ -131,11 +132,14 @@ def lego_50px(shared_data, tmp_path_factory) -> Path:
 def test_tiny_nerf_on_real_lego_beats_the_best_constant_colour_by_far(lego_50px):
     """A broken model (no geometry, no view-dependent colour) can at best paint every pixel one colour; the
     PSNR of the best such colour (the held-out views' own mean, on the black evaluation background) is the floor.
-    Measured (4 x 128 MLP, 512 rays, lr 5e-3): floor 12.1 dB; 16.5 / 17.8 / 20.4 dB after 75 / 150 / 225 steps in
-    one run, 16.9 dB after 225 in another (lr 5e-3 is noisy: the test uses 3e-3)."""
+    Measured (4 x 128 MLP, 512 rays, lr 3e-3, this training loop with seeds 0-6): floor 12.1 dB; after 250 steps
+    16.0-19.9 dB (the model sometimes sits on a 16-17 dB plateau until ~300 steps: a CI run failed there at
+    16.0 dB), after 400 steps 18.3-21.3 dB. Python's `random` picks the image order in nerfstudio's cache loader,
+    so it is seeded too."""
+    random.seed(0)
     torch.manual_seed(0)
     pipeline = build_pipeline("tiny-nerf", lego_50px, 512, num_layers=4, layer_width=128)
-    train_steps(pipeline, 250, lr=3e-3)
+    train_steps(pipeline, 400, lr=3e-3)
     pipeline.eval()
     metrics = pipeline.get_average_eval_image_metrics()
     images = torch.stack([pipeline.datamanager.eval_dataset[i]["image"] for i in range(len(pipeline.datamanager.eval_dataset))])
