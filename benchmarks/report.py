@@ -261,9 +261,9 @@ def citrus_table(rows: Sequence[dict]) -> str:
 # ------------------------------------------------------------------------------------------------------------
 # plots
 def pareto_front(points: Sequence[Tuple[float, float]], higher_is_better: bool) -> List[Tuple[float, float]]:
-    """Points not beaten by another that is both faster and better (sorted by time)."""
+    """Points not beaten by another that is at most as slow and better (sorted by time; of equal times, the best)."""
     front, best = [], None
-    for t, v in sorted(points):
+    for t, v in sorted(points, key=lambda p: (p[0], -p[1] if higher_is_better else p[1])):
         if best is None or (v > best if higher_is_better else v < best):
             front.append((t, v))
             best = v
