@@ -497,7 +497,7 @@ def build(results: Path, docs: Path, readme: Optional[Path]) -> str:
     parts.append("")
     write_atomic(docs / "benchmarks.md", "\n".join(parts))
 
-    summary = readme_section(equal, long_rows, by_file.get("step_speed.jsonl", []))
+    summary = readme_section(equal, long_rows, by_file.get("step_speed.jsonl", []), coverage)
     if readme is not None and readme.exists() and START in readme.read_text() and END in readme.read_text():
         text = readme.read_text()
         head, rest = text.split(START, 1)
@@ -540,8 +540,8 @@ def profile_section(results: Path) -> List[str]:
     return out
 
 
-def readme_section(equal: Sequence[dict], long_rows: Sequence[dict], steps: Sequence[dict]) -> str:
-    """The README's results: step speed, the 10-minute and 30-minute tables on synth-tomato-128, the Pareto plot."""
+def readme_section(equal: Sequence[dict], long_rows: Sequence[dict], steps: Sequence[dict], coverage: Sequence[dict] = ()) -> str:
+    """The README's results: step speed, the 10/30-minute tables on synth-tomato-128, the Pareto plot, coverage."""
     lines = ["Measured on this repository's 2-core CPU machine; every number is from `benchmarks/results/*.jsonl` "
              "(full tables, ablation and citrus study: [docs/benchmarks.md](docs/benchmarks.md)).", ""]
     lines += ["**One training step** (`python -m benchmarks.step_speed --scene synth-tomato-128 --rays 4096`):", "", step_table(steps), ""]
@@ -561,8 +561,45 @@ def readme_section(equal: Sequence[dict], long_rows: Sequence[dict], steps: Sequ
         if check:
             lines += [check, ""]
     lines += ["![Pareto: accuracy vs training time, synth-tomato-128](docs/figures/pareto_synth-tomato-128.png)", ""]
-    lines += [which_preset(rows, steps, [r for r in long_rows if r["scene"] == "fern"])]
+    if coverage:
+        lines += [f"**Every method on the other scenes**, {budget_of(coverage)} s each "
+                  f"(`{COMMANDS['coverage.jsonl'].format(budget=budget_of(coverage))}`): test PSNR 1x in dB "
+                  "(iterations), and C2C mean to the true surface where there is one.", "", coverage_matrix(coverage), ""]
+    lines += [which_preset(rows, steps, [r for r in long_rows if r["scene"] == "fern"]) + coverage_sentence(coverage)]
     return "\n".join(lines)
+
+
+def coverage_matrix(rows: Sequence[dict]) -> str:
+    """Scenes x methods; a cell is ``PSNR (iterations)`` plus the C2C mean, or the run's status when it is not ok."""
+    methods = [m for m in METHODS if any(r["method"] == m for r in rows)]
+    lines = []
+    for scene in sorted({r["scene"] for r in rows}):
+        cells = [scene]
+        for method in methods:
+            row = next((r for r in rows if r["scene"] == scene and r["method"] == method and not r.get("overrides")), None)
+            if row is None:
+                cells.append("not run")
+            elif not status(row).startswith("ok") or metric(row, "psnr") is None:
+                cells.append(status(row))
+            else:
+                c2c = cloud(row, "mean")
+                extra = "; no plant points" if no_plant_points(row) else ("" if c2c is None else f"; {c2c:.1f} mm")
+                cells.append(f"{metric(row, 'psnr'):.2f} ({row.get('iterations')}){extra}")
+        lines.append(cells)
+    return table(["scene"] + methods, lines)
+
+
+def coverage_sentence(rows: Sequence[dict]) -> str:
+    """Which method had the best test PSNR on each coverage scene (from the matrix above)."""
+    winners = []
+    for scene in sorted({r["scene"] for r in rows}):
+        ok = [r for r in rows if r["scene"] == scene and status(r).startswith("ok") and metric(r, "psnr") is not None]
+        if ok:
+            top = max(ok, key=lambda r: metric(r, "psnr"))
+            winners.append(f"{scene}: `{top['method']}` ({metric(top, 'psnr'):.1f} dB)")
+    if not winners:
+        return ""
+    return f" At {budget_of(rows)} s on the other scenes the best test PSNR was: " + "; ".join(winners) + "."
 
 
 def which_preset(rows: Sequence[dict], steps: Sequence[dict], fern: Sequence[dict] = ()) -> str:

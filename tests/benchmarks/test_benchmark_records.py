@@ -48,12 +48,19 @@ def test_the_report_lists_a_diverged_run_beside_the_good_ones(tmp_path):
     results.mkdir()
     rows = [_row("tomato-nerf-fast", 21.5), _row("tomato-nerf", None, diverged=True, error="step 3: nan")]
     (results / "coverage.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
-    report.build(results, docs, readme=None)
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# title\n{report.START}\nold\n{report.END}\nrest\n")
+    report.build(results, docs, readme)
     coverage = (docs / "benchmarks.md").read_text().split("## Coverage", 1)[1].split("\n## ", 1)[0]
     lines = [line for line in coverage.splitlines() if line.startswith("| synth-tomato-64")]
     assert len(lines) == 2
     assert any("tomato-nerf |" in line and "DIVERGED" in line for line in lines)
     assert any("tomato-nerf-fast" in line and "21.50" in line and "| ok" in line for line in lines)
+    text = readme.read_text()
+    assert text.startswith("# title\n") and text.endswith("\nrest\n") and "old" not in text
+    (matrix_line,) = [line for line in text.splitlines() if line.startswith("| synth-tomato-64")]
+    assert matrix_line == "| synth-tomato-64 | 21.50 (10) | DIVERGED |"  # columns: tomato-nerf-fast, tomato-nerf
+    assert "synth-tomato-64: `tomato-nerf-fast` (21.5 dB)" in text
 
 
 def test_a_rerun_replaces_the_earlier_row_of_the_same_run():
