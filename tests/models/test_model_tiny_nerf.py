@@ -36,6 +36,24 @@ def test_tiny_nerf_flags_build_the_study_variants(tiny_plant_scene):
     assert all(torch.isfinite(torch.tensor(list(h.values()))).all() for h in history)
 
 
+@pytest.mark.parametrize("seed", [42, 0, 2])  # ns-train's seed, and two seeds whose ReLU-output start is dead
+def test_the_default_tiny_nerf_starts_alive_so_gradients_reach_every_layer(tiny_plant_scene, seed):
+    """A ReLU density output on the fresh 8 x 256 MLP is 0 on every sample for these seeds (measured: 6 of 9 seeds),
+    so the loss has no gradient and training never starts; the default softplus output cannot die."""
+    random.seed(seed)
+    torch.manual_seed(seed)
+    pipeline = build_pipeline("tiny-nerf", tiny_plant_scene, 256)
+    ray_bundle, batch = pipeline.datamanager.next_train(0)
+    model = pipeline.model
+    ray_samples = model.sampler(model.collider(ray_bundle))
+    density, _ = model.field.get_density(ray_samples)
+    assert float((density > 0).float().mean()) > 0.99
+    loss = model.get_loss_dict(model(ray_bundle), batch)["rgb_loss"]
+    loss.backward()
+    first_layer = next(p for p in model.field.mlp.parameters() if p.dim() == 2)
+    assert float(first_layer.grad.abs().sum()) > 0.0 and float(model.field.density_head.weight.grad.abs().sum()) > 0.0
+
+
 @pytest.mark.slow
 def test_30_iterations_on_a_32px_synthetic_scene_raise_psnr(tiny_plant_scene):
     torch.manual_seed(0)

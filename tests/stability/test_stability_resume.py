@@ -167,7 +167,6 @@ def tiny_trainer_config(tiny_plant_scene, tmp_path):
         config.pipeline.model.num_layers = 2
         config.pipeline.model.layer_width = 32
         config.pipeline.model.num_samples = 8
-        config.pipeline.model.density_activation = "softplus"  # no dead-ReLU start: every step moves the weights
         for key, value in overrides.items():
             setattr(config, key, value)
         return config

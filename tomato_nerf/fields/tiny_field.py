@@ -33,7 +33,7 @@ class TinyNeRFField(Field):
         num_layers: D, hidden layers of the MLP.
         layer_width: W, channels per hidden layer.
         skip_connections: layers that get the encoded input concatenated again (NeRF uses layer 4).
-        density_activation: ReLU as in NeRF, or softplus (smooth, never "dead").
+        density_activation: softplus (smooth, never "dead") or ReLU as in NeRF.
     """
 
     def __init__(
@@ -43,7 +43,7 @@ class TinyNeRFField(Field):
         num_layers: int = 8,
         layer_width: int = 256,
         skip_connections: Tuple[int, ...] = (4,),
-        density_activation: str = "relu",
+        density_activation: str = "softplus",
     ) -> None:
         super().__init__()
         self.register_buffer("aabb", aabb.clone())

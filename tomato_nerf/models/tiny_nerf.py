@@ -41,8 +41,10 @@ class TinyNeRFModelConfig(ModelConfig):
     """N: stratified uniform samples per ray (study: 55 vs 65)."""
     skip_connections: Tuple[int, ...] = (4,)
     """Layers that see the encoded input again (NeRF's skip)."""
-    density_activation: Literal["relu", "softplus"] = "relu"
-    """ReLU as in NeRF; softplus avoids dead units at initialisation."""
+    density_activation: Literal["relu", "softplus"] = "softplus"
+    """Density output: softplus (default) or ReLU as in NeRF. The hidden layers are ReLU either way (study). With
+    a ReLU output the freshly initialised 8 x 256 MLP gives sigma = 0 on every sample for 6 of 9 seeds (ns-train's
+    seed 42 among them): no gradient reaches the weights and the model renders the background forever."""
     bounds: Literal["scene-box", "near-far"] = "scene-box"
     """Where samples go: between the ray's entry and exit of the scene box, or fixed near/far planes."""
     near_plane: float = 0.05
