@@ -150,12 +150,11 @@ def lego_50px(shared_data, tmp_path_factory) -> Path:
 def test_tiny_nerf_on_real_lego_beats_the_best_constant_colour_by_far(lego_50px):
     """A broken model (no geometry, no view-dependent colour) can at best paint every pixel one colour; the
     PSNR of the best such colour (the held-out views' own mean, on the black evaluation background) is the floor.
-    Measured (4 x 128 MLP, 512 rays, lr 3e-3, this training loop with seeds 0-6): floor 12.1 dB; after 250 steps
-    16.0-19.9 dB (the model sometimes sits on a 16-17 dB plateau until ~300 steps: a CI run failed there at
-    16.0 dB against floor + 4), after 400 steps 18.3-21.3 dB; seeded as here, 19.7 dB alone and 17.3 dB inside
-    the full suite (state left by earlier tests changes the trajectory). Hence
-    400 steps and floor + 3 dB. Python's `random` picks the image order in nerfstudio's cache loader, so it is
-    seeded too."""
+    Measured (4 x 128 MLP, 512 rays, lr 3e-3, softplus density, this training loop): floor 12.1 dB; seeds 0-2 give
+    17.5-19.5 dB after 200 steps and 18.1-20.8 dB after 400; seeded as here, 17.0 dB inside the full suite (state
+    left by earlier tests changes the trajectory). With the old ReLU output a CI run failed at 16.0 dB after 250
+    steps (floor + 4 asked). Hence 400 steps and floor + 3 dB. Python's `random` picks the image order in
+    nerfstudio's cache loader, so it is seeded too."""
     random.seed(0)
     torch.manual_seed(0)
     pipeline = build_pipeline("tiny-nerf", lego_50px, 512, num_layers=4, layer_width=128)
