@@ -562,7 +562,7 @@ def readme_section(equal: Sequence[dict], long_rows: Sequence[dict], steps: Sequ
             lines += [check, ""]
     lines += ["![Pareto: accuracy vs training time, synth-tomato-128](docs/figures/pareto_synth-tomato-128.png)", ""]
     if coverage:
-        lines += [f"**Every method on every scene**, {budget_of(coverage)} s each "
+        lines += [f"**Every method on the other scenes**, {budget_of(coverage)} s each "
                   f"(`{COMMANDS['coverage.jsonl'].format(budget=budget_of(coverage))}`): test PSNR 1x in dB "
                   "(iterations), and C2C mean to the true surface where there is one.", "", coverage_matrix(coverage), ""]
     lines += [which_preset(rows, steps, [r for r in long_rows if r["scene"] == "fern"]) + coverage_sentence(coverage)]
@@ -599,7 +599,7 @@ def coverage_sentence(rows: Sequence[dict]) -> str:
             winners.append(f"{scene}: `{top['method']}` ({metric(top, 'psnr'):.1f} dB)")
     if not winners:
         return ""
-    return f" At {budget_of(rows)} s the best test PSNR was: " + "; ".join(winners) + "."
+    return f" At {budget_of(rows)} s on the other scenes the best test PSNR was: " + "; ".join(winners) + "."
 
 
 def which_preset(rows: Sequence[dict], steps: Sequence[dict], fern: Sequence[dict] = ()) -> str:

@@ -107,9 +107,8 @@ def _runs(methods: Sequence[str], scenes: Sequence[str], budgets: Sequence[float
 
 
 def coverage_runs(budget: float) -> List[RunSpec]:
-    """Our presets on every scene first, then nerfacto's (its CPU evaluation alone takes many minutes). On
-    synth-tomato-128 this adds a short budget to the 10- and 30-minute runs, and the presets those lack."""
-    scenes = ["synth-cherry-128", "lego-100", "lego-200", "fern", "synth-tomato-128"]
+    """Our presets on every scene first, then nerfacto's (its CPU evaluation alone takes many minutes)."""
+    scenes = ["synth-cherry-128", "lego-100", "lego-200", "fern"]
     ours = [m for m in METHODS if m != "nerfacto"]
     return _runs(ours, scenes, [budget], "coverage.jsonl") + _runs(["nerfacto"], scenes, [budget], "coverage.jsonl")
 
@@ -147,7 +146,7 @@ def blocks(quick: bool = False, coverage_budget: float = 150.0, citrus_budget: f
         ),
         Block(
             "coverage",
-            f"every method on every scene at {coverage_budget:g} s",
+            f"every method on every other scene at {coverage_budget:g} s",
             coverage_runs(coverage_budget),
         ),
         Block("citrus", f"citrus study with tiny-nerf at {citrus_budget:g} s", citrus),
