@@ -565,7 +565,7 @@ def readme_section(equal: Sequence[dict], long_rows: Sequence[dict], steps: Sequ
         lines += [f"**Every method on the other scenes**, {budget_of(coverage)} s each "
                   f"(`{COMMANDS['coverage.jsonl'].format(budget=budget_of(coverage))}`): test PSNR 1x in dB "
                   "(iterations), and C2C mean to the true surface where there is one.", "", coverage_matrix(coverage), ""]
-    lines += [which_preset(rows, steps, [r for r in long_rows if r["scene"] == "fern"]) + coverage_sentence(coverage)]
+    lines += [which_preset(rows, steps, [r for r in long_rows if r["scene"] == "fern"], coverage) + coverage_sentence(coverage)]
     return "\n".join(lines)
 
 
@@ -602,7 +602,7 @@ def coverage_sentence(rows: Sequence[dict]) -> str:
     return f" At {budget_of(rows)} s on the other scenes the best test PSNR was: " + "; ".join(winners) + "."
 
 
-def which_preset(rows: Sequence[dict], steps: Sequence[dict], fern: Sequence[dict] = ()) -> str:
+def which_preset(rows: Sequence[dict], steps: Sequence[dict], fern: Sequence[dict] = (), coverage: Sequence[dict] = ()) -> str:
     """One paragraph: which preset to pick when, with the numbers it rests on (all from the rows above)."""
 
     def best(method: str) -> Optional[dict]:
@@ -631,11 +631,11 @@ def which_preset(rows: Sequence[dict], steps: Sequence[dict], fern: Sequence[dic
         f"or more, or have a GPU: {said(default)}; {cost}so at short budgets the fast preset is ahead. `tomato-nerf-big` is meant for a GPU (8192 rays, 16-level 2^19 tables); on a CPU it "
         f"does few iterations per minute. nerfstudio's `nerfacto` is not usable on a CPU: {said(peer)}. "
         "`tiny-nerf` is the citrus study's plain NeRF, kept for that comparison."
-        + fern_sentence(fern)
+        + fern_sentence(fern, coverage)
     )
 
 
-def fern_sentence(fern: Sequence[dict]) -> str:
+def fern_sentence(fern: Sequence[dict], coverage: Sequence[dict] = ()) -> str:
     """What the 30-minute fern pair says about scenes without masks (the plant box is the method's main lever)."""
     by = {r["method"]: r for r in fern if status(r).startswith("ok") and metric(r, "psnr") is not None}
     if "tomato-nerf" not in by or "nerfacto" not in by:
@@ -646,8 +646,20 @@ def fern_sentence(fern: Sequence[dict]) -> str:
         f" On fern (no masks: scene contraction instead of a plant box), `tomato-nerf` is {verdict} nerfacto after 30 min "
         f"({metric(ours, 'psnr'):.1f} vs {metric(peer, 'psnr'):.1f} dB, {ours.get('iterations')} vs {peer.get('iterations')} "
         "iterations): without masks there is no plant box, and the extra iterations have not paid off on this "
-        "forward-facing scene yet."
+        "forward-facing scene yet." + fast_fern_clause(coverage, metric(peer, "psnr"))
     )
+
+
+def fast_fern_clause(coverage: Sequence[dict], peer_psnr: float) -> str:
+    """The fast preset's short fern run set against nerfacto's 30-minute one, when the coverage block has it."""
+    fast = [r for r in coverage if r["scene"] == "fern" and r["method"] == "tomato-nerf-fast" and status(r).startswith("ok")
+            and metric(r, "psnr") is not None and not r.get("overrides")]
+    if not fast:
+        return ""
+    row = fast[0]
+    verdict = "above" if metric(row, "psnr") > peer_psnr else "below"
+    return (f" `tomato-nerf-fast` is {verdict} that nerfacto run after only {row['budget_s']:g} s "
+            f"({metric(row, 'psnr'):.1f} dB, {row.get('iterations')} iterations): on fern pick the fast preset.")
 
 
 def main() -> None:
