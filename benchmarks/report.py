@@ -272,6 +272,7 @@ def pareto_front(points: Sequence[Tuple[float, float]], higher_is_better: bool) 
 
 def plot_pareto(rows: Sequence[dict], scene: str, out: Path) -> Optional[Path]:
     import matplotlib
+    import matplotlib.ticker
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -297,6 +298,9 @@ def plot_pareto(rows: Sequence[dict], scene: str, out: Path) -> Optional[Path]:
             xs, ys = zip(*front)
             ax.plot(xs, ys, "k--", lw=0.8, label="Pareto front")
         ax.set_xscale("log")
+        ax.xaxis.set_major_locator(matplotlib.ticker.FixedLocator([1, 2, 3, 5, 10, 20, 30, 60]))
+        ax.xaxis.set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         ax.set_xlabel("training time (min, log)")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
