@@ -52,14 +52,12 @@ def test_scene_without_masks_falls_back_to_contraction_and_drops_the_silhouette(
     assert "silhouette_loss" not in losses and "rgb_loss" in losses
 
 
-def test_auto_distortion_loss_is_on_for_unbounded_scenes_and_off_with_a_plant_box(tiny_plant_scene, tmp_path):
-    unbounded = build_pipeline("tomato-nerf-fast", _scene_without_masks(tiny_plant_scene, tmp_path / "nomask"), 64,
-                               distortion_loss_mult=None)
-    boxed = build_pipeline("tomato-nerf-fast", tiny_plant_scene, 64, distortion_loss_mult=None)
-    assert unbounded.model.distortion_loss_mult == pytest.approx(0.002) and boxed.model.distortion_loss_mult == 0.0
-    unbounded_losses, boxed_losses = train_steps(unbounded, 1, lr=1e-3)[0], train_steps(boxed, 1, lr=1e-3)[0]
-    assert np.isfinite(unbounded_losses["distortion_loss"]) and unbounded_losses["distortion_loss"] >= 0.0
-    assert "distortion_loss" not in boxed_losses
+def test_distortion_loss_is_off_by_default_and_a_finite_term_when_asked_for(tiny_plant_scene, tmp_path):
+    scene = _scene_without_masks(tiny_plant_scene, tmp_path / "nomask")
+    default = train_steps(build_pipeline("tomato-nerf-fast", scene, 64), 1, lr=1e-3)[0]
+    asked = train_steps(build_pipeline("tomato-nerf-fast", scene, 64, distortion_loss_mult=0.002), 1, lr=1e-3)[0]
+    assert "distortion_loss" not in default
+    assert np.isfinite(asked["distortion_loss"]) and asked["distortion_loss"] >= 0.0
 
 
 def test_short_training_lowers_the_photometric_and_silhouette_losses(warm_pipeline):

@@ -126,10 +126,10 @@ class TomatoNeRFModelConfig(ModelConfig):
     """Samples per step the smoothness term is evaluated on (4 density queries each)."""
     interlevel_loss_mult: float = 1.0
     """Proposal networks' interlevel loss (Mip-NeRF 360)."""
-    distortion_loss_mult: Optional[float] = 0.0
-    """Mip-NeRF 360 distortion loss on the field's weights (pulls each ray's weight into one short interval, the
-    remedy for floaters); None = auto: 0.002 (nerfacto's) in unbounded scenes, 0 with a plant box, whose silhouette
-    term already empties the air around the plant."""
+    distortion_loss_mult: float = 0.0
+    """Mip-NeRF 360 distortion loss on the field's weights (the usual remedy for floaters). Off: on fern (no masks,
+    scene contraction) it cost 0.5 dB at 150 s (17.7 vs 18.2 dB, benchmarks/results/fern_distortion.jsonl), and with
+    a plant box the silhouette term already empties the air around the plant."""
     depth_loss_mult: float = 0.01
     """Expected depth vs. SfM point depth on the pixels SfM points land on (needs batch['sfm_depth'])."""
     background_color: Literal["random", "last_sample", "black", "white"] = "random"
@@ -237,16 +237,9 @@ class TomatoNeRFModel(Model):
             "density": self.config.density_loss_mult > 0,
             "smoothness": self.config.smoothness_loss_mult > 0,
             "interlevel": self.config.interlevel_loss_mult > 0,
-            "distortion": self.distortion_loss_mult > 0,
+            "distortion": self.config.distortion_loss_mult > 0,
             "sparse_depth": bool(self.kwargs.get("metadata", {}).get("has_sfm_depth")) and self.config.depth_loss_mult > 0,
         }
-
-    @property
-    def distortion_loss_mult(self) -> float:
-        """The configured multiplier, or for None the scene's: 0.002 when unbounded, 0 with a plant box."""
-        if self.config.distortion_loss_mult is not None:
-            return self.config.distortion_loss_mult
-        return 0.0 if self.uses_plant_box else 0.002
 
     def _log_active_parts(self, metadata: dict, implementation: str) -> None:
         box_reason = metadata.get("plant_box_source", "no plant box")
@@ -264,8 +257,6 @@ class TomatoNeRFModel(Model):
             f"samples/ray: proposals {tuple(self.config.num_proposal_samples_per_ray)}, field {self.config.num_nerf_samples_per_ray}",
         ]
         reasons = {"silhouette": "needs plant masks", "sparse_depth": "needs SfM depth"}
-        if self.config.distortion_loss_mult is None:
-            reasons["distortion"] = "auto: the plant box's silhouette term empties the air"
         for name, on in self.active_losses.items():
             lines.append(f"loss {name}: {'on' if on else 'off'}" + ("" if on else f" ({reasons.get(name, 'multiplier is 0')})"))
         CONSOLE.print("[bold green]Tomato-NeRF[/bold green] " + "; ".join(lines))
@@ -375,7 +366,7 @@ class TomatoNeRFModel(Model):
                 outputs["weights_list"], outputs["ray_samples_list"]
             )
         if active["distortion"]:
-            losses["distortion_loss"] = self.distortion_loss_mult * distortion_loss(
+            losses["distortion_loss"] = config.distortion_loss_mult * distortion_loss(
                 outputs["weights_list"], outputs["ray_samples_list"]
             )
         positions = outputs["sample_positions"]
