@@ -661,9 +661,9 @@ def fast_fern_clause(coverage: Sequence[dict], peer_psnr: float) -> str:
     if not fast:
         return ""
     row = fast[0]
-    verdict = "above" if metric(row, "psnr") > peer_psnr else "below"
-    return (f" `tomato-nerf-fast` is {verdict} that nerfacto run after only {row['budget_s']:g} s "
-            f"({metric(row, 'psnr'):.1f} dB, {row.get('iterations')} iterations): on fern pick the fast preset.")
+    above = metric(row, "psnr") > peer_psnr
+    return (f" `tomato-nerf-fast` is {'above' if above else 'below'} that nerfacto run after only {row['budget_s']:g} s "
+            f"({metric(row, 'psnr'):.1f} dB, {row.get('iterations')} iterations)" + (": on fern pick the fast preset." if above else "."))
 
 
 def main() -> None:
