@@ -568,7 +568,8 @@ def readme_section(equal: Sequence[dict], long_rows: Sequence[dict], steps: Sequ
     if coverage:
         lines += [f"**Every method on the other scenes**, {budget_of(coverage)} s each "
                   f"(`{COMMANDS['coverage.jsonl'].format(budget=budget_of(coverage))}`): test PSNR 1x in dB "
-                  "(iterations), and C2C mean to the true surface where there is one.", "", coverage_matrix(coverage), ""]
+                  "(iterations), and C2C mean to the true surface where there is one; why some cells were not run: Notes in "
+                  "docs/benchmarks.md.", "", coverage_matrix(coverage), ""]
     lines += [which_preset(rows, steps, [r for r in long_rows if r["scene"] == "fern"], coverage) + coverage_sentence(coverage)]
     return "\n".join(lines)
 
