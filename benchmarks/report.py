@@ -632,12 +632,21 @@ def which_preset(rows: Sequence[dict], steps: Sequence[dict], fern: Sequence[dic
             cost = f"per step it costs {by['tomato-nerf'] / by['tomato-nerf-fast']:.1f}x the fast preset, "
     return (
         "**Which preset when.** On a CPU, pick `tomato-nerf-fast` when you have minutes"
-        f"{ratio}: {said(fast)}. Pick `tomato-nerf` (the paper's default) when you can leave it for half an hour "
-        f"or more, or have a GPU: {said(default)}; {cost}so at short budgets the fast preset is ahead. `tomato-nerf-big` is meant for a GPU (8192 rays, 16-level 2^19 tables); on a CPU it "
+        f"{ratio}: {said(fast)}. `tomato-nerf` (the paper's default) is for long runs or a GPU: {said(default)}"
+        f"{level_with_fast(fast, default)}; {cost}so at short budgets the fast preset is ahead. `tomato-nerf-big` is meant for a GPU (8192 rays, 16-level 2^19 tables); on a CPU it "
         f"does few iterations per minute. nerfstudio's `nerfacto` is not usable on a CPU: {said(peer)}. "
         "`tiny-nerf` is the citrus study's plain NeRF, kept for that comparison."
         + fern_sentence(fern, coverage)
     )
+
+
+def level_with_fast(fast: Optional[dict], default: Optional[dict]) -> str:
+    """', level with the fast preset after 33% of that time' when the rows say so (within 0.5 dB)."""
+    if fast is None or default is None or fast["budget_s"] >= default["budget_s"]:
+        return ""
+    if abs(metric(fast, "psnr") - metric(default, "psnr")) >= 0.5:
+        return ""
+    return f", level with the fast preset after {fast['budget_s'] / default['budget_s']:.0%} of that time on this CPU"
 
 
 def fern_sentence(fern: Sequence[dict], coverage: Sequence[dict] = ()) -> str:
