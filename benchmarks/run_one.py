@@ -34,7 +34,6 @@ from benchmarks.suite import parse_overrides
 CURVE_EVERY_S = 5.0  # seconds between two points of the training curve
 
 
-
 def _configure_peer(config) -> None:
     """nerfacto as a user would run it here: torch hash grid, offline LPIPS, whole images (not only masked rays)."""
     from nerfstudio.data.datamanagers.base_datamanager import VanillaDataManagerConfig
