@@ -12,11 +12,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import tempfile
 import time
 from pathlib import Path
 
+from benchmarks.results_rows import replace_row
 from benchmarks.run_one import _configure_peer, cloud_accuracy, time_limit
 from benchmarks.scenes import get_scene
 
@@ -57,15 +56,7 @@ def main() -> None:
         except (Exception, SystemExit) as error:
             row["export_error"] = f"{type(error).__name__}: {error} (redo with {args.points} points)"
         row["export_seconds_redo"] = time.perf_counter() - start
-        # re-read and replace only this row: other processes may have appended rows meanwhile
-        current = [json.loads(line) for line in args.results.read_text().splitlines() if line.strip()]
-        for j, other in enumerate(current):
-            if other.get("time") == row["time"] and other["method"] == row["method"] and other["scene"] == row["scene"]:
-                current[j] = row
-        handle, temporary = tempfile.mkstemp(prefix=f".{args.results.name}.", dir=args.results.parent)
-        with os.fdopen(handle, "w") as out:
-            out.write("".join(json.dumps(r) + "\n" for r in current))
-        os.replace(temporary, args.results)
+        replace_row(args.results, row)
         rows[index] = row
         print(json.dumps(row.get("cloud_metrics", {}).get("pred_to_truth_mm"), indent=1) if "cloud_metrics" in row else row["export_error"])
 

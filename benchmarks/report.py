@@ -13,11 +13,10 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 
+from benchmarks.results_rows import write_atomic
 from benchmarks.suite import ABLATIONS, METHODS, RESULTS, blocks, row_key
 
 REPO = Path(__file__).resolve().parents[1]
@@ -33,6 +32,7 @@ COMMANDS = {
     "coverage.jsonl": "python -m benchmarks --blocks coverage --parallel 2 --coverage-budget {budget}",
     "citrus.jsonl": "python -m benchmarks --blocks citrus --parallel 2 --citrus-budget {budget}",
     "quick.jsonl": "python -m benchmarks --quick",
+    "rescore": "python -m benchmarks.rescore_scales benchmarks/results/ablation.jsonl --tag ablation/multiscale-off-rerun",
 }
 
 
@@ -56,12 +56,23 @@ def latest_per_key(rows: Iterable[dict]) -> List[dict]:
     return list(by_key.values())
 
 
+SCALES = ("1x", "2x", "4x", "8x")
+
+
+def all_scales(row: dict) -> Optional[dict]:
+    """Per-scale image metrics: a multiscale run's own, or a single-scale run's from benchmarks.rescore_scales."""
+    if row.get("multiscale"):
+        return row.get("image_metrics")
+    return row.get("image_metrics_all_scales")
+
+
 def metric(row: dict, name: str, scale: Optional[str] = "1x") -> Optional[float]:
-    """An image metric at one scale (``name_1x``; single-scale runs store the plain name), or the scale mean."""
-    values = row.get("image_metrics") or {}
-    if scale is None:
-        return values.get(name)
-    return values.get(f"{name}_{scale}", values.get(name) if not row.get("multiscale") else None)
+    """An image metric at one scale (``name_1x``; single-scale runs store the plain name), or the scale mean
+    (``scale=None``; for a single-scale run only when it was scored again at every scale)."""
+    if scale == "1x" and not row.get("multiscale"):
+        return (row.get("image_metrics") or {}).get(name)
+    values = all_scales(row) or {}
+    return values.get(name if scale is None else f"{name}_{scale}")
 
 
 def cloud(row: dict, name: str) -> Optional[float]:
@@ -141,7 +152,7 @@ def run_line(row: dict, variant: Optional[str] = None) -> List[str]:
         fmt(metric(row, "psnr")),
         fmt(metric(row, "ssim"), 3),
         fmt(metric(row, "lpips"), 3),
-        fmt(metric(row, "psnr", None)) if row.get("multiscale") else "-",
+        fmt(metric(row, "psnr", None)),
         cloud_cell(row, "mean"),
         cloud_cell(row, "std"),
         "0.000" if no_plant_points(row) else fmt(f, 3),
@@ -223,7 +234,7 @@ def ablation_table(rows: Sequence[dict]) -> str:
                 fmt(r.get("load_average_at_start"), 1),
                 fmt(r.get("iterations")),
                 fmt(metric(r, "psnr")),
-                fmt(metric(r, "psnr", None)) if r.get("multiscale") else "-",
+                fmt(metric(r, "psnr", None)),
                 fmt(cloud(r, "mean")),
                 fmt(cloud(r, "std")),
                 fmt(fscore(r)[0], 3),
@@ -236,6 +247,36 @@ def ablation_table(rows: Sequence[dict]) -> str:
         ["variant", "flags", "pair", "load at start", "iters", "PSNR 1x", "PSNR 4-scale", "C2C mean mm", "C2C std mm", "F-score", "dPSNR vs full", "dC2C vs full", "status"],
         lines,
     )
+
+
+def scales_section(rows: Sequence[dict]) -> List[str]:
+    """Per-scale PSNR of the runs that have it, when a single-scale run among them was scored at every scale."""
+    scored = [r for r in rows if all_scales(r) and metric(r, "psnr", "8x") is not None]
+    if not any(not r.get("multiscale") for r in scored):
+        return []
+    lines = [[r.get("tag", "").split("/", 1)[-1] or r["method"], "1, 1/2, 1/4, 1/8" if r.get("multiscale") else "1 only",
+              fmt(r.get("iterations"))] + [fmt(metric(r, "psnr", s)) for s in SCALES]
+             + [fmt(metric(r, "psnr", None)), fmt(metric(r, "ssim", None), 3), fmt(cloud(r, "mean"))] for r in scored]
+    return ["**What multiscale training buys at each scale.** A single-scale run is evaluated at 1x only; "
+            f"`{COMMANDS['rescore']}` scored its kept model again at the four scales (same test views, same code as ns-eval):", "",
+            table(["variant", "trained at", "iters"] + [f"PSNR {s}" for s in SCALES] + ["PSNR mean", "SSIM mean", "C2C mean mm"], lines), ""]
+
+
+def multiscale_clause(ablation: Sequence[dict]) -> str:
+    """The multiscale trade for the README, from the like-for-like pair (full-rerun vs multiscale-off-rerun)."""
+    on = next((r for r in ablation if r.get("tag") == "ablation/full-rerun"), None)
+    off = next((r for r in ablation if r.get("tag") == "ablation/multiscale-off-rerun"), None)
+    if on is None or off is None or None in (metric(off, "psnr", "4x"), metric(on, "psnr", "4x"), metric(off, "psnr"), metric(on, "psnr")):
+        return ""
+    c2c = ""
+    if cloud(on, "mean") is not None and cloud(off, "mean") is not None:
+        c2c = f", C2C mean {cloud(off, 'mean'):.1f} vs {cloud(on, 'mean'):.1f} mm"
+    coarse = "; ".join(f"1/{s[:-1]}: {metric(off, 'psnr', s):.1f} vs {metric(on, 'psnr', s):.1f} dB" for s in ("4x", "8x"))
+    return (f" **Multiscale training** (on in every preset) is a trade: with `--pipeline.datamanager.multiscale False` "
+            f"tomato-nerf-fast scored better at full resolution after {on['budget_s'] / 60:g} min side by side "
+            f"({metric(off, 'psnr'):.1f} vs {metric(on, 'psnr'):.1f} dB at 1x{c2c}) and far worse when rendered smaller ({coarse}). "
+            "Turn it off when you need only full-resolution views and the point cloud; keep it for the viewer, thumbnails "
+            "and far views.")
 
 
 def citrus_table(rows: Sequence[dict]) -> str:
@@ -392,14 +433,6 @@ def plot_citrus(rows: Sequence[dict], out: Path) -> Optional[Path]:
 
 # ------------------------------------------------------------------------------------------------------------
 # documents
-def write_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    with os.fdopen(handle, "w") as out:
-        out.write(text)
-    os.replace(temporary, path)
-
-
 def skipped_runs(by_file: Dict[str, List[dict]], coverage_budget: float, citrus_budget: float) -> List[str]:
     done = {row_key(r) for name, rows in by_file.items() if name != "step_speed.jsonl" for r in rows if not r.get("failed")}
     out = []
@@ -461,7 +494,8 @@ def build(results: Path, docs: Path, readme: Optional[Path]) -> str:
                   "(*iters*): only the two runs of a pair saw the same load. The deltas against `full` are like for like for "
                   "silhouette-off only; the other variants did 20-55 % more iterations than `full` in the same 5 minutes, which "
                   "accounts for part of their gain. Pair 4 reran `full` beside `multiscale-off` (same load) to check the biggest "
-                  "effect like for like. multiscale-off trains and evaluates at 1x only (no 4-scale PSNR).", ""]
+                  "effect like for like.", ""]
+        parts += scales_section(ablation)
 
     long_rows = by_file.get("long.jsonl", [])
     parts += ["## 30-minute budget: nerfacto vs tomato-nerf", "", f"Command: `{COMMANDS['long.jsonl']}`", ""]
@@ -501,7 +535,7 @@ def build(results: Path, docs: Path, readme: Optional[Path]) -> str:
     parts.append("")
     write_atomic(docs / "benchmarks.md", "\n".join(parts))
 
-    summary = readme_section(equal, long_rows, by_file.get("step_speed.jsonl", []), coverage)
+    summary = readme_section(equal, long_rows, by_file.get("step_speed.jsonl", []), coverage, ablation)
     if readme is not None and readme.exists() and START in readme.read_text() and END in readme.read_text():
         text = readme.read_text()
         head, rest = text.split(START, 1)
@@ -544,7 +578,9 @@ def profile_section(results: Path) -> List[str]:
     return out
 
 
-def readme_section(equal: Sequence[dict], long_rows: Sequence[dict], steps: Sequence[dict], coverage: Sequence[dict] = ()) -> str:
+def readme_section(
+    equal: Sequence[dict], long_rows: Sequence[dict], steps: Sequence[dict], coverage: Sequence[dict] = (), ablation: Sequence[dict] = ()
+) -> str:
     """The README's results: step speed, the 10/30-minute tables on synth-tomato-128, the Pareto plot, coverage."""
     lines = ["Measured on this repository's 2-core CPU machine; every number is from `benchmarks/results/*.jsonl` "
              "(full tables, ablation and citrus study: [docs/benchmarks.md](docs/benchmarks.md)).", ""]
@@ -566,16 +602,20 @@ def readme_section(equal: Sequence[dict], long_rows: Sequence[dict], steps: Sequ
             lines += [check, ""]
     lines += ["![Pareto: accuracy vs training time, synth-tomato-128](docs/figures/pareto_synth-tomato-128.png)", ""]
     if coverage:
-        lines += [f"**Every method on the other scenes**, {budget_of(coverage)} s each "
+        lines += [f"**Every method on every scene**, {budget_of(coverage)} s each "
                   f"(`{COMMANDS['coverage.jsonl'].format(budget=budget_of(coverage))}`): test PSNR 1x in dB "
                   "(iterations), and C2C mean to the true surface where there is one; why some cells were not run: Notes in "
-                  "docs/benchmarks.md.", "", coverage_matrix(coverage), ""]
-    lines += [which_preset(rows, steps, [r for r in long_rows if r["scene"] == "fern"], coverage) + coverage_sentence(coverage)]
+                  "docs/benchmarks.md.", "", coverage_matrix(coverage, rows), ""]
+    lines += [which_preset(rows, steps, [r for r in long_rows if r["scene"] == "fern"], coverage) + coverage_sentence(coverage)
+              + multiscale_clause(ablation)]
     return "\n".join(lines)
 
 
-def coverage_matrix(rows: Sequence[dict]) -> str:
-    """Scenes x methods; a cell is ``PSNR (iterations)`` plus the C2C mean, or the run's status when it is not ok."""
+def coverage_matrix(rows: Sequence[dict], elsewhere: Sequence[dict] = ()) -> str:
+    """Scenes x methods; a cell is ``PSNR (iterations)`` plus the C2C mean, or the run's status when it is not ok.
+
+    A cell not run at this budget names the budgets ``elsewhere`` (other blocks' rows) has for it, if any.
+    """
     methods = [m for m in METHODS if any(r["method"] == m for r in rows)]
     lines = []
     for scene in sorted({r["scene"] for r in rows}):
@@ -583,7 +623,8 @@ def coverage_matrix(rows: Sequence[dict]) -> str:
         for method in methods:
             row = next((r for r in rows if r["scene"] == scene and r["method"] == method and not r.get("overrides")), None)
             if row is None:
-                cells.append("not run")
+                budgets = sorted({r["budget_s"] for r in elsewhere if r["scene"] == scene and r["method"] == method})
+                cells.append(f"see {', '.join(f'{b / 60:g}' for b in budgets)} min above" if budgets else "not run")
             elif not status(row).startswith("ok") or metric(row, "psnr") is None:
                 cells.append(status(row))
             else:
@@ -604,7 +645,7 @@ def coverage_sentence(rows: Sequence[dict]) -> str:
             winners.append(f"{scene}: `{top['method']}` ({metric(top, 'psnr'):.1f} dB)")
     if not winners:
         return ""
-    return f" At {budget_of(rows)} s on the other scenes the best test PSNR was: " + "; ".join(winners) + "."
+    return f" At {budget_of(rows)} s the best test PSNR was: " + "; ".join(winners) + "."
 
 
 def which_preset(rows: Sequence[dict], steps: Sequence[dict], fern: Sequence[dict] = (), coverage: Sequence[dict] = ()) -> str:

@@ -107,10 +107,13 @@ def _runs(methods: Sequence[str], scenes: Sequence[str], budgets: Sequence[float
 
 
 def coverage_runs(budget: float) -> List[RunSpec]:
-    """Our presets on every scene first, then nerfacto's (its CPU evaluation alone takes many minutes)."""
-    scenes = ["synth-cherry-128", "lego-100", "lego-200", "fern"]
+    """Our presets on every scene first, then nerfacto's (its CPU evaluation alone takes 6-50 minutes a scene).
+
+    nerfacto skips synth-tomato-128 here: it has its 10- and 30-minute rows there (blocks equal-10min, long).
+    """
+    scenes = ["synth-tomato-128", "synth-cherry-128", "lego-100", "lego-200", "fern"]
     ours = [m for m in METHODS if m != "nerfacto"]
-    return _runs(ours, scenes, [budget], "coverage.jsonl") + _runs(["nerfacto"], scenes, [budget], "coverage.jsonl")
+    return _runs(ours, scenes, [budget], "coverage.jsonl") + _runs(["nerfacto"], scenes[1:], [budget], "coverage.jsonl")
 
 
 def blocks(quick: bool = False, coverage_budget: float = 150.0, citrus_budget: float = 150.0) -> List[Block]:
@@ -146,7 +149,7 @@ def blocks(quick: bool = False, coverage_budget: float = 150.0, citrus_budget: f
         ),
         Block(
             "coverage",
-            f"every method on every other scene at {coverage_budget:g} s",
+            f"every method on every scene at {coverage_budget:g} s",
             coverage_runs(coverage_budget),
         ),
         Block("citrus", f"citrus study with tiny-nerf at {citrus_budget:g} s", citrus),

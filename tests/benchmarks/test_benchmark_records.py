@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import json
 import sys
 from pathlib import Path
@@ -89,3 +90,59 @@ def test_pareto_front_holds_exactly_the_points_nobody_beats(points, higher_is_be
     unbeaten = {p for p in points if not any(beats(q, p) for q in points)}
     assert set(front) <= set(points)
     assert set(front) == unbeaten
+
+
+def test_a_coverage_cell_not_run_at_its_budget_points_to_the_longer_runs_of_that_pair():
+    coverage = [_row("tomato-nerf-fast", 21.5), _row("tomato-nerf", 20.0, scene="lego-100"), _row("nerfacto", 11.9, scene="lego-100")]
+    longer = [_row("nerfacto", 17.6, budget_s=600.0), _row("nerfacto", 18.8, budget_s=1800.0)]
+    lines = report.coverage_matrix(coverage, longer).splitlines()
+    assert lines[0] == "| scene | tomato-nerf-fast | tomato-nerf | nerfacto |"
+    assert lines[2] == "| lego-100 | not run | 20.00 (10) | 11.90 (10) |"
+    assert lines[3] == "| synth-tomato-64 | 21.50 (10) | not run | see 10, 30 min above |"
+
+
+def test_a_single_scale_run_scored_again_at_every_scale_fills_the_scale_table_and_the_readme_clause():
+    per_scale = {"psnr_1x": 26.5, "psnr_2x": 28.7, "psnr_4x": 30.4, "psnr_8x": 27.9, "psnr": 28.4, "ssim": 0.9}
+    on = _row("tomato-nerf-fast", None, tag="ablation/full-rerun", multiscale=True, budget_s=300.0, image_metrics=per_scale)
+    off = _row("tomato-nerf-fast", 29.3, tag="ablation/multiscale-off-rerun", multiscale=False, budget_s=300.0)
+    assert report.metric(off, "psnr") == 29.3 and report.metric(off, "psnr", "4x") is None
+    assert report.metric(off, "psnr", None) is None  # a 1x-only run has no scale mean to show
+    assert report.scales_section([on, off]) == [] and report.multiscale_clause([on, off]) == ""
+
+    off["image_metrics_all_scales"] = {"psnr_1x": 29.3, "psnr_2x": 28.7, "psnr_4x": 23.5, "psnr_8x": 20.8, "psnr": 25.5, "ssim": 0.85}
+    assert report.metric(off, "psnr") == 29.3 and report.metric(off, "psnr", "8x") == 20.8 and report.metric(off, "psnr", None) == 25.5
+    section = "\n".join(report.scales_section([on, off]))
+    assert "| multiscale-off-rerun | 1 only | 10 | 29.30 | 28.70 | 23.50 | 20.80 | 25.50 | 0.850 | - |" in section
+    assert "| full-rerun | 1, 1/2, 1/4, 1/8 | 10 | 26.50 | 28.70 | 30.40 | 27.90 | 28.40 | 0.900 | - |" in section
+    clause = report.multiscale_clause([on, off])
+    assert "after 5 min side by side (29.3 vs 26.5 dB at 1x)" in clause and "1/4: 23.5 vs 30.4 dB; 1/8: 20.8 vs 27.9 dB" in clause
+
+
+def test_rescoring_writes_a_config_with_multiscale_evaluation_beside_the_run(tmp_path):
+    import yaml
+
+    from benchmarks.rescore_scales import config_scored_at_every_scale
+    from tomato_nerf.method_configs import tomato_nerf_fast_method
+
+    config = copy.deepcopy(tomato_nerf_fast_method.config)
+    config.pipeline.datamanager.multiscale = False
+    run = tmp_path / "runs" / "scene" / "tomato-nerf-fast" / "stamp"
+    run.mkdir(parents=True)
+    (run / "config.yml").write_text(yaml.dump(config))
+    path = config_scored_at_every_scale(run / "config.yml")
+    loaded = yaml.load(path.read_text(), Loader=yaml.Loader)
+    assert path.parent == run and path.name != "config.yml"
+    assert loaded.pipeline.datamanager.multiscale is True and loaded.pipeline.datamanager.active_scales() == (1, 2, 4, 8)
+    assert yaml.load((run / "config.yml").read_text(), Loader=yaml.Loader).pipeline.datamanager.multiscale is False
+
+
+def test_replacing_a_row_keeps_the_other_rows_and_their_order(tmp_path):
+    from benchmarks.results_rows import replace_row
+
+    rows = [_row("tiny-nerf", 12.0, time="t0"), _row("tiny-nerf", 13.0, time="t1"), _row("nerfacto", 11.0, time="t1")]
+    path = tmp_path / "runs.jsonl"
+    path.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    changed = dict(rows[1], cloud_metrics={"pred_to_truth_mm": {"mean": 7.0}})
+    replace_row(path, changed)
+    assert [json.loads(line) for line in path.read_text().splitlines()] == [rows[0], changed, rows[2]]
+    assert [p.name for p in tmp_path.iterdir()] == ["runs.jsonl"]  # no temporary file left behind
