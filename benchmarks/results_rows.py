@@ -7,6 +7,8 @@ import os
 import tempfile
 from pathlib import Path
 
+from benchmarks.suite import row_key
+
 
 def write_atomic(path: Path, text: str) -> None:
     """Write ``text`` to a temporary file beside ``path``, then rename it over ``path`` (never half-written)."""
@@ -18,8 +20,8 @@ def write_atomic(path: Path, text: str) -> None:
 
 
 def same_run(a: dict, b: dict) -> bool:
-    """One run's row: same start time, method and scene."""
-    return a.get("time") == b.get("time") and a["method"] == b["method"] and a["scene"] == b["scene"]
+    """One run's row: same start time and same run key (the two runs of a pair start in the same second)."""
+    return a.get("time") == b.get("time") and row_key(a) == row_key(b)
 
 
 def replace_row(results: Path, row: dict) -> None:

@@ -139,10 +139,11 @@ def test_rescoring_writes_a_config_with_multiscale_evaluation_beside_the_run(tmp
 def test_replacing_a_row_keeps_the_other_rows_and_their_order(tmp_path):
     from benchmarks.results_rows import replace_row
 
-    rows = [_row("tiny-nerf", 12.0, time="t0"), _row("tiny-nerf", 13.0, time="t1"), _row("nerfacto", 11.0, time="t1")]
+    rows = [_row("tiny-nerf", 12.0, time="t0"), _row("tiny-nerf", 13.0, time="t1"), _row("nerfacto", 11.0, time="t1"),
+            _row("tiny-nerf", 14.0, time="t1", overrides={"num_layers": 16}, tag="citrus/layers-16")]  # its pair: same second
     path = tmp_path / "runs.jsonl"
     path.write_text("".join(json.dumps(r) + "\n" for r in rows))
     changed = dict(rows[1], cloud_metrics={"pred_to_truth_mm": {"mean": 7.0}})
     replace_row(path, changed)
-    assert [json.loads(line) for line in path.read_text().splitlines()] == [rows[0], changed, rows[2]]
+    assert [json.loads(line) for line in path.read_text().splitlines()] == [rows[0], changed, rows[2], rows[3]]
     assert [p.name for p in tmp_path.iterdir()] == ["runs.jsonl"]  # no temporary file left behind
