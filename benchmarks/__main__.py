@@ -184,7 +184,7 @@ def pending(block: Block, results_dir: Path) -> List[RunSpec]:
 
 def main(argv: Optional[Sequence[str]] = None) -> None:
     parser = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--blocks", nargs="*", default=None, help="blocks to run (default: all): step equal-10min ablation long coverage citrus")
+    parser.add_argument("--blocks", nargs="*", default=None, help="blocks to run (default: all): step equal-10min ablation long coverage citrus multiscale")
     parser.add_argument("--quick", action="store_true", help="smoke run: every method on synth-tomato-64, 20 s")
     parser.add_argument("--methods", nargs="*", default=None, help=f"ad-hoc grid: methods ({', '.join(METHODS)})")
     parser.add_argument("--scenes", nargs="*", default=None, help="ad-hoc grid: scenes (benchmarks/scenes.py)")

@@ -32,7 +32,8 @@ COMMANDS = {
     "coverage.jsonl": "python -m benchmarks --blocks coverage --parallel 2 --coverage-budget {budget}",
     "citrus.jsonl": "python -m benchmarks --blocks citrus --parallel 2 --citrus-budget {budget}",
     "quick.jsonl": "python -m benchmarks --quick",
-    "rescore": "python -m benchmarks.rescore_scales benchmarks/results/ablation.jsonl --tag ablation/multiscale-off-rerun",
+    "multiscale.jsonl": "python -m benchmarks --blocks multiscale --parallel 2 --keep-work`, then `python -m benchmarks.rescore_scales "
+    "benchmarks/results/multiscale.jsonl",
 }
 
 
@@ -249,7 +250,7 @@ def ablation_table(rows: Sequence[dict]) -> str:
     )
 
 
-def scales_section(rows: Sequence[dict]) -> List[str]:
+def scales_section(rows: Sequence[dict], results_file: str) -> List[str]:
     """Per-scale PSNR of the runs that have it, when a single-scale run among them was scored at every scale."""
     scored = [r for r in rows if all_scales(r) and metric(r, "psnr", "8x") is not None]
     if not any(not r.get("multiscale") for r in scored):
@@ -258,23 +259,45 @@ def scales_section(rows: Sequence[dict]) -> List[str]:
               fmt(r.get("iterations"))] + [fmt(metric(r, "psnr", s)) for s in SCALES]
              + [fmt(metric(r, "psnr", None)), fmt(metric(r, "ssim", None), 3), fmt(cloud(r, "mean"))] for r in scored]
     return ["**What multiscale training buys at each scale.** A single-scale run is evaluated at 1x only; "
-            f"`{COMMANDS['rescore']}` scored its kept model again at the four scales (same test views, same code as ns-eval):", "",
+            f"`python -m benchmarks.rescore_scales benchmarks/results/{results_file}` scored its kept model again at the four "
+            "scales (same test views, same code as ns-eval):", "",
             table(["variant", "trained at", "iters"] + [f"PSNR {s}" for s in SCALES] + ["PSNR mean", "SSIM mean", "C2C mean mm"], lines), ""]
 
 
-def multiscale_clause(ablation: Sequence[dict]) -> str:
-    """The multiscale trade for the README, from the like-for-like pair (full-rerun vs multiscale-off-rerun)."""
-    on = next((r for r in ablation if r.get("tag") == "ablation/full-rerun"), None)
-    off = next((r for r in ablation if r.get("tag") == "ablation/multiscale-off-rerun"), None)
-    if on is None or off is None or None in (metric(off, "psnr", "4x"), metric(on, "psnr", "4x"), metric(off, "psnr"), metric(on, "psnr")):
+def started_together(a: dict, b: dict, seconds: float = 60.0) -> bool:
+    """Two runs of one side-by-side pair: started within ``seconds`` of each other."""
+    from datetime import datetime
+
+    return abs((datetime.fromisoformat(a["time"]) - datetime.fromisoformat(b["time"])).total_seconds()) <= seconds
+
+
+def multiscale_pair(rows: Sequence[dict]) -> Optional[Tuple[dict, dict]]:
+    """(on, off): the longest side-by-side pair of a preset run and its multiscale-off twin scored at every scale."""
+    pairs = []
+    for off in rows:
+        if off.get("overrides") != {"datamanager.multiscale": False} or metric(off, "psnr", "4x") is None:
+            continue
+        for on in rows:
+            if (on["method"], on["scene"], on["budget_s"]) == (off["method"], off["scene"], off["budget_s"]) and not on.get("overrides") \
+                    and on.get("multiscale") and metric(on, "psnr", "4x") is not None and started_together(on, off):
+                pairs.append((on, off))
+    return max(pairs, key=lambda pair: pair[0]["budget_s"], default=None)
+
+
+def multiscale_clause(rows: Sequence[dict]) -> str:
+    """The multiscale trade for the README, from the longest like-for-like pair (see multiscale_pair)."""
+    pair = multiscale_pair(rows)
+    if pair is None:
         return ""
+    on, off = pair
     c2c = ""
     if cloud(on, "mean") is not None and cloud(off, "mean") is not None:
         c2c = f", C2C mean {cloud(off, 'mean'):.1f} vs {cloud(on, 'mean'):.1f} mm"
     coarse = "; ".join(f"1/{s[:-1]}: {metric(off, 'psnr', s):.1f} vs {metric(on, 'psnr', s):.1f} dB" for s in ("4x", "8x"))
     return (f" **Multiscale training** (on in every preset) is a trade: with `--pipeline.datamanager.multiscale False` "
-            f"tomato-nerf-fast scored better at full resolution after {on['budget_s'] / 60:g} min side by side "
-            f"({metric(off, 'psnr'):.1f} vs {metric(on, 'psnr'):.1f} dB at 1x{c2c}) and far worse when rendered smaller ({coarse}). "
+            f"{on['method']} scored {'better' if metric(off, 'psnr') > metric(on, 'psnr') else 'no better'} at full resolution "
+            f"after {on['budget_s'] / 60:g} min side by side on {on['scene']} "
+            f"({metric(off, 'psnr'):.1f} vs {metric(on, 'psnr'):.1f} dB at 1x{c2c}) and worse when rendered smaller ({coarse}). "
             "Turn it off when you need only full-resolution views and the point cloud; keep it for the viewer, thumbnails "
             "and far views.")
 
@@ -329,11 +352,13 @@ def plot_pareto(rows: Sequence[dict], scene: str, out: Path) -> Optional[Path]:
     for ax, (label, get, higher) in zip(axes[0], panels):
         everything = []
         for method in METHODS:
-            points = [(r["train_seconds"] / 60.0, get(r)) for r in rows if r["method"] == method and get(r) is not None]
-            if points:
-                xs, ys = zip(*sorted(points))
+            mine = sorted((r["train_seconds"] / 60.0, get(r), r.get("iterations")) for r in rows if r["method"] == method and get(r) is not None)
+            if mine:
+                xs, ys, _ = zip(*mine)
                 ax.plot(xs, ys, "o-", color=f"C{METHODS.index(method)}", label=method)
-                everything += points
+                for x, y, n in mine:  # the iterations done: on a shared CPU the budget alone does not say how far a run got
+                    ax.annotate(f"{n} it", (x, y), textcoords="offset points", xytext=(4, 4), fontsize=7, color=f"C{METHODS.index(method)}")
+                everything += [(x, y) for x, y, _ in mine]
         front = pareto_front(everything, higher)
         if len(front) > 1:
             xs, ys = zip(*front)
@@ -495,7 +520,7 @@ def build(results: Path, docs: Path, readme: Optional[Path]) -> str:
                   "silhouette-off only; the other variants did 20-55 % more iterations than `full` in the same 5 minutes, which "
                   "accounts for part of their gain. Pair 4 reran `full` beside `multiscale-off` (same load) to check the biggest "
                   "effect like for like.", ""]
-        parts += scales_section(ablation)
+        parts += scales_section(ablation, "ablation.jsonl")
 
     long_rows = by_file.get("long.jsonl", [])
     parts += ["## 30-minute budget: nerfacto vs tomato-nerf", "", f"Command: `{COMMANDS['long.jsonl']}`", ""]
@@ -511,7 +536,14 @@ def build(results: Path, docs: Path, readme: Optional[Path]) -> str:
     if citrus and plot_citrus(citrus, figures):
         parts += ["![citrus study](figures/citrus_psnr.png)", ""]
 
-    known = {"step_speed.jsonl", "equal_budget.jsonl", "ablation.jsonl", "long.jsonl", "coverage.jsonl", "citrus.jsonl", "quick.jsonl"}
+    multiscale = by_file.get("multiscale.jsonl", [])
+    if multiscale:
+        parts += ["## Multiscale training on vs off: tomato-nerf-fast, 10 minutes, synth-tomato-128", "",
+                  f"Command: `{COMMANDS['multiscale.jsonl']}`", "", runs_table(multiscale), ""]
+        parts += scales_section(multiscale, "multiscale.jsonl")
+
+    known = {"step_speed.jsonl", "equal_budget.jsonl", "ablation.jsonl", "long.jsonl", "coverage.jsonl", "citrus.jsonl", "quick.jsonl",
+             "multiscale.jsonl"}
     for name in sorted(set(by_file) - known):
         parts += [f"## Other runs: `{name}`", "", "Rows written by `python -m benchmarks.run_one --output benchmarks/results/"
                   f"{name}` (flags in the variant column).", "", runs_table(by_file[name]), ""]
@@ -535,7 +567,7 @@ def build(results: Path, docs: Path, readme: Optional[Path]) -> str:
     parts.append("")
     write_atomic(docs / "benchmarks.md", "\n".join(parts))
 
-    summary = readme_section(equal, long_rows, by_file.get("step_speed.jsonl", []), coverage, ablation)
+    summary = readme_section(equal, long_rows, by_file.get("step_speed.jsonl", []), coverage, ablation, multiscale)
     if readme is not None and readme.exists() and START in readme.read_text() and END in readme.read_text():
         text = readme.read_text()
         head, rest = text.split(START, 1)
@@ -579,7 +611,8 @@ def profile_section(results: Path) -> List[str]:
 
 
 def readme_section(
-    equal: Sequence[dict], long_rows: Sequence[dict], steps: Sequence[dict], coverage: Sequence[dict] = (), ablation: Sequence[dict] = ()
+    equal: Sequence[dict], long_rows: Sequence[dict], steps: Sequence[dict], coverage: Sequence[dict] = (),
+    ablation: Sequence[dict] = (), multiscale: Sequence[dict] = (),
 ) -> str:
     """The README's results: step speed, the 10/30-minute tables on synth-tomato-128, the Pareto plot, coverage."""
     lines = ["Measured on this repository's 2-core CPU machine; every number is from `benchmarks/results/*.jsonl` "
@@ -601,14 +634,25 @@ def readme_section(
         if check:
             lines += [check, ""]
     lines += ["![Pareto: accuracy vs training time, synth-tomato-128](docs/figures/pareto_synth-tomato-128.png)", ""]
+    lines += [pareto_caption(rows + [r for r in coverage if r["scene"] == "synth-tomato-128"]), ""]
     if coverage:
         lines += [f"**Every method on every scene**, {budget_of(coverage)} s each "
                   f"(`{COMMANDS['coverage.jsonl'].format(budget=budget_of(coverage))}`): test PSNR 1x in dB "
                   "(iterations), and C2C mean to the true surface where there is one; why some cells were not run: Notes in "
                   "docs/benchmarks.md.", "", coverage_matrix(coverage, rows), ""]
     lines += [which_preset(rows, steps, [r for r in long_rows if r["scene"] == "fern"], coverage) + coverage_sentence(coverage)
-              + multiscale_clause(ablation)]
+              + multiscale_clause(list(ablation) + list(multiscale))]
     return "\n".join(lines)
+
+
+def pareto_caption(rows: Sequence[dict]) -> str:
+    """What the plot's labels are, and the spread of machine load behind its points."""
+    loads = [r["load_average_at_start"] for r in rows if r.get("load_average_at_start") is not None]
+    if not loads:
+        return "Each point is labelled with the iterations its run did."
+    return (f"Each point is labelled with the iterations its run did. The load average at the start of these runs went from "
+            f"{min(loads):.1f} to {max(loads):.1f} on the 2 cores, so a budget bought a different number of iterations in "
+            "different runs: read the labels beside the times.")
 
 
 def coverage_matrix(rows: Sequence[dict], elsewhere: Sequence[dict] = ()) -> str:

@@ -153,4 +153,13 @@ def blocks(quick: bool = False, coverage_budget: float = 150.0, citrus_budget: f
             coverage_runs(coverage_budget),
         ),
         Block("citrus", f"citrus study with tiny-nerf at {citrus_budget:g} s", citrus),
+        Block("multiscale", "tomato-nerf-fast for 10 minutes with and without multiscale training, side by side", multiscale_pair(600.0)),
     ]
+
+
+def multiscale_pair(budget: float) -> List[RunSpec]:
+    """tomato-nerf-fast on synth-tomato-128 with multiscale training on (the preset) and off, to run side by side;
+    score the off run at every scale afterwards (benchmarks/rescore_scales.py; keep its model: --keep-work)."""
+    off = (("datamanager.multiscale", False),)
+    return [RunSpec("tomato-nerf-fast", "synth-tomato-128", budget, (), "multiscale/on", "multiscale.jsonl"),
+            RunSpec("tomato-nerf-fast", "synth-tomato-128", budget, off, "multiscale/off", "multiscale.jsonl")]

@@ -5,7 +5,6 @@ from __future__ import annotations
 import copy
 import json
 import sys
-from pathlib import Path
 
 import pytest
 from hypothesis import given
@@ -103,19 +102,23 @@ def test_a_coverage_cell_not_run_at_its_budget_points_to_the_longer_runs_of_that
 
 def test_a_single_scale_run_scored_again_at_every_scale_fills_the_scale_table_and_the_readme_clause():
     per_scale = {"psnr_1x": 26.5, "psnr_2x": 28.7, "psnr_4x": 30.4, "psnr_8x": 27.9, "psnr": 28.4, "ssim": 0.9}
-    on = _row("tomato-nerf-fast", None, tag="ablation/full-rerun", multiscale=True, budget_s=300.0, image_metrics=per_scale)
-    off = _row("tomato-nerf-fast", 29.3, tag="ablation/multiscale-off-rerun", multiscale=False, budget_s=300.0)
+    on = _row("tomato-nerf-fast", None, tag="ablation/full-rerun", multiscale=True, budget_s=300.0, image_metrics=per_scale,
+              time="2026-12-14T00:41:47")
+    off = _row("tomato-nerf-fast", 29.3, tag="ablation/multiscale-off-rerun", multiscale=False, budget_s=300.0,
+               overrides={"datamanager.multiscale": False}, time="2026-12-14T00:41:48")
     assert report.metric(off, "psnr") == 29.3 and report.metric(off, "psnr", "4x") is None
     assert report.metric(off, "psnr", None) is None  # a 1x-only run has no scale mean to show
-    assert report.scales_section([on, off]) == [] and report.multiscale_clause([on, off]) == ""
+    assert report.scales_section([on, off], "ablation.jsonl") == [] and report.multiscale_clause([on, off]) == ""
 
     off["image_metrics_all_scales"] = {"psnr_1x": 29.3, "psnr_2x": 28.7, "psnr_4x": 23.5, "psnr_8x": 20.8, "psnr": 25.5, "ssim": 0.85}
     assert report.metric(off, "psnr") == 29.3 and report.metric(off, "psnr", "8x") == 20.8 and report.metric(off, "psnr", None) == 25.5
-    section = "\n".join(report.scales_section([on, off]))
+    section = "\n".join(report.scales_section([on, off], "ablation.jsonl"))
     assert "| multiscale-off-rerun | 1 only | 10 | 29.30 | 28.70 | 23.50 | 20.80 | 25.50 | 0.850 | - |" in section
     assert "| full-rerun | 1, 1/2, 1/4, 1/8 | 10 | 26.50 | 28.70 | 30.40 | 27.90 | 28.40 | 0.900 | - |" in section
     clause = report.multiscale_clause([on, off])
-    assert "after 5 min side by side (29.3 vs 26.5 dB at 1x)" in clause and "1/4: 23.5 vs 30.4 dB; 1/8: 20.8 vs 27.9 dB" in clause
+    assert "better at full resolution after 5 min side by side on synth-tomato-64 (29.3 vs 26.5 dB at 1x)" in clause
+    assert "1/4: 23.5 vs 30.4 dB; 1/8: 20.8 vs 27.9 dB" in clause
+    assert report.multiscale_clause([on, dict(off, time="2026-12-14T02:00:00")]) == ""  # not side by side: no like-for-like claim
 
 
 def test_rescoring_writes_a_config_with_multiscale_evaluation_beside_the_run(tmp_path):
