@@ -6,6 +6,8 @@
     python -m benchmarks --methods tomato-nerf-fast nerfacto --scenes lego-100 --budgets 60 180 \\
         --output benchmarks/results/custom.jsonl  # an ad-hoc grid
     python -m benchmarks.report                   # tables and plots from the results files
+    python -m benchmarks.redo_cloud RESULTS       # export + compare again where a run's export timed out
+    python -m benchmarks.rescore_scales RESULTS   # score single-scale runs at all four scales (kept models)
 
 Every run is ``python -m benchmarks.run_one`` in a fresh process (its peak RSS is its own); with
 ``--parallel 2`` two runs go side by side with one thread each, so the pair being compared sees the same
