@@ -480,7 +480,8 @@ def build(results: Path, docs: Path, readme: Optional[Path]) -> str:
     figures = docs / "figures"
     figures.mkdir(parents=True, exist_ok=True)
     budgeted = [r for name, rows in by_file.items() if name not in ("step_speed.jsonl", "quick.jsonl") for r in rows]
-    main_rows = [r for r in budgeted if r["_file"] in ("equal_budget.jsonl", "long.jsonl", "coverage.jsonl", "suite.jsonl")]
+    main_rows = [r for r in budgeted if r["_file"] in ("equal_budget.jsonl", "long.jsonl", "coverage.jsonl", "suite.jsonl")
+                 or (r["_file"] == "multiscale.jsonl" and not r.get("overrides"))]  # its "on" run is the plain preset
 
     parts = [
         "# Benchmarks",
@@ -640,7 +641,7 @@ def readme_section(
                   f"(`{COMMANDS['coverage.jsonl'].format(budget=budget_of(coverage))}`): test PSNR 1x in dB "
                   "(iterations), and C2C mean to the true surface where there is one; why some cells were not run: Notes in "
                   "docs/benchmarks.md.", "", coverage_matrix(coverage, rows), ""]
-    lines += [which_preset(rows, steps, [r for r in long_rows if r["scene"] == "fern"], coverage) + coverage_sentence(coverage)
+    lines += [which_preset(rows, steps, [r for r in long_rows if r["scene"] == "fern"], coverage, multiscale) + coverage_sentence(coverage)
               + multiscale_clause(list(ablation) + list(multiscale))]
     return "\n".join(lines)
 
@@ -692,8 +693,11 @@ def coverage_sentence(rows: Sequence[dict]) -> str:
     return f" At {budget_of(rows)} s the best test PSNR was: " + "; ".join(winners) + "."
 
 
-def which_preset(rows: Sequence[dict], steps: Sequence[dict], fern: Sequence[dict] = (), coverage: Sequence[dict] = ()) -> str:
-    """One paragraph: which preset to pick when, with the numbers it rests on (all from the rows above)."""
+def which_preset(
+    rows: Sequence[dict], steps: Sequence[dict], fern: Sequence[dict] = (), coverage: Sequence[dict] = (), again: Sequence[dict] = ()
+) -> str:
+    """One paragraph: which preset to pick when, with the numbers it rests on (all from the rows above); ``again``:
+    other runs of the presets on the same scene (e.g. the multiscale block's), quoted beside a busier run at the same budget."""
 
     def best(method: str) -> Optional[dict]:
         mine = [r for r in rows if r["method"] == method and status(r).startswith("ok") and metric(r, "psnr") is not None]
@@ -706,6 +710,7 @@ def which_preset(rows: Sequence[dict], steps: Sequence[dict], fern: Sequence[dic
         return f"{metric(row, 'psnr'):.1f} dB{c} after {row['budget_s'] / 60:g} min ({row.get('iterations')} iterations)"
 
     fast, default, peer = best("tomato-nerf-fast"), best("tomato-nerf"), best("nerfacto")
+    quieter = "" if fast is None else quieter_run(fast, again)
     step_rows = [r for r in steps if r.get("scene") == "synth-tomato-128"]
     ratio, cost = "", ""
     if step_rows:
@@ -717,12 +722,26 @@ def which_preset(rows: Sequence[dict], steps: Sequence[dict], fern: Sequence[dic
             cost = f"per step it costs {by['tomato-nerf'] / by['tomato-nerf-fast']:.1f}x the fast preset, "
     return (
         "**Which preset when.** On a CPU, pick `tomato-nerf-fast` when you have minutes"
-        f"{ratio}: {said(fast)}. `tomato-nerf` (the paper's default) is for long runs or a GPU: {said(default)}"
+        f"{ratio}: {said(fast)}{quieter}. `tomato-nerf` (the paper's default) is for long runs or a GPU: {said(default)}"
         f"{level_with_fast(fast, default)}; {cost}so at short budgets the fast preset is ahead. `tomato-nerf-big` is meant for a GPU (8192 rays, 16-level 2^19 tables); on a CPU it "
         f"does few iterations per minute. nerfstudio's `nerfacto` is not usable on a CPU: {said(peer)}. "
         "`tiny-nerf` is the citrus study's plain NeRF, kept for that comparison."
         + fern_sentence(fern, coverage)
     )
+
+
+def quieter_run(row: dict, again: Sequence[dict]) -> str:
+    """The same preset, scene and budget run again on a less loaded machine: what those iterations bought."""
+    same = [r for r in again if (r["method"], r["scene"], r["budget_s"]) == (row["method"], row["scene"], row["budget_s"])
+            and not r.get("overrides") and status(r).startswith("ok") and metric(r, "psnr") is not None
+            and (r.get("load_average_at_start") or 0) < (row.get("load_average_at_start") or 0)]
+    if not same:
+        return ""
+    other = min(same, key=lambda r: r["load_average_at_start"] or 0)
+    c2c = "" if cloud(other, "mean") is None else f", C2C mean {cloud(other, 'mean'):.1f} mm"
+    return (f" with nerfacto beside it (load average {row['load_average_at_start']:.1f}); on a quieter machine (load "
+            f"{other['load_average_at_start']:.1f}) the same {row['budget_s'] / 60:g} minutes bought {other.get('iterations')} iterations: "
+            f"{metric(other, 'psnr'):.1f} dB{c2c}")
 
 
 def level_with_fast(fast: Optional[dict], default: Optional[dict]) -> str:

@@ -150,3 +150,13 @@ def test_replacing_a_row_keeps_the_other_rows_and_their_order(tmp_path):
     replace_row(path, changed)
     assert [json.loads(line) for line in path.read_text().splitlines()] == [rows[0], changed, rows[2], rows[3]]
     assert [p.name for p in tmp_path.iterdir()] == ["runs.jsonl"]  # no temporary file left behind
+
+
+def test_the_preset_advice_quotes_a_quieter_run_of_the_same_preset_and_budget_only():
+    busy = _row("tomato-nerf-fast", 26.4, budget_s=600.0, load_average_at_start=6.5, iterations=336)
+    quiet = _row("tomato-nerf-fast", 28.2, budget_s=600.0, load_average_at_start=4.4, iterations=1125)
+    assert report.quieter_run(busy, [quiet]).endswith("the same 10 minutes bought 1125 iterations: 28.2 dB")
+    variant = dict(quiet, overrides={"datamanager.multiscale": False})
+    shorter = dict(quiet, budget_s=300.0)
+    busier = dict(quiet, load_average_at_start=9.0)
+    assert report.quieter_run(busy, [variant, shorter, busier]) == ""
