@@ -370,6 +370,11 @@ def plot_pareto(rows: Sequence[dict], scene: str, out: Path) -> Optional[Path]:
         ax.set_xlabel("training time (min, log)")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
+        values = [y for _, y in everything if y and y > 0]
+        if not higher and values and max(values) > 4 * min(values):  # C2C spans decades (an untrained run's cloud is far off)
+            ax.set_yscale("log")
+            ax.yaxis.set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
+            ax.yaxis.set_minor_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
     axes[0][0].legend(fontsize=8)
     fig.suptitle(f"{scene}: accuracy vs training time (this CPU)")
     fig.tight_layout()
