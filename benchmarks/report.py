@@ -544,7 +544,7 @@ def build(results: Path, docs: Path, readme: Optional[Path]) -> str:
 
     multiscale = by_file.get("multiscale.jsonl", [])
     if multiscale:
-        parts += ["## Multiscale training on vs off: tomato-nerf-fast, 10 minutes, synth-tomato-128", "",
+        parts += ["## Multiscale training: on vs off, and the scale loss weights (tomato-nerf-fast, 10 minutes, synth-tomato-128)", "",
                   f"Command: `{COMMANDS['multiscale.jsonl']}`", "", runs_table(multiscale), ""]
         parts += scales_section(multiscale, "multiscale.jsonl")
 

@@ -153,13 +153,17 @@ def blocks(quick: bool = False, coverage_budget: float = 150.0, citrus_budget: f
             coverage_runs(coverage_budget),
         ),
         Block("citrus", f"citrus study with tiny-nerf at {citrus_budget:g} s", citrus),
-        Block("multiscale", "tomato-nerf-fast for 10 minutes with and without multiscale training, side by side", multiscale_pair(600.0)),
+        Block("multiscale", "tomato-nerf-fast, 10 minutes: multiscale training on vs off, then scale loss weights s^p", multiscale_pair(600.0)),
     ]
 
 
 def multiscale_pair(budget: float) -> List[RunSpec]:
     """tomato-nerf-fast on synth-tomato-128 with multiscale training on (the preset) and off, to run side by side;
-    score the off run at every scale afterwards (benchmarks/rescore_scales.py; keep its model: --keep-work)."""
+    score the off run at every scale afterwards (benchmarks/rescore_scales.py; keep its model: --keep-work).
+    Then the scale loss weights s^p at p = 0 and 1 beside the preset's p = 2 (three runs at once: run the block twice
+    at the same time, one with ``--skip-tags multiscale/on-p2``, the other with the two p tags skipped)."""
+    fast, scene, out = "tomato-nerf-fast", "synth-tomato-128", "multiscale.jsonl"
     off = (("datamanager.multiscale", False),)
-    return [RunSpec("tomato-nerf-fast", "synth-tomato-128", budget, (), "multiscale/on", "multiscale.jsonl"),
-            RunSpec("tomato-nerf-fast", "synth-tomato-128", budget, off, "multiscale/off", "multiscale.jsonl")]
+    runs = [RunSpec(fast, scene, budget, (), "multiscale/on", out), RunSpec(fast, scene, budget, off, "multiscale/off", out)]
+    runs += [RunSpec(fast, scene, budget, (("datamanager.scale_loss_exponent", p),), f"multiscale/loss-p{p:g}", out) for p in (0.0, 1.0)]
+    return runs + [RunSpec(fast, scene, budget, (), "multiscale/on-p2", out)]

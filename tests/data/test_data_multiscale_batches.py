@@ -181,3 +181,30 @@ def test_lego_scene_batches(lego32_scene):
     assert batch["image"].shape == (1024, 4)
     assert set(batch["mask"].unique().tolist()) == {0.0, 1.0}
     assert dm.train_dataset.metadata["has_masks"] is True
+
+
+@pytest.mark.parametrize("exponent", [0.0, 1.0, 2.0, 4.0])
+def test_scale_loss_exponent_sets_each_scales_share_of_the_loss(exponent):
+    from tomato_nerf.data.pixel_pool import build_pixel_pool
+
+    scales = (1, 2, 4, 8)
+    views = [(torch.zeros((64, 48, 3), dtype=torch.uint8), None) for _ in range(3)]
+    pool = build_pixel_pool(views, [64] * 3, [48] * 3, scales, loss_exponent=exponent)
+    weights, counts = pool.block_loss_weights.double(), (pool.offsets[1:] - pool.offsets[:-1]).double()
+    assert torch.isfinite(weights).all() and float((weights * counts).sum() / counts.sum()) == pytest.approx(1.0)
+    share = {s: float((weights * counts)[pool.block_scales == s].sum() / (weights * counts).sum()) for s in scales}
+    pixels = {s: float(counts[pool.block_scales == s].sum() / counts.sum()) for s in scales}
+    expected = {s: pixels[s] * s**exponent / sum(pixels[t] * t**exponent for t in scales) for s in scales}
+    assert share == pytest.approx(expected, rel=1e-9)
+    if exponent == 0.0:  # every pixel alike: full resolution holds 3/4 of the pixels, so 3/4 of the loss
+        assert share[1] == pytest.approx(pixels[1]) and share[1] > 0.74
+    if exponent == 2.0:  # Mip-NeRF: every scale the same total weight
+        assert share == pytest.approx({s: 0.25 for s in scales}, rel=1e-9)
+
+
+@pytest.mark.parametrize("exponent", [-1.0, float("nan"), 9.0])
+def test_a_bad_scale_loss_exponent_is_one_clear_line(rgba_sphere_scene, exponent):
+    from tomato_nerf.errors import InputError
+
+    with pytest.raises(InputError, match="scale-loss-exponent"):
+        build_datamanager(rgba_sphere_scene, scale_loss_exponent=exponent)

@@ -3,7 +3,8 @@
 Training pixels come from an in-memory pool of every training image at every scale s (area filter; masks
 by majority vote), drawn uniformly over the whole pool -- plant and background alike -- with the cameras
 rescaled by 1/s, so ``ray_bundle.pixel_area`` is the footprint of the pixel at its scale (Mip-NeRF's
-multiscale training). Loss weights s^2 (normalised to mean 1) give every scale the same total weight.
+multiscale training). Loss weights s^2 (normalised to mean 1) give every scale the same total weight
+(``scale_loss_exponent`` = 2; 0 weighs every pixel alike).
 
 It also puts the plant's bounding box in the datasets' metadata (visual hull of the masks, or robust
 bounds of SfM points), for the model to sample in, and, when transforms.json frames carry ``sparse_depth_path``
@@ -56,6 +57,9 @@ class TomatoDataManagerConfig(VanillaDataManagerConfig):
     """Train (and evaluate) on the image pyramid at ``scales``; off = full resolution only."""
     scales: Tuple[int, ...] = (1, 2, 4, 8)
     """Downscale factors of the pyramid (Mip-NeRF uses 1, 2, 4, 8)."""
+    scale_loss_exponent: float = 2.0
+    """A pixel at scale s weighs s^p in the loss (mean 1 over the pool): 2 = Mip-NeRF's area weighting, every scale
+    the same total weight; 0 = every pixel alike, full resolution (3/4 of the pixels) dominates; 1 in between."""
     plant_box_source: PlantBoxSource = "auto"
     """Where the plant box comes from: the masks' visual hull, SfM points, none; auto = masks, else SfM, else none."""
     plant_box_margin: float = 0.05
@@ -152,6 +156,11 @@ class TomatoDataManager(VanillaDataManager):
             split = "test" if test_mode in ("test", "inference") else "val"
             validate_scene(config.data if config.data is not None else config.dataparser.data, splits=("train", split))
         self.scales = config.active_scales()  # setup_train (called by the base constructor) needs it
+        if not 0.0 <= config.scale_loss_exponent <= 4.0:  # also refuses nan
+            raise InputError(
+                f"bad --pipeline.datamanager.scale-loss-exponent {config.scale_loss_exponent}",
+                fix="give a number from 0 (every pixel alike) to 2 (Mip-NeRF's area weighting); 4 at most",
+            )
         super().__init__(config, device=device, test_mode=test_mode, world_size=world_size, local_rank=local_rank, **kwargs)
         self._attach_plant_box()
 
@@ -171,7 +180,7 @@ class TomatoDataManager(VanillaDataManager):
                     progress.advance(task)
 
             try:
-                pool = build_pixel_pool(views(), heights, widths, self.scales)
+                pool = build_pixel_pool(views(), heights, widths, self.scales, self.config.scale_loss_exponent)
             except ValueError as error:
                 raise InputError(f"cannot build the {split} pixel pool: {error}", path=self.config.data) from error
         if pool.masks is not None and bool(pool.masks.all()) and dataset._dataparser_outputs.mask_filenames is None:
@@ -257,7 +266,7 @@ class TomatoDataManager(VanillaDataManager):
         Batch keys (N rays, all on the data manager's device):
             image [N, 3 or 4]: ground-truth colour in [0, 1] (RGBA, straight alpha, when the images are RGBA);
             mask [N, 1]: 1 on the plant, 0 on the background (only when the scene has masks);
-            loss_weight [N, 1]: s^2 (full-res area of the pixel), normalised to mean 1 over the pool;
+            loss_weight [N, 1]: s^p (p = scale_loss_exponent; 2: full-res area of the pixel), mean 1 over the pool;
             scale [N] (int64): the downscale factor s of each ray;
             indices [N, 3] (int64): (multiscale camera index, y, x), as nerfstudio's pixel sampler.
         ``ray_bundle.camera_indices`` holds the training-image index (as nerfstudio's rays do), and

@@ -33,6 +33,8 @@ class PixelPool:
     heights: Int[Tensor, "b"]
     block_scales: Int[Tensor, "b"]
     block_images: Int[Tensor, "b"]
+    loss_exponent: float = 2.0
+    """p in the per-pixel loss weight s^p (see :attr:`block_loss_weights`)."""
     """Index of the source image of each block."""
 
     @property
@@ -41,11 +43,16 @@ class PixelPool:
 
     @cached_property
     def block_loss_weights(self) -> Float[Tensor, "b"]:
-        """s^2 (the full-res area one pixel covers), normalised to mean 1 over all pixels of the pool."""
-        area = self.block_scales.double() ** 2
+        """w(s) = s^p / mean over all pixels of the pool (so the mean weight is 1).
+
+        p = 2: s^2 is the full-resolution area one pixel covers, and every scale has the same total weight
+        (Mip-NeRF's multiscale loss); p = 0: every pixel alike, so full resolution (3/4 of the pixels of a
+        1, 2, 4, 8 pyramid) dominates.
+        """
+        weight = self.block_scales.double() ** self.loss_exponent
         counts = (self.offsets[1:] - self.offsets[:-1]).double()
-        mean = float((area * counts).sum() / counts.sum())
-        return (area / mean).float()
+        mean = float((weight * counts).sum() / counts.sum())
+        return (weight / mean).float()
 
     def sample(self, num: int, generator: Optional[torch.Generator] = None) -> Int[Tensor, "n"]:
         """Uniform flat indices over the whole pool (every pixel, plant or background, equally likely)."""
@@ -64,6 +71,7 @@ def build_pixel_pool(
     heights: Sequence[int],
     widths: Sequence[int],
     scales: Sequence[int],
+    loss_exponent: float = 2.0,
 ) -> PixelPool:
     """Downscale every (image, mask) view to every scale and pack them (see :class:`PixelPool`).
 
@@ -71,6 +79,7 @@ def build_pixel_pool(
         views: one (uint8 image, optional bool mask) per image, in camera order, at full resolution.
         heights, widths: full-resolution size of each image (the cameras'), used to preallocate.
         scales: integer downscale factors, e.g. (1, 2, 4, 8).
+        loss_exponent: p of the loss weights s^p (:attr:`PixelPool.block_loss_weights`).
     Raises:
         ValueError: when an image's size or channel count does not match the others / its camera.
     """
@@ -116,4 +125,5 @@ def build_pixel_pool(
         heights=torch.tensor(block_h, dtype=torch.int64),
         block_scales=torch.tensor(block_scales, dtype=torch.int64),
         block_images=torch.tensor(block_images, dtype=torch.int64),
+        loss_exponent=float(loss_exponent),
     )
