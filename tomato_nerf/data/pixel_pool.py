@@ -33,9 +33,9 @@ class PixelPool:
     heights: Int[Tensor, "b"]
     block_scales: Int[Tensor, "b"]
     block_images: Int[Tensor, "b"]
+    """Index of the source image of each block."""
     loss_exponent: float = 2.0
     """p in the per-pixel loss weight s^p (see :attr:`block_loss_weights`)."""
-    """Index of the source image of each block."""
 
     @property
     def num_pixels(self) -> int:
