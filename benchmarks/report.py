@@ -302,6 +302,31 @@ def multiscale_clause(rows: Sequence[dict]) -> str:
             "and far views.")
 
 
+def exponent_clause(rows: Sequence[dict]) -> str:
+    """The scale-loss-weight trade for the README: runs with ``datamanager.scale_loss_exponent`` set, beside a preset run."""
+    def per_scale(row: dict) -> str:
+        return " / ".join(f"{metric(row, 'psnr', s):.1f}" for s in SCALES)
+
+    tried = [r for r in rows if set(r.get("overrides") or {}) == {"datamanager.scale_loss_exponent"} and metric(r, "psnr", "8x") is not None]
+    if not tried:
+        return ""
+    def twins(a: dict, b: dict) -> bool:
+        return started_together(a, b) and (a["method"], a["scene"], a["budget_s"]) == (b["method"], b["scene"], b["budget_s"])
+
+    presets = [r for r in rows if not r.get("overrides") and r.get("multiscale") and metric(r, "psnr", "8x") is not None
+               and any(twins(r, t) for t in tried)]
+    if not presets:
+        return ""
+    preset = presets[0]
+    beside = [r for r in tried if twins(r, preset)]
+    described = "; ".join(f"p = {r['overrides']['datamanager.scale_loss_exponent']:g}: {per_scale(r)} dB, C2C mean {fmt(cloud(r, 'mean'), 1)} mm"
+                          for r in sorted(beside, key=lambda r: r["overrides"]["datamanager.scale_loss_exponent"]))
+    return (" In between, `--pipeline.datamanager.scale-loss-exponent p` sets the loss weight s^p of a pixel at scale s "
+            f"(2 = Mip-NeRF's area weighting, the default; 0 = every pixel alike). Side by side for {preset['budget_s'] / 60:g} min "
+            f"({preset.get('iterations')} iterations), PSNR at 1x / 1/2 / 1/4 / 1/8: p = 2: {per_scale(preset)} dB, C2C mean "
+            f"{fmt(cloud(preset, 'mean'), 1)} mm; {described}.")
+
+
 def citrus_table(rows: Sequence[dict]) -> str:
     lines = []
     for r in sorted(rows, key=lambda r: r.get("tag", "")):
@@ -647,7 +672,7 @@ def readme_section(
                   "(iterations), and C2C mean to the true surface where there is one; why some cells were not run: Notes in "
                   "docs/benchmarks.md.", "", coverage_matrix(coverage, rows), ""]
     lines += [which_preset(rows, steps, [r for r in long_rows if r["scene"] == "fern"], coverage, multiscale) + coverage_sentence(coverage)
-              + multiscale_clause(list(ablation) + list(multiscale))]
+              + multiscale_clause(list(ablation) + list(multiscale)) + exponent_clause(multiscale)]
     return "\n".join(lines)
 
 

@@ -160,3 +160,17 @@ def test_the_preset_advice_quotes_a_quieter_run_of_the_same_preset_and_budget_on
     shorter = dict(quiet, budget_s=300.0)
     busier = dict(quiet, load_average_at_start=9.0)
     assert report.quieter_run(busy, [variant, shorter, busier]) == ""
+
+
+def test_the_scale_loss_weight_clause_compares_runs_started_beside_a_preset_run_only():
+    def scored(psnrs, **extra):
+        metrics = {f"psnr_{s}": v for s, v in zip(report.SCALES, psnrs)}
+        return _row("tomato-nerf-fast", None, budget_s=600.0, multiscale=True, image_metrics=metrics, iterations=877, **extra)
+
+    preset = scored([27.9, 30.3, 31.1, 28.5], time="2026-12-14T05:09:20")
+    p1 = scored([29.6, 31.8, 29.6, 25.9], time="2026-12-14T05:09:21", overrides={"datamanager.scale_loss_exponent": 1.0})
+    late = scored([1.0, 1.0, 1.0, 1.0], time="2026-12-14T07:00:00", overrides={"datamanager.scale_loss_exponent": 0.0})
+    clause = report.exponent_clause([late, preset, p1])
+    assert "p = 2: 27.9 / 30.3 / 31.1 / 28.5 dB" in clause and "p = 1: 29.6 / 31.8 / 29.6 / 25.9 dB" in clause
+    assert "p = 0" not in clause  # not run beside the preset
+    assert report.exponent_clause([p1]) == ""
