@@ -32,8 +32,9 @@ COMMANDS = {
     "coverage.jsonl": "python -m benchmarks --blocks coverage --parallel 2 --coverage-budget {budget}",
     "citrus.jsonl": "python -m benchmarks --blocks citrus --parallel 2 --citrus-budget {budget}",
     "quick.jsonl": "python -m benchmarks --quick",
-    "multiscale.jsonl": "python -m benchmarks --blocks multiscale --parallel 2 --keep-work`, then `python -m benchmarks.rescore_scales "
-    "benchmarks/results/multiscale.jsonl",
+    "multiscale.jsonl": "python -m benchmarks --blocks multiscale --parallel 2 --keep-work` (the three s^p runs: that command twice "
+    "at once, with `--skip-tags multiscale/on-p2` and with `--skip-tags multiscale/loss-p0 multiscale/loss-p1`), then "
+    "`python -m benchmarks.rescore_scales benchmarks/results/multiscale.jsonl",
 }
 
 
@@ -269,6 +270,19 @@ def started_together(a: dict, b: dict, seconds: float = 60.0) -> bool:
     from datetime import datetime
 
     return abs((datetime.fromisoformat(a["time"]) - datetime.fromisoformat(b["time"])).total_seconds()) <= seconds
+
+
+def ran_together(rows: Sequence[dict]) -> str:
+    """'Ran side by side: a, b (load average 4.4 at the start); c, d, e (0.8).' -- the groups that are like for like."""
+    groups: List[List[dict]] = []
+    for row in sorted(rows, key=lambda r: r["time"]):
+        if groups and started_together(groups[-1][0], row):
+            groups[-1].append(row)
+        else:
+            groups.append([row])
+    parts = [", ".join(r.get("tag", "").split("/", 1)[-1] or r["method"] for r in group)
+             + f" (load average {fmt(group[0].get('load_average_at_start'), 1)} at the start)" for group in groups]
+    return "Ran side by side, so like for like within a group: " + "; ".join(parts) + "."
 
 
 def multiscale_pair(rows: Sequence[dict]) -> Optional[Tuple[dict, dict]]:
@@ -570,7 +584,7 @@ def build(results: Path, docs: Path, readme: Optional[Path]) -> str:
     multiscale = by_file.get("multiscale.jsonl", [])
     if multiscale:
         parts += ["## Multiscale training: on vs off, and the scale loss weights (tomato-nerf-fast, 10 minutes, synth-tomato-128)", "",
-                  f"Command: `{COMMANDS['multiscale.jsonl']}`", "", runs_table(multiscale), ""]
+                  f"Command: `{COMMANDS['multiscale.jsonl']}`", "", runs_table(multiscale), "", ran_together(multiscale), ""]
         parts += scales_section(multiscale, "multiscale.jsonl")
 
     known = {"step_speed.jsonl", "equal_budget.jsonl", "ablation.jsonl", "long.jsonl", "coverage.jsonl", "citrus.jsonl", "quick.jsonl",

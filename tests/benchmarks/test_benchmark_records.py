@@ -174,3 +174,12 @@ def test_the_scale_loss_weight_clause_compares_runs_started_beside_a_preset_run_
     assert "p = 2: 27.9 / 30.3 / 31.1 / 28.5 dB" in clause and "p = 1: 29.6 / 31.8 / 29.6 / 25.9 dB" in clause
     assert "p = 0" not in clause  # not run beside the preset
     assert report.exponent_clause([p1]) == ""
+
+
+def test_runs_started_within_a_minute_are_grouped_as_side_by_side():
+    rows = [_row("tomato-nerf-fast", 28.0, tag="multiscale/on", time="2026-12-14T04:40:10", load_average_at_start=4.4),
+            _row("tomato-nerf-fast", 30.0, tag="multiscale/loss-p0", time="2026-12-14T05:09:20", load_average_at_start=0.8),
+            _row("tomato-nerf-fast", 31.0, tag="multiscale/off", time="2026-12-14T04:40:11", load_average_at_start=4.5),
+            _row("tomato-nerf-fast", 28.0, tag="multiscale/on-p2", time="2026-12-14T05:09:50", load_average_at_start=0.8)]
+    assert report.ran_together(rows) == ("Ran side by side, so like for like within a group: on, off (load average 4.4 at "
+                                         "the start); loss-p0, on-p2 (load average 0.8 at the start).")
