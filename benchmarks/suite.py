@@ -153,11 +153,11 @@ def blocks(quick: bool = False, coverage_budget: float = 150.0, citrus_budget: f
             coverage_runs(coverage_budget),
         ),
         Block("citrus", f"citrus study with tiny-nerf at {citrus_budget:g} s", citrus),
-        Block("multiscale", "tomato-nerf-fast, 10 minutes: multiscale training on vs off, then scale loss weights s^p", multiscale_pair(600.0)),
+        Block("multiscale", "tomato-nerf-fast, 10 minutes: multiscale training on vs off, then scale loss weights s^p", multiscale_runs(600.0)),
     ]
 
 
-def multiscale_pair(budget: float) -> List[RunSpec]:
+def multiscale_runs(budget: float) -> List[RunSpec]:
     """tomato-nerf-fast on synth-tomato-128 with multiscale training on (the preset) and off, to run side by side;
     score the off run at every scale afterwards (benchmarks/rescore_scales.py; keep its model: --keep-work).
     Then the scale loss weights s^p at p = 0 and 1 beside the preset's p = 2 (three runs at once: run the block twice

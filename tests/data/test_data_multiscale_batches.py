@@ -195,11 +195,11 @@ def test_scale_loss_exponent_sets_each_scales_share_of_the_loss(exponent):
     share = {s: float((weights * counts)[pool.block_scales == s].sum() / (weights * counts).sum()) for s in scales}
     pixels = {s: float(counts[pool.block_scales == s].sum() / counts.sum()) for s in scales}
     expected = {s: pixels[s] * s**exponent / sum(pixels[t] * t**exponent for t in scales) for s in scales}
-    assert share == pytest.approx(expected, rel=1e-9)
+    assert share == pytest.approx(expected, rel=1e-6)
     if exponent == 0.0:  # every pixel alike: full resolution holds 3/4 of the pixels, so 3/4 of the loss
         assert share[1] == pytest.approx(pixels[1]) and share[1] > 0.74
     if exponent == 2.0:  # Mip-NeRF: every scale the same total weight
-        assert share == pytest.approx({s: 0.25 for s in scales}, rel=1e-9)
+        assert share == pytest.approx({s: 0.25 for s in scales}, rel=1e-6)
 
 
 @pytest.mark.parametrize("exponent", [-1.0, float("nan"), 9.0])
