@@ -781,7 +781,7 @@ def quieter_run(row: dict, again: Sequence[dict]) -> str:
             and (r.get("load_average_at_start") or 0) < (row.get("load_average_at_start") or 0)]
     if not same:
         return ""
-    other = min(same, key=lambda r: r["load_average_at_start"] or 0)
+    other = max(same, key=lambda r: r.get("iterations") or 0)  # the load at the start alone misses partners started with it
     c2c = "" if cloud(other, "mean") is None else f", C2C mean {cloud(other, 'mean'):.1f} mm"
     return (f" with nerfacto beside it (load average {row['load_average_at_start']:.1f}); on a quieter machine (load "
             f"{other['load_average_at_start']:.1f}) the same {row['budget_s'] / 60:g} minutes bought {other.get('iterations')} iterations: "
