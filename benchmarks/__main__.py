@@ -29,6 +29,7 @@ import time
 from pathlib import Path
 from typing import Dict, List, Optional, Sequence
 
+from benchmarks.results_rows import load_rows
 from benchmarks.run_one_markers import TRAINED_MARKER
 from benchmarks.suite import METHODS, RESULTS, Block, RunSpec, blocks, parse_overrides, row_key
 
@@ -41,13 +42,7 @@ def done_keys(path: Path) -> set:
     """Keys of the finished (or diverged) runs in a results file; failed runs are not 'done'."""
     if not path.exists():
         return set()
-    keys = set()
-    for line in path.read_text().splitlines():
-        if line.strip():
-            row = json.loads(line)
-            if not row.get("failed"):
-                keys.add(row_key(row))
-    return keys
+    return {row_key(row) for row in load_rows(path) if not row.get("failed")}
 
 
 def _slug(spec: RunSpec) -> str:
@@ -87,7 +82,7 @@ def _failure_row(spec: RunSpec, returncode: int, log: Path, seconds: float) -> d
 
 def _has_errors(output: Path, spec: RunSpec) -> bool:
     """Whether the run's row says its evaluation or export failed (its work folder is then kept to redo them)."""
-    rows = [json.loads(line) for line in output.read_text().splitlines() if line.strip()] if output.exists() else []
+    rows = load_rows(output) if output.exists() else []
     mine = [row for row in rows if row_key(row) == spec.key]
     return not mine or any(key in mine[-1] for key in ("eval_error", "export_error"))
 
@@ -169,9 +164,7 @@ def run_step_block(results_dir: Path, threads: Optional[int]) -> None:
 def step_done(results_dir: Path) -> bool:
     """Whether step_speed.jsonl already holds a synth-tomato-128 measurement (resume)."""
     path = results_dir / "step_speed.jsonl"
-    return path.exists() and any(
-        json.loads(line).get("scene") == "synth-tomato-128" for line in path.read_text().splitlines() if line.strip()
-    )
+    return path.exists() and any(row.get("scene") == "synth-tomato-128" for row in load_rows(path))
 
 
 def pending(block: Block, results_dir: Path) -> List[RunSpec]:

@@ -15,7 +15,7 @@ import json
 import time
 from pathlib import Path
 
-from benchmarks.results_rows import replace_row
+from benchmarks.results_rows import kept_config, load_rows, replace_row
 from benchmarks.run_one import _configure_peer, cloud_accuracy, time_limit
 from benchmarks.scenes import get_scene
 
@@ -29,7 +29,7 @@ def main() -> None:
     parser.add_argument("--timeout-s", type=float, default=1800.0)
     args = parser.parse_args()
 
-    rows = [json.loads(line) for line in args.results.read_text().splitlines() if line.strip()]
+    rows = load_rows(args.results)
     for index, row in enumerate(rows):
         wanted = (args.method in (None, row["method"])) and (args.scene in (None, row["scene"]))
         if not wanted or "export_error" not in row or not row.get("work_dir"):
@@ -40,8 +40,8 @@ def main() -> None:
 
             _configure_peer(all_methods[row["method"]])
         scene = get_scene(row["scene"])
-        configs = sorted(Path(row["work_dir"]).glob("runs/*/*/*/config.yml"))
-        if scene.truth is None or not configs:
+        config = kept_config(row)
+        if scene.truth is None or config is None:
             continue
         print(f"re-exporting {row['method']} on {row['scene']} ({row['budget_s']:g} s) with {args.points} points")
         start = time.perf_counter()
@@ -49,7 +49,7 @@ def main() -> None:
         try:
             with time_limit(args.timeout_s):
                 reuse = "InputError" in row["export_error"]  # the export finished; its comparison failed
-                row["cloud_metrics"] = cloud_accuracy(configs[-1], scene, Path(row["work_dir"]), args.points, row["method"], reuse)
+                row["cloud_metrics"] = cloud_accuracy(config, scene, Path(row["work_dir"]), args.points, row["method"], reuse)
             row.pop("export_error")
             row["export_points"] = row["cloud_metrics"].get("points_exported", args.points)
             row["export_redone"] = time.strftime("%Y-%m-%dT%H:%M:%S")

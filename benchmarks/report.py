@@ -11,12 +11,11 @@ present, is copied into docs/benchmarks.md as the hand-written commentary (what 
 from __future__ import annotations
 
 import argparse
-import json
 import math
 from pathlib import Path
 from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 
-from benchmarks.results_rows import write_atomic
+from benchmarks.results_rows import load_rows, write_atomic
 from benchmarks.suite import ABLATIONS, METHODS, RESULTS, blocks, row_key
 
 REPO = Path(__file__).resolve().parents[1]
@@ -41,13 +40,8 @@ COMMANDS = {
 # ------------------------------------------------------------------------------------------------------------
 # reading rows
 def read_rows(path: Path) -> List[dict]:
-    rows = []
-    for line in path.read_text().splitlines():
-        if line.strip():
-            row = json.loads(line)
-            row["_file"] = path.name
-            rows.append(row)
-    return rows
+    """The file's rows, each tagged with the file's name (``_file``)."""
+    return [dict(row, _file=path.name) for row in load_rows(path)]
 
 
 def latest_per_key(rows: Iterable[dict]) -> List[dict]:
@@ -256,7 +250,7 @@ def scales_section(rows: Sequence[dict], results_file: str) -> List[str]:
     scored = [r for r in rows if all_scales(r) and metric(r, "psnr", "8x") is not None]
     if not any(not r.get("multiscale") for r in scored):
         return []
-    lines = [[r.get("tag", "").split("/", 1)[-1] or r["method"], "1, 1/2, 1/4, 1/8" if r.get("multiscale") else "1 only",
+    lines = [[short_tag(r), "1, 1/2, 1/4, 1/8" if r.get("multiscale") else "1 only",
               fmt(r.get("iterations"))] + [fmt(metric(r, "psnr", s)) for s in SCALES]
              + [fmt(metric(r, "psnr", None)), fmt(metric(r, "ssim", None), 3), fmt(cloud(r, "mean"))] for r in scored]
     return ["**What multiscale training buys at each scale.** A single-scale run is evaluated at 1x only; "
@@ -272,6 +266,20 @@ def started_together(a: dict, b: dict, seconds: float = 60.0) -> bool:
     return abs((datetime.fromisoformat(a["time"]) - datetime.fromisoformat(b["time"])).total_seconds()) <= seconds
 
 
+def side_by_side(a: dict, b: dict) -> bool:
+    """Two runs of one comparison: same method, scene and budget, started together (their flags may differ)."""
+    return same_setting(a, b) and started_together(a, b)
+
+
+def same_setting(a: dict, b: dict) -> bool:
+    return (a["method"], a["scene"], a["budget_s"]) == (b["method"], b["scene"], b["budget_s"])
+
+
+def short_tag(row: dict) -> str:
+    """'off' for tag 'multiscale/off'; the method for an untagged run."""
+    return row.get("tag", "").split("/", 1)[-1] or row["method"]
+
+
 def ran_together(rows: Sequence[dict]) -> str:
     """'Ran side by side: a, b (load average 4.4 at the start); c, d, e (0.8).' -- the groups that are like for like."""
     groups: List[List[dict]] = []
@@ -280,7 +288,7 @@ def ran_together(rows: Sequence[dict]) -> str:
             groups[-1].append(row)
         else:
             groups.append([row])
-    parts = [", ".join(r.get("tag", "").split("/", 1)[-1] or r["method"] for r in group)
+    parts = [", ".join(short_tag(r) for r in group)
              + f" (load average {fmt(group[0].get('load_average_at_start'), 1)} at the start)" for group in groups]
     return "Ran side by side, so like for like within a group: " + "; ".join(parts) + "."
 
@@ -292,8 +300,7 @@ def multiscale_pair(rows: Sequence[dict]) -> Optional[Tuple[dict, dict]]:
         if off.get("overrides") != {"datamanager.multiscale": False} or metric(off, "psnr", "4x") is None:
             continue
         for on in rows:
-            if (on["method"], on["scene"], on["budget_s"]) == (off["method"], off["scene"], off["budget_s"]) and not on.get("overrides") \
-                    and on.get("multiscale") and metric(on, "psnr", "4x") is not None and started_together(on, off):
+            if not on.get("overrides") and on.get("multiscale") and metric(on, "psnr", "4x") is not None and side_by_side(on, off):
                 pairs.append((on, off))
     return max(pairs, key=lambda pair: pair[0]["budget_s"], default=None)
 
@@ -324,15 +331,12 @@ def exponent_clause(rows: Sequence[dict]) -> str:
     tried = [r for r in rows if set(r.get("overrides") or {}) == {"datamanager.scale_loss_exponent"} and metric(r, "psnr", "8x") is not None]
     if not tried:
         return ""
-    def twins(a: dict, b: dict) -> bool:
-        return started_together(a, b) and (a["method"], a["scene"], a["budget_s"]) == (b["method"], b["scene"], b["budget_s"])
-
     presets = [r for r in rows if not r.get("overrides") and r.get("multiscale") and metric(r, "psnr", "8x") is not None
-               and any(twins(r, t) for t in tried)]
+               and any(side_by_side(r, t) for t in tried)]
     if not presets:
         return ""
     preset = presets[0]
-    beside = [r for r in tried if twins(r, preset)]
+    beside = [r for r in tried if side_by_side(r, preset)]
     described = "; ".join(f"p = {r['overrides']['datamanager.scale_loss_exponent']:g}: {per_scale(r)} dB, C2C mean {fmt(cloud(r, 'mean'), 1)} mm"
                           for r in sorted(beside, key=lambda r: r["overrides"]["datamanager.scale_loss_exponent"]))
     return (" In between, `--pipeline.datamanager.scale-loss-exponent p` sets the loss weight s^p of a pixel at scale s "
@@ -754,7 +758,7 @@ def which_preset(
         return f"{metric(row, 'psnr'):.1f} dB{c} after {row['budget_s'] / 60:g} min ({row.get('iterations')} iterations)"
 
     fast, default, peer = best("tomato-nerf-fast"), best("tomato-nerf"), best("nerfacto")
-    quieter = "" if fast is None else quieter_run(fast, again)
+    quieter = "" if fast is None else quieter_run(fast, again, [r["method"] for r in rows if r is not fast and started_together(r, fast)])
     step_rows = [r for r in steps if r.get("scene") == "synth-tomato-128"]
     ratio, cost = "", ""
     if step_rows:
@@ -774,16 +778,17 @@ def which_preset(
     )
 
 
-def quieter_run(row: dict, again: Sequence[dict]) -> str:
-    """The same preset, scene and budget run again on a less loaded machine: what those iterations bought."""
-    same = [r for r in again if (r["method"], r["scene"], r["budget_s"]) == (row["method"], row["scene"], row["budget_s"])
-            and not r.get("overrides") and status(r).startswith("ok") and metric(r, "psnr") is not None
+def quieter_run(row: dict, again: Sequence[dict], partners: Sequence[str] = ()) -> str:
+    """The same preset, scene and budget run again on a less loaded machine: what those iterations bought.
+    ``partners``: the methods that trained beside ``row``."""
+    same = [r for r in again if same_setting(r, row) and not r.get("overrides") and status(r).startswith("ok") and metric(r, "psnr") is not None
             and (r.get("load_average_at_start") or 0) < (row.get("load_average_at_start") or 0)]
     if not same:
         return ""
     other = max(same, key=lambda r: r.get("iterations") or 0)  # the load at the start alone misses partners started with it
     c2c = "" if cloud(other, "mean") is None else f", C2C mean {cloud(other, 'mean'):.1f} mm"
-    return (f" with nerfacto beside it (load average {row['load_average_at_start']:.1f}); on a quieter machine (load "
+    beside = f" with {', '.join(partners)} beside it" if partners else ""
+    return (f"{beside} (load average {row['load_average_at_start']:.1f}); on a quieter machine (load "
             f"{other['load_average_at_start']:.1f}) the same {row['budget_s'] / 60:g} minutes bought {other.get('iterations')} iterations: "
             f"{metric(other, 'psnr'):.1f} dB{c2c}")
 

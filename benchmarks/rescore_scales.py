@@ -18,7 +18,7 @@ from pathlib import Path
 
 import yaml
 
-from benchmarks.results_rows import replace_row, write_atomic
+from benchmarks.results_rows import kept_config, load_rows, replace_row, write_atomic
 
 
 def config_scored_at_every_scale(config_path: Path) -> Path:
@@ -39,18 +39,18 @@ def main() -> None:
 
     from tomato_nerf.workflow import evaluate
 
-    rows = [json.loads(line) for line in args.results.read_text().splitlines() if line.strip()]
+    rows = load_rows(args.results)
     for row in rows:
         wanted = args.tag in (None, row.get("tag")) and args.method in (None, row["method"])
         if not wanted or row.get("multiscale") or not row["method"].startswith("tomato-nerf") or not row.get("work_dir"):
             continue
-        configs = sorted(Path(row["work_dir"]).glob("runs/*/*/*/config.yml"))
-        if not configs:
+        config = kept_config(row)
+        if config is None:
             print(f"{row['method']} {row.get('tag')}: no kept model in {row['work_dir']}, skipped")
             continue
         print(f"scoring {row['method']} {row.get('tag') or ''} on {row['scene']} at every scale")
         start = time.perf_counter()
-        row["image_metrics_all_scales"] = evaluate(config_scored_at_every_scale(configs[-1]))
+        row["image_metrics_all_scales"] = evaluate(config_scored_at_every_scale(config))
         row["rescored_seconds"] = time.perf_counter() - start
         row["rescored"] = time.strftime("%Y-%m-%dT%H:%M:%S")
         replace_row(args.results, row)

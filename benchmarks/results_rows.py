@@ -1,4 +1,5 @@
-"""Results files on disk: atomic writes, and replacing one row of a ``*.jsonl`` file in place."""
+"""Results files on disk: reading rows, atomic writes, replacing one row of a ``*.jsonl`` file in place, and the
+model a run kept."""
 
 from __future__ import annotations
 
@@ -6,8 +7,20 @@ import json
 import os
 import tempfile
 from pathlib import Path
+from typing import List, Optional
 
 from benchmarks.suite import row_key
+
+
+def load_rows(path: Path) -> List[dict]:
+    """The rows of a results file, one JSON object per non-blank line."""
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def kept_config(row: dict) -> Optional[Path]:
+    """The config.yml of the model a run kept in its ``work_dir`` (the latest if several), or None."""
+    configs = sorted(Path(row["work_dir"]).glob("runs/*/*/*/config.yml")) if row.get("work_dir") else []
+    return configs[-1] if configs else None
 
 
 def write_atomic(path: Path, text: str) -> None:
@@ -26,5 +39,5 @@ def same_run(a: dict, b: dict) -> bool:
 
 def replace_row(results: Path, row: dict) -> None:
     """Re-read ``results`` and swap in ``row`` for its run (other processes may have appended rows meanwhile)."""
-    current = [json.loads(line) for line in results.read_text().splitlines() if line.strip()]
+    current = load_rows(results)
     write_atomic(results, "".join(json.dumps(row if same_run(other, row) else other) + "\n" for other in current))

@@ -156,6 +156,8 @@ def test_the_preset_advice_quotes_a_quieter_run_of_the_same_preset_and_budget_on
     busy = _row("tomato-nerf-fast", 26.4, budget_s=600.0, load_average_at_start=6.5, iterations=336)
     quiet = _row("tomato-nerf-fast", 28.2, budget_s=600.0, load_average_at_start=4.4, iterations=1125)
     assert report.quieter_run(busy, [quiet]).endswith("the same 10 minutes bought 1125 iterations: 28.2 dB")
+    assert report.quieter_run(busy, [quiet], ["nerfacto"]).startswith(" with nerfacto beside it (load average 6.5);")
+    assert report.quieter_run(busy, [quiet]).startswith(" (load average 6.5);")  # no partner named when none ran beside it
     three_at_once = dict(quiet, load_average_at_start=0.8, iterations=877)  # lower load at its start, partners started with it
     assert report.quieter_run(busy, [three_at_once, quiet]).endswith("bought 1125 iterations: 28.2 dB")
     variant = dict(quiet, overrides={"datamanager.multiscale": False})
