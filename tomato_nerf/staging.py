@@ -43,7 +43,7 @@ def staged_dir(target: Path, overwrite: bool = True) -> Iterator[Path]:
 
     With ``overwrite=False`` an existing ``target`` raises ``FileExistsError`` before anything is written.
     """
-    target = Path(target).absolute()
+    target = Path(target).resolve()  # a symlinked output: replace what it points to
     if not overwrite and target.exists():
         raise FileExistsError(f"{target} exists")
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -83,7 +83,7 @@ def staged_file(target: Path, staging_dir: Optional[Path] = None) -> Iterator[Pa
     The temporary name ends with ``target``'s suffix (``.{name}.partial-XXXX.ply``), because writers
     such as open3d and PIL choose the format from it. ``staging_dir`` must be on ``target``'s file system.
     """
-    target = Path(target).absolute()
+    target = Path(target).resolve()  # a symlinked output: replace what it points to
     folder = Path(staging_dir).absolute() if staging_dir is not None else target.parent
     folder.mkdir(parents=True, exist_ok=True)
     fd, name = tempfile.mkstemp(prefix=f".{target.name}.partial-", suffix=target.suffix, dir=folder)

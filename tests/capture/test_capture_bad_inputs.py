@@ -14,7 +14,7 @@ import pytest
 from PIL import Image
 
 from tomato_nerf.capture.command import ImagesCommand, LlffCommand, VideoCommand
-from tomato_nerf.capture.pipeline import SceneOptions
+from tomato_nerf.capture.process import SceneOptions
 from tomato_nerf.capture.staging import RECORD_NAME
 from tomato_nerf.errors import InputError
 
@@ -93,6 +93,6 @@ def test_bad_input_is_one_line_naming_the_file_and_writes_nothing(tmp_path: Path
         command.run()
     message = str(raised.value)
     assert message.startswith(f"{path}: ") and problem in message and "\n" not in message, message
-    assert isinstance(raised.value, SystemExit)
+    assert not isinstance(raised.value, SystemExit)  # an ordinary exception: `except Exception` catches it
     after = {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*")}
     assert after == before, "a failed run must leave the file system as it was (no staging folder, no output)"

@@ -17,7 +17,7 @@ from tomato_nerf.capture.frames import (
     import_image_folder,
     sharpness,
 )
-from tomato_nerf.capture.staging import RECORD_NAME, check_output_dir, staged_output
+from tomato_nerf.capture.staging import RECORD_NAME, check_output_dir
 from tomato_nerf.errors import InputError
 
 
@@ -139,22 +139,6 @@ def test_output_folder_holding_a_different_scene_is_refused(tmp_path: Path):
     with pytest.raises(InputError, match="already holds a scene made from /b.mp4"):
         check_output_dir(scene, source, overwrite=False)
     check_output_dir(scene, {"kind": "video", "data": "/b.mp4"}, overwrite=False)  # a re-run replaces it
-
-
-def test_staged_output_is_atomic(tmp_path: Path):
-    target = tmp_path / "scene"
-    target.mkdir()
-    (target / "old.txt").write_text("old")
-    with pytest.raises(KeyboardInterrupt):
-        with staged_output(target) as staging:
-            (staging / "half.txt").write_text("half")
-            raise KeyboardInterrupt
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["scene"]
-    assert (target / "old.txt").exists()
-    with staged_output(target) as staging:
-        (staging / "new.txt").write_text("new")
-    assert sorted(p.name for p in target.iterdir()) == ["new.txt"]
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["scene"]
 
 
 def test_process_data_flags_parse():

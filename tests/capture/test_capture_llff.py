@@ -10,8 +10,8 @@ import pytest
 
 from tomato_nerf.capture.command import LlffCommand
 from tomato_nerf.capture.llff import read_poses_bounds
-from tomato_nerf.capture.pointcloud import read_ply
 from tomato_nerf.errors import InputError
+from tomato_nerf.point_cloud_io import read_ply
 
 DATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "data"
 FERN = DATA / "fern"
@@ -27,7 +27,7 @@ def fern_scene(tmp_path_factory) -> Path:
 
 
 def _scene_options():
-    from tomato_nerf.capture.pipeline import SceneOptions
+    from tomato_nerf.capture.process import SceneOptions
 
     return SceneOptions(mask_method="none", sparse_depth=False, pyramid=(2,))
 
@@ -52,7 +52,7 @@ def test_llff_camera_centres_and_axes_match_poses_bounds(fern_scene: Path):
 def test_llff_sparse_points_project_into_the_views(fern_scene: Path):
     """The world frame is COLMAP's: fern's own SfM points land inside (almost) every image."""
     transforms = json.loads((fern_scene / "transforms.json").read_text())
-    points, _ = read_ply(fern_scene / transforms["ply_file_path"])
+    points = read_ply(fern_scene / transforms["ply_file_path"]).points
     assert len(points) > 1000
     inside = []
     for frame in transforms["frames"]:

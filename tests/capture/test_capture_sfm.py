@@ -21,10 +21,10 @@ from tests.capture.capture_scenes import encode_video, recovered_poses, score, t
 from tests.capture.conftest import ORBIT_RES as RES
 from tests.capture.conftest import ORBIT_VIEWS as VIEWS
 from tomato_nerf.capture import masks as masks_lib
-from tomato_nerf.capture import pipeline
 from tomato_nerf.capture.command import ImagesCommand, VideoCommand
 from tomato_nerf.capture.sfm import SfmOptions, loop_closure_pairs
 from tomato_nerf.errors import InputError
+from tomato_nerf.point_cloud_io import read_ply
 
 EVERY = 5
 SFM = SfmOptions(affine_features=False, num_threads=1)
@@ -137,7 +137,7 @@ def test_scene_layout_and_nerfstudio_loads_it(images_output: Path):
 def test_sparse_depth_back_projects_onto_the_sparse_points(images_output: Path):
     """u, v, depth of sparse_depth/*.npy, un-projected with transforms.json's camera, are SfM points."""
     transforms = json.loads((images_output / "transforms.json").read_text())
-    points = pipeline._read_ply_points(images_output / "sparse_pc.ply")
+    points = read_ply(images_output / "sparse_pc.ply").points
     tree = cKDTree(points)
     extent = np.ptp(points, axis=0).max()
     fx, fy, cx, cy, k1 = (transforms[key] for key in ("fl_x", "fl_y", "cx", "cy", "k1"))

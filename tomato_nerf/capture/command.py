@@ -17,7 +17,7 @@ from typing_extensions import Annotated
 
 from tomato_nerf.capture.frames import extract_video_frames, import_image_folder
 from tomato_nerf.capture.llff import import_llff
-from tomato_nerf.capture.pipeline import (
+from tomato_nerf.capture.process import (
     ProcessSummary,
     SceneOptions,
     print_summary,
@@ -28,8 +28,9 @@ from tomato_nerf.capture.pipeline import (
 from tomato_nerf.capture.progress import CONSOLE
 from tomato_nerf.capture.pyramid import write_pyramid
 from tomato_nerf.capture.sfm import SfmOptions
-from tomato_nerf.capture.staging import RECORD_NAME, check_output_dir, staged_output
+from tomato_nerf.capture.staging import RECORD_NAME, check_output_dir
 from tomato_nerf.errors import InputError
+from tomato_nerf.staging import staged_dir
 
 
 def _source(kind: str, data: Path) -> Dict[str, str]:
@@ -65,7 +66,7 @@ class VideoCommand:
         start = time.perf_counter()
         source = _source("video", self.data)
         check_output_dir(self.output_dir, source, self.overwrite)
-        with staged_output(self.output_dir) as scene_dir:
+        with staged_dir(self.output_dir) as scene_dir:
             frames = extract_video_frames(
                 self.data, scene_dir / "images", self.every, self.min_sharpness_ratio, self.max_frames, self.max_size
             )
@@ -105,7 +106,7 @@ class ImagesCommand:
         start = time.perf_counter()
         source = _source("images", self.data)
         check_output_dir(self.output_dir, source, self.overwrite)
-        with staged_output(self.output_dir) as scene_dir:
+        with staged_dir(self.output_dir) as scene_dir:
             frames = import_image_folder(
                 self.data, scene_dir / "images", self.min_sharpness_ratio, self.max_frames, self.max_size
             )
@@ -141,7 +142,7 @@ class LlffCommand:
         check_output_dir(self.output_dir, source, self.overwrite)
         if self.scene.masks is not None:
             raise InputError("--masks is not supported for LLFF imports", fix="use --mask-method plant")
-        with staged_output(self.output_dir) as scene_dir:
+        with staged_dir(self.output_dir) as scene_dir:
             transforms = import_llff(self.data, scene_dir, self.downscale, self.max_size)
             names = [Path(frame["file_path"]).name for frame in transforms["frames"]]
             size = (transforms["w"], transforms["h"])

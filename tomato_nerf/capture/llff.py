@@ -20,8 +20,8 @@ from jaxtyping import Float
 from PIL import Image
 
 from tomato_nerf.capture.frames import IMAGE_EXTENSIONS
-from tomato_nerf.capture.pointcloud import write_ply
 from tomato_nerf.errors import InputError
+from tomato_nerf.point_cloud_io import read_colmap_points3d, write_ply
 
 
 @dataclass
@@ -86,17 +86,15 @@ def choose_level(scene: Path, downscale: Optional[int], max_size: Optional[int],
 
 
 def _sparse_points(scene: Path) -> Optional[Tuple[np.ndarray, np.ndarray]]:
+    """(xyz, rgb) of ``sparse/0/points3D.bin``; None when the scene has none (or it holds no point)."""
     points_path = scene / "sparse" / "0" / "points3D.bin"
     if not points_path.exists():
         return None
-    from nerfstudio.data.utils.colmap_parsing_utils import read_points3D_binary
-
-    points = read_points3D_binary(points_path)
-    if not points:
-        return None
-    xyz = np.array([p.xyz for p in points.values()], dtype=np.float64)
-    rgb = np.array([p.rgb for p in points.values()], dtype=np.uint8)
-    return xyz, rgb
+    try:
+        xyz, rgb = read_colmap_points3d(points_path)
+    except ValueError as error:
+        raise InputError("is not a COLMAP points3D.bin file (truncated or another format)", path=points_path) from error
+    return (xyz, rgb) if len(xyz) else None
 
 
 def import_llff(

@@ -1,19 +1,13 @@
-"""Write a scene into a temporary folder next to the target and move it into place at the end.
-
-An interrupted run leaves only a ``.<name>.partial-*`` folder (removed on the way out when
-possible), never a half-written scene. An output folder that already holds something other than a
-scene made from the same input is refused, unless ``overwrite`` is set.
+"""Which output folder process-data may write: one that holds something other than a scene made from the
+same input is refused, unless ``overwrite`` is set. The scene itself is written through
+:func:`tomato_nerf.staging.staged_dir`, so an interrupted run never leaves a half-written scene.
 """
 
 from __future__ import annotations
 
-import contextlib
 import json
-import os
-import shutil
-import tempfile
 from pathlib import Path
-from typing import Any, Dict, Iterator
+from typing import Any, Dict
 
 from tomato_nerf.errors import InputError
 
@@ -47,26 +41,3 @@ def check_output_dir(output_dir: Path, source: Dict[str, Any], overwrite: bool) 
     raise InputError(
         f"already holds {what}", path=output_dir, fix="choose an empty --output-dir or pass --overwrite"
     )
-
-
-@contextlib.contextmanager
-def staged_output(output_dir: Path) -> Iterator[Path]:
-    """Yield an empty folder next to ``output_dir``; on success it replaces ``output_dir`` atomically.
-
-    On any error (or Ctrl-C) the staging folder is deleted and ``output_dir`` is left as it was.
-    """
-    output_dir = output_dir.resolve()
-    output_dir.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{output_dir.name}.partial-", dir=output_dir.parent))
-    try:
-        yield staging
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
-    old = None
-    if output_dir.exists():
-        old = Path(tempfile.mkdtemp(prefix=f".{output_dir.name}.old-", dir=output_dir.parent))
-        os.replace(output_dir, old / output_dir.name)
-    os.replace(staging, output_dir)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)

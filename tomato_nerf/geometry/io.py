@@ -1,4 +1,5 @@
-"""Read point clouds (PLY / PCD / XYZ via open3d), validate them, write an error-coloured PLY."""
+"""Read the clouds given to ``compare`` (any format of :mod:`tomato_nerf.point_cloud_io`), validate them, write
+the error-coloured PLY."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import numpy as np
 from jaxtyping import Float
 
 from tomato_nerf.errors import InputError
+from tomato_nerf.point_cloud_io import read_colmap_points3d, read_xyz, write_ply
 
 #: Extensions open3d reads as point clouds (``.ply`` may also hold a mesh: its vertices are used), and
 #: ``.bin`` for a COLMAP ``points3D.bin`` (sparse model).
@@ -34,8 +36,6 @@ def validate_points(points: np.ndarray, name: str, path: Optional[Union[str, Pat
 
 def read_points(path: Union[str, Path], name: str = "point cloud") -> Float[np.ndarray, "n 3"]:
     """Read the XYZ coordinates of a point cloud file; raise :class:`InputError` on anything unusable."""
-    import open3d as o3d
-
     path = Path(path)
     if not path.exists():
         raise InputError(f"{name} file does not exist", path=path)
@@ -48,13 +48,12 @@ def read_points(path: Union[str, Path], name: str = "point cloud") -> Float[np.n
             fix=f"give one of {', '.join(SUPPORTED_EXTENSIONS)}",
         )
     if path.suffix.lower() == ".bin":
-        return validate_points(read_colmap_points3d_bin(path), name, path=path)
-    # Keep NaN/inf points so that validation can report them instead of silently dropping them.
-    cloud = o3d.io.read_point_cloud(str(path), remove_nan_points=False, remove_infinite_points=False)
-    points = np.asarray(cloud.points)
-    if len(points) == 0 and path.suffix.lower() == ".ply":
-        mesh = o3d.io.read_triangle_mesh(str(path))  # a mesh PLY: compare its vertices
-        points = np.asarray(mesh.vertices)
+        try:
+            points, _ = read_colmap_points3d(path)
+        except ValueError as error:
+            raise InputError(str(error).removeprefix(f"{path}: "), path=path) from None
+        return validate_points(points, name, path=path)
+    points = read_xyz(path)  # NaN / inf kept, so that validation reports them instead of silently dropping them
     if len(points) == 0:
         raise InputError(
             f"{name} has no points (empty, or not a readable {path.suffix} file)",
@@ -64,29 +63,6 @@ def read_points(path: Union[str, Path], name: str = "point cloud") -> Float[np.n
     return validate_points(points, name, path=path)
 
 
-def read_colmap_points3d_bin(path: Union[str, Path]) -> Float[np.ndarray, "n 3"]:
-    """XYZ of a COLMAP sparse model's ``points3D.bin`` (pycolmap needs the whole model; this needs one file).
-
-    Layout (COLMAP docs, "Output format"): uint64 count, then per point uint64 id, 3 x float64 xyz,
-    3 x uint8 rgb, float64 error, uint64 track length L, L x (int32 image id, int32 point2D index); little-endian.
-    """
-    path = Path(path)
-    data = path.read_bytes()
-    head = np.dtype([("id", "<u8"), ("xyz", "<f8", 3), ("rgb", "u1", 3), ("error", "<f8"), ("track", "<u8")])
-    try:
-        (count,) = np.frombuffer(data, "<u8", count=1)
-        points, offset = np.empty((int(count), 3)), 8
-        for i in range(int(count)):
-            record = np.frombuffer(data, head, count=1, offset=offset)[0]
-            points[i] = record["xyz"]
-            offset += head.itemsize + 8 * int(record["track"])
-    except (ValueError, MemoryError):
-        raise InputError("not a COLMAP points3D.bin file (truncated or another format)", path=path) from None
-    if offset != len(data):
-        raise InputError("not a COLMAP points3D.bin file (size does not match its point records)", path=path)
-    return points
-
-
 def write_error_ply(
     path: Union[str, Path],
     points: Float[np.ndarray, "n 3"],
@@ -94,25 +70,8 @@ def write_error_ply(
     distances: Float[np.ndarray, " n"],
     scalar_name: str = "scalar_C2C_distance",
 ) -> None:
-    """Binary little-endian PLY: float xyz, uchar RGB and the distance as a scalar field.
+    """The prediction coloured by its error, with the distance as a float property ``scalar_name``.
 
     CloudCompare imports ``scalar_*`` vertex properties as scalar fields; MeshLab and open3d read the colours.
     """
-    n = len(points)
-    rgb = np.clip(np.round(np.asarray(colors) * 255.0), 0, 255).astype(np.uint8)
-    record = np.empty(
-        n,
-        dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("red", "u1"), ("green", "u1"), ("blue", "u1"), (scalar_name, "<f4")],
-    )
-    record["x"], record["y"], record["z"] = (np.asarray(points, dtype=np.float32)[:, i] for i in range(3))
-    record["red"], record["green"], record["blue"] = rgb[:, 0], rgb[:, 1], rgb[:, 2]
-    record[scalar_name] = np.asarray(distances, dtype=np.float32)
-    header = (
-        "ply\nformat binary_little_endian 1.0\ncomment tomato-nerf compare: prediction coloured by distance to reference\n"
-        f"element vertex {n}\nproperty float x\nproperty float y\nproperty float z\n"
-        "property uchar red\nproperty uchar green\nproperty uchar blue\n"
-        f"property float {scalar_name}\nend_header\n"
-    )
-    with open(path, "wb") as handle:
-        handle.write(header.encode("ascii"))
-        handle.write(record.tobytes())
+    write_ply(path, points, colors, **{scalar_name: np.asarray(distances, dtype=np.float32)})

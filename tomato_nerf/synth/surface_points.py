@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 from jaxtyping import Float
 
+from tomato_nerf import point_cloud_io
 from tomato_nerf.synth.materials import Materials
 from tomato_nerf.synth.plant import PART_POT, PART_SOIL, Plant
 
@@ -81,50 +82,24 @@ def _hidden(plant: Plant, points: np.ndarray, parts: np.ndarray, owners: np.ndar
 
 
 def write_ply(path: Path, cloud: SurfacePoints) -> None:
-    """Binary little-endian PLY: float xyz and normals, uchar RGB, plus ``part`` (uchar) and ``instance`` (int)."""
-    n = len(cloud.points)
-    record = np.empty(
-        n,
-        dtype=[
-            ("x", "<f4"), ("y", "<f4"), ("z", "<f4"),
-            ("nx", "<f4"), ("ny", "<f4"), ("nz", "<f4"),
-            ("red", "u1"), ("green", "u1"), ("blue", "u1"),
-            ("part", "u1"), ("instance", "<i4"),
-        ],
-    )  # fmt: skip
-    for k, axis in enumerate("xyz"):
-        record[axis] = cloud.points[:, k]
-        record[f"n{axis}"] = cloud.normals[:, k]
-    rgb = np.clip(np.round(cloud.colors * 255.0), 0, 255).astype(np.uint8)
-    record["red"], record["green"], record["blue"] = rgb.T
-    record["part"], record["instance"] = cloud.part, cloud.instance
-    header = (
-        "ply\nformat binary_little_endian 1.0\ncomment tomato-nerf synth: true surface, metres, z up\n"
-        f"element vertex {n}\n"
-        "property float x\nproperty float y\nproperty float z\n"
-        "property float nx\nproperty float ny\nproperty float nz\n"
-        "property uchar red\nproperty uchar green\nproperty uchar blue\n"
-        "property uchar part\nproperty int instance\nend_header\n"
+    """PLY with float xyz and normals, uchar RGB (albedo), ``part`` (uchar) and ``instance`` (int)."""
+    point_cloud_io.write_ply(
+        path,
+        cloud.points,
+        cloud.colors,
+        normals=cloud.normals,
+        part=np.asarray(cloud.part, dtype=np.uint8),
+        instance=np.asarray(cloud.instance, dtype=np.int32),
     )
-    with open(path, "wb") as f:
-        f.write(header.encode("ascii"))
-        f.write(record.tobytes())
 
 
 def read_ply(path: Path) -> SurfacePoints:
     """Read back a file written by :func:`write_ply`."""
-    data = Path(path).read_bytes()
-    end = data.index(b"end_header\n") + len(b"end_header\n")
-    n = int(next(line.split()[2] for line in data[:end].decode().splitlines() if line.startswith("element vertex")))
-    dtype = [
-        ("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("nx", "<f4"), ("ny", "<f4"), ("nz", "<f4"),
-        ("red", "u1"), ("green", "u1"), ("blue", "u1"), ("part", "u1"), ("instance", "<i4"),
-    ]  # fmt: skip
-    r = np.frombuffer(data, dtype=dtype, count=n, offset=end)
+    cloud = point_cloud_io.read_ply(path)
     return SurfacePoints(
-        points=np.stack([r["x"], r["y"], r["z"]], 1).astype(np.float64),
-        normals=np.stack([r["nx"], r["ny"], r["nz"]], 1).astype(np.float64),
-        colors=np.stack([r["red"], r["green"], r["blue"]], 1) / 255.0,
-        part=r["part"].copy(),
-        instance=r["instance"].copy(),
+        points=cloud.points,
+        normals=cloud.attributes["normals"].astype(np.float64),
+        colors=cloud.colors / 255.0,
+        part=cloud.attributes["part"].astype(np.uint8),
+        instance=cloud.attributes["instance"].astype(np.int32),
     )

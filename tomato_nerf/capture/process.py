@@ -31,6 +31,7 @@ from tomato_nerf.capture.pyramid import write_pyramid
 from tomato_nerf.capture.sfm import SfmOptions, run_sfm, write_sparse_depth, write_transforms
 from tomato_nerf.capture.sfm_masks import SfmMaskOptions, sfm_colour_classifier
 from tomato_nerf.capture.staging import RECORD_NAME
+from tomato_nerf.point_cloud_io import read_ply
 
 MaskMethod = Literal["sfm-colour", "plant", "none"]
 
@@ -114,19 +115,6 @@ def scene_extent(transforms: Dict[str, Any], points: np.ndarray) -> Tuple[float,
         points = inside
     low, high = np.percentile(points, [2, 98], axis=0)
     return radius, [float(v) for v in high - low]
-
-
-def _read_ply_points(path: Path) -> np.ndarray:
-    """xyz of nerfstudio's ASCII sparse_pc.ply (or our binary one)."""
-    with open(path, "rb") as file:
-        header = file.read(200)
-    if b"ascii" in header:
-        lines = path.read_text().splitlines()
-        start = lines.index("end_header") + 1
-        return np.array([[float(v) for v in line.split()[:3]] for line in lines[start:]]).reshape(-1, 3)
-    from tomato_nerf.capture.pointcloud import read_ply
-
-    return read_ply(path)[0]
 
 
 def validate_user_masks(mask_dir: Path, frames: FrameSet) -> Dict[str, Path]:
@@ -238,7 +226,7 @@ def process_frames(
         if coverage is not None:
             write_pyramid(scene_dir, registered, scene_options.pyramid, "masks", is_mask=True)
     write_json(scene_dir / "transforms.json", transforms)
-    points = _read_ply_points(scene_dir / "sparse_pc.ply")
+    points = read_ply(scene_dir / "sparse_pc.ply").points  # nerfstudio writes it as ASCII
     radius, extent = scene_extent(transforms, points)
     summary = ProcessSummary(
         frames_decoded=frames.num_source_frames,
