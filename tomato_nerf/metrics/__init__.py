@@ -1,4 +1,4 @@
-"""Offline image metrics: LPIPS from local weights only, plus PSNR/SSIM as nerfstudio reports them.
+"""Image metrics as nerfstudio reports them (PSNR, SSIM, torchmetrics' LPIPS from local weights).
 
 Names are imported lazily so ``python -m tomato_nerf.metrics.fetch_weights`` does not pay for torchmetrics.
 """
@@ -8,10 +8,7 @@ from typing import Any
 
 _EXPORTS = {
     "image_metrics": "tomato_nerf.metrics.image_quality",
-    "LPIPSUnavailableWarning": "tomato_nerf.metrics.lpips",
-    "OfflineLPIPS": "tomato_nerf.metrics.lpips",
-    "get_lpips": "tomato_nerf.metrics.lpips",
-    "reset_lpips": "tomato_nerf.metrics.lpips",
+    "lpips_metric": "tomato_nerf.metrics.image_quality",
 }
 __all__ = sorted(_EXPORTS)
 

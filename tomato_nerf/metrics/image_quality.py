@@ -1,20 +1,25 @@
 """PSNR / SSIM / LPIPS of a rendered image against the ground truth, as nerfstudio's models report them.
 
-PSNR and SSIM are torchmetrics' (``data_range=1.0``, as nerfstudio's ``PeakSignalNoiseRatio`` /
-``structural_similarity_index_measure``); LPIPS is :func:`~tomato_nerf.metrics.lpips.get_lpips`
-and its key is absent when no local weights exist, or when the image is smaller than AlexNet's
-receptive field allows (LPIPS_MIN_SIZE; e.g. the 1/8 scale of a 64 px test image) -- never a fake 0.
-SSIM likewise needs its 11 px window.
+All three are torchmetrics': PSNR and SSIM with ``data_range=1.0`` (nerfstudio's
+``PeakSignalNoiseRatio`` / ``structural_similarity_index_measure``), LPIPS the very class nerfacto builds,
+``LearnedPerceptualImagePatchSimilarity(net_type="alex", normalize=True)``, whose AlexNet backbone
+torchvision reads from torch hub's cache (put there by ``python -m tomato_nerf.metrics.fetch_weights``;
+nothing is downloaded). The ``lpips`` key is absent when the image is smaller than AlexNet's receptive
+field allows (LPIPS_MIN_SIZE; e.g. the 1/8 scale of a 64 px test image) -- never a fake 0. SSIM likewise
+needs its 11 px window.
 """
 
 from __future__ import annotations
+
+import functools
 
 import torch
 from jaxtyping import Float
 from torch import Tensor
 from torchmetrics.functional.image import peak_signal_noise_ratio, structural_similarity_index_measure
+from torchmetrics.image.lpip import LearnedPerceptualImagePatchSimilarity
 
-from tomato_nerf.metrics.lpips import get_lpips
+from tomato_nerf.metrics.fetch_weights import alexnet_weights_file
 
 LPIPS_MIN_SIZE = 32
 """AlexNet's strided conv + two max-pools leave no pixels for images below ~32 px on a side."""
@@ -23,6 +28,20 @@ SSIM_MIN_SIZE = 11
 PSNR_CAP = 100.0
 """PSNR of a perfect prediction (MSE 0, e.g. an all-black test image) is +inf; capped at -10 log10(1e-10),
 as the models' training PSNR is, so a mean over test images stays finite."""
+
+
+@functools.lru_cache(maxsize=1)
+def lpips_metric() -> LearnedPerceptualImagePatchSimilarity:
+    """The process-wide LPIPS-alex metric, built on first use (a failed build is not cached).
+
+    Raises ``FileNotFoundError`` when the AlexNet weights are not in torch hub's cache, instead of letting
+    torchvision try to download them.
+    """
+    path = alexnet_weights_file()
+    if not path.is_file():
+        raise FileNotFoundError(f"LPIPS: no AlexNet weights at {path}; run `make install` "
+                                "(it runs python -m tomato_nerf.metrics.fetch_weights)")
+    return LearnedPerceptualImagePatchSimilarity(net_type="alex", normalize=True).eval()
 
 
 @torch.no_grad()
@@ -35,7 +54,10 @@ def image_metrics(pred: Float[Tensor, "B 3 H W"], gt: Float[Tensor, "B 3 H W"]) 
     metrics = {"psnr": min(float(peak_signal_noise_ratio(pred, gt, data_range=1.0)), PSNR_CAP)}
     if min(pred.shape[-2:]) >= SSIM_MIN_SIZE:
         metrics["ssim"] = float(structural_similarity_index_measure(pred, gt, data_range=1.0))
-    lpips = get_lpips() if min(pred.shape[-2:]) >= LPIPS_MIN_SIZE else None
-    if lpips is not None:
-        metrics["lpips"] = float(lpips(pred, gt))
+    if min(pred.shape[-2:]) >= LPIPS_MIN_SIZE:
+        lpips = lpips_metric().to(pred.device)
+        try:
+            metrics["lpips"] = float(lpips(pred, gt))
+        finally:
+            lpips.reset()  # the metric keeps every batch's scores otherwise
     return metrics
