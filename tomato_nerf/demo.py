@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,6 +19,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from tomato_nerf.errors import InputError
+from tomato_nerf.staging import staged_dir
 
 CONSOLE = Console()
 
@@ -75,18 +74,11 @@ class Demo:
 
     def main(self) -> None:
         target = self._check()
-        staging = Path(tempfile.mkdtemp(prefix=f".{target.name}-partial-", dir=target.parent))
-        try:
+        with staged_dir(target) as staging:
             report = self._run(staging)
             for path in (staging / "report.json", staging / "report.md"):
                 text = path.read_text().replace(str(staging), str(target))
                 path.write_text(text)
-            if target.exists():
-                shutil.rmtree(target)
-            os.replace(staging, target)
-        finally:
-            if staging.exists():
-                shutil.rmtree(staging, ignore_errors=True)
         self._print(report, target)
 
     def _run(self, work: Path) -> dict:

@@ -19,7 +19,7 @@ from tomato_nerf.capture.masks import (
     refine_edges,
     user_mask,
 )
-from tomato_nerf.capture.pyramid import downscale_image, downscale_mask, write_pyramid
+from tomato_nerf.capture.pyramid import write_pyramid
 from tomato_nerf.errors import InputError
 
 
@@ -97,15 +97,24 @@ def test_user_masks_are_matched_by_name_then_order(tmp_path: Path):
         match_user_masks(tmp_path / "nope", ["a.jpg"], frames[:1], 1)
 
 
-def test_downscale_image_is_a_block_mean_and_masks_a_majority():
+def test_pyramid_files_are_block_means_and_mask_majorities(tmp_path: Path):
+    """images_2 holds the mean of each 2 x 2 block (remainder cropped), masks_2 the majority (ties inside)."""
+    (tmp_path / "images").mkdir()
+    (tmp_path / "masks").mkdir()
     image = np.arange(5 * 7 * 3, dtype=np.uint8).reshape(5, 7, 3)
-    small = downscale_image(image, 2)
+    _save(tmp_path / "images" / "f.png", image)
+    mask = np.zeros((4, 4), dtype=np.uint8)
+    mask[0, :2] = 255  # half of the top-left block
+    mask[2, 2] = 255  # a quarter of the bottom-right block
+    _save(tmp_path / "masks" / "f.png", mask)
+    write_pyramid(tmp_path, ["f.png"], (2,), "images")
+    write_pyramid(tmp_path, ["f.png"], (2,), "masks", is_mask=True)
+    small = np.asarray(Image.open(tmp_path / "images_2" / "f.png"))
     assert small.shape == (2, 3, 3)
     assert small[1, 2, 0] == round(image[2:4, 4:6, 0].mean())
-    mask = np.zeros((4, 4), dtype=bool)
-    mask[0, :2] = True  # half of the top-left block
-    mask[2, 2] = True  # a quarter of the bottom-right block
-    np.testing.assert_array_equal(downscale_mask(mask, 2), [[True, False], [False, False]])
+    np.testing.assert_array_equal(small, image[:4, :6].reshape(2, 2, 3, 2, 3).mean(axis=(1, 3)).round())
+    small_mask = np.asarray(Image.open(tmp_path / "masks_2" / "f.png"))
+    np.testing.assert_array_equal(small_mask, [[255, 0], [0, 0]])
 
 
 def test_write_pyramid_keeps_names_and_floors_sizes(tmp_path: Path):

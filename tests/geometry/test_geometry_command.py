@@ -48,7 +48,7 @@ def test_cli_subprocess_writes_all_files(tmp_path, cloud_files):
     assert "| mean |" in (out / "metrics.md").read_text()
     for name in ("error_views.png", "error_histogram.png"):
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert not list(tmp_path.glob(".out.tmp-*"))
+    assert not list(tmp_path.glob(".out.partial-*"))
 
 
 @pytest.mark.slow
@@ -99,7 +99,15 @@ def test_interrupted_write_leaves_nothing(tmp_path, cloud_files, monkeypatch):
     with pytest.raises(RuntimeError):
         compare_files(pred, ref, tmp_path / "out", CompareOptions(sor_neighbors=0))
     assert not (tmp_path / "out").exists()
-    assert not list(tmp_path.glob(".out.tmp-*"))
+    assert not list(tmp_path.glob(".out.partial-*"))
+    # An existing folder keeps its old files, gets none of the new ones and no staged leftovers.
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "metrics.json").write_text("old")
+    with pytest.raises(RuntimeError):
+        compare_files(pred, ref, out, CompareOptions(sor_neighbors=0))
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json"]
+    assert (out / "metrics.json").read_text() == "old"
 
 
 def test_output_path_that_is_a_file(tmp_path, cloud_files):

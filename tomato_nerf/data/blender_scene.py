@@ -10,9 +10,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import shutil
-import tempfile
 from pathlib import Path
 from typing import Dict, List, Optional
 
@@ -20,6 +17,7 @@ import numpy as np
 from PIL import Image
 
 from tomato_nerf.errors import InputError
+from tomato_nerf.staging import staged_dir
 
 SPLITS = ("train", "val", "test")
 
@@ -49,8 +47,7 @@ def blender_to_nerfstudio(
     frames: List[dict] = []
     split_names: Dict[str, List[str]] = {}
     fov_x: Optional[float] = None
-    staging = Path(tempfile.mkdtemp(prefix=".blender-import-", dir=output_dir.parent if output_dir.parent.exists() else None))
-    try:
+    with staged_dir(output_dir) as staging:
         (staging / "images").mkdir()
         for split in SPLITS:
             meta_path = blender_dir / f"transforms_{split}.json"
@@ -87,10 +84,4 @@ def blender_to_nerfstudio(
             "test_filenames": split_names["test"],
         }
         (staging / "transforms.json").write_text(json.dumps(transforms, indent=1))
-        if output_dir.exists():
-            shutil.rmtree(output_dir)
-        os.replace(staging, output_dir)
-    finally:
-        if staging.exists():
-            shutil.rmtree(staging, ignore_errors=True)
     return output_dir

@@ -3,10 +3,8 @@ error_histogram.png) so that an interrupted run leaves nothing half-written."""
 
 from __future__ import annotations
 
+import contextlib
 import json
-import os
-import shutil
-import tempfile
 from pathlib import Path
 from typing import Callable, Dict
 
@@ -15,6 +13,7 @@ from tomato_nerf.geometry.compare import ComparisonResult
 from tomato_nerf.geometry.figures import plot_error_histogram, plot_error_views
 from tomato_nerf.geometry.io import write_error_ply
 from tomato_nerf.geometry.normalization import DEFINITION
+from tomato_nerf.staging import staged_dir, staged_file
 
 REPORT_FILES = ("metrics.json", "metrics.md", "error_cloud.ply", "error_views.png", "error_histogram.png")
 
@@ -98,28 +97,21 @@ def _file_writers(result: ComparisonResult) -> Dict[str, Callable[[Path], None]]
 
 
 def write_report(result: ComparisonResult, output_dir: Path) -> Dict[str, Path]:
-    """Write all report files into ``output_dir``.
+    """Write all report files into ``output_dir``, all or none of them.
 
-    Everything goes to a temporary folder next to ``output_dir`` first; a new ``output_dir`` is then made by
-    one rename, an existing one receives each file by ``os.replace`` (so other files in it are kept).
+    A new ``output_dir`` is staged whole and appears by one rename (:func:`staged_dir`); an existing one
+    receives each file by ``os.replace`` once all are written (:func:`staged_file`), so other files in it are kept.
     """
     output_dir = Path(output_dir)
     if output_dir.exists() and not output_dir.is_dir():
         raise InputError("output path exists and is not a folder", path=output_dir)
-    output_dir.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{output_dir.name}.tmp-", dir=output_dir.parent))
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(staging, 0o777 & ~umask)  # mkdtemp makes it private; the final folder should not be
-    try:
-        for name, write in _file_writers(result).items():
-            write(staging / name)
-        if not output_dir.exists():
-            os.rename(staging, output_dir)
-        else:
-            for name in REPORT_FILES:
-                os.replace(staging / name, output_dir / name)
-    finally:
-        if staging.exists():
-            shutil.rmtree(staging, ignore_errors=True)
+    writers = _file_writers(result)
+    if not output_dir.exists():
+        with staged_dir(output_dir) as staging:
+            for name, write in writers.items():
+                write(staging / name)
+    else:
+        with contextlib.ExitStack() as staged:  # an error in any writer unlinks every staged file
+            for name, write in writers.items():
+                write(staged.enter_context(staged_file(output_dir / name)))
     return {name: output_dir / name for name in REPORT_FILES}

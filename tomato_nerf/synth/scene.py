@@ -13,10 +13,9 @@ Folder layout (written to a temporary folder next to ``output`` and renamed into
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
-import shutil
-import tempfile
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -27,6 +26,7 @@ import numpy as np
 from PIL import Image
 
 from tomato_nerf.errors import InputError
+from tomato_nerf.staging import staged_dir
 from tomato_nerf.synth.cameras import PinholeCamera, fit_orbit_radius, orbit_cameras
 from tomato_nerf.synth.plant import KINDS, PART_NAMES, Plant, build_plant
 from tomato_nerf.synth.render import Renderer, sun_direction
@@ -175,13 +175,11 @@ def make_scene(
     cameras = orbit_cameras(center, radius, camera_height, views, res, fov_deg, height_jitter, np.random.default_rng([seed, 5]))
     renderer = Renderer(plant, seed, cameras, supersample)
 
-    output.parent.mkdir(parents=True, exist_ok=True)
-    try:
-        tmp = Path(tempfile.mkdtemp(prefix=f".{output.name}.synth-", dir=output.parent))
-    except OSError as error:
-        raise InputError(f"cannot write next to the output folder ({error.strerror})", path=output) from error
-    try:
-        tmp.chmod(0o777 & ~_umask())  # mkdtemp makes it private; give the final folder the usual mode
+    with contextlib.ExitStack() as stack:
+        try:
+            tmp = stack.enter_context(staged_dir(output))  # replaces output only when the scene is complete
+        except OSError as error:
+            raise InputError(f"cannot write next to the output folder ({error.strerror})", path=output) from error
         for sub in ("images", "masks", "depth"):
             (tmp / sub).mkdir()
         previews = set(np.linspace(0, views - 1, min(views, 8)).round().astype(int).tolist())
@@ -223,10 +221,6 @@ def make_scene(
         )
         info.seconds = time.perf_counter() - start
         _write_scene_json(tmp / "scene.json", info, plant, cloud, supersample, height_jitter)
-        _move_into_place(tmp, output)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return info
 
 
@@ -304,23 +298,3 @@ def _write_preview(path: Path, tiles: list[np.ndarray], columns: int = 4) -> Non
         tiles.append(np.full_like(tiles[0], 255))
     rows = [np.concatenate(tiles[i : i + columns], axis=1) for i in range(0, len(tiles), columns)]
     Image.fromarray(np.concatenate(rows, axis=0)).save(path)
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def _move_into_place(tmp: Path, output: Path) -> None:
-    """Rename ``tmp`` to ``output``; an earlier scene there is moved aside first and deleted after."""
-    old = None
-    if output.exists():
-        if any(output.iterdir()):
-            old = output.parent / f"{tmp.name}.old"
-            os.replace(output, old)
-        else:
-            output.rmdir()
-    os.replace(tmp, output)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
