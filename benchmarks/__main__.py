@@ -1,6 +1,6 @@
 """The benchmark suite: methods x scenes x budgets, one process per run (``make bench`` calls this).
 
-    python -m benchmarks                          # every block, in order (see benchmarks/suite.py)
+    python -m benchmarks                          # every block, in order (configs/benchmarks/suite.yaml)
     python -m benchmarks --blocks equal-10min ablation --parallel 2
     python -m benchmarks --quick                  # smoke run: every method, one small scene, 20 s each
     python -m benchmarks --methods tomato-nerf-fast nerfacto --scenes lego-100 --budgets 60 180 \\
@@ -19,7 +19,6 @@ timed, at low priority) overlap the next pair's training. Runs whose key is alre
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import shutil
@@ -27,11 +26,14 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Dict, List, Optional, Sequence
+from dataclasses import dataclass, field
+from typing import Dict, List, Literal, Optional, Sequence
 
 from benchmarks.results_rows import load_rows
 from benchmarks.run_one_markers import TRAINED_MARKER
-from benchmarks.suite import METHODS, RESULTS, Block, RunSpec, blocks, parse_overrides, row_key
+from benchmarks.suite import RESULTS, SUITE_YAML, Block, RunSpec, blocks, load_suite, row_key
+from benchmarks.yaml_config import Scalar
+from tomato_nerf.errors import INPUT_ERROR_EXIT_CODE, InputError
 
 REPO = Path(__file__).resolve().parents[1]
 LOGS = REPO / ".cache" / "bench_logs"
@@ -57,8 +59,7 @@ def _command(spec: RunSpec, output: Path, threads: Optional[int], work: Path) ->
         command += ["--threads", str(threads)]
     if spec.tag:
         command += ["--tag", spec.tag]
-    if spec.overrides:
-        command += ["--set", *spec.set_args()]
+    command += spec.override_args()
     return command
 
 
@@ -150,10 +151,11 @@ class Scheduler:
         self.running = []
 
 
-def run_step_block(results_dir: Path, threads: Optional[int]) -> None:
-    """The step-speed benchmark (benchmarks/step_speed.py) on synth-tomato-128 at 4096 rays."""
-    command = [sys.executable, "-m", "benchmarks.step_speed", "--scene", "synth-tomato-128", "--rays", "4096"]
-    command += ["--steps", "5", "--output", str(results_dir / "step_speed.jsonl")]
+def run_step_block(block: Block, results_dir: Path, threads: Optional[int]) -> None:
+    """The step-speed benchmark (benchmarks/step_speed.py) on the block's scene, rays and steps."""
+    config = block.config
+    command = [sys.executable, "-m", "benchmarks.step_speed", "--scene", config.scene, "--rays", str(config.rays)]
+    command += ["--steps", str(config.steps), "--output", str(results_dir / config.results)]
     if threads:
         command += ["--threads", str(threads)]
     LOGS.mkdir(parents=True, exist_ok=True)
@@ -161,10 +163,10 @@ def run_step_block(results_dir: Path, threads: Optional[int]) -> None:
         subprocess.run(command, cwd=REPO, stdout=log, stderr=subprocess.STDOUT, check=False)
 
 
-def step_done(results_dir: Path) -> bool:
-    """Whether step_speed.jsonl already holds a synth-tomato-128 measurement (resume)."""
-    path = results_dir / "step_speed.jsonl"
-    return path.exists() and any(row.get("scene") == "synth-tomato-128" for row in load_rows(path))
+def step_done(block: Block, results_dir: Path) -> bool:
+    """Whether the block's results file already holds a measurement on its scene (resume)."""
+    path = results_dir / block.config.results
+    return path.exists() and any(row.get("scene") == block.config.scene for row in load_rows(path))
 
 
 def pending(block: Block, results_dir: Path) -> List[RunSpec]:
@@ -177,44 +179,79 @@ def pending(block: Block, results_dir: Path) -> List[RunSpec]:
     return out
 
 
-def main(argv: Optional[Sequence[str]] = None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--blocks", nargs="*", default=None, help="blocks to run (default: all): step equal-10min ablation long coverage citrus multiscale")
-    parser.add_argument("--quick", action="store_true", help="smoke run: every method on synth-tomato-64, 20 s")
-    parser.add_argument("--methods", nargs="*", default=None, help=f"ad-hoc grid: methods ({', '.join(METHODS)})")
-    parser.add_argument("--scenes", nargs="*", default=None, help="ad-hoc grid: scenes (benchmarks/scenes.py)")
-    parser.add_argument("--budgets", nargs="*", type=float, default=None, help="ad-hoc grid: budgets in seconds")
-    parser.add_argument("--set", nargs="*", default=[], help="ad-hoc grid: overrides key=value for every run")
-    parser.add_argument("--tag", default="", help="ad-hoc grid: tag stored with every run")
-    parser.add_argument("--output", type=Path, default=None, help="ad-hoc grid: results file (default results/suite.jsonl)")
-    parser.add_argument("--coverage-budget", type=float, default=150.0)
-    parser.add_argument("--citrus-budget", type=float, default=150.0)
-    parser.add_argument("--parallel", type=int, default=1, choices=(1, 2), help="runs side by side (1 thread each when 2)")
-    parser.add_argument("--threads", type=int, default=None, help="torch threads per run (default: all cores; 1 with --parallel 2)")
-    parser.add_argument("--results-dir", type=Path, default=RESULTS)
-    parser.add_argument("--keep-work", action="store_true", help="keep each run's checkpoints and exported cloud")
-    parser.add_argument("--timeout-factor", type=float, default=2.0, help="a run is killed after factor x budget + 20 min")
-    parser.add_argument("--skip-tags", nargs="*", default=[], help="leave runs with these tags (e.g. still evaluating elsewhere)")
-    parser.add_argument("--skip-methods", nargs="*", default=[], help="leave these methods' runs for a later invocation")
-    parser.add_argument("--dry-run", action="store_true", help="list the pending runs and exit")
-    args = parser.parse_args(argv)
+@dataclass
+class BenchmarksCommand:
+    """python -m benchmarks: the blocks of configs/benchmarks/suite.yaml, or an ad-hoc grid."""
 
+    blocks: Optional[List[str]] = None
+    """blocks to run (default: all, in the suite file's order)"""
+    quick: bool = False
+    """smoke run: the suite file's quick block (every method on synth-tomato-64, 20 s)"""
+    methods: Optional[List[str]] = None
+    """ad-hoc grid: methods (those of the suite file, or any registered one)"""
+    scenes: Optional[List[str]] = None
+    """ad-hoc grid: scenes (configs/benchmarks/scenes.yaml)"""
+    budgets: Optional[List[float]] = None
+    """ad-hoc grid: budgets in seconds"""
+    overrides: Dict[str, Scalar] = field(default_factory=dict)
+    """ad-hoc grid: fields set on every run, NAME VALUE pairs (model field, or datamanager.NAME)"""
+    tag: str = ""
+    """ad-hoc grid: tag stored with every run"""
+    output: Optional[Path] = None
+    """ad-hoc grid: results file (default results/suite.jsonl)"""
+    coverage_budget: Optional[float] = None
+    """the coverage block's budget in seconds (default: the suite file's)"""
+    citrus_budget: Optional[float] = None
+    """the citrus block's budget in seconds (default: the suite file's)"""
+    parallel: Literal[1, 2] = 1
+    """runs side by side (1 thread each when 2)"""
+    threads: Optional[int] = None
+    """torch threads per run (default: all cores; 1 with --parallel 2)"""
+    results_dir: Path = RESULTS
+    keep_work: bool = False
+    """keep each run's checkpoints and exported cloud"""
+    timeout_factor: float = 2.0
+    """a run is killed after factor x budget + 30 min"""
+    skip_tags: List[str] = field(default_factory=list)
+    """leave runs with these tags (e.g. still evaluating elsewhere)"""
+    skip_methods: List[str] = field(default_factory=list)
+    """leave these methods' runs for a later invocation"""
+    dry_run: bool = False
+    """list the pending runs and exit"""
+    suite: Path = SUITE_YAML
+    """the suite file"""
+
+
+def plan_blocks(args: BenchmarksCommand) -> List[Block]:
+    """The blocks ``args`` asks for: an ad-hoc grid, the quick block, or (some of) the suite file's."""
     if args.methods or args.scenes or args.budgets:
         if not (args.methods and args.scenes and args.budgets):
-            parser.error("an ad-hoc grid needs --methods, --scenes and --budgets")
-        overrides = tuple(sorted(parse_overrides(args.set).items()))
-        results = (args.output.name if args.output else "suite.jsonl")
+            raise InputError("an ad-hoc grid needs --methods, --scenes and --budgets")
+        overrides = tuple(sorted(args.overrides.items()))
+        results = args.output.name if args.output else "suite.jsonl"
         if args.output:
             args.results_dir = args.output.parent
         runs = [RunSpec(m, s, b, overrides, args.tag, results) for b in args.budgets for s in args.scenes for m in args.methods]
-        todo = [Block("custom", "ad-hoc grid", runs)]
-    else:
-        todo = blocks(args.quick, args.coverage_budget, args.citrus_budget)
-        if args.blocks:
-            unknown = set(args.blocks) - {b.name for b in todo}
-            if unknown:
-                parser.error(f"unknown blocks {sorted(unknown)}; known: {[b.name for b in todo]}")
-            todo = [b for b in todo if b.name in args.blocks]
+        return [Block("custom", "ad-hoc grid", runs)]
+    budgets = {name: value for name, value in (("coverage", args.coverage_budget), ("citrus", args.citrus_budget)) if value is not None}
+    todo = blocks(args.quick, budgets, load_suite(args.suite))
+    if args.blocks:
+        unknown = set(args.blocks) - {b.name for b in todo}
+        if unknown:
+            raise InputError(f"unknown blocks {sorted(unknown)}; known: {[b.name for b in todo]}", args.suite)
+        todo = [b for b in todo if b.name in args.blocks]
+    return todo
+
+
+def main(argv: Optional[Sequence[str]] = None) -> None:
+    import tyro
+
+    args = tyro.cli(BenchmarksCommand, args=argv, description=__doc__)
+    try:
+        todo = plan_blocks(args)
+    except InputError as error:
+        print(f"error: {error}", file=sys.stderr)
+        raise SystemExit(INPUT_ERROR_EXIT_CODE) from None
     threads = 1 if args.parallel == 2 else args.threads
 
     plan = [(block, [s for s in pending(block, args.results_dir) if s.method not in args.skip_methods and s.tag not in args.skip_tags]) for block in todo]
@@ -233,11 +270,11 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
         task = progress.add_task("benchmarks", total=total)
         for block, runs in plan:
             if block.kind == "step":
-                if step_done(args.results_dir):
+                if step_done(block, args.results_dir):
                     progress.advance(task)
                     continue
                 progress.update(task, description=f"[{block.name}] step speed")
-                run_step_block(args.results_dir, args.threads)
+                run_step_block(block, args.results_dir, args.threads)
                 progress.advance(task)
                 continue
             for start in range(0, len(runs), args.parallel):

@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import copy
+import os
 import platform
 import time
 from pathlib import Path
 from typing import Dict, Optional
 
 import torch
+
+from benchmarks.peers import configure_peer, is_peer
 
 
 def machine_info() -> Dict[str, object]:
@@ -20,35 +24,21 @@ def machine_info() -> Dict[str, object]:
                 break
     except OSError:
         pass
-    import os
-
     return {"cpu": cpu, "cores": os.cpu_count(), "torch_threads": torch.get_num_threads(), "torch": torch.__version__}
 
 
 def method_config(method: str, data: Path, rays: Optional[int] = None):
     """A registered method's TrainerConfig pointed at ``data``, on the CPU.
 
-    nerfacto gets its torch hash grid (no tiny-cuda-nn here) and a single-process VanillaDataManager in
-    place of its ParallelDataManager (data loading is not what is measured; worker processes would only
-    add noise), and an offline LPIPS (benchmarks.peers).
+    A copy of the registry's entry; nerfacto is set up as benchmarks.peers says (torch hash grid,
+    single-process data manager, offline LPIPS), sampling rays inside the masks as nerfstudio does.
     """
     from nerfstudio.configs.method_configs import all_methods
-    from nerfstudio.data.datamanagers.base_datamanager import VanillaDataManagerConfig
 
-    config = all_methods[method]
+    config = copy.deepcopy(all_methods[method])  # the registry is shared: never change its entry
     config.machine.device_type = "cpu"
-    if method.startswith("nerfacto"):
-        from benchmarks.peers import offline_lpips_for_nerfstudio
-
-        offline_lpips_for_nerfstudio()
-        config.pipeline.model.implementation = "torch"
-        config.mixed_precision = False
-        old = config.pipeline.datamanager
-        config.pipeline.datamanager = VanillaDataManagerConfig(
-            dataparser=old.dataparser,
-            train_num_rays_per_batch=old.train_num_rays_per_batch,
-            eval_num_rays_per_batch=old.eval_num_rays_per_batch,
-        )
+    if is_peer(method):
+        configure_peer(config, whole_images=False)
     config.pipeline.datamanager.data = Path(data)
     if rays is not None:
         config.pipeline.datamanager.train_num_rays_per_batch = rays

@@ -1,14 +1,30 @@
-"""Running nerfstudio's own nerfacto offline, for comparison runs only (nerfstudio itself is not patched).
+"""Running nerfstudio's own nerfacto on a CPU, offline, for comparison runs only: the one place that changes a
+peer's config (nerfstudio's method registry itself is never mutated).
 
-nerfacto builds torchmetrics' LPIPS in ``populate_modules``, which downloads AlexNet weights: offline it
-crashes at start-up. :func:`offline_lpips_for_nerfstudio` swaps torchmetrics' class, in this process only,
-for one backed by our offline LPIPS (same network, same weights as our models use).
+nerfacto as a user would run it on a CPU: torch hash grid (no tiny-cuda-nn), full precision, a single-process
+VanillaDataManager (data loading is not what is measured; ParallelDataManager's workers would only add noise)
+with whole images (not only masked rays).
+
+Compatibility shim, to delete with one call: nerfacto builds torchmetrics' LPIPS in ``populate_modules``,
+which downloads AlexNet weights, so offline it crashes at start-up. :func:`_offline_lpips_for_nerfstudio`
+swaps torchmetrics' class, in this process only, for one backed by our offline LPIPS (same network, same
+weights as our models use). Once torchmetrics' own LPIPS loads its weights from torch hub's cache (issue 11),
+remove that function and its one call in :func:`configure_peer`.
 """
 
 from __future__ import annotations
 
+import contextlib
+import copy
+from typing import Iterator
+
 import torch
 from torch import Tensor, nn
+
+
+def is_peer(method: str) -> bool:
+    """Whether ``method`` is one of nerfstudio's own (configured by :func:`configure_peer`), not ours."""
+    return method.startswith("nerfacto")
 
 
 class _OfflineTorchmetricsLPIPS(nn.Module):
@@ -26,8 +42,50 @@ class _OfflineTorchmetricsLPIPS(nn.Module):
         return lpips(img1, img2)
 
 
-def offline_lpips_for_nerfstudio() -> None:
-    """Make nerfstudio's models build an offline LPIPS (call before setting up their pipeline)."""
+def _offline_lpips_for_nerfstudio() -> None:
+    """Make nerfstudio's models build an offline LPIPS (before setting up their pipeline)."""
     import torchmetrics.image.lpip as lpip_module
 
     lpip_module.LearnedPerceptualImagePatchSimilarity = _OfflineTorchmetricsLPIPS  # type: ignore[misc]
+
+
+def configure_peer(config, whole_images: bool = True) -> None:
+    """Set ``config`` (a TrainerConfig of nerfacto, already a copy) up for a CPU run, as the module says;
+    ``whole_images=False`` keeps nerfstudio's default pixel sampler (rays inside the masks only)."""
+    from nerfstudio.data.datamanagers.base_datamanager import VanillaDataManagerConfig
+    from nerfstudio.data.pixel_samplers import PixelSamplerConfig
+
+    _offline_lpips_for_nerfstudio()
+    config.pipeline.model.implementation = "torch"
+    # memory only (outputs are the same): 32768-ray eval chunks take ~8 GiB in nerfacto on a CPU
+    config.pipeline.model.eval_num_rays_per_chunk = 1 << 13
+    config.mixed_precision = False
+    old = config.pipeline.datamanager
+    config.pipeline.datamanager = VanillaDataManagerConfig(
+        data=old.data,
+        dataparser=old.dataparser,
+        train_num_rays_per_batch=old.train_num_rays_per_batch,
+        eval_num_rays_per_batch=old.eval_num_rays_per_batch,
+        pixel_sampler=PixelSamplerConfig(ignore_mask=whole_images),
+    )
+
+
+@contextlib.contextmanager
+def peer_registered(method: str) -> Iterator[None]:
+    """Within the block, nerfstudio's registry lists a configured *copy* of ``method``; the original entry is
+    put back after.
+
+    ``eval_setup`` (ns-eval, ns-export) takes the data manager class from ``all_methods[config.method_name]``,
+    not from the saved config, so a kept nerfacto model must be loaded while the entry names the
+    single-process data manager it was trained with.
+    """
+    from nerfstudio.configs.method_configs import all_methods
+
+    original = all_methods[method]
+    configured = copy.deepcopy(original)
+    configure_peer(configured)
+    all_methods[method] = configured
+    try:
+        yield
+    finally:
+        all_methods[method] = original

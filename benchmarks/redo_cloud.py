@@ -11,12 +11,14 @@ re-exports it (fewer points, longer limit) and writes the cloud metrics into the
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import time
 from pathlib import Path
 
 from benchmarks.results_rows import kept_config, load_rows, replace_row
-from benchmarks.run_one import _configure_peer, cloud_accuracy, time_limit
+from benchmarks.peers import is_peer, peer_registered
+from benchmarks.run_one import cloud_accuracy, time_limit
 from benchmarks.scenes import get_scene
 
 
@@ -34,11 +36,6 @@ def main() -> None:
         wanted = (args.method in (None, row["method"])) and (args.scene in (None, row["scene"]))
         if not wanted or "export_error" not in row or not row.get("work_dir"):
             continue
-        if row["method"].startswith("nerfacto"):
-            # eval_setup takes the data manager class from the registry: make it the single-process one run_one used
-            from nerfstudio.configs.method_configs import all_methods
-
-            _configure_peer(all_methods[row["method"]])
         scene = get_scene(row["scene"])
         config = kept_config(row)
         if scene.truth is None or config is None:
@@ -47,7 +44,8 @@ def main() -> None:
         start = time.perf_counter()
         row.setdefault("first_export_error", row["export_error"])
         try:
-            with time_limit(args.timeout_s):
+            # a nerfacto model is loaded with the single-process data manager it trained with (benchmarks.peers)
+            with time_limit(args.timeout_s), peer_registered(row["method"]) if is_peer(row["method"]) else contextlib.nullcontext():
                 reuse = "InputError" in row["export_error"]  # the export finished; its comparison failed
                 row["cloud_metrics"] = cloud_accuracy(config, scene, Path(row["work_dir"]), args.points, row["method"], reuse)
             row.pop("export_error")

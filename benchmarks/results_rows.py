@@ -4,12 +4,11 @@ model a run kept."""
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import List, Optional
 
 from benchmarks.suite import row_key
+from tomato_nerf.staging import staged_file
 
 
 def load_rows(path: Path) -> List[dict]:
@@ -24,12 +23,9 @@ def kept_config(row: dict) -> Optional[Path]:
 
 
 def write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to a temporary file beside ``path``, then rename it over ``path`` (never half-written)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    with os.fdopen(handle, "w") as out:
-        out.write(text)
-    os.replace(temporary, path)
+    """Write ``text`` to a staged file beside ``path``, then rename it over ``path`` (never half-written)."""
+    with staged_file(path) as temporary:
+        temporary.write_text(text)
 
 
 def same_run(a: dict, b: dict) -> bool:

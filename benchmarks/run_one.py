@@ -1,63 +1,46 @@
 """One benchmark run in its own process: train a method for a wall-clock budget, evaluate, export, compare.
 
     python -m benchmarks.run_one --method tomato-nerf-fast --scene synth-tomato-128 --budget-s 600 --output X.jsonl \
-        [--set silhouette_loss_mult=0 datamanager.multiscale=False] [--tag ablation/silhouette-off] [--threads 1]
+        [--overrides silhouette_loss_mult 0.0 datamanager.multiscale False] [--tag ablation/silhouette-off] [--threads 1]
 
 Appends one JSON line: method, preset flags (overrides), scene, budget, iterations done, rays/s, peak RSS,
 PSNR/SSIM/LPIPS (per scale when multiscale), cloud accuracy against the true surface, the machine, and a
 training curve (wall time, step, training-batch PSNR) sampled every few seconds. A run that diverges is
 recorded with ``"diverged": true``, not dropped.
 
-``--set key=value`` (python literal) sets ``config.pipeline.model.key``; ``datamanager.key=value`` sets the
-data manager's field instead (e.g. ``datamanager.multiscale=False``).
+``--overrides NAME VALUE`` sets ``config.pipeline.model.NAME``; ``datamanager.NAME VALUE`` sets the data manager's
+field instead (e.g. ``datamanager.multiscale False``). A value is parsed as a bool, int, float or string, in that
+order, and must fit the field's type (an int is accepted for a float field); the row stores them as given.
 """
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import json
 import os
 import signal
+import sys
 import tempfile
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Dict, List
+from typing import Dict, List, Optional, Sequence
 
 import torch
 
 from benchmarks.harness import machine_info
 from benchmarks.run_one_markers import TRAINED_MARKER
+from benchmarks.peers import configure_peer, is_peer
 from benchmarks.scenes import get_scene
-from benchmarks.suite import parse_overrides
+from benchmarks.yaml_config import Scalar
+from tomato_nerf.errors import INPUT_ERROR_EXIT_CODE, InputError
 
 CURVE_EVERY_S = 5.0  # seconds between two points of the training curve
 
 
-def _configure_peer(config) -> None:
-    """nerfacto as a user would run it here: torch hash grid, offline LPIPS, whole images (not only masked rays)."""
-    from nerfstudio.data.datamanagers.base_datamanager import VanillaDataManagerConfig
-    from nerfstudio.data.pixel_samplers import PixelSamplerConfig
-
-    from benchmarks.peers import offline_lpips_for_nerfstudio
-
-    offline_lpips_for_nerfstudio()
-    config.pipeline.model.implementation = "torch"
-    # memory only (outputs are the same): 32768-ray eval chunks take ~8 GiB in nerfacto on a CPU
-    config.pipeline.model.eval_num_rays_per_chunk = 1 << 13
-    config.mixed_precision = False
-    old = config.pipeline.datamanager
-    config.pipeline.datamanager = VanillaDataManagerConfig(
-        data=old.data,
-        dataparser=old.dataparser,
-        train_num_rays_per_batch=old.train_num_rays_per_batch,
-        eval_num_rays_per_batch=old.eval_num_rays_per_batch,
-        pixel_sampler=PixelSamplerConfig(ignore_mask=True),
-    )
-
-
-def apply_overrides(config, overrides: Dict[str, object]) -> None:
-    """Set model (or ``datamanager.``-prefixed data manager) fields; unknown names are an error, not a no-op."""
+def apply_overrides(config, overrides: Dict[str, Scalar]) -> None:
+    """Set model (or ``datamanager.``-prefixed data manager) fields; an unknown name or a value of another type
+    than the field's is an InputError, not a no-op."""
     for key, value in overrides.items():
         target, name = config.pipeline.model, key
         if key.startswith("datamanager."):
@@ -65,9 +48,12 @@ def apply_overrides(config, overrides: Dict[str, object]) -> None:
         elif key.startswith("model."):
             name = key.split(".", 1)[1]
         if not hasattr(target, name):
-            raise SystemExit(f"error: --set {key}: {type(target).__name__} has no field {name!r}")
-        if isinstance(getattr(target, name), tuple) and isinstance(value, list):
-            value = tuple(value)
+            raise InputError(f"--overrides {key}: {type(target).__name__} has no field {name!r}")
+        current = getattr(target, name)
+        if isinstance(current, bool) != isinstance(value, bool) and current is not None:
+            raise InputError(f"--overrides {key} {value!r}: the field is {type(current).__name__}, not {type(value).__name__}")
+        if isinstance(current, float) and isinstance(value, int):
+            value = float(value)
         setattr(target, name, value)
 
 
@@ -162,21 +148,43 @@ def cloud_accuracy(config_path: Path, scene, work: Path, num_points: int, method
     }
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--method", required=True)
-    parser.add_argument("--scene", required=True)
-    parser.add_argument("--budget-s", type=float, required=True)
-    parser.add_argument("--rays", type=int, default=None, help="rays per batch (default: the preset's)")
-    parser.add_argument("--threads", type=int, default=None, help="torch threads while training")
-    parser.add_argument("--eval-threads", type=int, default=None, help="torch threads for eval/export (default: all cores)")
-    parser.add_argument("--export-points", type=int, default=40_000, help="points ns-export keeps (the plant only, for our models)")
-    parser.add_argument("--export-timeout-s", type=float, default=420.0, help="give up the export after this long")
-    parser.add_argument("--output", type=Path, required=True)
-    parser.add_argument("--work-dir", type=Path, default=None)
-    parser.add_argument("--tag", default="", help="free label stored with the row (e.g. ablation/silhouette-off)")
-    parser.add_argument("--set", nargs="*", default=[], help="overrides key=value (python literals)")
-    args = parser.parse_args()
+@dataclass
+class RunOneCommand:
+    """One benchmark run: train for a wall-clock budget, evaluate, export, compare; one JSON line appended."""
+
+    method: str
+    scene: str
+    budget_s: float
+    output: Path
+    rays: Optional[int] = None
+    """rays per batch (default: the preset's)"""
+    threads: Optional[int] = None
+    """torch threads while training"""
+    eval_threads: Optional[int] = None
+    """torch threads for eval/export (default: all cores)"""
+    export_points: int = 40_000
+    """points ns-export keeps (the plant only, for our models)"""
+    export_timeout_s: float = 420.0
+    """give up the export after this long"""
+    work_dir: Optional[Path] = None
+    tag: str = ""
+    """free label stored with the row (e.g. ablation/silhouette-off)"""
+    overrides: Dict[str, Scalar] = field(default_factory=dict)
+    """fields set on the method's config, NAME VALUE pairs (model field, or datamanager.NAME)"""
+
+
+def main(argv: Optional[Sequence[str]] = None) -> None:
+    import tyro
+
+    args = tyro.cli(RunOneCommand, args=argv, description=__doc__)
+    try:
+        run(args)
+    except InputError as error:
+        print(f"error: {error}", file=sys.stderr)
+        raise SystemExit(INPUT_ERROR_EXIT_CODE) from None
+
+
+def run(args: RunOneCommand) -> None:
     if args.threads:
         torch.set_num_threads(args.threads)
 
@@ -186,10 +194,9 @@ def main() -> None:
     scene = get_scene(args.scene)
     work = args.work_dir or Path(tempfile.mkdtemp(prefix=f"bench-{args.method}-"))
     config = workflow.method_trainer_config(args.method, scene.path, work / "runs", 10**9, args.budget_s, args.rays)
-    is_peer = args.method.startswith("nerfacto")
-    if is_peer:
-        _configure_peer(config)
-    overrides = parse_overrides(args.set)
+    if is_peer(args.method):
+        configure_peer(config)
+    overrides = dict(args.overrides)
     apply_overrides(config, overrides)
     row: Dict[str, object] = {
         "time": time.strftime("%Y-%m-%dT%H:%M:%S"),

@@ -1,35 +1,46 @@
-"""The benchmark scenes, built on demand into a cache folder (synthetic ones carry their true surface).
-
-==================  ==============================================  =====================================
-scene               source                                          test views
-==================  ==============================================  =====================================
-synth-tomato-128    ``tomato-nerf synth`` tomato, 100 views, 128 px  every 8th view (13), true surface known
-synth-cherry-128    ``tomato-nerf synth`` cherry, 100 views, 128 px  every 8th view (13), true surface known
-synth-tomato-64     ``tomato-nerf synth`` tomato, 48 views, 64 px    every 8th view (6), true surface known
-lego-100, lego-200  ../shared/data/lego400 resized to 100 / 200 px   official test split (8 of its 200,
-                                                                    evenly spaced, to keep CPU eval short)
-lego-100-train25/50 lego-100 with the first 25 / 50 official train   as lego-100
-                    images (citrus study: number of train images)
-fern                ../shared/data/fern images_8 (504x378, LLFF)     every 8th image (0, 8, 16) as LLFF's
-                                                                    ``llffhold = 8``; no true surface
-==================  ==============================================  =====================================
+"""The benchmark scenes of ``configs/benchmarks/scenes.yaml``, built on demand into a cache folder (synthetic ones
+carry their true surface). The YAML file's comments say where each comes from and which views are held out.
 """
 
 from __future__ import annotations
 
+import functools
 import json
-import os
-import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Dict, Optional
+from typing import Callable, Dict, Literal, Optional
+
+from benchmarks.yaml_config import CONFIGS, load
+from tomato_nerf.errors import InputError
+from tomato_nerf.staging import staged_dir
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = REPO.parent / "shared" / "data"
 CACHE = REPO / ".cache" / "benchmark_scenes"
-LLFF_HOLD = 8  # LLFF / NeRF convention: every 8th image is held out for testing
-LEGO_TEST_VIEWS = 8  # of the official 200 test views, evenly spaced: nerfacto renders ~1k rays/s on this CPU
+SCENES_YAML = CONFIGS / "benchmarks" / "scenes.yaml"
+
+
+@dataclass
+class SceneSpec:
+    """How one scene is made: ``synth`` (plant, views, resolution), ``lego`` (resolution), ``lego-subset``
+    (resolution, train_images), ``fern`` (downscale: LLFF's images_N)."""
+
+    kind: Literal["synth", "lego", "lego-subset", "fern"]
+    plant: str = "tomato"
+    views: int = 100
+    resolution: int = 128
+    train_images: int = 0
+    downscale: int = 8
+
+
+@dataclass
+class ScenesConfig:
+    """configs/benchmarks/scenes.yaml."""
+
+    scenes: Dict[str, SceneSpec]
+    llff_hold: int = 8  # LLFF / NeRF convention: every 8th image is held out for testing
+    lego_test_views: int = 8  # of lego's official 200 test views, evenly spaced (short CPU evaluation)
+    lego_val_views: int = 4
 
 
 @dataclass
@@ -53,21 +64,16 @@ def _synth(kind: str, views: int, res: int) -> Callable[[Path], Scene]:
     return build
 
 
-def _lego(res: int) -> Callable[[Path], Scene]:
+def _lego(res: int, config: ScenesConfig) -> Callable[[Path], Scene]:
     def build(folder: Path) -> Scene:
         from tomato_nerf.data.blender_scene import blender_to_nerfstudio
 
         if not (folder / "transforms.json").exists():
-            blender_to_nerfstudio(SHARED_DATA / "lego400", folder, res, max_frames={"val": 4, "test": LEGO_TEST_VIEWS})
+            views = {"val": config.lego_val_views, "test": config.lego_test_views}
+            blender_to_nerfstudio(SHARED_DATA / "lego400", folder, res, max_frames=views)
         return Scene(folder.name, folder, None)
 
     return build
-
-
-def _replace_folder(staging: Path, folder: Path) -> None:
-    if folder.exists():
-        shutil.rmtree(folder)
-    os.replace(staging, folder)
 
 
 def _lego_subset(res: int, train_images: int) -> Callable[[Path], Scene]:
@@ -80,63 +86,61 @@ def _lego_subset(res: int, train_images: int) -> Callable[[Path], Scene]:
             meta["train_filenames"] = meta["train_filenames"][:train_images]
             keep = set(meta["train_filenames"]) | set(meta["val_filenames"]) | set(meta["test_filenames"])
             meta["frames"] = [frame for frame in meta["frames"] if frame["file_path"] in keep]
-            folder.parent.mkdir(parents=True, exist_ok=True)
-            staging = Path(tempfile.mkdtemp(prefix=f".{folder.name}-", dir=folder.parent))
-            (staging / "images").symlink_to(base / "images", target_is_directory=True)
-            (staging / "transforms.json").write_text(json.dumps(meta, indent=1))
-            _replace_folder(staging, folder)
+            with staged_dir(folder) as staging:
+                (staging / "images").symlink_to(base / "images", target_is_directory=True)
+                (staging / "transforms.json").write_text(json.dumps(meta, indent=1))
         return Scene(folder.name, folder, None)
 
     return build
 
 
-def _fern(downscale: int) -> Callable[[Path], Scene]:
-    """The LLFF fern at images_<downscale>, every LLFF_HOLD-th image held out (LLFF's test protocol)."""
+def _fern(downscale: int, hold: int) -> Callable[[Path], Scene]:
+    """The LLFF fern at images_<downscale>, every ``hold``-th image held out (LLFF's test protocol)."""
 
     def build(folder: Path) -> Scene:
         if not (folder / "transforms.json").exists():
             from tomato_nerf.capture.llff import import_llff
 
-            folder.parent.mkdir(parents=True, exist_ok=True)
-            staging = Path(tempfile.mkdtemp(prefix=f".{folder.name}-", dir=folder.parent))
-            try:
+            with staged_dir(folder) as staging:
                 meta = import_llff(SHARED_DATA / "fern", staging, downscale=downscale)
                 names = [frame["file_path"] for frame in meta["frames"]]
-                test = [name for i, name in enumerate(names) if i % LLFF_HOLD == 0]
-                meta["train_filenames"] = [name for i, name in enumerate(names) if i % LLFF_HOLD != 0]
+                test = [name for i, name in enumerate(names) if i % hold == 0]
+                meta["train_filenames"] = [name for i, name in enumerate(names) if i % hold != 0]
                 meta["val_filenames"] = test
                 meta["test_filenames"] = test
                 (staging / "transforms.json").write_text(json.dumps(meta, indent=1))
-                _replace_folder(staging, folder)
-            finally:
-                if staging.exists():
-                    shutil.rmtree(staging, ignore_errors=True)
         return Scene(folder.name, folder, None)
 
     return build
 
 
-SCENES: Dict[str, Callable[[Path], Scene]] = {
-    "synth-tomato-128": _synth("tomato", 100, 128),
-    "synth-cherry-128": _synth("cherry", 100, 128),
-    "synth-tomato-64": _synth("tomato", 48, 64),
-    "lego-100": _lego(100),
-    "lego-200": _lego(200),
-    "lego-100-train25": _lego_subset(100, 25),
-    "lego-100-train50": _lego_subset(100, 50),
-    "fern": _fern(8),
-}
+@functools.lru_cache(maxsize=None)
+def load_scenes(path: Path = SCENES_YAML) -> ScenesConfig:
+    """The scenes YAML (read once per process and path)."""
+    return load(ScenesConfig, path)
+
+
+def builder(spec: SceneSpec, config: ScenesConfig) -> Callable[[Path], Scene]:
+    """The function that builds (or finds) a scene of ``spec`` in a folder."""
+    if spec.kind == "synth":
+        return _synth(spec.plant, spec.views, spec.resolution)
+    if spec.kind == "lego":
+        return _lego(spec.resolution, config)
+    if spec.kind == "lego-subset":
+        return _lego_subset(spec.resolution, spec.train_images)
+    return _fern(spec.downscale, config.llff_hold)
 
 
 def get_scene(name: str) -> Scene:
     """The scene called ``name``, built into the cache on first use."""
-    if name not in SCENES:
-        raise SystemExit(f"unknown scene {name!r}; known: {', '.join(SCENES)}")
-    return SCENES[name](CACHE / name)
+    config = load_scenes()
+    if name not in config.scenes:
+        raise InputError(f"unknown scene {name!r}; known: {', '.join(config.scenes)}", SCENES_YAML, "add it to the file or pick a known one")
+    return builder(config.scenes[name], config)(CACHE / name)
 
 
 if __name__ == "__main__":  # python -m benchmarks.scenes [NAME ...]: build scenes ahead of the runs
     import sys
 
-    for scene_name in sys.argv[1:] or list(SCENES):
+    for scene_name in sys.argv[1:] or list(load_scenes().scenes):
         print(scene_name, get_scene(scene_name).path)

@@ -1,0 +1,30 @@
+# The benchmark scenes, built on demand into .cache/benchmark_scenes/ (benchmarks/scenes.py; read into
+# benchmarks.scenes.ScenesConfig). Synthetic scenes carry their true surface.
+#
+# scene               source                                          test views
+# synth-tomato-128    `tomato-nerf synth` tomato, 100 views, 128 px   every 8th view (13), true surface known
+# synth-cherry-128    `tomato-nerf synth` cherry, 100 views, 128 px   every 8th view (13), true surface known
+# synth-tomato-64     `tomato-nerf synth` tomato, 48 views, 64 px     every 8th view (6), true surface known
+# lego-100, lego-200  ../shared/data/lego400 resized to 100 / 200 px  official test split (lego_test_views of its
+#                                                                     200, evenly spaced, to keep CPU eval short)
+# lego-100-train25/50 lego-100 with the first 25 / 50 official train  as lego-100
+#                     images (citrus study: number of train images)
+# fern                ../shared/data/fern images_8 (504x378, LLFF)    every llff_hold-th image (0, 8, 16) as LLFF's
+#                                                                     `llffhold = 8`; no true surface
+
+# LLFF / NeRF convention: every 8th image is held out for testing
+llff_hold: 8
+# of lego's official 200 test views, this many, evenly spaced: nerfacto renders ~1k rays/s on a CPU
+lego_test_views: 8
+# of lego's official validation views
+lego_val_views: 4
+
+scenes:
+  synth-tomato-128: {kind: synth, plant: tomato, views: 100, resolution: 128}
+  synth-cherry-128: {kind: synth, plant: cherry, views: 100, resolution: 128}
+  synth-tomato-64: {kind: synth, plant: tomato, views: 48, resolution: 64}
+  lego-100: {kind: lego, resolution: 100}
+  lego-200: {kind: lego, resolution: 200}
+  lego-100-train25: {kind: lego-subset, resolution: 100, train_images: 25}
+  lego-100-train50: {kind: lego-subset, resolution: 100, train_images: 50}
+  fern: {kind: fern, downscale: 8}
