@@ -10,11 +10,10 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Dict
+from typing import Dict, Tuple
 
 import numpy as np
 
-from tomato_nerf.capture.align import PoseErrors, aligned_pose_errors
 
 
 def true_poses(scene: Path) -> Dict[str, np.ndarray]:
@@ -30,19 +29,37 @@ def recovered_poses(output: Path) -> Dict[str, np.ndarray]:
     return {sources[Path(f["file_path"]).name]: np.array(f["transform_matrix"]) for f in transforms["frames"]}
 
 
+def aligned_pose_errors(estimated: np.ndarray, true: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """(rotation error in degrees, centre distance) per view after aligning the estimated camera centres to
+    the true ones by a similarity (Umeyama 1991, scikit-image's ``SimilarityTransform``).
+
+    Both are (n, 4, 4) camera-to-world in the same axis convention; rotations are compared as
+    R_true^T (R_align R_est), so a constant world rotation does not count as error.
+    """
+    from scipy.spatial.transform import Rotation
+    from skimage.transform import SimilarityTransform
+
+    similarity = SimilarityTransform.from_estimate(estimated[:, :3, 3], true[:, :3, 3])
+    scaled_rotation, translation = similarity.params[:3, :3], similarity.params[:3, 3]
+    centres = estimated[:, :3, 3] @ scaled_rotation.T + translation
+    relative = np.swapaxes(true[:, :3, :3], -1, -2) @ (scaled_rotation / similarity.scale) @ estimated[:, :3, :3]
+    rotation_deg = np.degrees(Rotation.from_matrix(relative).magnitude())
+    return rotation_deg, np.linalg.norm(centres - true[:, :3, 3], axis=-1)
+
+
 def score(estimated: np.ndarray, true: np.ndarray, total: int, radius: float) -> dict:
     """Errors after a Umeyama similarity alignment of the camera centres.
 
     ``estimated``/``true``: (n, 4, 4) OpenGL camera-to-world of the n registered views; views that
     got no pose (``total - n``) count as failures in ``fraction_ok`` (under 1 deg and 1 % of ``radius``).
     """
-    errors: PoseErrors = aligned_pose_errors(estimated, true)
-    relative = errors.position / radius
-    ok = (errors.rotation_deg < 1.0) & (relative < 0.01)
+    rotation_deg, position = aligned_pose_errors(np.asarray(estimated, float), np.asarray(true, float))
+    relative = position / radius
+    ok = (rotation_deg < 1.0) & (relative < 0.01)
     return {
         "registered": len(estimated),
-        "rotation_deg_median": float(np.median(errors.rotation_deg)),
-        "rotation_deg_max": float(errors.rotation_deg.max()),
+        "rotation_deg_median": float(np.median(rotation_deg)),
+        "rotation_deg_max": float(rotation_deg.max()),
         "position_rel_median": float(np.median(relative)),
         "position_rel_max": float(relative.max()),
         "fraction_ok": float(ok.sum() / total),

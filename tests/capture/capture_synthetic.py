@@ -50,3 +50,9 @@ def plant_photo(seed: int, size: Tuple[int, int] = (192, 256)) -> Tuple[np.ndarr
         image[hr, hc] = (0.95, 0.80, 0.75)  # specular highlight, still fruit
         mask[rr, cc] = True
     return np.clip(image, 0, 1).astype(np.float32), mask
+
+
+def mask_iou(predicted: np.ndarray, truth: np.ndarray) -> float:
+    """Intersection over union of two boolean masks (1 when both are empty)."""
+    union = np.logical_or(predicted, truth).sum()
+    return 1.0 if union == 0 else float(np.logical_and(predicted, truth).sum() / union)

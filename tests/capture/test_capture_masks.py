@@ -8,12 +8,11 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from tests.capture.capture_synthetic import plant_photo
+from tests.capture.capture_synthetic import mask_iou, plant_photo
 from tomato_nerf.capture.masks import (
     chromatic_indices,
     contact_sheet,
     keep_largest_components,
-    mask_iou,
     match_user_masks,
     plant_mask,
     refine_edges,

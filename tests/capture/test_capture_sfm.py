@@ -18,6 +18,7 @@ from PIL import Image
 from scipy.spatial import cKDTree
 
 from tests.capture.capture_scenes import encode_video, recovered_poses, score, true_poses
+from tests.capture.capture_synthetic import mask_iou
 from tests.capture.conftest import ORBIT_RES as RES
 from tests.capture.conftest import ORBIT_VIEWS as VIEWS
 from tomato_nerf.capture import masks as masks_lib
@@ -86,7 +87,7 @@ def _mask_ious(scene: Path, output: Path, source_name) -> np.ndarray:
     ious = []
     for name, source in sorted(frames.items()):
         truth = np.asarray(Image.open(scene / "masks" / source_name(source))) > 127
-        ious.append(masks_lib.mask_iou(masks_lib.load_mask(output / "masks" / name), truth))
+        ious.append(mask_iou(masks_lib.load_mask(output / "masks" / name), truth))
     return np.array(ious)
 
 

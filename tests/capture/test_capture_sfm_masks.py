@@ -12,8 +12,7 @@ from types import SimpleNamespace
 import numpy as np
 from PIL import Image
 
-from tests.capture.capture_synthetic import plant_photo
-from tomato_nerf.capture.masks import mask_iou
+from tests.capture.capture_synthetic import mask_iou, plant_photo
 from tomato_nerf.capture.process import SceneOptions, write_masks
 from tomato_nerf.capture.sfm_masks import ColourVote, SfmMaskOptions, far_from_points, orbit_frame, radial_distance, rgb_to_lab
 

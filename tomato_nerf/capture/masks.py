@@ -187,12 +187,6 @@ def user_mask(path: Path, source_size: Tuple[int, int], frame_size: Tuple[int, i
     return mask
 
 
-def mask_iou(predicted: Bool[np.ndarray, "..."], truth: Bool[np.ndarray, "..."]) -> float:
-    """Intersection over union of two boolean masks (1 when both are empty)."""
-    union = np.logical_or(predicted, truth).sum()
-    return 1.0 if union == 0 else float(np.logical_and(predicted, truth).sum() / union)
-
-
 def contact_sheet(
     images: Sequence[Float[np.ndarray, "h w 3"]], masks: Sequence[Bool[np.ndarray, "h w"]], columns: int = 4, thumb: int = 320
 ) -> Image.Image:

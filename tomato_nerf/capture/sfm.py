@@ -229,13 +229,6 @@ def run_sfm(
     return SfmResult(reconstruction=best, num_images=len(names), num_models=len(models))
 
 
-def camera_centres_and_points(reconstruction) -> tuple:
-    """(camera centres (n, 3), sparse points (m, 3)) in COLMAP world coordinates."""
-    centres = np.array([image.projection_center() for image in reconstruction.images.values() if image.has_pose])
-    points = np.array([p.xyz for p in reconstruction.points3D.values()]).reshape(-1, 3)
-    return centres, points
-
-
 def write_sparse_depth(reconstruction, scene_dir: Path, folder: str = "sparse_depth") -> Dict[str, str]:
     """One ``<folder>/<image stem>.npy`` per registered image; returns {image name: relative path}.
 
