@@ -1,7 +1,8 @@
 """The `tomato-nerf` command: what nerfstudio lacks (synth, process-data, compare, demo).
 
 Each subcommand is a dataclass with a ``main()`` method living next to the code it drives; this
-module only gathers them into tyro subcommands and turns :class:`InputError` into one line + exit 2.
+module only gathers them into tyro subcommands; it is the command boundary where an :class:`InputError`
+(exit 2) or a :class:`TrainingDiverged` (exit 1, the demo trains) becomes one line on stderr.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from typing import Union
 import tyro
 from typing_extensions import Annotated
 
-from tomato_nerf.errors import INPUT_ERROR_EXIT_CODE, InputError
+from tomato_nerf.errors import exit_on_user_error
 
 
 def _commands():
@@ -31,12 +32,9 @@ def _commands():
 
 
 def entrypoint() -> None:
-    command = tyro.cli(_commands())
     try:
-        command.main()
-    except InputError as error:
-        print(f"error: {error}", file=sys.stderr)
-        sys.exit(INPUT_ERROR_EXIT_CODE)
+        with exit_on_user_error():
+            tyro.cli(_commands()).main()
     except KeyboardInterrupt:
         print("interrupted: nothing was left half-written", file=sys.stderr)
         sys.exit(130)

@@ -1,40 +1,48 @@
-"""Our Trainer: checkpoints that survive torch >= 2.6 and a kill, a stop on NaN, a wall-clock budget.
+"""Our Trainer: nerfstudio's, with checkpoints that load under torch's weights-only default and survive a
+kill, a stop on NaN, and a wall-clock budget. The training step itself is nerfstudio's
+(``Trainer.train_iteration``: gradient accumulation, gradient logging and the grad scaler included).
 
-* torch >= 2.6 loads with ``weights_only=True``; nerfstudio's checkpoints hold numpy scalars (scheduler
-  state), which that loader rejects (nerfstudio issue #3683). Every ``ns-*`` command imports the
-  registered plugins first, so allow-listing those numpy types when our method configs are imported lets
-  ``ns-eval``/``ns-export``/``ns-viewer``/resume load our checkpoints with no environment variable.
+* Checkpoints hold only tensors and plain Python values. nerfstudio's schedulers compute learning rates
+  with numpy, so scheduler and optimiser state holds numpy scalars, which ``torch.load(weights_only=True)``
+  (torch >= 2.6's default in ``ns-eval``/``ns-export``/``ns-viewer``/resume) rejects (nerfstudio issue
+  #3683). :func:`plain_state` turns them into Python numbers at save time, so nothing is allow-listed.
 * nerfstudio writes ``step-N.ckpt`` in place: a kill during ``torch.save`` leaves a truncated file that
-  ``--load-dir`` then picks as "latest". :class:`AtomicCheckpointTrainer` writes to a temporary file and
-  renames it (atomic on POSIX), so the folder only ever holds complete checkpoints.
-* A NaN/inf in a loss term or a gradient stops training with one message naming the term (or the
-  parameter) and the step, before the optimiser touches the weights, so the last checkpoint stays good;
-  with ``skip_nonfinite_steps`` the step is skipped and counted instead.
-* ``max_train_seconds`` stops training after a wall-clock budget (benchmarks compare methods at equal time).
+  ``--load-dir`` then picks as "latest". :meth:`TomatoTrainer.save_checkpoint` writes it through
+  :func:`tomato_nerf.staging.staged_file` (fsync, then rename), so the folder only holds complete checkpoints.
+* A NaN/inf loss term or gradient stops training with one message naming the term (or the parameter)
+  and the step, before the optimiser touches the weights, so the last checkpoint stays good; with
+  ``skip_nonfinite_steps`` the step is skipped and counted instead. The check sits where nerfstudio
+  steps the optimisers (:class:`GuardedOptimizers`): one host sync per step for all gradients (a NaN loss
+  term makes its gradients NaN); only when it fails are the terms and parameters looked at one by one.
+* ``max_train_seconds`` stops training after a wall-clock budget (a training callback, one clock read a step).
 """
 
 from __future__ import annotations
 
-import functools
-import os
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional, Type
+from typing import Any, Dict, List, Literal, Optional, Type
 
 import numpy as np
 import torch
+from torch.amp.grad_scaler import GradScaler
 
+from nerfstudio.engine.callbacks import TrainingCallback, TrainingCallbackLocation
+from nerfstudio.engine.optimizers import Optimizers
 from nerfstudio.engine.trainer import Trainer, TrainerConfig
 from nerfstudio.utils.rich_utils import CONSOLE
 
+from tomato_nerf.errors import TrainingDiverged, nerfstudio_boundary
+from tomato_nerf.staging import staged_file
 
-class TrainingDiverged(SystemExit):
-    """A loss or gradient became NaN/inf. A SystemExit, so ``ns-train`` prints the message, not a traceback."""
+__all__ = ["GuardedOptimizers", "TomatoTrainer", "TomatoTrainerConfig", "TrainingDiverged", "plain_state"]
 
 
 def allow_numpy_in_checkpoints() -> None:
-    """Allow-list the numpy types nerfstudio checkpoints contain for torch's weights-only unpickler."""
+    """Allow-list numpy types for torch's weights-only unpickler (old checkpoints written before
+    :func:`plain_state`). Obsolete: to be deleted once ``method_configs`` no longer calls it."""
     add_safe_globals = getattr(torch.serialization, "add_safe_globals", None)
     if add_safe_globals is None:  # torch < 2.4 has no weights-only default to work around
         return
@@ -46,46 +54,95 @@ def allow_numpy_in_checkpoints() -> None:
     add_safe_globals([multiarray.scalar, multiarray._reconstruct, np.ndarray, np.dtype, *dtype_classes])
 
 
+def plain_state(value: Any) -> Any:
+    """``value`` (a state dict) with numpy scalars as Python numbers and numpy arrays as tensors, so
+    ``torch.load(weights_only=True)`` reads it with nothing allow-listed."""
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return torch.from_numpy(value)
+    if isinstance(value, dict):
+        return {key: plain_state(item) for key, item in value.items()}
+    if type(value) in (list, tuple):
+        return type(value)(plain_state(item) for item in value)
+    return value
+
+
+class GuardedOptimizers(Optimizers):
+    """nerfstudio's Optimizers whose step first checks every gradient it is about to apply.
+
+    One host sync for all of them (the max-abs norm over every gradient is finite iff each entry is;
+    unlike the 2-norm it cannot overflow). Non-finite: no optimiser and no scheduler steps, and
+    :attr:`nonfinite` says so. Under a grad scaler (mixed precision) inf gradients are also what an fp16
+    overflow looks like: the scaler's own step then skips the update and lowers its scale.
+    """
+
+    nonfinite: bool = False
+
+    def optimizer_scaler_step_some(self, grad_scaler: GradScaler, param_groups: List[str]) -> None:
+        grads = [p.grad for group in param_groups for p in self.parameters[group] if p.grad is not None]
+        self.nonfinite = bool(grads) and not bool(torch.isfinite(torch.nn.utils.get_total_norm(grads, math.inf)))
+        if self.nonfinite and not grad_scaler.is_enabled():
+            return
+        super().optimizer_scaler_step_some(grad_scaler, param_groups)
+
+    def optimizer_scaler_step_all(self, grad_scaler: GradScaler) -> None:
+        self.optimizer_scaler_step_some(grad_scaler, list(self.optimizers))
+
+    def scheduler_step_all(self, step: int) -> None:
+        if not self.nonfinite:  # a skipped step does not advance the learning-rate schedule
+            super().scheduler_step_all(step)
+
+
 class TomatoTrainer(Trainer):
     """nerfstudio's Trainer with atomic checkpoints, a NaN guard and an optional time budget."""
 
     config: "TomatoTrainerConfig"
+    optimizers: GuardedOptimizers
     skipped_steps: int = 0
-    _train_started_at: Optional[float] = None
+    _train_started_at: float = 0.0
 
-    def train_iteration(self, step: int):
-        """As nerfstudio's, but nothing non-finite ever reaches the optimiser."""
-        if self._train_started_at is None:
-            self._train_started_at = time.perf_counter()
-        self.optimizers.zero_grad_all()
-        device_type = "cpu" if self.device.split(":")[0] in ("cpu", "mps") else "cuda"
-        with torch.autocast(device_type=device_type, enabled=self.mixed_precision):
-            _, loss_dict, metrics_dict = self.pipeline.get_train_loss_dict(step=step)
-            loss = functools.reduce(torch.add, loss_dict.values())
-        problem = next((f"loss term '{k}' is {v.item()}" for k, v in loss_dict.items() if not torch.isfinite(v)), None)
-        if problem is None:
-            self.grad_scaler.scale(loss).backward()  # type: ignore[union-attr]
-            if not self.mixed_precision:  # with AMP the scaler itself skips steps with inf gradients
-                problem = next(
-                    (
-                        f"gradient of '{name}' is not finite"
-                        for name, param in self.pipeline.model.named_parameters()
-                        if param.grad is not None and not torch.isfinite(param.grad).all()
-                    ),
-                    None,
-                )
-        if problem is not None:
-            return self._on_nonfinite(step, problem, loss, loss_dict, metrics_dict)
-        self.optimizers.optimizer_scaler_step_all(self.grad_scaler)
-        scale = self.grad_scaler.get_scale()
-        self.grad_scaler.update()
-        if scale <= self.grad_scaler.get_scale():
-            self.optimizers.scheduler_step_all(step)
+    @nerfstudio_boundary
+    def setup(self, test_mode: Literal["test", "val", "inference"] = "val") -> None:
+        super().setup(test_mode=test_mode)
+        if self.config.max_train_seconds is not None:
+            where = [TrainingCallbackLocation.AFTER_TRAIN_ITERATION]
+            self.callbacks.append(TrainingCallback(where, self._stop_at_budget))
+
+    def setup_optimizers(self) -> GuardedOptimizers:
+        return GuardedOptimizers(self.config.optimizers.copy(), self.pipeline.get_param_groups())
+
+    @nerfstudio_boundary
+    def train(self) -> None:
+        self._train_started_at = time.perf_counter()
+        super().train()
+
+    def _stop_at_budget(self, step: int) -> None:
         budget = self.config.max_train_seconds
         if budget is not None and time.perf_counter() - self._train_started_at >= budget:
             CONSOLE.print(f"time budget of {budget:.0f} s reached at step {step}: stopping")
             self.stop_training = True
+
+    def train_iteration(self, step: int):
+        """nerfstudio's step; when the optimisers refused non-finite gradients, name the culprit."""
+        loss, loss_dict, metrics_dict = super().train_iteration(step)
+        if self.optimizers.nonfinite:
+            problem = self._nonfinite_problem(loss_dict)
+            if problem is not None:
+                return self._on_nonfinite(step, problem, loss, loss_dict, metrics_dict)
         return loss, loss_dict, metrics_dict
+
+    def _nonfinite_problem(self, loss_dict: Dict[str, torch.Tensor]) -> Optional[str]:
+        """Which loss term, else which parameter's gradient, is not finite (None: an fp16 overflow)."""
+        for name, value in loss_dict.items():
+            if not bool(torch.isfinite(value).all()):
+                return f"loss term '{name}' is {value.item() if value.numel() == 1 else 'not finite'}"
+        if self.grad_scaler.is_enabled():
+            return None  # finite losses, inf scaled gradients: the scaler skipped the step and lowered its scale
+        for name, param in self.pipeline.model.named_parameters():
+            if param.grad is not None and not bool(torch.isfinite(param.grad).all()):
+                return f"gradient of '{name}' is not finite"
+        return "a gradient outside the model is not finite"
 
     def _on_nonfinite(self, step: int, problem: str, loss, loss_dict, metrics_dict):
         self.optimizers.zero_grad_all()
@@ -97,32 +154,25 @@ class TomatoTrainer(Trainer):
         last = sorted(self.checkpoint_dir.glob("step-*.ckpt"))
         kept = f"last good checkpoint: {last[-1]}" if last else "no checkpoint was saved before it"
         raise TrainingDiverged(
-            f"error: training diverged at step {step}: {problem}; {kept}. "
+            f"training diverged at step {step}: {problem}; {kept}. "
             "Lower the learning rate or that loss's multiplier, or pass --skip-nonfinite-steps True."
         )
 
     def save_checkpoint(self, step: int) -> None:
-        self.checkpoint_dir.mkdir(parents=True, exist_ok=True)
+        """nerfstudio's checkpoint, in plain values, written atomically (an error or Ctrl-C mid-save leaves
+        the previous checkpoint the latest)."""
         final_path: Path = self.checkpoint_dir / f"step-{step:09d}.ckpt"
-        # Outside checkpoint_dir: nerfstudio's --load-dir parses the step out of every name in that folder.
-        temporary_path = self.checkpoint_dir.parent / f".partial-step-{step:09d}.ckpt.tmp"
         pipeline = self.pipeline.module if hasattr(self.pipeline, "module") else self.pipeline
         state = {
             "step": step,
             "pipeline": pipeline.state_dict(),
-            "optimizers": {k: v.state_dict() for (k, v) in self.optimizers.optimizers.items()},
-            "schedulers": {k: v.state_dict() for (k, v) in self.optimizers.schedulers.items()},
-            "scalers": self.grad_scaler.state_dict(),
+            "optimizers": plain_state({k: v.state_dict() for (k, v) in self.optimizers.optimizers.items()}),
+            "schedulers": plain_state({k: v.state_dict() for (k, v) in self.optimizers.schedulers.items()}),
+            "scalers": plain_state(self.grad_scaler.state_dict()),
         }
-        try:
-            with open(temporary_path, "wb") as handle:
-                torch.save(state, handle)
-                handle.flush()
-                os.fsync(handle.fileno())
-            os.replace(temporary_path, final_path)
-        except BaseException:  # an error or Ctrl-C mid-save: the previous checkpoint stays the latest
-            temporary_path.unlink(missing_ok=True)
-            raise
+        # Staged outside checkpoint_dir: nerfstudio's --load-dir parses the step out of every name in it.
+        with staged_file(final_path, staging_dir=self.checkpoint_dir.parent) as temporary, open(temporary, "wb") as handle:
+            torch.save(state, handle)
         if self.config.save_only_latest_checkpoint:
             for old in self.checkpoint_dir.glob("step-*.ckpt"):
                 if old != final_path:
@@ -139,6 +189,7 @@ class TomatoTrainerConfig(TrainerConfig):
     max_train_seconds: Optional[float] = None
     """Stop training after this much wall-clock time (None: run max_num_iterations)."""
 
+    @nerfstudio_boundary
     def save_config(self) -> None:
         """Check the output folder and the scene first: ``ns-train`` calls this before anything else is
         written, so a bad input ends in one line (:class:`InputError`) and leaves no half-made run folder."""

@@ -60,10 +60,12 @@ def test_ns_train_bad_input(name: str, good_scene: Path, tmp_path: Path, capsys)
     config = tyro.cli(AnnotatedBaseConfigUnion, args=case.argv)
     with pytest.raises(SystemExit) as raised:
         train.main(config)
-    # Python prints a SystemExit's message to stderr and exits with status 1
-    assert raised.value.code not in (0, None)
+    # the boundary in TomatoTrainerConfig.save_config prints the InputError as one line and exits 2
+    assert raised.value.code == 2
     captured = capsys.readouterr()
-    check_message(case, str(raised.value.code), captured.out + captured.err)
+    errors = without_import_warnings(captured.err)
+    assert len(errors) == 1 and errors[0].startswith("error: "), errors
+    check_message(case, errors[0], captured.out + captured.err)
     assert watched(case) == before, "the output folder changed"
 
 
@@ -137,9 +139,7 @@ def without_import_warnings(err: str) -> list:
 @pytest.mark.parametrize("key", [f"{p} {n}" for p, names in REAL.items() for n in names])
 def test_real_command_prints_one_line_and_exits_non_zero(key: str, real_runs):
     case, before, returncode, out, err = real_runs[key]
-    assert returncode != 0
-    if key.startswith("tomato-nerf"):
-        assert returncode == 2
+    assert returncode == 2
     lines = without_import_warnings(err)
     assert len(lines) == 1, f"stderr: {err}"
     check_message(case, lines[0], out + err)

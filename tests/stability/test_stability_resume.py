@@ -5,7 +5,8 @@
   ``steps_per_save`` steps, and every file in the checkpoint folder is a complete checkpoint;
 * a kill during ``torch.save`` (simulated in-process) leaves the previous checkpoint the latest, intact;
 * a NaN loss term / gradient stops training naming the term and the step, after keeping the last good
-  checkpoint; with ``skip_nonfinite_steps`` those steps are skipped and counted.
+  checkpoint; with ``skip_nonfinite_steps`` those steps are skipped and counted;
+* a checkpoint loads with ``torch.load(weights_only=True)`` in an interpreter that never imported tomato_nerf.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import random
 import re
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 from types import SimpleNamespace
@@ -24,7 +26,7 @@ import pytest
 import torch
 
 from tests.conftest import ns_command
-from tomato_nerf.trainer import TomatoTrainer, TrainingDiverged, allow_numpy_in_checkpoints
+from tomato_nerf.trainer import TomatoTrainer, TrainingDiverged
 
 STEPS_PER_SAVE = 5
 KILL_AFTER_STEP = 20
@@ -52,11 +54,10 @@ def checkpoint_steps(folder: Path) -> List[int]:
 
 def assert_only_complete_checkpoints(folder: Path) -> None:
     """Every file in the folder is step-N.ckpt and loads, holding step N (what --load-dir relies on)."""
-    allow_numpy_in_checkpoints()
     names = sorted(os.listdir(folder))
     assert names and all(re.fullmatch(r"step-\d{9}\.ckpt", name) for name in names), names
     for name in names:
-        state = torch.load(folder / name, map_location="cpu")
+        state = torch.load(folder / name, map_location="cpu", weights_only=True)
         assert state["step"] == int(name[5:-5]) and "pipeline" in state and "optimizers" in state
 
 
@@ -143,7 +144,7 @@ def test_a_kill_during_save_leaves_the_previous_checkpoint_intact(tmp_path, monk
     assert_only_complete_checkpoints(trainer.checkpoint_dir)
     state = torch.load(trainer.checkpoint_dir / "step-000000005.ckpt", map_location="cpu")
     assert all(torch.equal(state["pipeline"][k], v) for k, v in good.items())
-    assert not list(trainer.checkpoint_dir.parent.glob(".partial-*")), "the partial file was left behind"
+    assert not list(trainer.checkpoint_dir.parent.glob(".*partial*")), "the partial file was left behind"
 
 
 def test_a_naive_in_place_save_killed_midway_leaves_a_checkpoint_that_cannot_load(tmp_path):
@@ -232,3 +233,30 @@ def test_skip_nonfinite_steps_skips_and_counts(tiny_trainer_config, monkeypatch)
     assert trainer.skipped_steps == 3
     assert checkpoint_steps(trainer.checkpoint_dir) == [7]  # ran to the end
     assert all(torch.isfinite(v).all() for v in trainer.pipeline.model.state_dict().values())
+
+
+FRESH_LOAD = """
+import sys, torch
+state = torch.load(sys.argv[1], map_location="cpu", weights_only=True)
+assert not any(name.startswith("tomato_nerf") for name in sys.modules), "tomato_nerf was imported"
+lrs = [group["lr"] for optimizer in state["optimizers"].values() for group in optimizer["param_groups"]]
+print(state["step"], type(lrs[0]).__name__, sorted(state["schedulers"]))
+"""
+
+
+def test_a_checkpoint_loads_weights_only_where_tomato_nerf_was_never_imported(tiny_trainer_config, tmp_path):
+    """Fails if the checkpoint holds numpy scalars (the schedulers' learning rates): torch's weights-only
+    loader, used by ns-eval/ns-export/ns-viewer/resume, then needs an allow-list only our import installs."""
+    config = tiny_trainer_config(3)
+    torch.manual_seed(0)
+    config.save_config()
+    trainer = config.setup(local_rank=0, world_size=1)
+    trainer.setup()
+    trainer.train()
+    assert trainer.optimizers.schedulers, "no scheduler: nothing numpy-valued to test"
+    (path,) = trainer.checkpoint_dir.glob("step-*.ckpt")
+    loaded = subprocess.run([sys.executable, "-c", FRESH_LOAD, str(path)], capture_output=True, text=True,
+                            timeout=120, cwd=tmp_path)
+    assert loaded.returncode == 0, loaded.stderr[-3000:]
+    step, lr_type, schedulers = loaded.stdout.strip().split(maxsplit=2)
+    assert int(step) == 2 and lr_type == "float" and schedulers == str(sorted(trainer.optimizers.schedulers))
