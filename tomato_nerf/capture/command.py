@@ -10,12 +10,12 @@ from __future__ import annotations
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Dict, Optional, Union
+from typing import Any, Callable, Dict, Optional, Union
 
 import tyro
 from typing_extensions import Annotated
 
-from tomato_nerf.capture.frames import extract_video_frames, import_image_folder
+from tomato_nerf.capture.frames import FrameSet, extract_video_frames, import_image_folder
 from tomato_nerf.capture.llff import import_llff
 from tomato_nerf.capture.process import (
     ProcessSummary,
@@ -41,6 +41,19 @@ def _options_record(command: Any) -> Dict[str, Any]:
     return {key: value for key, value in asdict(command).items() if key not in ("data", "output_dir")}
 
 
+def _sfm_scene(command: Any, kind: str, read_frames: Callable[[Path], FrameSet]) -> ProcessSummary:
+    """The video and images commands after their frame reader: output check, staging, SfM chain, summary."""
+    start = time.perf_counter()
+    source = _source(kind, command.data)
+    check_output_dir(command.output_dir, source, command.overwrite)
+    with staged_dir(command.output_dir) as scene_dir:
+        frames = read_frames(scene_dir / "images")
+        record = {"source": source, "options": _options_record(command)}
+        summary = process_frames(scene_dir, frames, kind == "video", command.sfm, command.scene, record, start)
+    print_summary(summary, command.output_dir)
+    return summary
+
+
 @dataclass
 class VideoCommand:
     """Phone video -> frames (every Nth) -> SfM poses -> masks, sparse depth, images_2/4/8."""
@@ -63,21 +76,17 @@ class VideoCommand:
     scene: Annotated[SceneOptions, tyro.conf.OmitArgPrefixes] = field(default_factory=SceneOptions)
 
     def run(self) -> ProcessSummary:
-        start = time.perf_counter()
-        source = _source("video", self.data)
-        check_output_dir(self.output_dir, source, self.overwrite)
-        with staged_dir(self.output_dir) as scene_dir:
+        def read(image_dir: Path) -> FrameSet:
             frames = extract_video_frames(
-                self.data, scene_dir / "images", self.every, self.min_sharpness_ratio, self.max_frames, self.max_size
+                self.data, image_dir, self.every, self.min_sharpness_ratio, self.max_frames, self.max_size
             )
             CONSOLE.log(
                 f"Kept {len(frames.names)} frames (every {self.every}th of {frames.num_source_frames} decoded, "
                 f"{frames.dropped_blurry} blurry dropped), {frames.size[0]}x{frames.size[1]}"
             )
-            record = {"source": source, "options": _options_record(self)}
-            summary = process_frames(scene_dir, frames, True, self.sfm, self.scene, record, start)
-        print_summary(summary, self.output_dir)
-        return summary
+            return frames
+
+        return _sfm_scene(self, "video", read)
 
     def main(self) -> None:
         self.run()
@@ -103,17 +112,11 @@ class ImagesCommand:
     scene: Annotated[SceneOptions, tyro.conf.OmitArgPrefixes] = field(default_factory=SceneOptions)
 
     def run(self) -> ProcessSummary:
-        start = time.perf_counter()
-        source = _source("images", self.data)
-        check_output_dir(self.output_dir, source, self.overwrite)
-        with staged_dir(self.output_dir) as scene_dir:
-            frames = import_image_folder(
-                self.data, scene_dir / "images", self.min_sharpness_ratio, self.max_frames, self.max_size
-            )
-            record = {"source": source, "options": _options_record(self)}
-            summary = process_frames(scene_dir, frames, False, self.sfm, self.scene, record, start)
-        print_summary(summary, self.output_dir)
-        return summary
+        return _sfm_scene(
+            self,
+            "images",
+            lambda image_dir: import_image_folder(self.data, image_dir, self.min_sharpness_ratio, self.max_frames, self.max_size),
+        )
 
     def main(self) -> None:
         self.run()
