@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Optional, Sequence, Tuple
 
-from benchmarks.rows import COMMANDS, SCALES, budget_of, cloud, fmt, metric, no_plant_points, same_setting, side_by_side, started_together, status
+from benchmarks.rows import COMMANDS, SCALES, budget_of, cloud, cores_of, count_word, fmt, load_span, metric, no_plant_points, same_setting, side_by_side, started_together, status
 from benchmarks.suite import RESULTS
 from benchmarks.tables import coverage_matrix, profile_shares, runs_table, step_table, targets
 
@@ -14,7 +14,8 @@ def readme_section(
     ablation: Sequence[dict] = (), multiscale: Sequence[dict] = (),
 ) -> str:
     """The README's results: step speed, the 10/30-minute tables on synth-tomato-128, the Pareto plot, coverage."""
-    lines = ["Measured on this repository's 2-core CPU machine; every number is from `benchmarks/results/*.jsonl` "
+    cores = cores_of(list(steps) + list(equal) + list(long_rows))
+    lines = [f"Measured on this repository's {cores}-core CPU machine; every number is from `benchmarks/results/*.jsonl` "
              "(full tables, ablation and citrus study: [docs/benchmarks.md](docs/benchmarks.md)).", ""]
     lines += ["**One training step** (`python -m benchmarks.step_speed --scene synth-tomato-128 --rays 4096`):", "", step_table(steps), ""]
     _, shares = profile_shares(RESULTS)
@@ -26,9 +27,7 @@ def readme_section(
     if rows:
         lines += ["**Equal wall-clock budgets on synth-tomato-128** (`python -m benchmarks --blocks equal-10min long --parallel 2`):", ""]
         lines += [runs_table(rows), ""]
-        lines += ["The machine was shared with other jobs (load average 5-17), and the four 30-minute runs (these two and the "
-                  "fern pair) ran at the same time, so each got a small share of the 2 cores: compare methods within a budget, "
-                  "not across budgets (details: docs/benchmarks.md, Notes).", ""]
+        lines += [shared_machine(rows, long_rows, cores), ""]
         check = targets(equal)
         if check:
             lines += [check, ""]
@@ -44,13 +43,25 @@ def readme_section(
     return "\n".join(lines)
 
 
+def shared_machine(rows: Sequence[dict], long_rows: Sequence[dict], cores: str) -> str:
+    """The load behind the equal-budget table, and which long runs shared the machine (all from the rows)."""
+    text = f"The machine was shared with other jobs (load average {load_span(rows)} at the start of these runs)"
+    if len(long_rows) > 2 and all(started_together(long_rows[0], r) for r in long_rows):
+        here = [r for r in long_rows if r in rows]
+        others = sorted({r["scene"] for r in long_rows if r not in rows})
+        text += (f", and the {count_word(len(long_rows))} {long_rows[0]['budget_s'] / 60:g}-minute runs (these {count_word(len(here))} "
+                 f"and the {' and '.join(others)} {'pair' if len(long_rows) - len(here) == 2 else 'runs'}) ran at the same time, so each "
+                 f"got a small share of the {cores} cores")
+    return text + ": compare methods within a budget, not across budgets (details: docs/benchmarks.md, Notes)."
+
+
 def pareto_caption(rows: Sequence[dict]) -> str:
     """What the plot's labels are, and the spread of machine load behind its points."""
     loads = [r["load_average_at_start"] for r in rows if r.get("load_average_at_start") is not None]
     if not loads:
         return "Each point is labelled with the iterations its run did."
     return (f"Each point is labelled with the iterations its run did. The load average at the start of these runs went from "
-            f"{min(loads):.1f} to {max(loads):.1f} on the 2 cores, so a budget bought a different number of iterations in "
+            f"{min(loads):.1f} to {max(loads):.1f} on the {cores_of(rows)} cores, so a budget bought a different number of iterations in "
             "different runs: read the labels beside the times.")
 
 

@@ -21,7 +21,7 @@ from benchmarks.readme_section import readme_section
 from benchmarks.results_rows import write_atomic
 from benchmarks.rows import COMMANDS, budget_of, latest_per_key, read_rows
 from benchmarks.suite import RESULTS, blocks, row_key
-from benchmarks.tables import ablation_table, citrus_table, profile_section, ran_together, runs_table, scales_section, step_table, targets
+from benchmarks.tables import ablation_note, ablation_table, citrus_table, profile_section, ran_together, runs_table, scales_section, step_table, targets
 from tomato_nerf.errors import INPUT_ERROR_EXIT_CODE, InputError
 
 REPO = Path(__file__).resolve().parents[1]
@@ -83,11 +83,7 @@ def build(results: Path, docs: Path, readme: Optional[Path]) -> str:
     parts += ["## Ablation: tomato-nerf-fast, 5 minutes, synth-tomato-128", "", f"Command: `{COMMANDS['ablation.jsonl']}`", ""]
     parts += [ablation_table(ablation) if ablation else "_not run yet_", ""]
     if ablation:
-        parts += ["The pairs ran one after the other under different machine load, so iteration counts differ between pairs "
-                  "(*iters*): only the two runs of a pair saw the same load. The deltas against `full` are like for like for "
-                  "silhouette-off only; the other variants did 20-55 % more iterations than `full` in the same 5 minutes, which "
-                  "accounts for part of their gain. Pair 4 reran `full` beside `multiscale-off` (same load) to check the biggest "
-                  "effect like for like.", ""]
+        parts += [ablation_note(ablation), ""]
         parts += scales_section(ablation, "ablation.jsonl")
 
     long_rows = by_file.get("long.jsonl", [])

@@ -131,3 +131,23 @@ def short_tag(row: dict) -> str:
 def budget_of(rows: Sequence[dict]) -> str:
     budgets = sorted({r["budget_s"] for r in rows})
     return "/".join(f"{b:g}" for b in budgets) if budgets else "?"
+
+
+NUMBER_WORDS = ("no", "one", "two", "three", "four", "five", "six", "seven", "eight", "nine")
+
+
+def count_word(n: int) -> str:
+    """'four' for 4 (a count in a sentence); digits from 10 on."""
+    return NUMBER_WORDS[n] if 0 <= n < len(NUMBER_WORDS) else str(n)
+
+
+def cores_of(rows: Sequence[dict]) -> str:
+    """The CPU cores of the machine the rows were measured on ('2'; '2/4' when they differ)."""
+    cores = sorted({(r.get("machine") or {}).get("cores") for r in rows} - {None})
+    return "/".join(str(c) for c in cores) or "?"
+
+
+def load_span(rows: Sequence[dict]) -> str:
+    """'6.5-9.3': the range of the load average at the start of the rows' runs."""
+    loads = [r["load_average_at_start"] for r in rows if r.get("load_average_at_start") is not None]
+    return f"{min(loads):.1f}-{max(loads):.1f}" if loads else "?"

@@ -101,10 +101,7 @@ def targets(rows: Sequence[dict]) -> str:
 
 def ablation_table(rows: Sequence[dict]) -> str:
     full = next((r for r in rows if r.get("tag") == "ablation/full"), None)
-    order = tags_of("ablation")
-    pair_of = {tag: 1 + i // 2 for i, tag in enumerate(order)}  # the suite runs them two by two, in this order
-    pair_of.update({"ablation/full-rerun": "4 (rerun)", "ablation/multiscale-off-rerun": "4 (rerun)"})
-    order += ["ablation/full-rerun", "ablation/multiscale-off-rerun"]
+    order, pair_of = ablation_pairs()
     lines = []
     for r in sorted(rows, key=lambda r: order.index(r["tag"]) if r.get("tag") in order else 99):
         def delta(a, b):
@@ -131,6 +128,41 @@ def ablation_table(rows: Sequence[dict]) -> str:
         ["variant", "flags", "pair", "load at start", "iters", "PSNR 1x", "PSNR 4-scale", "C2C mean mm", "C2C std mm", "F-score", "dPSNR vs full", "dC2C vs full", "status"],
         lines,
     )
+
+
+RERUNS = ("ablation/full-rerun", "ablation/multiscale-off-rerun")  # a pair run again beside each other, after the block
+
+
+def ablation_pairs() -> Tuple[List[str], dict]:
+    """(tags in table order, tag -> pair): the suite runs the block two by two in its order; the reruns come last."""
+    order = tags_of("ablation")
+    pair_of = {tag: 1 + i // 2 for i, tag in enumerate(order)}
+    rerun = f"{1 + (len(order) - 1) // 2 + 1} (rerun)"
+    pair_of.update({tag: rerun for tag in RERUNS})
+    return order + list(RERUNS), pair_of
+
+
+def ablation_note(rows: Sequence[dict]) -> str:
+    """Which deltas against ``full`` are like for like, and how many more iterations the others did (from the rows)."""
+    full = next((r for r in rows if r.get("tag") == "ablation/full"), None)
+    if full is None or not full.get("iterations"):
+        return ""
+    _, pair_of = ablation_pairs()
+    variants = [r for r in rows if r.get("tag") in pair_of and r.get("tag") not in RERUNS and r is not full]
+    beside = [r for r in variants if started_together(r, full)]
+    others = [100.0 * (r["iterations"] / full["iterations"] - 1.0) for r in variants if r not in beside and r.get("iterations")]
+    text = ("The pairs ran one after the other under different machine load, so iteration counts differ between pairs "
+            "(*iters*): only the two runs of a pair saw the same load. The deltas against `full` are like for like for "
+            f"{', '.join(short_tag(r) for r in beside) or 'no variant'} only")
+    if others:
+        text += (f"; the other variants did {min(others):.0f}-{max(others):.0f} % more iterations than `full` in the same "
+                 f"{full['budget_s'] / 60:g} minutes, which accounts for part of their gain")
+    reruns = [r for r in rows if r.get("tag") in RERUNS]
+    if len(reruns) == 2:
+        a, b = (short_tag(r).replace("-rerun", "") for r in sorted(reruns, key=lambda r: RERUNS.index(r["tag"])))
+        text += (f". Pair {pair_of[RERUNS[0]].split()[0]} reran `{a}` beside `{b}` (same load) to check the biggest effect "
+                 "like for like")
+    return text + "."
 
 
 def scales_section(rows: Sequence[dict], results_file: str) -> List[str]:

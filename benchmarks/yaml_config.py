@@ -49,12 +49,15 @@ def _convert(kind: Any, value: Any, where: str) -> Any:
     if origin is Union:
         if value is None and type(None) in args:
             return None
-        for option in (a for a in args if a is not type(None)):
+        options = [a for a in args if a is not type(None)]
+        if len(options) == 1:  # Optional[X]: X's own message
+            return _convert(options[0], value, where)
+        for option in options:
             try:
                 return _convert(option, value, where)
             except _Bad:
                 continue
-        raise _Bad(where, f"{value!r} is not a {' or '.join(_name(a) for a in args if a is not type(None))}")
+        raise _Bad(where, f"{value!r} is not a {' or '.join(_name(a) for a in options)}")
     if origin in (list, tuple, List):
         if not isinstance(value, list):
             raise _Bad(where, f"expected a list, got {value!r}")
