@@ -31,7 +31,7 @@ def method_config(method: str, data: Path, rays: Optional[int] = None):
     """A registered method's TrainerConfig pointed at ``data``, on the CPU.
 
     A copy of the registry's entry; nerfacto is set up as benchmarks.peers says (torch hash grid,
-    single-process data manager, offline LPIPS), sampling rays inside the masks as nerfstudio does.
+    single-process data manager), sampling rays inside the masks as nerfstudio does.
     """
     from nerfstudio.configs.method_configs import all_methods
 

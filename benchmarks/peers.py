@@ -5,11 +5,9 @@ nerfacto as a user would run it on a CPU: torch hash grid (no tiny-cuda-nn), ful
 VanillaDataManager (data loading is not what is measured; ParallelDataManager's workers would only add noise)
 with whole images (not only masked rays).
 
-Compatibility shim, to delete with one call: nerfacto builds torchmetrics' LPIPS in ``populate_modules``,
-which downloads AlexNet weights, so offline it crashes at start-up. :func:`_offline_lpips_for_nerfstudio`
-swaps torchmetrics' class, in this process only, for one backed by our offline LPIPS (same network, same
-weights as our models use). Once torchmetrics' own LPIPS loads its weights from torch hub's cache (issue 11),
-remove that function and its one call in :func:`configure_peer`.
+nerfacto builds torchmetrics' own LPIPS in ``populate_modules``, as our models do: it works offline because
+``python -m tomato_nerf.metrics.fetch_weights`` put the AlexNet weights in torch hub's cache at install, so
+nothing here patches torchmetrics.
 """
 
 from __future__ import annotations
@@ -18,35 +16,10 @@ import contextlib
 import copy
 from typing import Iterator
 
-import torch
-from torch import Tensor, nn
-
 
 def is_peer(method: str) -> bool:
     """Whether ``method`` is one of nerfstudio's own (configured by :func:`configure_peer`), not ours."""
     return method.startswith("nerfacto")
-
-
-class _OfflineTorchmetricsLPIPS(nn.Module):
-    """Stands in for torchmetrics' LearnedPerceptualImagePatchSimilarity(normalize=True): images in [0, 1]."""
-
-    def __init__(self, *args, **kwargs) -> None:
-        super().__init__()
-
-    def forward(self, img1: Tensor, img2: Tensor) -> Tensor:
-        from tomato_nerf.metrics import get_lpips
-
-        lpips = get_lpips()
-        if lpips is None:
-            return torch.tensor(float("nan"))
-        return lpips(img1, img2)
-
-
-def _offline_lpips_for_nerfstudio() -> None:
-    """Make nerfstudio's models build an offline LPIPS (before setting up their pipeline)."""
-    import torchmetrics.image.lpip as lpip_module
-
-    lpip_module.LearnedPerceptualImagePatchSimilarity = _OfflineTorchmetricsLPIPS  # type: ignore[misc]
 
 
 def configure_peer(config, whole_images: bool = True) -> None:
@@ -55,7 +28,6 @@ def configure_peer(config, whole_images: bool = True) -> None:
     from nerfstudio.data.datamanagers.base_datamanager import VanillaDataManagerConfig
     from nerfstudio.data.pixel_samplers import PixelSamplerConfig
 
-    _offline_lpips_for_nerfstudio()
     config.pipeline.model.implementation = "torch"
     # memory only (outputs are the same): 32768-ray eval chunks take ~8 GiB in nerfacto on a CPU
     config.pipeline.model.eval_num_rays_per_chunk = 1 << 13
