@@ -22,7 +22,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     source = parser.add_mutually_exclusive_group(required=True)
     source.add_argument("--data", type=Path, help="a nerfstudio-data folder")
-    source.add_argument("--scene", help="a benchmark scene (benchmarks/scenes.py)")
+    source.add_argument("--scene", help="a benchmark scene (configs/benchmarks/scenes.yaml)")
     parser.add_argument("--rays", type=int, default=4096)
     parser.add_argument("--steps", type=int, default=5)
     parser.add_argument("--methods", nargs="+", default=["nerfacto", "tomato-nerf-fast", "tomato-nerf"])
