@@ -1,47 +1,27 @@
-"""Helpers shared by the LPIPS tests: random weights, torchmetrics' LPIPS built offline, test images."""
+"""Test images for the LPIPS tests: an analytic pair (reproducible anywhere) and smooth random images."""
 
 from __future__ import annotations
 
+import math
+
 import torch
-import torchvision
-
-from tomato_nerf.metrics import lpips_weights
-from tomato_nerf.metrics.lpips import _alexnet_features
 
 
-def random_state_dict(seed: int = 0) -> dict:
-    """A randomly initialised AlexNet backbone with positive random heads (same layout)."""
-    gen = torch.Generator().manual_seed(seed)
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(seed)
-        state = {f"features.{k}": v.clone() for k, v in _alexnet_features().state_dict().items()}
-    for k, c in enumerate(lpips_weights.LPIPS_ALEX_CHANNELS):
-        state[f"lins.{k}.weight"] = torch.rand(1, c, 1, 1, generator=gen) * 0.1
-    return state
+def reference_pair() -> tuple[torch.Tensor, torch.Tensor]:
+    """Two analytic ``[2, 3, 64, 96]`` images in [0.1, 0.9]: image 0 against an unrelated pattern,
+    image 1 against a copy with its phase shifted by 0.1 rad (a small difference)."""
+    yy, xx = torch.meshgrid(torch.linspace(0.0, 1.0, 64, dtype=torch.float64),
+                            torch.linspace(0.0, 1.5, 96, dtype=torch.float64), indexing="ij")
+    tau = 2.0 * math.pi
 
+    def pattern(fx: float, fy: float, phase: float) -> torch.Tensor:
+        return torch.stack([0.5 + 0.4 * torch.sin(tau * (fx * xx + fy * yy) + phase),
+                            0.5 + 0.4 * torch.cos(tau * fy * yy - phase),
+                            0.5 + 0.3 * torch.sin(tau * fx * xx * yy + 2.0 * phase)])
 
-def torchmetrics_lpips_with(state: dict, monkeypatch):
-    """torchmetrics' LPIPS-alex (normalize=True, as nerfstudio builds it), built offline: torchvision's
-    ``alexnet`` builder is replaced by one that loads ``state``'s backbone instead of downloading; the
-    heads are the ones in ``state`` (loaded into the metric's ``lin{k}``)."""
-    from torchmetrics.image.lpip import LearnedPerceptualImagePatchSimilarity
-
-    original_alexnet = torchvision.models.alexnet
-
-    def offline_alexnet(*, weights=None, **kwargs):
-        model = original_alexnet(weights=None, **kwargs)
-        if weights is not None:
-            backbone = {k[len("features."):]: v for k, v in state.items() if k.startswith("features.")}
-            model.features.load_state_dict(backbone, strict=True)
-        return model
-
-    monkeypatch.setattr(torchvision.models, "alexnet", offline_alexnet)
-    metric = LearnedPerceptualImagePatchSimilarity(net_type="alex", normalize=True)
-    for k in range(len(lpips_weights.LPIPS_ALEX_CHANNELS)):
-        metric.net.lins[k].model[-1].weight.data.copy_(state[f"lins.{k}.weight"])
-    assert torch.equal(metric.net.net.slice1[0].weight, state["features.0.weight"])
-    assert torch.equal(metric.net.net.slice5[0].bias, state["features.10.bias"])
-    return metric
+    pred = torch.stack([pattern(3.0, 1.0, 0.0), pattern(2.0, 3.0, 0.5)])
+    target = torch.stack([pattern(1.0, 4.0, 1.0), pattern(2.0, 3.0, 0.6)])
+    return pred.float(), target.float()
 
 
 def smooth_images(batch: int, height: int, width: int, seed: int) -> torch.Tensor:
