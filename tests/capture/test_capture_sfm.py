@@ -22,6 +22,7 @@ from tests.capture.capture_synthetic import mask_iou
 from tests.capture.conftest import ORBIT_RES as RES
 from tests.capture.conftest import ORBIT_VIEWS as VIEWS
 from tomato_nerf.capture import masks as masks_lib
+from tomato_nerf.capture import process
 from tomato_nerf.capture.command import ImagesCommand, VideoCommand
 from tomato_nerf.capture.sfm import SfmOptions, loop_closure_pairs
 from tomato_nerf.errors import InputError
@@ -179,7 +180,7 @@ def test_interrupted_run_leaves_no_scene(tmp_path: Path, monkeypatch, scene: Pat
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(pipeline, "run_sfm", interrupted)
+    monkeypatch.setattr(process, "run_sfm", interrupted)
     with pytest.raises(KeyboardInterrupt):
         ImagesCommand(data=scene / "images", output_dir=tmp_path / "out").run()
     assert sorted(p.name for p in tmp_path.iterdir()) == []

@@ -14,11 +14,9 @@ from pathlib import Path
 from typing import Iterable, List, Sequence
 
 import numpy as np
-import torch
 from PIL import Image
 
 from tomato_nerf.capture.progress import progress_bar
-from tomato_nerf.data.multiscale import area_downscale, downscale_mask
 
 DEFAULT_FACTORS = (2, 4, 8)
 
@@ -37,6 +35,11 @@ def write_pyramid(
         output.mkdir(parents=True, exist_ok=True)
     if not factors:
         return outputs
+    # Imported here: it pulls in nerfstudio's cameras (torch.jit warnings), which process-data's start must not pay.
+    import torch
+
+    from tomato_nerf.data.multiscale import area_downscale, downscale_mask
+
     with progress_bar() as progress:
         for name in progress.track(list(names), description=f"Writing {folder}_{{{','.join(map(str, factors))}}}"):
             with Image.open(scene_dir / folder / name) as source:
