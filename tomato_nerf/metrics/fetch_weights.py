@@ -95,6 +95,8 @@ def verify_weights_file(path: Path, features_sha256: Optional[str] = None) -> No
     (digest ``features_sha256``, default :data:`FEATURES_SHA256`) or torchvision's own download (its
     SHA-256 starts with the hash in the file name, torch hub's ``check_hash`` rule)."""
     expected = FEATURES_SHA256 if features_sha256 is None else features_sha256
+    if not path.is_file():
+        raise FetchError(f"no file at {path}; run `make install`")
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # truncated, not a torch file, refused by weights_only
