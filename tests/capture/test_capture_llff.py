@@ -49,11 +49,21 @@ def test_llff_camera_centres_and_axes_match_poses_bounds(fern_scene: Path):
     assert transforms["fl_y"] == pytest.approx(focal * 378 / height)
 
 
+def _fern_sfm_points() -> np.ndarray:
+    """fern's own COLMAP points (sparse/0/points3D.bin), read with nerfstudio's COLMAP reader."""
+    from nerfstudio.data.utils.colmap_parsing_utils import read_points3D_binary
+
+    return np.array([point.xyz for point in read_points3D_binary(FERN / "sparse" / "0" / "points3D.bin").values()])
+
+
 def test_llff_sparse_points_project_into_the_views(fern_scene: Path):
-    """The world frame is COLMAP's: fern's own SfM points land inside (almost) every image."""
+    """The world frame is COLMAP's: fern's own SfM points, written unchanged (a count check would pass on a
+    cloud that was moved, rescaled or filled with garbage), land inside (almost) every image."""
     transforms = json.loads((fern_scene / "transforms.json").read_text())
     points = read_ply(fern_scene / transforms["ply_file_path"]).points
-    assert len(points) > 1000
+    sfm = _fern_sfm_points()
+    assert points.shape == sfm.shape
+    np.testing.assert_allclose(np.sort(points, axis=0), np.sort(sfm, axis=0), atol=1e-5)
     inside = []
     for frame in transforms["frames"]:
         w2c = np.linalg.inv(np.array(frame["transform_matrix"]))
@@ -74,7 +84,12 @@ def test_llff_output_loads_in_nerfstudio(fern_scene: Path):
         assert len(outputs.image_filenames) == 20
         assert all(Path(name).exists() for name in outputs.image_filenames)
         assert (int(outputs.cameras.width[0]), int(outputs.cameras.height[0])) == size
-        assert outputs.metadata["points3D_xyz"].shape[0] > 1000
+        # the SfM points in nerfstudio's frame: its own transform and scale applied to fern's COLMAP points
+        sfm = _fern_sfm_points()
+        transform, scale = outputs.dataparser_transform.numpy(), float(outputs.dataparser_scale)
+        expected = (sfm @ transform[:3, :3].T + transform[:3, 3]) * scale
+        loaded = outputs.metadata["points3D_xyz"].numpy()
+        np.testing.assert_allclose(np.sort(loaded, axis=0), np.sort(expected, axis=0), atol=1e-4)
     from PIL import Image
 
     assert Image.open(fern_scene / "images_2" / Path(outputs.image_filenames[0]).name).size == (252, 189)

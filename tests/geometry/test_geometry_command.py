@@ -120,15 +120,14 @@ def test_output_path_that_is_a_file(tmp_path, cloud_files):
 
 
 def test_compare_is_a_subcommand_of_tomato_nerf():
+    """Fails (not skips) when `tomato_nerf.cli` or any subcommand it registers cannot be imported: that is a
+    broken `tomato-nerf` command for every user, not a missing optional piece."""
     import tyro
 
-    try:
-        from tomato_nerf.cli import _commands
-
-        commands = _commands()
-    except ImportError as error:  # the other subcommands are written by others, maybe not yet
-        pytest.skip(f"tomato_nerf.cli cannot import all subcommands yet: {error}")
+    from tomato_nerf.cli import _commands
     from tomato_nerf.geometry.command import Compare
+
+    commands = _commands()
 
     parsed = tyro.cli(commands, args=["compare", "p.ply", "r.ply", "--output-dir", "o", "--align", "icp-scale"])
     assert isinstance(parsed, Compare)
