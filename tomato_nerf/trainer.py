@@ -137,8 +137,8 @@ class TomatoTrainer(Trainer):
         for name, value in loss_dict.items():
             if not bool(torch.isfinite(value).all()):
                 return f"loss term '{name}' is {value.item() if value.numel() == 1 else 'not finite'}"
-        if self.grad_scaler.is_enabled():
-            return None  # finite losses, inf scaled gradients: the scaler skipped the step and lowered its scale
+        if self.mixed_precision:
+            return None  # finite losses, inf fp16 gradients: the scaler skipped the step and lowered its scale
         for name, param in self.pipeline.model.named_parameters():
             if param.grad is not None and not bool(torch.isfinite(param.grad).all()):
                 return f"gradient of '{name}' is not finite"

@@ -260,3 +260,35 @@ def test_a_checkpoint_loads_weights_only_where_tomato_nerf_was_never_imported(ti
     assert loaded.returncode == 0, loaded.stderr[-3000:]
     step, lr_type, schedulers = loaded.stdout.strip().split(maxsplit=2)
     assert int(step) == 2 and lr_type == "float" and schedulers == str(sorted(trainer.optimizers.schedulers))
+
+
+def test_nerfstudio_step_options_gradient_accumulation_and_logging_take_effect(tiny_trainer_config):
+    """Fails if the trainer runs its own copy of nerfstudio's step that drops these options (as it once did)."""
+    config = tiny_trainer_config(4, gradient_accumulation_steps={"fields": 2}, log_gradients=True)
+    torch.manual_seed(0)
+    config.save_config()
+    trainer = config.setup(local_rank=0, world_size=1)
+    trainer.setup()
+    params = trainer.optimizers.parameters["fields"]
+    changed, logged = [], []
+    for step in range(4):
+        before = [p.detach().clone() for p in params]
+        _, _, metrics = trainer.train_iteration(step)
+        changed.append(any(not torch.equal(old, p) for old, p in zip(before, params)))
+        logged.append("Gradients/Total" in metrics)
+    assert changed == [False, True, False, True] and all(logged)
+
+
+def test_real_ns_train_that_diverges_prints_one_line_and_exits_1(tiny_plant_scene, tmp_path):
+    """ns-train calls TomatoTrainer.train: the boundary there turns TrainingDiverged into one line, exit 1
+    (fails if it escapes as a traceback, or if the boundary swallows it and the run 'succeeds')."""
+    env = {**os.environ, "PYTHONWARNINGS": "ignore", "OMP_NUM_THREADS": "1"}
+    run = subprocess.run(
+        ns_train_tiny(tiny_plant_scene, tmp_path / "runs", "diverged", "--max-num-iterations", "30",
+                      "--optimizers.fields.optimizer.lr", "1e20"),
+        capture_output=True, text=True, env=env, timeout=240,
+    )
+    lines = [line for line in run.stderr.splitlines() if line.strip()]
+    assert run.returncode == 1, run.stderr[-3000:]
+    assert len(lines) == 1 and re.match(r"error: training diverged at step \d+: loss term '\w+' is nan", lines[0]), lines
+    assert "Traceback" not in run.stdout + run.stderr
