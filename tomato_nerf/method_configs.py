@@ -1,14 +1,11 @@
-"""Every method this plugin registers with nerfstudio, side by side so the presets' trade is visible.
-
-Importing this module (nerfstudio does it for every ``ns-*`` command) also makes our checkpoints
-loadable under torch's weights-only default (see :mod:`tomato_nerf.checkpoints`).
-"""
+"""Every method this plugin registers with nerfstudio, side by side so the presets' trade is visible."""
 
 from __future__ import annotations
 
 import torch
 
 from nerfstudio.configs.base_config import MachineConfig, ViewerConfig
+from nerfstudio.data.datamanagers.base_datamanager import VanillaDataManagerConfig
 from nerfstudio.data.dataparsers.nerfstudio_dataparser import NerfstudioDataParserConfig
 from nerfstudio.data.pixel_samplers import PixelSamplerConfig
 from nerfstudio.engine.optimizers import AdamOptimizerConfig
@@ -16,14 +13,11 @@ from nerfstudio.engine.schedulers import ExponentialDecaySchedulerConfig
 from nerfstudio.pipelines.base_pipeline import VanillaPipelineConfig
 from nerfstudio.plugins.types import MethodSpecification
 
-from tomato_nerf.trainer import TomatoTrainerConfig, allow_numpy_in_checkpoints
 from tomato_nerf.data.multiscale_datamanager import TomatoDataManagerConfig
-from tomato_nerf.data.validated_datamanager import ValidatedDataManagerConfig
-from tomato_nerf.data.pipeline import TomatoPipelineConfig
 from tomato_nerf.models.tiny_nerf import TinyNeRFModelConfig
 from tomato_nerf.models.tomato_nerf import TomatoNeRFModelConfig
-
-allow_numpy_in_checkpoints()
+from tomato_nerf.pipelines.tomato_pipeline import TomatoPipelineConfig
+from tomato_nerf.trainer import TomatoTrainerConfig
 
 
 def _machine() -> MachineConfig:
@@ -41,7 +35,7 @@ def _tiny_nerf_trainer() -> TomatoTrainerConfig:
         max_num_iterations=2000,
         mixed_precision=False,
         pipeline=VanillaPipelineConfig(
-            datamanager=ValidatedDataManagerConfig(
+            datamanager=VanillaDataManagerConfig(
                 dataparser=NerfstudioDataParserConfig(),
                 train_num_rays_per_batch=1024,
                 eval_num_rays_per_batch=1024,

@@ -28,7 +28,7 @@ import json
 import math
 import os
 from pathlib import Path
-from typing import Any, Dict, Iterable, List, Optional, Sequence, Union
+from typing import Any, Dict, Iterable, List, Sequence, Union
 
 import numpy as np
 
@@ -53,11 +53,6 @@ def transforms_path(data: PathLike) -> Path:
     """The ``transforms.json`` nerfstudio's dataparser reads for ``--data``: the path itself if it is a .json."""
     data = Path(data)
     return data if data.suffix == ".json" else data / TRANSFORMS_FILE
-
-
-def is_nerfstudio_scene(data: PathLike) -> bool:
-    """True when ``data`` is a transforms.json or a folder holding one (not e.g. a Blender scene)."""
-    return transforms_path(data).is_file()
 
 
 def validate_scene(
@@ -394,12 +389,3 @@ def _check_splits(
             )
         if split == "train" and not names:
             raise InputError("'train_filenames' is empty: there is nothing to train on", path=transforms)
-
-
-def first_problem(data_dir: PathLike, **kwargs) -> Optional[str]:
-    """The message :func:`validate_scene` would raise, or None for a valid scene (for reports and tests)."""
-    try:
-        validate_scene(data_dir, **kwargs)
-    except InputError as error:
-        return str(error)
-    return None

@@ -7,9 +7,10 @@ Used by ``tomato-nerf demo`` and by the benchmarks; each step goes through nerfs
 
 from __future__ import annotations
 
+import copy
 import json
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Dict, Optional
 
@@ -27,28 +28,6 @@ class TrainResult:
     peak_rss_mib: float = 0.0
 
 
-@dataclass
-class ReconstructionReport:
-    """What a run produced: image metrics, cloud accuracy against the truth, and where the files are."""
-
-    train: TrainResult
-    image_metrics: Dict[str, float] = field(default_factory=dict)
-    cloud_metrics: Dict[str, object] = field(default_factory=dict)
-    point_cloud: Optional[Path] = None
-
-    def to_dict(self) -> Dict[str, object]:
-        return {
-            "config": str(self.train.config_path),
-            "steps": self.train.steps,
-            "train_seconds": self.train.seconds,
-            "skipped_steps": self.train.skipped_steps,
-            "peak_rss_mib": self.train.peak_rss_mib,
-            "image_metrics": self.image_metrics,
-            "cloud_metrics": self.cloud_metrics,
-            "point_cloud": str(self.point_cloud) if self.point_cloud else None,
-        }
-
-
 def peak_rss_mib() -> float:
     """Peak resident memory of this process so far (ru_maxrss is in KiB on Linux)."""
     import resource
@@ -64,11 +43,14 @@ def method_trainer_config(
     max_seconds: Optional[float] = None,
     rays_per_batch: Optional[int] = None,
 ) -> TomatoTrainerConfig:
-    """A registered method's config for an unattended run: no viewer, CPU if no GPU, our trainer."""
+    """A copy of a registered method's config for an unattended run: no viewer, CPU if no GPU, our trainer.
+
+    The registry's object is never changed (it is shared by every later lookup in this process).
+    """
     import torch
     from nerfstudio.configs.method_configs import all_methods
 
-    base: TrainerConfig = all_methods[method]
+    base: TrainerConfig = copy.deepcopy(all_methods[method])
     config = base if isinstance(base, TomatoTrainerConfig) else as_tomato_trainer_config(base)
     config.pipeline.datamanager.data = Path(data)
     config.output_dir = Path(output_dir)
@@ -87,11 +69,21 @@ def method_trainer_config(
     return config
 
 
-def train(config: TomatoTrainerConfig) -> TrainResult:
-    """Run nerfstudio's training loop in this process; returns where the config was saved."""
-    from nerfstudio.scripts.train import _set_random_seed
+def seed_everything(seed: int) -> None:
+    """Python's, numpy's and torch's generators, as ``ns-train`` seeds them before training."""
+    import random
 
-    _set_random_seed(config.machine.seed)
+    import numpy as np
+    import torch
+
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+def train(config: TomatoTrainerConfig) -> TrainResult:
+    """Run nerfstudio's training loop in this process, seeded as ns-train seeds it; returns where the config was saved."""
+    seed_everything(config.machine.seed)
     start = time.perf_counter()
     config.save_config()
     trainer = config.setup(local_rank=0, world_size=1)

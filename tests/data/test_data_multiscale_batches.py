@@ -169,8 +169,8 @@ def test_single_scale_mode(masked_sphere_scene):
     _, batch = dm.next_train(0)
     assert torch.all(batch["scale"] == 1)
     assert torch.all(batch["loss_weight"] == 1.0)
-    assert dm.train_dataset.metadata["plant_box"] is None
-    assert dm.train_dataset.metadata["plant_box_source"] == "none"
+    assert dm.scene_model.plant_box is None
+    assert dm.scene_model.plant_box_source == "none"
 
 
 def test_lego_scene_batches(lego32_scene):
@@ -180,7 +180,7 @@ def test_lego_scene_batches(lego32_scene):
     _, batch = dm.next_train(0)
     assert batch["image"].shape == (1024, 4)
     assert set(batch["mask"].unique().tolist()) == {0.0, 1.0}
-    assert dm.train_dataset.metadata["has_masks"] is True
+    assert dm.scene_model.has_masks is True
 
 
 @pytest.mark.parametrize("exponent", [0.0, 1.0, 2.0, 4.0])

@@ -15,7 +15,7 @@ from nerfstudio.cameras.cameras import Cameras, CameraType
 from nerfstudio.data.dataparsers.nerfstudio_dataparser import NerfstudioDataParserConfig
 from nerfstudio.models.base_model import Model, ModelConfig
 from tomato_nerf.data.multiscale_datamanager import TomatoDataManagerConfig
-from tomato_nerf.data.pipeline import TomatoPipelineConfig, aggregate_multiscale_metrics
+from tomato_nerf.pipelines.tomato_pipeline import TomatoPipelineConfig, aggregate_multiscale_metrics
 
 SCALES = (1, 2, 4, 8)
 

@@ -121,10 +121,10 @@ def _box_volume_fraction(box: torch.Tensor, scene: torch.Tensor) -> float:
 @pytest.mark.parametrize("fixture", ["rgba_sphere_dm", "masked_sphere_dm"])
 def test_masks_visual_hull_box_contains_the_object(fixture, request):
     dm = request.getfixturevalue(fixture)
-    meta = dm.train_dataset.metadata
-    assert meta["plant_box_source"] == "masks" and meta["has_masks"] is True
-    assert dm.eval_dataset.metadata["plant_box"] is meta["plant_box"]
-    box = meta["plant_box"].aabb
+    meta = dm.scene_model
+    assert meta.plant_box_source == "masks" and meta.has_masks is True
+    assert dm.train_dataset.metadata["scene_model"] is meta and dm.eval_dataset.metadata["scene_model"] is meta
+    box = meta.plant_scene_box().aabb
     surface = to_normalised_frame(sphere_surface_points(), dm.train_dataparser_outputs)
     assert _inside(surface, box).float().mean() > 0.99
     scene = dm.train_dataset.scene_box.aabb
@@ -135,15 +135,15 @@ def test_masks_visual_hull_box_contains_the_object(fixture, request):
     # footprint: median camera distance to the box centre over fx
     cameras = dm.train_dataset.cameras
     distances = torch.linalg.norm(cameras.camera_to_worlds[:, :3, 3] - box.mean(0), dim=-1)
-    assert meta["pixel_footprint"] == pytest.approx(float(torch.median(distances / cameras.fx[:, 0])), rel=1e-5)
-    assert meta["pixel_footprint"] == pytest.approx(float(distances.median() / cameras.fx[0, 0]), rel=0.2)
+    assert meta.pixel_footprint == pytest.approx(float(torch.median(distances / cameras.fx[:, 0])), rel=1e-5)
+    assert meta.pixel_footprint == pytest.approx(float(distances.median() / cameras.fx[0, 0]), rel=0.2)
 
 
 def test_sfm_points_box_when_there_are_no_masks(rgb_sphere_scene_with_ply):
     dm = build_datamanager(rgb_sphere_scene_with_ply, load_3D_points=True)
-    meta = dm.train_dataset.metadata
-    assert meta["has_masks"] is False and meta["plant_box_source"] == "sfm"
-    box = meta["plant_box"].aabb
+    meta = dm.scene_model
+    assert meta.has_masks is False and meta.plant_box_source == "sfm"
+    box = meta.plant_scene_box().aabb
     centre = to_normalised_frame(SPHERE_CENTRE[None], dm.train_dataparser_outputs)[0]
     radius = SPHERE_RADIUS * dm.train_dataparser_outputs.dataparser_scale
     # the 1% far outliers are ignored: the box is the sphere's +- the 5% margin, less the percentile trim
@@ -155,13 +155,13 @@ def test_sfm_points_box_when_there_are_no_masks(rgb_sphere_scene_with_ply):
 
 def test_no_box_without_masks_or_points(rgb_sphere_scene_with_ply):
     dm = build_datamanager(rgb_sphere_scene_with_ply)  # points not loaded
-    meta = dm.train_dataset.metadata
-    assert meta["plant_box"] is None and meta["plant_box_source"] == "none"
-    assert "no masks" in meta["plant_box_reason"] and "no SfM points" in meta["plant_box_reason"]
+    meta = dm.scene_model
+    assert meta.plant_box is None and meta.plant_box_source == "none"
+    assert "no masks" in meta.reason and "no SfM points" in meta.reason
     scene_centre = dm.train_dataset.scene_box.aabb.mean(0)
     cameras = dm.train_dataset.cameras
     expected = torch.median(torch.linalg.norm(cameras.camera_to_worlds[:, :3, 3] - scene_centre, dim=-1) / cameras.fx[:, 0])
-    assert meta["pixel_footprint"] == pytest.approx(float(expected), rel=1e-5)
+    assert meta.pixel_footprint == pytest.approx(float(expected), rel=1e-5)
     with pytest.raises(InputError, match="plant_box_source=masks"):
         build_datamanager(rgb_sphere_scene_with_ply, plant_box_source="masks")
 
@@ -173,9 +173,9 @@ def test_explicit_sfm_source_overrides_masks(masked_sphere_scene):
 
 def test_lego_hull_box_is_small_and_every_object_ray_crosses_it(lego32_scene):
     dm = build_datamanager(lego32_scene)
-    meta = dm.train_dataset.metadata
-    assert meta["plant_box_source"] == "masks"
-    box = meta["plant_box"].aabb
+    meta = dm.scene_model
+    assert meta.plant_box_source == "masks"
+    box = meta.plant_scene_box().aabb
     assert _box_volume_fraction(box, dm.train_dataset.scene_box.aabb) < 0.1
     dm.train_pixel_sampler.num_rays_per_batch = 4096
     try:
@@ -199,9 +199,9 @@ def test_synthetic_tomato_plant_inside_its_hull_box(tmp_path):
 
     info = make_scene(tmp_path / "plant", views=16, res=32, gt_points=3000, supersample=1)
     dm = build_datamanager(info.path)
-    meta = dm.train_dataset.metadata
-    assert meta["plant_box_source"] == "masks"
-    box = meta["plant_box"].aabb
+    meta = dm.scene_model
+    assert meta.plant_box_source == "masks"
+    box = meta.plant_scene_box().aabb
     points = to_normalised_frame(read_ply(info.gt_points).points, dm.train_dataparser_outputs)
     assert _inside(points, box).float().mean() > 0.995
     tight = torch.stack([points.min(0).values, points.max(0).values])
@@ -210,26 +210,36 @@ def test_synthetic_tomato_plant_inside_its_hull_box(tmp_path):
     assert _box_volume_fraction(box, dm.train_dataset.scene_box.aabb) < 0.1
 
 
-def test_inference_mode_rebuilds_the_box_training_saw(tmp_path):
-    """nerfstudio's inference mode reads full-size images; the box and footprint must still be training's."""
+def test_the_stored_scene_model_is_what_eval_and_export_get_without_any_training_image(tmp_path):
+    """The scene model is decided once (as ns-train's save_config does) and read back from the config.
+
+    Catches a data manager that re-derives the box outside training (it would need the masks and images,
+    deleted here, and in inference mode would see full-size images: another footprint, another network)."""
     import shutil
 
     from PIL import Image
 
     from nerfstudio.data.dataparsers.nerfstudio_dataparser import NerfstudioDataParserConfig
     from tests.data.data_scene_factory import make_sphere_scene
-    from tomato_nerf.data.multiscale_datamanager import TomatoDataManagerConfig
+    from tomato_nerf.data.multiscale_datamanager import TomatoDataManagerConfig, store_scene_model
 
     scene = make_sphere_scene(tmp_path / "scene", resolution=32, views=(8, 1, 1), mode="rgba")
     (scene / "images_2").mkdir()
     for path in (scene / "images").iterdir():
         Image.open(path).resize((16, 16), Image.BOX).save(scene / "images_2" / path.name)
-
-    def metadata(test_mode):
-        config = TomatoDataManagerConfig(data=scene, dataparser=NerfstudioDataParserConfig(downscale_factor=2))
-        return config.setup(device="cpu", test_mode=test_mode).train_dataset.metadata
-
-    trained, inferred = metadata("val"), metadata("inference")
-    torch.testing.assert_close(inferred["plant_box"].aabb, trained["plant_box"].aabb)
-    assert inferred["pixel_footprint"] == pytest.approx(trained["pixel_footprint"], rel=1e-6)
-    shutil.rmtree(scene / "images_2")
+    config = TomatoDataManagerConfig(data=scene, dataparser=NerfstudioDataParserConfig(downscale_factor=2))
+    stored = store_scene_model(config)
+    trained = config.setup(device="cpu", test_mode="val")
+    assert trained.scene_model is stored and stored.plant_box_source == "masks"
+    # the box and footprint training used are those of the 16 px images it trained on
+    cameras = trained.train_dataset.cameras
+    assert int(cameras.width[0]) == 16
+    for folder in ("images", "images_2"):
+        shutil.rmtree(scene / folder)
+    for test_mode in ("test", "inference"):
+        later = config.setup(device="cpu", test_mode=test_mode)
+        assert later.scene_model == stored
+        assert later.train_dataset.metadata["scene_model"] == stored
+        if test_mode == "test":  # ns-export's mode: it draws training rays, and needs no colours
+            rays, batch = later.next_train(0)
+            assert len(rays) == config.train_num_rays_per_batch and "image" not in batch

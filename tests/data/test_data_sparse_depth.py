@@ -124,24 +124,21 @@ def test_depth_rays_marched_to_the_target_land_on_the_known_points(depth_scene, 
     torch.testing.assert_close(bundle.pixel_area, pixel_rays.pixel_area, rtol=0.05, atol=0.0)
 
 
-def test_next_train_appends_the_depth_rays_with_their_targets(depth_scene, depth_dm):
+def test_next_train_carries_the_depth_rays_as_their_own_batch_entry(depth_scene, depth_dm):
+    """The pixel rays stay N long and the depth rays travel beside them (catches depth rays appended to the
+    pixel rays again, or targets that do not match their rays)."""
     _, points = depth_scene
     dm = depth_dm
-    assert dm.train_dataset.metadata["has_sfm_depth"] is True
+    assert dm.scene_model.has_sfm_depth and dm.scene_model.sfm_depth_observations == len(dm.train_sparse_depth)
     ray_bundle, batch = dm.next_train(0)
-    total = PIXEL_RAYS + DEPTH_RAYS
-    assert ray_bundle.shape == (total,)
-    assert ray_bundle.pixel_area.shape == (total, 1) and ray_bundle.camera_indices.shape == (total, 1)
-    assert set(batch) == {"image", "mask", "loss_weight", "scale", "indices", "sfm_depth", "sfm_depth_valid"}
-    for key in ("image", "mask", "loss_weight"):
+    assert ray_bundle.shape == (PIXEL_RAYS,)
+    assert set(batch) == {"image", "mask", "loss_weight", "scale", "indices", "sfm_depth_rays", "sfm_depth"}
+    for key in ("image", "mask", "loss_weight", "scale", "indices"):
         assert batch[key].shape[0] == PIXEL_RAYS, key
-    assert batch["sfm_depth"].shape == batch["sfm_depth_valid"].shape == (total, 1)
-    valid = batch["sfm_depth_valid"][:, 0]
-    assert bool((valid[:PIXEL_RAYS] == 0).all()) and bool((valid[PIXEL_RAYS:] == 1).all())
-    assert bool((batch["sfm_depth"][:PIXEL_RAYS] == 0).all())
-    # each appended ray, marched to its target, is one of the known points
-    depth_rays = ray_bundle[PIXEL_RAYS:]
-    landed = depth_rays.origins + batch["sfm_depth"][PIXEL_RAYS:] * depth_rays.directions
+    depth_rays = batch["sfm_depth_rays"]
+    assert depth_rays.shape == (DEPTH_RAYS,) and batch["sfm_depth"].shape == (DEPTH_RAYS, 1)
+    # each depth ray, marched to its target, is one of the known points
+    landed = depth_rays.origins + batch["sfm_depth"] * depth_rays.directions
     expected = _expected_points(dm, points)
     nearest = torch.cdist(landed.double(), expected.double()).min(dim=1).values
     assert float(nearest.max()) < 1e-4 * float(expected.norm(dim=-1).max())
@@ -149,11 +146,11 @@ def test_next_train_appends_the_depth_rays_with_their_targets(depth_scene, depth
 
 def test_has_sfm_depth_only_with_files_and_a_positive_flag(depth_scene, tiny_plant_scene):
     off = _dm(depth_scene[0], sfm_depth_rays_per_batch=0)
-    assert off.train_dataset.metadata["has_sfm_depth"] is False and off.train_sparse_depth is None
+    assert off.scene_model.has_sfm_depth is False and off.train_sparse_depth is None
     ray_bundle, batch = off.next_train(0)
     assert ray_bundle.shape == (PIXEL_RAYS,) and "sfm_depth" not in batch
     no_files = _dm(tiny_plant_scene)
-    assert no_files.train_dataset.metadata["has_sfm_depth"] is False and no_files.train_sparse_depth is None
+    assert no_files.scene_model.has_sfm_depth is False and no_files.train_sparse_depth is None
     assert "sfm_depth" not in no_files.next_train(0)[1]
 
 
@@ -167,7 +164,7 @@ def test_observations_outside_the_plant_box_are_dropped_unless_asked_to_keep_the
     np.save(scene / frame["sparse_depth_path"], np.concatenate([rows, far]))
     count = len(json.loads((scene / "transforms.json").read_text())["train_filenames"]) * ROWS_PER_FRAME
     dropped = _dm(scene)
-    assert dropped.train_dataset.metadata["plant_box"] is not None and len(dropped.train_sparse_depth) == count
+    assert dropped.scene_model.plant_box is not None and len(dropped.train_sparse_depth) == count
     kept = _dm(scene, sfm_depth_plant_box_only=False)
     assert len(kept.train_sparse_depth) == count + 1
 

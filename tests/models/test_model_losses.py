@@ -70,9 +70,8 @@ def test_smoothness_of_a_constant_field_is_zero_and_of_a_ramp_its_slope():
     assert abs(float(smoothness_loss(ramp, points, 1e-3)) - 2.0) < 1e-2
 
 
-def test_sparse_depth_loss_counts_only_valid_pixels():
+def test_sparse_depth_loss_is_the_mean_squared_depth_error_over_the_depth_rays():
+    """Catches a sum instead of a mean (the term would grow with sfm_depth_rays_per_batch) or a missing square."""
     depth = torch.tensor([[1.0], [2.0], [5.0]])
-    sfm = torch.tensor([[1.5], [2.0], [0.0]])
-    valid = torch.tensor([[1.0], [1.0], [0.0]])
-    assert math.isclose(float(sparse_depth_loss(depth, sfm, valid)), 0.125)
-    assert float(sparse_depth_loss(depth, sfm, torch.zeros_like(valid))) == 0.0
+    sfm = torch.tensor([[1.5], [2.0], [4.0]])
+    assert math.isclose(float(sparse_depth_loss(depth, sfm)), (0.25 + 0.0 + 1.0) / 3, rel_tol=1e-6)

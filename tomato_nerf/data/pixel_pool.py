@@ -8,6 +8,7 @@ turned back into (block, y, x) with one ``searchsorted``, and no per-pixel index
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Iterable, Optional, Sequence, Tuple
@@ -16,15 +17,21 @@ import torch
 from jaxtyping import Bool, Float, Int, UInt8
 from torch import Tensor
 
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from nerfstudio.utils.rich_utils import CONSOLE
+
 from tomato_nerf.data.multiscale import area_downscale, downscale_mask
+from tomato_nerf.data.plant_dataset import PlantDataset
+from tomato_nerf.errors import InputError
 
 
 @dataclass
 class PixelPool:
     """Flat pixel storage over (scale, image) blocks; see the module docstring for the layout."""
 
-    colors: UInt8[Tensor, "p c"]
-    """Straight (not premultiplied) colours, RGB or RGBA."""
+    colors: Optional[UInt8[Tensor, "p c"]]
+    """Straight (not premultiplied) colours, RGB or RGBA (None in a layout-only pool: rays, no colours)."""
     masks: Optional[Bool[Tensor, "p"]]
     """Plant silhouette per pixel (None when the scene has no masks)."""
     offsets: Int[Tensor, "b1"]
@@ -66,6 +73,27 @@ class PixelPool:
         return block, torch.div(local, width, rounding_mode="floor"), local % width
 
 
+def pixel_layout(
+    heights: Sequence[int], widths: Sequence[int], scales: Sequence[int], loss_exponent: float = 2.0
+) -> PixelPool:
+    """The block layout of every image at every scale with no pixels loaded: enough to draw rays the way training
+    does (``ns-export`` samples training rays but needs no colours)."""
+    num_images = len(heights)
+    block_h = [height // scale for scale in scales for height in heights]
+    block_w = [width // scale for scale in scales for width in widths]
+    counts = torch.tensor([h * w for h, w in zip(block_h, block_w)], dtype=torch.int64)
+    return PixelPool(
+        colors=None,
+        masks=None,
+        offsets=torch.cat([torch.zeros(1, dtype=torch.int64), torch.cumsum(counts, 0)]),
+        widths=torch.tensor(block_w, dtype=torch.int64),
+        heights=torch.tensor(block_h, dtype=torch.int64),
+        block_scales=torch.tensor([scale for scale in scales for _ in range(num_images)], dtype=torch.int64),
+        block_images=torch.tensor([index for _ in scales for index in range(num_images)], dtype=torch.int64),
+        loss_exponent=float(loss_exponent),
+    )
+
+
 def build_pixel_pool(
     views: Iterable[Tuple[UInt8[Tensor, "h w c"], Optional[Bool[Tensor, "h w"]]]],
     heights: Sequence[int],
@@ -83,13 +111,8 @@ def build_pixel_pool(
     Raises:
         ValueError: when an image's size or channel count does not match the others / its camera.
     """
-    num_images = len(heights)
-    block_h = [height // scale for scale in scales for height in heights]
-    block_w = [width // scale for scale in scales for width in widths]
-    block_scales = [scale for scale in scales for _ in range(num_images)]
-    block_images = [index for _ in scales for index in range(num_images)]
-    counts = torch.tensor([h * w for h, w in zip(block_h, block_w)], dtype=torch.int64)
-    offsets = torch.cat([torch.zeros(1, dtype=torch.int64), torch.cumsum(counts, 0)])
+    pool = pixel_layout(heights, widths, scales, loss_exponent)
+    num_images, offsets = len(heights), pool.offsets
     colors: Optional[Tensor] = None
     masks: Optional[Tensor] = None
     seen = 0
@@ -117,13 +140,45 @@ def build_pixel_pool(
         seen += 1
     if colors is None or seen != num_images:
         raise ValueError(f"got {seen} views for {num_images} cameras")
-    return PixelPool(
-        colors=colors,
-        masks=masks,
-        offsets=offsets,
-        widths=torch.tensor(block_w, dtype=torch.int64),
-        heights=torch.tensor(block_h, dtype=torch.int64),
-        block_scales=torch.tensor(block_scales, dtype=torch.int64),
-        block_images=torch.tensor(block_images, dtype=torch.int64),
-        loss_exponent=float(loss_exponent),
+    pool.colors, pool.masks = colors, masks
+    return pool
+
+
+def load_pixel_pool(dataset: PlantDataset, scales: Sequence[int], loss_exponent: float, split: str) -> PixelPool:
+    """Every image (and mask) of ``dataset`` at every scale, with a progress bar and one log line.
+
+    An alpha channel that is opaque everywhere says nothing about the plant: such a pool has no masks.
+    """
+    heights = [int(h) for h in dataset.cameras.height.view(-1)]
+    widths = [int(w) for w in dataset.cameras.width.view(-1)]
+    start = time.perf_counter()
+    with progress_bar() as progress:
+        task = progress.add_task(f"[green]Loading {split} images at scales {list(scales)}", total=len(dataset))
+        try:
+            pool = build_pixel_pool(
+                dataset.views(lambda: progress.advance(task)), heights, widths, scales, loss_exponent
+            )
+        except ValueError as error:
+            folder = dataset.image_filenames[0].parent if len(dataset) else None
+            raise InputError(f"cannot build the {split} pixel pool: {error}", path=folder) from error
+    if pool.masks is not None and not dataset.has_mask_files and bool(pool.masks.all()):
+        pool.masks = None
+    assert pool.colors is not None
+    size_mb = (pool.colors.numel() + (pool.masks.numel() if pool.masks is not None else 0)) / 2**20
+    CONSOLE.log(
+        f"{split}: {len(dataset)} images x scales {list(scales)} = {pool.num_pixels:,} pixels "
+        f"({size_mb:.0f} MiB, masks: {'yes' if pool.masks is not None else 'no'}) in {time.perf_counter() - start:.1f}s"
+    )
+    return pool
+
+
+def progress_bar() -> Progress:
+    """nerfstudio-style rich progress bar (description, bar, elapsed, done / total), gone when finished."""
+    return Progress(
+        TextColumn("[progress.description]{task.description}"),
+        BarColumn(),
+        TimeElapsedColumn(),
+        MofNCompleteColumn(),
+        console=CONSOLE,
+        transient=True,
     )

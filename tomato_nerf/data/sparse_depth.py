@@ -23,7 +23,7 @@ import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Dict, List, Optional, Tuple, Union
+from typing import Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 import torch
@@ -32,7 +32,6 @@ from torch import Tensor
 
 from nerfstudio.cameras.cameras import Cameras
 from nerfstudio.cameras.rays import RayBundle
-from nerfstudio.data.dataparsers.base_dataparser import DataparserOutputs
 
 from tomato_nerf.errors import InputError
 
@@ -116,14 +115,15 @@ def read_sparse_depth_file(path: Path, width: Optional[float] = None, height: Op
 
 
 def load_sparse_depth(
-    data: Path, outputs: DataparserOutputs, cameras: Cameras
+    data: Path, image_filenames: Sequence[Path], dataparser_scale: float, cameras: Cameras
 ) -> Optional[SparseDepthObservations]:
-    """The sparse depth of the split in ``outputs`` (its frames matched to transforms.json by image path, else by
-    file name), converted to ``cameras``' pixel units and the dataparser's scale. None when no frame has a file.
+    """The sparse depth of a split's images (matched to transforms.json frames by image path, else by file name),
+    converted to ``cameras``' pixel units and the dataparser's scale. None when no frame has a file.
 
     Args:
         data: the scene folder or its transforms.json (the dataparser's ``data``).
-        outputs: the dataparser outputs of the split (image order = camera order).
+        image_filenames: the split's images as the dataparser lists them (image order = camera order).
+        dataparser_scale: the dataparser's scale s (distances in its frame are s times transforms.json's).
         cameras: that split's cameras as the dataset holds them (after any ``camera_res_scale_factor``).
     """
     transforms = _transforms_path(Path(data))
@@ -134,7 +134,7 @@ def load_sparse_depth(
     indices: List[Tensor] = []
     rows_all: List[Tensor] = []
     num_files = 0
-    for index, filename in enumerate(outputs.image_filenames):
+    for index, filename in enumerate(image_filenames):
         frame = by_path.get(os.path.normpath(filename))
         if frame is None:
             candidates = by_name.get(Path(filename).name, [])
@@ -158,31 +158,9 @@ def load_sparse_depth(
     return SparseDepthObservations(
         image_indices=torch.cat(indices) if indices else torch.zeros(0, dtype=torch.int64),
         coords=table[:, [1, 0]].float(),
-        z_depth=(table[:, 2] * float(outputs.dataparser_scale)).float(),
+        z_depth=(table[:, 2] * float(dataparser_scale)).float(),
         errors=table[:, 3].float(),
         num_files=num_files,
-    )
-
-
-def cat_ray_bundles(first: RayBundle, second: RayBundle) -> RayBundle:
-    """Two flat ray bundles one after the other (metadata: the keys both have)."""
-
-    def cat(a: Optional[Tensor], b: Optional[Tensor]) -> Optional[Tensor]:
-        if a is None or b is None:
-            return None
-        return torch.cat([a, b], dim=0)
-
-    shared = [key for key in first.metadata if key in second.metadata]
-    metadata = {key: torch.cat([first.metadata[key], second.metadata[key]]) for key in shared}
-    return RayBundle(
-        origins=cat(first.origins, second.origins),
-        directions=cat(first.directions, second.directions),
-        pixel_area=cat(first.pixel_area, second.pixel_area),
-        camera_indices=cat(first.camera_indices, second.camera_indices),
-        nears=cat(first.nears, second.nears),
-        fars=cat(first.fars, second.fars),
-        times=cat(first.times, second.times),
-        metadata=metadata,
     )
 
 

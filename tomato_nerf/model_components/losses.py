@@ -23,8 +23,11 @@ ACCUMULATION_CEILING = 1.0 - 1e-7
 def weighted_mse(
     pred: Float[Tensor, "n c"], target: Float[Tensor, "n c"], weight: Optional[Float[Tensor, "n 1"]] = None
 ) -> Tensor:
-    """Eq. (2) with per-pixel weights: sum_i w_i |I_pred - I_gt|^2 / (C sum_i w_i) (plain mean when w is None)."""
-    squared = (pred - target) ** 2
+    """Eq. (2) with per-pixel weights: sum_i w_i |I_pred - I_gt|^2 / (C sum_i w_i) (plain mean when w is None).
+
+    The weights are the paper's "RGB loss with augmented weights" (III.C): our multiscale pixel areas s^p.
+    """
+    squared = (pred - target) ** 2  # eq. (2)
     if weight is None:
         return squared.mean()
     return (squared * weight).sum() / (weight.sum() * squared.shape[-1]).clamp_min(1e-12)
@@ -33,7 +36,12 @@ def weighted_mse(
 def silhouette_loss(
     total_optical_depth: Float[Tensor, "n 1"], mask: Float[Tensor, "n 1"], weight: Optional[Float[Tensor, "n 1"]] = None
 ) -> Tensor:
-    """Binary cross-entropy between the rendered accumulation and the plant mask (paper III.C).
+    """Silhouette loss (paper III.C, eq. (3)) as a binary cross-entropy between accumulation and plant mask.
+
+    Eq. (3) writes an MSE of silhouettes, (S_pred - S_gt)^2, while the paper's text calls the term a binary
+    cross-entropy; we use the BCE: its gradient with respect to tau does not vanish where the accumulation
+    saturates (an MSE on a = 1 - exp(-tau) has d/d tau = 2 (a - S) exp(-tau) -> 0 as tau grows, so an opaque
+    floater in the background would never be pushed back).
 
     With accumulation a = 1 - exp(-tau) (tau = the ray's total optical depth through the plant) the BCE
     terms are exact and finite in log space:  log(1 - a) = -tau,  log(a) = log(-expm1(-tau)).
@@ -43,7 +51,7 @@ def silhouette_loss(
     tau = total_optical_depth + SILHOUETTE_DEPTH_SHIFT  # >= 0 by construction (optical_depth clamps)
     log_acc = torch.log(-torch.expm1(-tau))
     log_one_minus_acc = -tau
-    bce = -(mask * log_acc + (1.0 - mask) * log_one_minus_acc)
+    bce = -(mask * log_acc + (1.0 - mask) * log_one_minus_acc)  # eq. (3), in its BCE form
     if weight is None:
         return bce.mean()
     return (bce * weight).sum() / weight.sum().clamp_min(1e-12)
@@ -69,7 +77,7 @@ def density_mse_loss(predicted_density: Float[Tensor, "*bs 1"], truth_density: F
     D_gt ("truth-sampling density") is the main field's density at the final samples; D_pred the proposal
     network's density at the same points: it teaches the sampler where the surface is.
     """
-    return torch.mean((torch.log1p(predicted_density) - torch.log1p(truth_density.detach())) ** 2)
+    return torch.mean((torch.log1p(predicted_density) - torch.log1p(truth_density.detach())) ** 2)  # eq. (4)
 
 
 def smoothness_loss(
@@ -83,14 +91,9 @@ def smoothness_loss(
     probes = torch.cat([positions[None], positions[None] + offsets[:, None, :]], dim=0)  # [4, k, 3]
     log_density = torch.log1p(density_fn(probes.reshape(-1, 3))).reshape(4, -1)
     gradient = (log_density[1:] - log_density[:1]) / step  # [3, k]
-    return torch.sqrt((gradient**2).sum(dim=0) + 1e-12).mean()
+    return torch.sqrt((gradient**2).sum(dim=0) + 1e-12).mean()  # eq. (5)
 
 
-def sparse_depth_loss(
-    expected_depth: Float[Tensor, "n 1"], sfm_depth: Float[Tensor, "n 1"], valid: Float[Tensor, "n 1"]
-) -> Tensor:
-    """MSE between rendered expected depth and SfM point depth on the pixels SfM points project to."""
-    count = valid.sum()
-    if count == 0:
-        return expected_depth.sum() * 0.0
-    return (((expected_depth - sfm_depth) ** 2) * valid).sum() / count
+def sparse_depth_loss(expected_depth: Float[Tensor, "m 1"], sfm_depth: Float[Tensor, "m 1"]) -> Tensor:
+    """Not in the paper (DS-NeRF's idea): mean (t_expected - t_SfM)^2 over the M rays through SfM observations."""
+    return torch.mean((expected_depth - sfm_depth) ** 2)

@@ -11,8 +11,10 @@ RGBA images         the object box from the alpha hull            nerfstudio's r
 neither             the whole scene, L-inf contracted            last sample (as nerfacto)
 ==================  ===========================================  ==========================================
 
-The silhouette loss needs masks, the sparse-depth term needs SfM depth; each is off when its data is
-missing, and :meth:`TomatoNeRFModel.populate_modules` logs once which parts are on and why.
+What the scene carries is the :class:`~tomato_nerf.data.scene_model.SceneModel` decided once per scene and
+stored with the run (``metadata["scene_model"]``). The silhouette loss needs masks, the sparse-depth term
+needs SfM depth; each is off when its data is missing, and :meth:`TomatoNeRFModel.populate_modules` logs
+once which parts are on and why.
 """
 
 from __future__ import annotations
@@ -27,7 +29,6 @@ from torch import Tensor
 from torch.nn import Parameter
 
 from nerfstudio.cameras.rays import RayBundle
-from nerfstudio.data.scene_box import SceneBox
 from nerfstudio.engine.callbacks import TrainingCallback, TrainingCallbackAttributes, TrainingCallbackLocation
 from nerfstudio.field_components.field_heads import FieldHeadNames
 from nerfstudio.field_components.spatial_distortions import SceneContraction
@@ -39,6 +40,7 @@ from nerfstudio.model_components.shaders import NormalsShader
 from nerfstudio.models.base_model import Model, ModelConfig
 from nerfstudio.utils.rich_utils import CONSOLE
 
+from tomato_nerf.data.scene_model import SceneModel
 from tomato_nerf.fields.background_field import DirectionalBackgroundField
 from tomato_nerf.fields.plant_field import PlantField, PositionNormalizer, ProposalDensityField, choose_implementation
 from tomato_nerf.model_components.losses import (
@@ -117,7 +119,7 @@ class TomatoNeRFModelConfig(ModelConfig):
     rgb_loss_mult: float = 1.0
     """Eq. (2): pixel-area-weighted MSE."""
     silhouette_loss_mult: float = 0.01
-    """Silhouette BCE between accumulation and plant mask (needs masks)."""
+    """Eq. (3), as a BCE between accumulation and plant mask (see losses.silhouette_loss for why not the MSE)."""
     density_loss_mult: float = 0.001
     """Eq. (4): proposal density vs. field density on the final samples."""
     smoothness_loss_mult: float = 1e-5
@@ -146,10 +148,11 @@ class TomatoNeRFModel(Model):
     # ----------------------------------------------------------------------------------------------------
     # construction
     def populate_modules(self) -> None:
-        metadata = self.kwargs.get("metadata") or {}
-        plant_box: Optional[SceneBox] = metadata.get("plant_box")
-        self.has_masks = bool(metadata.get("has_masks", False))
-        self.has_alpha = bool(metadata.get("has_alpha", False))
+        scene_model: Optional[SceneModel] = (self.kwargs.get("metadata") or {}).get("scene_model")
+        self.scene_model = scene_model
+        plant_box = scene_model.plant_scene_box() if scene_model is not None else None
+        self.has_masks = scene_model is not None and scene_model.has_masks
+        self.has_alpha = scene_model is not None and scene_model.has_alpha
         device_is_cuda = str(self.kwargs.get("device", "cpu")).startswith("cuda")
         implementation = choose_implementation(self.config.implementation, device_is_cuda)
 
@@ -165,7 +168,8 @@ class TomatoNeRFModel(Model):
             self.collider = NearFarCollider(near_plane=self.config.near_plane, far_plane=self.config.far_plane)
         self.uses_plant_box = use_box
 
-        max_res = self.config.max_res or self._max_res_from_footprint(metadata.get("pixel_footprint"), normalizer)
+        footprint = scene_model.pixel_footprint if scene_model is not None else None
+        max_res = self.config.max_res or self._max_res_from_footprint(footprint, normalizer)
         self.field = PlantField(
             normalizer,
             num_levels=self.config.num_levels,
@@ -212,8 +216,7 @@ class TomatoNeRFModel(Model):
         self.renderer_expected_depth = DepthRenderer(method="expected")
         self.renderer_normals = NormalsRenderer()
         self.normals_shader = NormalsShader()
-        self.step = 0
-        self._log_active_parts(metadata, implementation)
+        self._log_active_parts(implementation)
 
     def _background_color(self) -> str:
         if self.background_field is not None:
@@ -238,11 +241,13 @@ class TomatoNeRFModel(Model):
             "smoothness": self.config.smoothness_loss_mult > 0,
             "interlevel": self.config.interlevel_loss_mult > 0,
             "distortion": self.config.distortion_loss_mult > 0,
-            "sparse_depth": bool(self.kwargs.get("metadata", {}).get("has_sfm_depth")) and self.config.depth_loss_mult > 0,
+            "sparse_depth": self.scene_model is not None
+            and self.scene_model.has_sfm_depth
+            and self.config.depth_loss_mult > 0,
         }
 
-    def _log_active_parts(self, metadata: dict, implementation: str) -> None:
-        box_reason = metadata.get("plant_box_source", "no plant box")
+    def _log_active_parts(self, implementation: str) -> None:
+        box_reason = self.scene_model.plant_box_source if self.scene_model is not None else "no scene model"
         lines = [
             f"scene model: {'plant box' if self.uses_plant_box else 'unbounded (scene contraction)'} ({box_reason})",
             "background: "
@@ -269,7 +274,6 @@ class TomatoNeRFModel(Model):
 
     def get_training_callbacks(self, training_callback_attributes: TrainingCallbackAttributes) -> List[TrainingCallback]:
         def set_anneal(step: int) -> None:
-            self.step = step
             fraction = np.clip(step / self.config.proposal_weights_anneal_max_num_iters, 0, 1)
             slope = self.config.proposal_weights_anneal_slope
             self.proposal_sampler.set_anneal(slope * fraction / ((slope - 1) * fraction + 1))
@@ -325,14 +329,7 @@ class TomatoNeRFModel(Model):
 
     # ----------------------------------------------------------------------------------------------------
     # losses and metrics
-    @staticmethod
-    def _pixel_rays(outputs: Dict[str, Tensor], batch: Dict[str, Tensor]) -> Dict[str, Tensor]:
-        """The per-ray outputs of the image rays: the first ``len(batch["image"])`` (SfM depth rays follow them)."""
-        count = batch["image"].shape[0]
-        return {key: outputs[key][:count] for key in ("rgb", "accumulation", "total_optical_depth")}
-
     def _prediction_and_target(self, outputs: Dict[str, Tensor], batch: Dict[str, Tensor]) -> Tuple[Tensor, Tensor]:
-        outputs = self._pixel_rays(outputs, batch)
         image = batch["image"].to(self.device)
         if self.background_field is not None:
             return outputs["rgb"], image[..., :3]
@@ -352,14 +349,14 @@ class TomatoNeRFModel(Model):
         pixel_weight = batch.get("loss_weight")
         pixel_weight = pixel_weight.to(self.device) if pixel_weight is not None else None
         pred, target = self._prediction_and_target(outputs, batch)
-        losses = {"rgb_loss": config.rgb_loss_mult * weighted_mse(pred, target, pixel_weight)}
+        losses = {"rgb_loss": config.rgb_loss_mult * weighted_mse(pred, target, pixel_weight)}  # eq. (2)
         if not self.training:
             return losses
         active = self.active_losses
         if active["silhouette"] and "mask" in batch:
             mask = batch["mask"].to(self.device).float()
-            losses["silhouette_loss"] = config.silhouette_loss_mult * silhouette_loss(
-                self._pixel_rays(outputs, batch)["total_optical_depth"], mask, pixel_weight
+            losses["silhouette_loss"] = config.silhouette_loss_mult * silhouette_loss(  # eq. (3), BCE form
+                outputs["total_optical_depth"], mask, pixel_weight
             )
         if active["interlevel"]:
             losses["interlevel_loss"] = config.interlevel_loss_mult * interlevel_loss(
@@ -372,18 +369,21 @@ class TomatoNeRFModel(Model):
         positions = outputs["sample_positions"]
         if active["density"]:
             truth = outputs["field_density"]
-            losses["density_loss"] = config.density_loss_mult * sum(
+            losses["density_loss"] = config.density_loss_mult * sum(  # eq. (4)
                 density_mse_loss(density_fn(positions), truth) for density_fn in self.density_fns
             ) / len(self.density_fns)
         if active["smoothness"]:
             flat = positions.reshape(-1, 3)
             chosen = flat[torch.randint(0, flat.shape[0], (min(config.smoothness_num_points, flat.shape[0]),), device=flat.device)]
             step = float(self.field.normalizer.box_size) * 0.5 / self.finest_resolution
-            losses["smoothness_loss"] = config.smoothness_loss_mult * smoothness_loss(self.field.density_at, chosen, step)
-        if active["sparse_depth"] and "sfm_depth" in batch:
-            losses["depth_loss"] = config.depth_loss_mult * sparse_depth_loss(
-                outputs["expected_depth"], batch["sfm_depth"].to(self.device), batch["sfm_depth_valid"].to(self.device)
+            losses["smoothness_loss"] = config.smoothness_loss_mult * smoothness_loss(  # eq. (5)
+                self.field.density_at, chosen, step
             )
+        if active["sparse_depth"] and "sfm_depth_rays" in batch:
+            # The SfM depth rays are a batch entry of their own: one more forward pass, only their expected depth.
+            depth_outputs = self(batch["sfm_depth_rays"])  # forward: the collider sets near / far first
+            target = batch["sfm_depth"].to(self.device)
+            losses["depth_loss"] = config.depth_loss_mult * sparse_depth_loss(depth_outputs["expected_depth"], target)
         return losses
 
     def get_image_metrics_and_images(

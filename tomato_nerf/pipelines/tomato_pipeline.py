@@ -12,21 +12,19 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 from time import time
-from typing import Dict, List, Optional, Sequence, Tuple, Type
+from typing import Dict, List, Optional, Sequence, Type
 
 import torch
 import torchvision.utils as vutils
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-from torch import Tensor
 
 from nerfstudio.data.datamanagers.base_datamanager import DataManagerConfig
 from nerfstudio.models.base_model import ModelConfig
 from nerfstudio.pipelines.base_pipeline import VanillaPipeline, VanillaPipelineConfig
 from nerfstudio.utils import profiler
-from nerfstudio.utils.rich_utils import CONSOLE
 
 from tomato_nerf.data.multiscale import area_downscale, downscale_mask, scaled_cameras
-from tomato_nerf.data.multiscale_datamanager import TomatoDataManager, TomatoDataManagerConfig, load_view
+from tomato_nerf.data.multiscale_datamanager import TomatoDataManager, TomatoDataManagerConfig
+from tomato_nerf.data.pixel_pool import progress_bar
 
 
 @dataclass
@@ -87,23 +85,15 @@ class TomatoPipeline(VanillaPipeline):
     """See the module docstring; training is VanillaPipeline's."""
 
     config: TomatoPipelineConfig
+    datamanager: TomatoDataManager
 
-    def eval_scales(self) -> Tuple[int, ...]:
-        """The data manager's active scales ((1,) for a data manager without them, or multiscale off)."""
-        if isinstance(self.datamanager, TomatoDataManager):
-            return self.datamanager.scales
-        return (1,)
-
-    def _scaled_batch(self, batch: Dict, scale: int, has_masks: bool) -> Dict:
+    @staticmethod
+    def _scaled_batch(batch: Dict, scale: int) -> Dict:
         """GT image (area filter) and mask (majority vote) at ``scale``; mask as float {0, 1} [H, W, 1]."""
         out = {"image": area_downscale(batch["image"], scale), "image_idx": batch["image_idx"]}
-        mask: Optional[Tensor] = None
         if "mask" in batch:
-            mask = batch["mask"][..., 0].bool()
-        elif has_masks:
-            _, mask = load_view(self.datamanager.eval_dataset, int(batch["image_idx"]))
-        if mask is not None:
-            out["mask"] = downscale_mask(mask.to(out["image"].device), scale).float().unsqueeze(-1)
+            mask = batch["mask"][..., 0].bool().to(out["image"].device)
+            out["mask"] = downscale_mask(mask, scale).float().unsqueeze(-1)
         return out
 
     @profiler.time_function
@@ -115,28 +105,16 @@ class TomatoPipeline(VanillaPipeline):
         Returns ``{metric}_{s}x`` per scale, ``{metric}`` = mean over scales, and ``_std`` over images when
         ``get_std``. With one scale (multiscale off) only nerfstudio's plain keys, at full resolution; the
         model's batch holds ``image``, ``image_idx`` and (when the scene has masks, from files or alpha)
-        ``mask`` either way. With a data manager other than ours (e.g. ``eval_setup`` swapped in the registered method's
-        data manager class): VanillaPipeline's behaviour. Rendered images go to ``output_path`` as ``eval_{key}_{idx:04d}.png`` at 1x and
+        ``mask`` either way. Rendered images go to ``output_path`` as ``eval_{key}_{idx:04d}.png`` at 1x and
         ``eval_{key}_{idx:04d}_{s}x.png`` at the other scales.
         """
-        if not isinstance(self.datamanager, TomatoDataManager):
-            return super().get_average_eval_image_metrics(step=step, output_path=output_path, get_std=get_std)
-        scales = self.eval_scales()
-        assert hasattr(self.datamanager, "fixed_indices_eval_dataloader"), "datamanager must have 'fixed_indices_eval_dataloader'"
+        scales = self.datamanager.scales
         data_loader = self.datamanager.fixed_indices_eval_dataloader
-        has_masks = bool(self.datamanager.eval_dataset.metadata.get("has_masks", False))
         self.eval()
         if output_path is not None:
             output_path.mkdir(exist_ok=True, parents=True)
         per_image: List[Dict[str, float]] = []
-        with Progress(
-            TextColumn("[progress.description]{task.description}"),
-            BarColumn(),
-            TimeElapsedColumn(),
-            MofNCompleteColumn(),
-            transient=True,
-            console=CONSOLE,
-        ) as progress:
+        with progress_bar() as progress:
             task = progress.add_task(
                 f"[green]Evaluating all images at scales {list(scales)}...", total=len(data_loader) * len(scales)
             )
@@ -145,7 +123,7 @@ class TomatoPipeline(VanillaPipeline):
                 for scale in scales:
                     start = time()
                     scaled_camera = scaled_cameras(camera, scale)
-                    scaled_batch = self._scaled_batch(batch, scale, has_masks)
+                    scaled_batch = self._scaled_batch(batch, scale)
                     outputs = self.model.get_outputs_for_camera(camera=scaled_camera)
                     metrics, images = self.model.get_image_metrics_and_images(outputs, scaled_batch)
                     num_rays = int(scaled_camera.height.item() * scaled_camera.width.item())

@@ -1,0 +1,203 @@
+"""What a scene requires, decided once per scene and stored with the run (paper section IV.A).
+
+:func:`decide_scene_model` looks at the training data once -- the masks' visual hull (or the SfM points)
+gives the plant box, the cameras give the pixel footprint at the plant, the images say whether they carry
+masks or alpha, the SfM depth files say whether any observation lands in the box -- and returns a
+:class:`SceneModel`. ``ns-train`` computes it in ``TomatoTrainerConfig.save_config`` and stores it in the
+data manager's config, so it is written into the run's ``config.yml``; ``ns-eval``, ``ns-export`` and
+``ns-viewer`` read it back from there and never open the training masks again.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, List, Literal, Optional, Tuple
+
+import torch
+from jaxtyping import Float
+from torch import Tensor
+
+from nerfstudio.data.scene_box import SceneBox
+from nerfstudio.utils.rich_utils import CONSOLE
+
+from tomato_nerf.data import plant_box as box_math
+from tomato_nerf.data.multiscale import max_downscale_mask
+from tomato_nerf.data.plant_dataset import PlantDataset
+from tomato_nerf.data.sparse_depth import SparseDepthSampler, inside_box, load_sparse_depth
+from tomato_nerf.errors import InputError
+
+if TYPE_CHECKING:
+    from tomato_nerf.data.multiscale_datamanager import TomatoDataManagerConfig
+
+Corner = Tuple[float, float, float]
+PlantBoxSource = Literal["auto", "masks", "sfm", "none"]
+
+
+@dataclass(frozen=True)
+class SceneModel:
+    """The per-scene facts the model's shape depends on (plain values: they are written into config.yml)."""
+
+    plant_box: Optional[Tuple[Corner, Corner]]
+    """(min, max) corners of the plant box in the dataparser's frame (margin included); None = no box."""
+    plant_box_source: str
+    """Where the box came from: "masks" (visual hull), "sfm" (SfM points) or "none"."""
+    reason: str
+    """One sentence per source tried, saying what it gave."""
+    has_masks: bool
+    """The scene has plant masks (mask files, or an RGBA alpha channel that is not opaque everywhere)."""
+    has_alpha: bool
+    """The images are RGBA: they carry their own background."""
+    pixel_footprint: float
+    """Median over cameras of distance(camera, box centre) / fx: the world size of a training pixel at the plant."""
+    sfm_depth_observations: int = 0
+    """SfM depth observations the depth term can use (those in the plant box when restricted to it); 0 = off."""
+
+    @property
+    def has_sfm_depth(self) -> bool:
+        return self.sfm_depth_observations > 0
+
+    def plant_scene_box(self) -> Optional[SceneBox]:
+        """The plant box as nerfstudio's SceneBox (None without one)."""
+        if self.plant_box is None:
+            return None
+        return SceneBox(aabb=torch.tensor(self.plant_box, dtype=torch.float32))
+
+    def describe(self) -> str:
+        """One line for the log: the box, where it came from and why, and the footprint."""
+        if self.plant_box is None:
+            return f"No plant box ({self.reason}); pixel footprint {self.pixel_footprint:.2e}"
+        low, high = self.plant_box
+        return (
+            f"Plant box from {self.plant_box_source} ({self.reason}): [{', '.join(f'{v:.3f}' for v in low)}] .. "
+            f"[{', '.join(f'{v:.3f}' for v in high)}]; pixel footprint {self.pixel_footprint:.2e}"
+        )
+
+
+def _hull_masks(dataset: PlantDataset, hull_resolution: int) -> Optional[Tuple[List[Tensor], Tensor]]:
+    """Masks max-pooled to at most ~8 x hull_resolution px per side and the matching (fx, fy, cx, cy) per camera;
+    None when the scene has no masks, or only an alpha channel that is opaque everywhere."""
+    masks: List[Tensor] = []
+    factors: List[int] = []
+    for _, mask in dataset.views():
+        if mask is None:
+            return None
+        factor = max(1, max(mask.shape) // (8 * hull_resolution))
+        masks.append(max_downscale_mask(mask, factor))
+        factors.append(factor)
+    if not masks or (not dataset.has_mask_files and all(bool(mask.all()) for mask in masks)):
+        return None
+    cameras = dataset.cameras
+    intrinsics = torch.cat([cameras.fx, cameras.fy, cameras.cx, cameras.cy], dim=-1).cpu()
+    return masks, intrinsics / torch.tensor(factors, dtype=torch.float32)[:, None]
+
+
+def _hull_box(
+    dataset: PlantDataset, masks: List[Tensor], intrinsics: Tensor, resolution: int, min_view_fraction: float
+) -> Tuple[Optional[Float[Tensor, "2 3"]], str]:
+    """Plant box (before the margin) from the visual hull, and a sentence saying how it was found."""
+    start = time.perf_counter()
+    occupancy = box_math.visual_hull(
+        dataset.scene_box.aabb.float().cpu(),
+        resolution,
+        dataset.cameras.camera_to_worlds.float().cpu(),
+        intrinsics,
+        masks,
+        min_views=min(2, len(masks)),
+        min_view_fraction=min_view_fraction,
+    )
+    box = box_math.occupancy_bounds(occupancy, dataset.scene_box.aabb.float().cpu())
+    if box is None:
+        return None, f"the masks' visual hull is empty ({len(masks)} cameras, {resolution}^3 voxels)"
+    seconds = time.perf_counter() - start
+    return box, f"visual hull of {len(masks)} masks: {int(occupancy.sum())} of {resolution}^3 voxels occupied ({seconds:.1f}s)"
+
+
+def _sfm_box(dataset: PlantDataset) -> Tuple[Optional[Float[Tensor, "2 3"]], str]:
+    points = dataset.metadata.get("points3D_xyz")
+    if points is None or len(points) == 0:
+        return None, "no SfM points (the dataparser needs load_3D_points=True and ply_file_path in transforms.json)"
+    return box_math.percentile_bounds(points.float()), f"1st-99th percentiles of {len(points)} SfM points"
+
+
+def _sfm_depth_observations(
+    config: "TomatoDataManagerConfig", dataset: PlantDataset, plant_box: Optional[Float[Tensor, "2 3"]]
+) -> Tuple[int, str]:
+    """How many SfM depth observations the depth term gets, and a sentence saying why."""
+    if config.sfm_depth_rays_per_batch <= 0:
+        return 0, "off (sfm_depth_rays_per_batch = 0)"
+    sampler = load_sfm_depth_sampler(config, dataset, plant_box)
+    if sampler is None:
+        return 0, "none (no training frame has sparse_depth_path, or none of its observations is in the plant box)"
+    return len(sampler), f"{len(sampler)} observations from {sampler.observations.num_files} frames"
+
+
+def load_sfm_depth_sampler(
+    config: "TomatoDataManagerConfig",
+    dataset: PlantDataset,
+    plant_box: Optional[Float[Tensor, "2 3"]],
+    device: str = "cpu",
+) -> Optional[SparseDepthSampler]:
+    """The training frames' SfM depth rays, restricted to the plant box when asked; None when there are none."""
+    if config.sfm_depth_rays_per_batch <= 0:
+        return None
+    observations = load_sparse_depth(Path(config.data), dataset.image_filenames, dataset.dataparser_scale, dataset.cameras)
+    if observations is None:
+        return None
+    sampler = SparseDepthSampler(observations, dataset.cameras, device=device)
+    if plant_box is not None and config.sfm_depth_plant_box_only and len(sampler) > 0:
+        sampler.observations = sampler.observations.subset(inside_box(sampler.points(), plant_box.float().cpu()))
+    return sampler if len(sampler) > 0 else None
+
+
+def decide_scene_model(config: "TomatoDataManagerConfig", dataset: PlantDataset) -> SceneModel:
+    """The plant box (masks' visual hull, else SfM points, as ``plant_box_source`` says), the pixel footprint
+    at it, the masks / alpha flags and the usable SfM depth of the training ``dataset``; logged once."""
+    source = config.plant_box_source
+    scene_aabb = dataset.scene_box.aabb.float().cpu()
+    hull_inputs = _hull_masks(dataset, config.hull_resolution)
+    box: Optional[Tensor] = None
+    chosen = "none"
+    reasons: List[str] = []
+    if source in ("auto", "masks"):
+        if hull_inputs is None:
+            reasons.append("no masks (no mask_path, no alpha channel)")
+        else:
+            box, why = _hull_box(dataset, *hull_inputs, config.hull_resolution, config.hull_min_view_fraction)
+            reasons.append(why)
+            chosen = "masks" if box is not None else "none"
+        if source == "masks" and box is None:
+            raise InputError(
+                f"plant_box_source=masks but {reasons[-1]}",
+                path=config.data,
+                fix="give masks (mask_path per frame, or RGBA images) that match the poses, or use plant_box_source auto",
+            )
+    if box is None and source in ("auto", "sfm"):
+        box, why = _sfm_box(dataset)
+        reasons.append(why)
+        chosen = "sfm" if box is not None else "none"
+        if source == "sfm" and box is None:
+            raise InputError(f"plant_box_source=sfm but {why}", path=config.data)
+    if source == "none":
+        reasons.append("plant_box_source=none")
+    if box is not None:
+        box = box_math.expand_box(box, config.plant_box_margin, clip_to=scene_aabb)
+    cameras = dataset.cameras
+    footprint = box_math.pixel_footprint(
+        cameras.camera_to_worlds[:, :3, 3].float().cpu(),
+        cameras.fx[:, 0].float().cpu(),
+        (box if box is not None else scene_aabb).mean(dim=0),
+    )
+    depth_count, depth_reason = _sfm_depth_observations(config, dataset, box)
+    scene_model = SceneModel(
+        plant_box=None if box is None else (tuple(box[0].tolist()), tuple(box[1].tolist())),  # type: ignore[arg-type]
+        plant_box_source=chosen,
+        reason="; ".join(reasons),
+        has_masks=hull_inputs is not None,
+        has_alpha=len(dataset) > 0 and dataset.get_numpy_image(0).shape[-1] == 4,
+        pixel_footprint=footprint,
+        sfm_depth_observations=depth_count,
+    )
+    CONSOLE.log(f"{scene_model.describe()}; SfM depth: {depth_reason}")
+    return scene_model
