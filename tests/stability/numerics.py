@@ -82,6 +82,7 @@ def tiny_tomato_model(has_masks: bool = True, background_color: str = "random"):
     """A Tomato-NeRF model small enough to run 65536 rays on a CPU: plant box [-0.3, 0.3]^3 in [-1, 1]^3."""
     from nerfstudio.data.scene_box import SceneBox
 
+    from tomato_nerf.data.scene_model import SceneModel
     from tomato_nerf.models.tomato_nerf import TomatoNeRFModelConfig
 
     config = TomatoNeRFModelConfig(
@@ -91,8 +92,9 @@ def tiny_tomato_model(has_masks: bool = True, background_color: str = "random"):
         proposal_net_args_list=[{"num_levels": 2, "min_res": 4, "max_res": 8, "log2_hashmap_size": 10, "hidden_dim": 4}],
         smoothness_num_points=64, background_color=background_color,
     )
-    box = torch.tensor([[-0.3, -0.3, -0.3], [0.3, 0.3, 0.3]])
-    metadata = {"plant_box": SceneBox(aabb=box), "has_masks": has_masks, "pixel_footprint": 0.01}
+    scene_model = SceneModel(plant_box=((-0.3, -0.3, -0.3), (0.3, 0.3, 0.3)), plant_box_source="masks", reason="test",
+                             has_masks=has_masks, has_alpha=False, pixel_footprint=0.01)
+    metadata = {"scene_model": scene_model}
     model = config.setup(scene_box=SceneBox(aabb=torch.tensor([[-1.0] * 3, [1.0] * 3])), num_train_data=1, metadata=metadata)
     model.train()
     return model

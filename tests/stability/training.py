@@ -66,6 +66,6 @@ def train_briefly(scene: Path, steps: int, rays: int = 512, lr: float = 1e-2, se
     outputs = pipeline.datamanager.train_dataparser_outputs
     scale = float(outputs.dataparser_scale)
     transform = outputs.dataparser_transform.double()  # p_model = scale * (R p + t)
-    box = pipeline.datamanager.train_dataset.metadata["plant_box"].aabb.double()
+    box = pipeline.datamanager.train_dataset.metadata["scene_model"].plant_scene_box().aabb.double()
     world = (box / scale - transform[:, 3]) @ transform[:, :3]  # R^T (p / scale - t), row vectors
     return BriefRun(losses, before, fixed_ray_psnr(pipeline), scale, box.float(), world)
