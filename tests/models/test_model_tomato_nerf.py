@@ -41,7 +41,7 @@ def test_masked_scene_switches_on_plant_box_background_field_and_silhouette(warm
     model = pipeline.model
     assert model.uses_plant_box and model.background_field is not None
     assert set(history[0]) == LOSSES_WITH_MASKS  # no SfM depth in the synthetic scene: no depth term
-    box = model.kwargs["metadata"]["plant_box"].aabb
+    box = model.scene_model.plant_scene_box().aabb
     assert bool(((box[1] - box[0]) > 0).all())
 
 
