@@ -191,11 +191,16 @@ class TomatoTrainerConfig(TrainerConfig):
 
     @nerfstudio_boundary
     def save_config(self) -> None:
-        """Check the output folder and the scene first: ``ns-train`` calls this before anything else is
-        written, so a bad input ends in one line (:class:`InputError`) and leaves no half-made run folder."""
+        """``ns-train`` calls this before anything else is written: check the output folder and the scene (a bad
+        input ends in one line, :class:`InputError`, and leaves no half-made run folder), decide the scene model
+        once (:func:`~tomato_nerf.data.multiscale_datamanager.store_scene_model`), then write config.yml with it,
+        so ns-eval / ns-export / ns-viewer read the scene model instead of re-deriving it from the training data."""
+        from tomato_nerf.data.multiscale_datamanager import TomatoDataManagerConfig, store_scene_model
         from tomato_nerf.validation import validate_training_inputs
 
         validate_training_inputs(self)
+        if isinstance(self.pipeline.datamanager, TomatoDataManagerConfig):
+            store_scene_model(self.pipeline.datamanager)
         super().save_config()
 
 
