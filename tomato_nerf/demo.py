@@ -14,14 +14,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from tomato_nerf.errors import InputError
+from tomato_nerf.progress import CONSOLE, progress_bar
 from tomato_nerf.staging import staged_dir
-
-CONSOLE = Console()
 
 
 @dataclass
@@ -87,10 +84,7 @@ class Demo:
 
         stages = ["synthetic scene", "training", "evaluation", "point cloud export", "comparison with the truth"]
         timings = {}
-        with Progress(
-            TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
-            TimeElapsedColumn(), console=CONSOLE,
-        ) as progress:
+        with progress_bar(transient=False) as progress:
             task = progress.add_task("demo", total=len(stages))
 
             def stage(name: str) -> None:

@@ -15,7 +15,7 @@ from PIL import Image
 
 from tomato_nerf.capture.command import ImagesCommand, LlffCommand, VideoCommand
 from tomato_nerf.capture.process import SceneOptions
-from tomato_nerf.capture.staging import RECORD_NAME
+from tomato_nerf.capture.output_folder import RECORD_NAME
 from tomato_nerf.errors import InputError
 
 

@@ -17,7 +17,7 @@ from tomato_nerf.capture.frames import (
     import_image_folder,
     sharpness,
 )
-from tomato_nerf.capture.staging import RECORD_NAME, check_output_dir
+from tomato_nerf.capture.output_folder import RECORD_NAME, check_output_dir
 from tomato_nerf.errors import InputError
 
 

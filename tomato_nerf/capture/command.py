@@ -25,10 +25,10 @@ from tomato_nerf.capture.process import (
     write_json,
     write_masks,
 )
-from tomato_nerf.capture.progress import CONSOLE
+from tomato_nerf.progress import CONSOLE
 from tomato_nerf.capture.pyramid import write_pyramid
 from tomato_nerf.capture.sfm import SfmOptions
-from tomato_nerf.capture.staging import RECORD_NAME, check_output_dir
+from tomato_nerf.capture.output_folder import RECORD_NAME, check_output_dir
 from tomato_nerf.errors import InputError
 from tomato_nerf.staging import staged_dir
 

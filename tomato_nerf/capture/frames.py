@@ -19,7 +19,7 @@ from PIL import Image, ImageOps, UnidentifiedImageError
 from skimage.color import rgb2gray
 from skimage.filters import laplace
 
-from tomato_nerf.capture.progress import progress_bar
+from tomato_nerf.progress import progress_bar
 from tomato_nerf.errors import InputError
 
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".webp")

@@ -26,11 +26,11 @@ from rich.table import Table
 
 from tomato_nerf.capture import masks as masks_lib
 from tomato_nerf.capture.frames import FrameSet, read_frames
-from tomato_nerf.capture.progress import CONSOLE, progress_bar, step
+from tomato_nerf.progress import CONSOLE, progress_bar, step
 from tomato_nerf.capture.pyramid import write_pyramid
 from tomato_nerf.capture.sfm import SfmOptions, run_sfm, write_sparse_depth, write_transforms
 from tomato_nerf.capture.sfm_masks import SfmMaskOptions, sfm_colour_classifier
-from tomato_nerf.capture.staging import RECORD_NAME
+from tomato_nerf.capture.output_folder import RECORD_NAME
 from tomato_nerf.point_cloud_io import read_ply
 
 MaskMethod = Literal["sfm-colour", "plant", "none"]

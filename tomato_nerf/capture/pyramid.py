@@ -16,7 +16,7 @@ from typing import Iterable, List, Sequence
 import numpy as np
 from PIL import Image
 
-from tomato_nerf.capture.progress import progress_bar
+from tomato_nerf.progress import progress_bar
 
 DEFAULT_FACTORS = (2, 4, 8)
 

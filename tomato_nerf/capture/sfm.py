@@ -18,7 +18,7 @@ from typing import Dict, Iterator, List, Literal, Optional, Sequence
 
 import numpy as np
 
-from tomato_nerf.capture.progress import progress_bar, step
+from tomato_nerf.progress import progress_bar, step
 from tomato_nerf.errors import InputError
 
 Matching = Literal["auto", "sequential", "exhaustive"]

@@ -17,13 +17,12 @@ import torch
 from jaxtyping import Bool, Float, Int, UInt8
 from torch import Tensor
 
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
 from nerfstudio.utils.rich_utils import CONSOLE
 
 from tomato_nerf.data.multiscale import area_downscale, downscale_mask
 from tomato_nerf.data.plant_dataset import PlantDataset
 from tomato_nerf.errors import InputError
+from tomato_nerf.progress import progress_bar
 
 
 @dataclass
@@ -170,15 +169,3 @@ def load_pixel_pool(dataset: PlantDataset, scales: Sequence[int], loss_exponent:
         f"({size_mb:.0f} MiB, masks: {'yes' if pool.masks is not None else 'no'}) in {time.perf_counter() - start:.1f}s"
     )
     return pool
-
-
-def progress_bar() -> Progress:
-    """nerfstudio-style rich progress bar (description, bar, elapsed, done / total), gone when finished."""
-    return Progress(
-        TextColumn("[progress.description]{task.description}"),
-        BarColumn(),
-        TimeElapsedColumn(),
-        MofNCompleteColumn(),
-        console=CONSOLE,
-        transient=True,
-    )

@@ -15,6 +15,14 @@
   direction, which ``Cameras.generate_rays`` returns as ``metadata["directions_norm"]``; that is what we use.
 - ``error``: the point's mean reprojection error (px). Kept, not used as a weight: every observation counts the
   same (COLMAP's mapper already drops points with errors above 4 px).
+
+Why not nerfstudio's ``create_sfm_depth`` + ``DepthDataset`` (depth-nerfacto's path): they store SfM depth as
+16-bit millimetre PNGs at integer pixels, read with the image, so (1) the depth would ride on the pixel batch,
+where a uniform draw of 4096 pixels hits only a handful of the ~0.1 % of pixels that have an observation,
+while we draw observations directly, a fixed number per batch; (2) our multiscale pool downscales every image,
+and a sparse depth map cannot be area-averaged; (3) integer pixels and millimetre steps round away the
+sub-pixel (u, v) and the scale of a scene in arbitrary SfM units; and (4) ``DepthDataset`` falls back to a
+monocular depth network downloaded at run time when a frame has no depth file, which cannot run offline.
 """
 
 from __future__ import annotations

@@ -18,7 +18,6 @@ sample's footprint (Zip-NeRF's anti-aliasing idea) without recomputing anything.
 from __future__ import annotations
 
 import math
-from typing import Optional
 
 import torch
 import torch.nn.functional as F

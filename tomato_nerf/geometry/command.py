@@ -30,13 +30,12 @@ class Compare(CompareOptions):
         return CompareOptions(**{f.name: getattr(self, f.name) for f in fields(CompareOptions)})
 
     def main(self) -> ComparisonResult:
-        from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
-
+        from tomato_nerf.progress import spinner
         from tomato_nerf.validation import check_output_dir
 
         check_output_dir(self.output_dir)  # before the (slow) comparison, not after it
 
-        with Progress(SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn(), transient=True) as bar:
+        with spinner() as bar:
             task = bar.add_task("comparing", total=None)
             result = compare_files(
                 self.pred, self.ref, self.output_dir, self.options(),

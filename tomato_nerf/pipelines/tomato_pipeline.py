@@ -24,7 +24,7 @@ from nerfstudio.utils import profiler
 
 from tomato_nerf.data.multiscale import area_downscale, downscale_mask, scaled_cameras
 from tomato_nerf.data.multiscale_datamanager import TomatoDataManager, TomatoDataManagerConfig
-from tomato_nerf.data.pixel_pool import progress_bar
+from tomato_nerf.progress import progress_bar
 
 
 @dataclass

@@ -42,13 +42,11 @@ class Synth:
     """Number of points in gt_points.ply."""
 
     def main(self) -> SceneInfo:
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
-
+        from tomato_nerf.progress import progress_bar
         from tomato_nerf.synth.scene import make_scene
 
-        columns = (TextColumn("rendering views"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn())
-        with Progress(*columns, transient=True) as bar:
-            task = bar.add_task("render", total=self.views)
+        with progress_bar() as bar:
+            task = bar.add_task("rendering views", total=self.views)
             info = make_scene(
                 self.output,
                 kind=self.kind,

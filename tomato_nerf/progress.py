@@ -1,4 +1,7 @@
-"""rich progress bars (as nerfstudio uses) for the long steps of process-data."""
+"""rich progress bars (as nerfstudio uses) for every step that takes more than a few seconds.
+
+Light to import (no nerfstudio, no torch), so a command's one-line errors stay quick.
+"""
 
 from __future__ import annotations
 
@@ -20,8 +23,8 @@ from rich.progress import (
 CONSOLE = Console(width=120)
 
 
-def progress_bar() -> Progress:
-    """A bar with a count, elapsed and remaining time; transient so the final summary stays clean."""
+def progress_bar(transient: bool = True) -> Progress:
+    """A bar with a count, elapsed and remaining time; transient (gone when done) so a summary stays clean."""
     return Progress(
         SpinnerColumn(),
         TextColumn("[progress.description]{task.description}"),
@@ -30,17 +33,20 @@ def progress_bar() -> Progress:
         TimeElapsedColumn(),
         TimeRemainingColumn(),
         console=CONSOLE,
-        transient=True,
+        transient=transient,
     )
+
+
+def spinner() -> Progress:
+    """A spinner with a description (updated as the work goes on) and the elapsed time, for uncounted work."""
+    return Progress(SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn(), console=CONSOLE, transient=True)
 
 
 @contextlib.contextmanager
 def step(description: str) -> Iterator[None]:
     """A spinner for a step without a count (e.g. one pycolmap call), then a one-line log with its time."""
     start = time.perf_counter()
-    with Progress(
-        SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn(), console=CONSOLE, transient=True
-    ) as progress:
+    with spinner() as progress:
         progress.add_task(description, total=None)
         yield
     CONSOLE.log(f"{description}: done in {time.perf_counter() - start:.1f} s")
