@@ -21,10 +21,12 @@ $(STAMP): pyproject.toml constraints.txt
 	$(PIP) install -q --upgrade pip
 	$(PIP) install -q -c constraints.txt torch==2.14.1 torchvision==0.29.1
 	$(PIP) install -q -c constraints.txt -e ".[test]"
-	$(PY) -m tomato_nerf.metrics.fetch_weights
 	touch $(STAMP)
 
+# The LPIPS AlexNet weights live in torch hub's cache, outside the venv: checked (and fetched once) on every
+# install, so a deleted or corrupt file is caught here, not in the middle of an evaluation.
 install: system-deps $(STAMP)
+	$(PY) -m tomato_nerf.metrics.fetch_weights
 
 demo: install
 	$(VENV)/bin/tomato-nerf demo
