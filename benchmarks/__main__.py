@@ -33,7 +33,7 @@ from benchmarks.results_rows import load_rows
 from benchmarks.run_one_markers import TRAINED_MARKER
 from benchmarks.suite import RESULTS, SUITE_YAML, Block, RunSpec, blocks, load_suite, row_key
 from benchmarks.yaml_config import Scalar
-from tomato_nerf.errors import INPUT_ERROR_EXIT_CODE, InputError
+from tomato_nerf.errors import InputError, exit_on_user_error
 
 REPO = Path(__file__).resolve().parents[1]
 LOGS = REPO / ".cache" / "bench_logs"
@@ -247,11 +247,8 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     import tyro
 
     args = tyro.cli(BenchmarksCommand, args=argv, description=__doc__)
-    try:
+    with exit_on_user_error():
         todo = plan_blocks(args)
-    except InputError as error:
-        print(f"error: {error}", file=sys.stderr)
-        raise SystemExit(INPUT_ERROR_EXIT_CODE) from None
     threads = 1 if args.parallel == 2 else args.threads
 
     plan = [(block, [s for s in pending(block, args.results_dir) if s.method not in args.skip_methods and s.tag not in args.skip_tags]) for block in todo]

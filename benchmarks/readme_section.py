@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Optional, Sequence, Tuple
 
-from benchmarks.rows import COMMANDS, SCALES, budget_of, cloud, cores_of, count_word, fmt, load_span, metric, no_plant_points, same_setting, side_by_side, started_together, status
+from benchmarks.rows import COMMANDS, SCALES, budget_of, cloud, cores_of, count_word, fmt, load_span, metric, same_setting, side_by_side, started_together, status
 from benchmarks.suite import RESULTS
 from benchmarks.tables import coverage_matrix, profile_shares, runs_table, step_table, targets
 

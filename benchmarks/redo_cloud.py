@@ -51,7 +51,7 @@ def main() -> None:
             row.pop("export_error")
             row["export_points"] = row["cloud_metrics"].get("points_exported", args.points)
             row["export_redone"] = time.strftime("%Y-%m-%dT%H:%M:%S")
-        except (Exception, SystemExit) as error:
+        except Exception as error:
             row["export_error"] = f"{type(error).__name__}: {error} (redo with {args.points} points)"
         row["export_seconds_redo"] = time.perf_counter() - start
         replace_row(args.results, row)

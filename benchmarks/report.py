@@ -12,7 +12,6 @@ The pieces: rows (reading), tables, figures, readme_section (the README block).
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 from typing import Dict, List, Optional
 
@@ -22,7 +21,7 @@ from benchmarks.results_rows import write_atomic
 from benchmarks.rows import COMMANDS, budget_of, latest_per_key, read_rows
 from benchmarks.suite import RESULTS, blocks, row_key
 from benchmarks.tables import ablation_note, ablation_table, citrus_table, profile_section, ran_together, runs_table, scales_section, step_table, targets
-from tomato_nerf.errors import INPUT_ERROR_EXIT_CODE, InputError
+from tomato_nerf.errors import InputError, exit_on_user_error
 
 REPO = Path(__file__).resolve().parents[1]
 START, END = "<!-- results:start -->", "<!-- results:end -->"
@@ -154,11 +153,8 @@ def main() -> None:
     parser.add_argument("--docs", type=Path, default=REPO / "docs")
     parser.add_argument("--readme", type=Path, default=REPO / "README.md")
     args = parser.parse_args()
-    try:
+    with exit_on_user_error():
         print(build(args.results, args.docs, args.readme))
-    except InputError as error:
-        print(f"error: {error}", file=sys.stderr)
-        raise SystemExit(INPUT_ERROR_EXIT_CODE) from None
 
 
 if __name__ == "__main__":

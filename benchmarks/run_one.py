@@ -19,7 +19,6 @@ import contextlib
 import json
 import os
 import signal
-import sys
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -33,7 +32,7 @@ from benchmarks.run_one_markers import TRAINED_MARKER
 from benchmarks.peers import configure_peer, is_peer
 from benchmarks.scenes import get_scene
 from benchmarks.yaml_config import Scalar
-from tomato_nerf.errors import INPUT_ERROR_EXIT_CODE, InputError
+from tomato_nerf.errors import InputError, exit_on_user_error
 
 CURVE_EVERY_S = 5.0  # seconds between two points of the training curve
 
@@ -177,11 +176,8 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     import tyro
 
     args = tyro.cli(RunOneCommand, args=argv, description=__doc__)
-    try:
+    with exit_on_user_error():
         run(args)
-    except InputError as error:
-        print(f"error: {error}", file=sys.stderr)
-        raise SystemExit(INPUT_ERROR_EXIT_CODE) from None
 
 
 def run(args: RunOneCommand) -> None:
@@ -246,7 +242,7 @@ def run(args: RunOneCommand) -> None:
             try:
                 with time_limit(args.export_timeout_s):
                     row["cloud_metrics"] = cloud_accuracy(trained.config_path, scene, work, args.export_points, args.method)
-            except (Exception, SystemExit) as error:  # keep the image metrics of a run whose export fails
+            except Exception as error:  # keep the image metrics of a run whose export fails
                 row["export_error"] = f"{type(error).__name__}: {error}"
             row["export_seconds"] = time.perf_counter() - start
         row["work_dir"] = str(work)

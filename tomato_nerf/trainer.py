@@ -40,20 +40,6 @@ from tomato_nerf.staging import staged_file
 __all__ = ["GuardedOptimizers", "TomatoTrainer", "TomatoTrainerConfig", "TrainingDiverged", "plain_state"]
 
 
-def allow_numpy_in_checkpoints() -> None:
-    """Allow-list numpy types for torch's weights-only unpickler (old checkpoints written before
-    :func:`plain_state`). Obsolete: to be deleted once ``method_configs`` no longer calls it."""
-    add_safe_globals = getattr(torch.serialization, "add_safe_globals", None)
-    if add_safe_globals is None:  # torch < 2.4 has no weights-only default to work around
-        return
-    try:  # numpy >= 2 pickles scalars as numpy._core.multiarray.scalar, numpy 1.x as numpy.core...
-        from numpy._core import multiarray
-    except ImportError:
-        from numpy.core import multiarray
-    dtype_classes = [type(np.dtype(name)) for name in ("float64", "float32", "int64", "int32", "bool")]
-    add_safe_globals([multiarray.scalar, multiarray._reconstruct, np.ndarray, np.dtype, *dtype_classes])
-
-
 def plain_state(value: Any) -> Any:
     """``value`` (a state dict) with numpy scalars as Python numbers and numpy arrays as tensors, so
     ``torch.load(weights_only=True)`` reads it with nothing allow-listed."""

@@ -35,7 +35,7 @@ from tomato_nerf.data.pixel_pool import PixelPool, load_pixel_pool, pixel_layout
 from tomato_nerf.data.plant_dataset import PlantDataset
 from tomato_nerf.data.scene_model import PlantBoxSource, SceneModel, decide_scene_model, load_sfm_depth_sampler
 from tomato_nerf.data.sparse_depth import SparseDepthSampler
-from tomato_nerf.errors import InputError
+from tomato_nerf.errors import InputError, nerfstudio_boundary
 
 
 @dataclass
@@ -117,6 +117,7 @@ class TomatoDataManager(VanillaDataManager[PlantDataset]):
     eval_pool: Optional[PixelPool] = None
     train_sparse_depth: Optional[SparseDepthSampler] = None
 
+    @nerfstudio_boundary  # ns-eval / ns-export / ns-viewer build it: a bad flag is one line there too
     def __init__(
         self,
         config: TomatoDataManagerConfig,

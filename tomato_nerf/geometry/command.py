@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import sys
 from dataclasses import dataclass, fields
 from pathlib import Path
 
@@ -69,14 +68,11 @@ def print_summary(result: ComparisonResult, output_dir: Path) -> None:
 
 def run(argv=None) -> None:
     """Parse ``argv`` as the compare subcommand's flags and run it; InputError -> one line, exit 2."""
-    from tomato_nerf.errors import INPUT_ERROR_EXIT_CODE, InputError
+    from tomato_nerf.errors import exit_on_user_error
 
     command = tyro.cli(Compare, args=argv)
-    try:
+    with exit_on_user_error():
         command.main()
-    except InputError as error:
-        print(f"error: {error}", file=sys.stderr)
-        sys.exit(INPUT_ERROR_EXIT_CODE)
 
 
 if __name__ == "__main__":
