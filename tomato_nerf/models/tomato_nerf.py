@@ -61,8 +61,9 @@ class TomatoNeRFModelConfig(ModelConfig):
     _target: Type = field(default_factory=lambda: TomatoNeRFModel)
     implementation: Literal["auto", "tcnn", "torch"] = "auto"
     """Hash grid / MLP backend: auto = tcnn with tiny-cuda-nn on CUDA, our CPU hash grid otherwise."""
-    scene_model: Literal["auto", "plant-box", "unbounded"] = "auto"
-    """auto: a plant box when the scene has masks (or alpha), scene contraction otherwise."""
+    bounds: Literal["auto", "plant-box", "unbounded"] = "auto"
+    """What the field covers. auto: the scene model's plant box when the scene has masks (or alpha), else the
+    whole scene under scene contraction."""
     # hash grid (paper III.A: T, F, L)
     num_levels: int = 12
     """L: number of hash-grid levels."""
@@ -156,8 +157,8 @@ class TomatoNeRFModel(Model):
         device_is_cuda = str(self.kwargs.get("device", "cpu")).startswith("cuda")
         implementation = choose_implementation(self.config.implementation, device_is_cuda)
 
-        use_box = self.config.scene_model == "plant-box" or (
-            self.config.scene_model == "auto" and plant_box is not None and (self.has_masks or self.has_alpha)
+        use_box = self.config.bounds == "plant-box" or (
+            self.config.bounds == "auto" and plant_box is not None and (self.has_masks or self.has_alpha)
         )
         if use_box:
             box = plant_box if plant_box is not None else self.scene_box
