@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import warnings
 from pathlib import Path
 from typing import Dict, List
@@ -12,7 +13,7 @@ import torch
 def build_pipeline(method: str, data: Path, rays: int, **model_overrides):
     from nerfstudio.configs.method_configs import all_methods
 
-    config = all_methods[method]
+    config = copy.deepcopy(all_methods[method])  # the registry's object stays as registered for the next test
     config.machine.device_type = "cpu"
     config.pipeline.datamanager.data = data
     config.pipeline.datamanager.train_num_rays_per_batch = rays
@@ -48,21 +49,22 @@ def train_steps(pipeline, steps: int, lr: float) -> List[Dict[str, float]]:
 
 
 @torch.no_grad()
-def psnr_on_fixed_rays(pipeline, seed: int = 0) -> float:
-    """PSNR of the model on one fixed batch of training rays (same rays before and after training)."""
-    torch.manual_seed(seed)
-    ray_bundle, batch = pipeline.datamanager.next_train(0)
+def psnr_on_held_out_views(pipeline) -> float:
+    """PSNR over the eval split's whole images (views never trained on), on the renderer's eval background.
+
+    MSE pooled over all pixels of all eval images, then -10 log10(MSE)."""
     model = pipeline.model
+    dataset = pipeline.datamanager.eval_dataset
+    cameras = dataset.cameras.to(model.device)
     was_training = model.training
     model.eval()
-    outputs = model(ray_bundle)
+    squared_errors = []
+    for index in range(len(dataset)):
+        rgb = model.get_outputs_for_camera(cameras[index : index + 1])["rgb"]
+        target = model.renderer_rgb.blend_background(dataset[index]["image"].to(rgb.device))[..., :3]
+        squared_errors.append(((rgb - target) ** 2).flatten())
     model.train(was_training)
-    prediction, target = model.renderer_rgb.blend_background_for_loss_computation(
-        pred_image=outputs["rgb"], pred_accumulation=outputs["accumulation"], gt_image=batch["image"]
-    )
-    if getattr(model, "background_field", None) is not None:
-        prediction, target = outputs["rgb"], batch["image"][..., :3]
-    return float(-10 * torch.log10(torch.mean((prediction - target) ** 2)))
+    return float(-10 * torch.log10(torch.cat(squared_errors).mean()))
 
 
 def run_ns(command: str, *args: str, timeout: int = 900) -> None:

@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from tests.conftest import ns_command
-from tests.models.model_training import build_pipeline, ns_eval, ns_train, psnr_on_fixed_rays, run_ns, train_steps
+from tests.models.model_training import build_pipeline, ns_eval, ns_train, psnr_on_held_out_views, run_ns, train_steps
 
 SMALL = {"num_layers": 4, "layer_width": 64}
 
@@ -55,13 +55,25 @@ def test_the_default_tiny_nerf_starts_alive_so_gradients_reach_every_layer(tiny_
 
 
 @pytest.mark.slow
-def test_30_iterations_on_a_32px_synthetic_scene_raise_psnr(tiny_plant_scene):
+def test_30_iterations_on_a_32px_synthetic_scene_raise_psnr_on_held_out_views(tiny_plant_scene):
+    """PSNR on the test split's 2 whole views (never trained on), not on training rays, so it fails when eval
+    cameras or eval rendering are wrong (pose convention, ray generation, background) even if training fits its
+    own rays; the best-constant-colour floor fails a model that learns only the mean colour (no geometry).
+    Measured (4 x 64 MLP, 512 rays, lr 5e-3) on torch seeds 0, 1, 2: 11.9-13.0 -> 16.7-18.3 dB (+3.6 to +5.9)
+    after 30 steps, best constant colour 14.2 dB; 3 steps (1/10) give +0.4 to +0.8 dB, 12.8-13.4 dB: both fail."""
+    random.seed(0)
     torch.manual_seed(0)
     pipeline = build_pipeline("tiny-nerf", tiny_plant_scene, 512, **SMALL)
-    before = psnr_on_fixed_rays(pipeline)
+    train_names = set(pipeline.datamanager.train_dataset.image_filenames)
+    held_out = pipeline.datamanager.eval_dataset
+    assert len(held_out) >= 2 and not train_names & set(held_out.image_filenames)
+    blend = pipeline.model.renderer_rgb.blend_background
+    images = torch.stack([blend(held_out[i]["image"])[..., :3] for i in range(len(held_out))])
+    floor = float(-10 * torch.log10(torch.mean((images - images.mean(dim=(0, 1, 2))) ** 2)))
+    before = psnr_on_held_out_views(pipeline)
     train_steps(pipeline, 30, lr=5e-3)
-    after = psnr_on_fixed_rays(pipeline)
-    assert after > before + 2.0, (before, after)
+    after = psnr_on_held_out_views(pipeline)
+    assert after > before + 2.0 and after > floor + 1.0, (before, after, floor)
 
 
 @pytest.fixture(scope="module")
@@ -76,24 +88,40 @@ def trained_tiny_nerf(tiny_plant_scene, tmp_path_factory) -> Path:
 
 @pytest.mark.slow
 def test_ns_eval_writes_psnr_ssim_lpips(trained_tiny_nerf, tmp_path):
+    """LPIPS is always reported (its weights are fetched at install and a missing file fails loudly), so a
+    missing key fails here instead of being skipped."""
     metrics = ns_eval(trained_tiny_nerf, tmp_path / "eval.json")
-    assert {"psnr", "ssim"} <= set(metrics) and 5.0 < metrics["psnr"] < 60.0
-    from tomato_nerf.metrics import get_lpips
-
-    if get_lpips() is not None:  # weights fetched by `make install`
-        assert 0.0 < metrics["lpips"] < 1.0
+    assert {"psnr", "ssim", "lpips"} <= set(metrics) and 5.0 < metrics["psnr"] < 60.0
+    assert 0.0 < metrics["lpips"] < 1.0
 
 
 @pytest.mark.slow
-def test_ns_export_pointcloud_writes_points(trained_tiny_nerf, tmp_path):
-    run_ns(
-        "ns-export", "pointcloud", "--load-config", str(trained_tiny_nerf), "--output-dir", str(tmp_path),
-        "--num-points", "2000", "--normal-method", "open3d", "--remove-outliers", "False",
-    )
+def test_ns_export_pointcloud_writes_points_seen_by_the_training_cameras(trained_tiny_nerf, tiny_plant_scene, tmp_path):
+    """Every exported point comes from a training ray, so in the world frame it lies in front of and inside the
+    image of at least one training camera of transforms.json (30 steps of tiny-nerf do not yet put it on the plant).
+    Fails when the export's world frame is wrong (dataparser transform or scale not undone, or applied twice),
+    not just when no file is written."""
+    import json
+
+    import numpy as np
     import open3d as o3d
 
-    cloud = o3d.io.read_point_cloud(str(tmp_path / "point_cloud.ply"))
-    assert len(cloud.points) >= 1000
+    run_ns(
+        "ns-export", "pointcloud", "--load-config", str(trained_tiny_nerf), "--output-dir", str(tmp_path),
+        "--num-points", "2000", "--normal-method", "open3d", "--remove-outliers", "False", "--save-world-frame", "True",
+    )
+    points = np.asarray(o3d.io.read_point_cloud(str(tmp_path / "point_cloud.ply")).points)
+    meta = json.loads((tiny_plant_scene / "transforms.json").read_text())
+    train = set(meta["train_filenames"])
+    seen = np.zeros(len(points), dtype=bool)
+    for frame in (f for f in meta["frames"] if f["file_path"] in train):
+        w2c = np.linalg.inv(np.array(frame["transform_matrix"]))
+        cam = points @ w2c[:3, :3].T + w2c[:3, 3]
+        z = -cam[:, 2]  # OpenGL camera: looks down -z
+        u = meta["fl_x"] * cam[:, 0] / z + meta["cx"]
+        v = -meta["fl_y"] * cam[:, 1] / z + meta["cy"]
+        seen |= (z > 0) & (u >= 0) & (u <= meta["w"]) & (v >= 0) & (v <= meta["h"])
+    assert len(points) >= 1000 and seen.mean() > 0.99, (len(points), seen.mean())
 
 
 def _free_port() -> int:
