@@ -1,5 +1,7 @@
-"""Running nerfstudio's own nerfacto on a CPU, offline, for comparison runs only: the one place that changes a
-peer's config (nerfstudio's method registry itself is never mutated).
+"""Running nerfstudio's own nerfacto on a CPU, offline, for comparison runs only: the one compatibility module
+of the benchmarks. It configures copies of a peer's config; the only touch on nerfstudio itself is
+:func:`peer_registered`, which lists such a copy in nerfstudio's method registry for the duration of a block
+(``eval_setup`` reads the data manager class from there) and puts the original entry back after.
 
 nerfacto as a user would run it on a CPU: torch hash grid (no tiny-cuda-nn), full precision, a single-process
 VanillaDataManager (data loading is not what is measured; ParallelDataManager's workers would only add noise)
