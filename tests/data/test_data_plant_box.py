@@ -22,7 +22,16 @@ from tomato_nerf.data import plant_box as pb
 from tomato_nerf.errors import InputError
 
 
-def test_projection_inverts_nerfstudio_rays():
+def _project(points, c2w, fx, fy, cx, cy):
+    """The pinhole projection plant_box's docstring states (and carve_hull implements inline, in numpy):
+    p_c = R^T (p - t); depth = -z_c; u = cx + fx x_c / depth; v = cy - fy y_c / depth."""
+    local = (points - c2w[:3, 3]) @ c2w[:3, :3]
+    depth = -local[:, 2]
+    return torch.stack([cx + fx * local[:, 0] / depth, cy - fy * local[:, 1] / depth], dim=-1), depth
+
+
+def test_projection_convention_of_plant_box_inverts_nerfstudio_rays():
+    """Catches a convention (OpenGL -z forward, v down) that disagrees with the rays nerfstudio generates."""
     c2w = look_at_c2w([1.5, -2.0, 1.0], target=[0.1, 0.2, -0.1])
     fx, fy, cx, cy, w, h = 40.0, 44.0, 17.0, 13.5, 36, 28
     camera = Cameras(
@@ -32,7 +41,7 @@ def test_projection_inverts_nerfstudio_rays():
     rays = camera.generate_rays(camera_indices=0)  # [h, w] rays through pixel centres
     t = torch.linspace(0.5, 3.0, h * w).reshape(h, w, 1)
     points = (rays.origins + t * rays.directions).reshape(-1, 3)
-    uv, depth = pb.project_points(points, camera.camera_to_worlds[0], fx, fy, cx, cy)
+    uv, depth = _project(points, camera.camera_to_worlds[0], fx, fy, cx, cy)
     v, u = torch.meshgrid(torch.arange(h) + 0.5, torch.arange(w) + 0.5, indexing="ij")
     torch.testing.assert_close(uv, torch.stack([u, v], -1).reshape(-1, 2), atol=1e-3, rtol=0)
     assert torch.all(depth > 0)

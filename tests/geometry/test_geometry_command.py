@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from tests.geometry.conftest import write_ply
-from tomato_nerf.geometry import report
+from tomato_nerf.geometry import outputs as report
 from tomato_nerf.geometry.command import run
 from tomato_nerf.geometry.compare import CompareOptions, compare_files
-from tomato_nerf.geometry.report import REPORT_FILES
+from tomato_nerf.geometry.outputs import REPORT_FILES
 
 REPO = Path(__file__).resolve().parents[2]
 

@@ -29,23 +29,6 @@ def voxel_centres(aabb: Float[Tensor, "2 3"], resolution: int) -> Float[Tensor, 
     return grid.reshape(-1, 3)
 
 
-def project_points(
-    points: Float[Tensor, "n 3"], c2w: Float[Tensor, "3 4"], fx: float, fy: float, cx: float, cy: float
-) -> Tuple[Float[Tensor, "n 2"], Float[Tensor, "n"]]:
-    """Pinhole projection in nerfstudio's OpenGL convention: returns pixel coords (u, v) and depth.
-
-    camera coords p_c = R^T (p - t); depth = -z_c; u = cx + fx x_c / depth; v = cy - fy y_c / depth.
-    Points behind the camera get depth <= 0 (their (u, v) is meaningless).
-    """
-    rotation, origin = c2w[:3, :3], c2w[:3, 3]
-    local = (points - origin) @ rotation  # (R^T (p - t))^T = (p - t)^T R
-    depth = -local[:, 2]
-    safe = torch.where(depth.abs() > 1e-9, depth, torch.full_like(depth, 1e-9))
-    u = cx + fx * local[:, 0] / safe
-    v = cy - fy * local[:, 1] / safe
-    return torch.stack([u, v], dim=-1), depth
-
-
 def mask_distance_map(mask: Bool[Tensor, "h w"]) -> Float[Tensor, "h w"]:
     """Euclidean distance (pixels) from each pixel to the nearest mask pixel (0 on the mask).
 

@@ -292,7 +292,7 @@ def compare_files(
     progress: Optional[ProgressCallback] = None,
 ) -> ComparisonResult:
     """Read both files, compare them and (if ``output_dir``) write the report files there atomically."""
-    from tomato_nerf.geometry.report import write_report
+    from tomato_nerf.geometry.outputs import write_report
 
     options = options or CompareOptions()
     options.check()
