@@ -130,9 +130,8 @@ class TomatoDataManager(VanillaDataManager[PlantDataset]):
         config.check()
         self.scales = config.active_scales()  # setup_train (called by the base constructor) needs it
         super().__init__(config, device=device, test_mode=test_mode, world_size=world_size, local_rank=local_rank, **kwargs)
-        if config.scene_model is None:  # not stored (a data manager built directly, not through ns-train)
-            config.scene_model = decide_scene_model(config, self.train_dataset)
-        self.scene_model = config.scene_model
+        # Not stored: a data manager built directly, not through ns-train (decided here, for this object only).
+        self.scene_model = config.scene_model or decide_scene_model(config, self.train_dataset)
         for dataset in (self.train_dataset, self.eval_dataset):
             dataset.metadata["scene_model"] = self.scene_model
         if self.test_mode == "val" and self.scene_model.has_sfm_depth:
@@ -141,7 +140,7 @@ class TomatoDataManager(VanillaDataManager[PlantDataset]):
             )
 
     def _plant_aabb(self) -> Optional[Tensor]:
-        box = self.scene_model.plant_scene_box() if self.scene_model is not None else None
+        box = self.scene_model.plant_scene_box()
         return box.aabb if box is not None else None
 
     @property
