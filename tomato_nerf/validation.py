@@ -128,7 +128,9 @@ def validate_training_inputs(config: Any) -> None:
     """Checks for an ``ns-train`` config before anything is written: the output folder, then the scene.
 
     Meant for ``TrainerConfig.save_config`` (the first thing ``ns-train`` writes), so that a bad scene
-    leaves no half-made run folder behind. Only nerfstudio-data scenes are checked.
+    leaves no half-made run folder behind. Only nerfstudio-data scenes are checked: first the files
+    (:func:`validate_scene`), then whether their content can be learned
+    (:func:`tomato_nerf.scene_checks.check_scene_content`, whose warnings are logged).
     """
     check_output_dir(config.output_dir)
     datamanager = config.pipeline.datamanager
@@ -137,7 +139,10 @@ def validate_training_inputs(config: Any) -> None:
     if data is None and dataparser is not None:
         data = getattr(dataparser, "data", None)
     if data is not None and reads_nerfstudio_data(dataparser):
+        from tomato_nerf.scene_checks import check_scene_content, log_warnings
+
         validate_scene(data, check_points=bool(getattr(dataparser, "load_3D_points", False)))
+        log_warnings(check_scene_content(data, dataparser))
 
 
 def reads_nerfstudio_data(dataparser_config: Any) -> bool:

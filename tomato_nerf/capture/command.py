@@ -2,7 +2,8 @@
 
 One command from a phone video (or photos, or an LLFF scene) to a nerfstudio-ready scene, with
 no COLMAP or ffmpeg binary: PyAV decodes, pycolmap solves the poses. Everything is written to a
-temporary folder next to SCENE and moved into place at the end.
+temporary folder next to SCENE and moved into place at the end, once the scene passes the checks ns-train
+runs (:func:`tomato_nerf.scene_checks.check_written_scene`): process-data never writes a scene ns-train refuses.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from tomato_nerf.capture.pyramid import write_pyramid
 from tomato_nerf.capture.sfm import SfmOptions
 from tomato_nerf.capture.output_folder import RECORD_NAME, check_output_dir
 from tomato_nerf.errors import InputError
+from tomato_nerf.scene_checks import check_written_scene
 from tomato_nerf.staging import staged_dir
 
 
@@ -50,6 +52,7 @@ def _sfm_scene(command: Any, kind: str, read_frames: Callable[[Path], FrameSet])
         frames = read_frames(scene_dir / "images")
         record = {"source": source, "options": _options_record(command)}
         summary = process_frames(scene_dir, frames, kind == "video", command.sfm, command.scene, record, start)
+        check_written_scene(scene_dir, command.output_dir, console=CONSOLE)  # never a scene ns-train refuses
     print_summary(summary, command.output_dir)
     return summary
 
@@ -169,6 +172,7 @@ class LlffCommand:
                 "seconds": time.perf_counter() - start,
             }
             write_json(scene_dir / RECORD_NAME, {"source": source, "options": _options_record(self), "summary": summary})
+            check_written_scene(scene_dir, self.output_dir, console=CONSOLE)
         CONSOLE.print(
             f"[bold green]Imported {len(names)} LLFF views ({size[0]}x{size[1]}, from {summary['source_level']}) "
             f"to {self.output_dir}[/bold green]"

@@ -75,9 +75,11 @@ class SceneModel:
         )
 
 
-def _hull_masks(dataset: PlantDataset, hull_resolution: int) -> Optional[Tuple[List[Tensor], Tensor]]:
-    """Masks max-pooled to at most ~8 x hull_resolution px per side and the matching (fx, fy, cx, cy) per camera;
-    None when the scene has no masks, or only an alpha channel that is opaque everywhere."""
+def _hull_masks(dataset: PlantDataset, hull_resolution: int) -> Optional[Tuple[List[Tensor], Tensor, Tensor]]:
+    """Masks max-pooled to at most ~8 x hull_resolution px per side with the matching camera-to-worlds and
+    (fx, fy, cx, cy) per camera; None when the scene has no masks, or only an alpha channel that is opaque
+    everywhere. Empty masks are left out: one would carve away every voxel its camera sees (the content checks
+    warn about them), so a few of them would make the hull empty."""
     masks: List[Tensor] = []
     factors: List[int] = []
     for _, mask in dataset.views():
@@ -90,18 +92,22 @@ def _hull_masks(dataset: PlantDataset, hull_resolution: int) -> Optional[Tuple[L
         return None
     cameras = dataset.cameras
     intrinsics = torch.cat([cameras.fx, cameras.fy, cameras.cx, cameras.cy], dim=-1).cpu()
-    return masks, intrinsics / torch.tensor(factors, dtype=torch.float32)[:, None]
+    intrinsics = intrinsics / torch.tensor(factors, dtype=torch.float32)[:, None]
+    keep = [index for index, mask in enumerate(masks) if bool(mask.any())]
+    return [masks[i] for i in keep], cameras.camera_to_worlds.float().cpu()[keep], intrinsics[keep]
 
 
 def _hull_box(
-    dataset: PlantDataset, masks: List[Tensor], intrinsics: Tensor, resolution: int, min_view_fraction: float
+    dataset: PlantDataset, masks: List[Tensor], c2ws: Tensor, intrinsics: Tensor, resolution: int, min_view_fraction: float
 ) -> Tuple[Optional[Float[Tensor, "2 3"]], str]:
     """Plant box (before the margin) from the visual hull, and a sentence saying how it was found."""
     start = time.perf_counter()
+    if not masks:
+        return None, "every mask is empty"
     occupancy = box_math.visual_hull(
         dataset.scene_box.aabb.float().cpu(),
         resolution,
-        dataset.cameras.camera_to_worlds.float().cpu(),
+        c2ws,
         intrinsics,
         masks,
         min_views=min(2, len(masks)),
@@ -167,6 +173,16 @@ def decide_scene_model(config: "TomatoDataManagerConfig", dataset: PlantDataset)
             box, why = _hull_box(dataset, *hull_inputs, config.hull_resolution, config.hull_min_view_fraction)
             reasons.append(why)
             chosen = "masks" if box is not None else "none"
+            if box is not None:
+                box = box_math.expand_box(box, config.plant_box_margin, clip_to=scene_aabb)
+            if box is None or not bool(torch.all(box[1] > box[0])):
+                # masks that exist but carve nothing (or only outside the scene box) do not match the cameras
+                raise InputError(
+                    f"the masks do not agree with the cameras: {why if box is None else 'their visual hull lies outside the scene box'}",
+                    path=config.data,
+                    fix="check that each mask belongs to its image and that transform_matrix is camera-to-world "
+                    "in nerfstudio's OpenGL axes (or use --pipeline.datamanager.plant-box-source sfm)",
+                )
         if source == "masks" and box is None:
             raise InputError(
                 f"plant_box_source=masks but {reasons[-1]}",
@@ -181,7 +197,7 @@ def decide_scene_model(config: "TomatoDataManagerConfig", dataset: PlantDataset)
             raise InputError(f"plant_box_source=sfm but {why}", path=config.data)
     if source == "none":
         reasons.append("plant_box_source=none")
-    if box is not None:
+    if box is not None and chosen == "sfm":
         box = box_math.expand_box(box, config.plant_box_margin, clip_to=scene_aabb)
     cameras = dataset.cameras
     footprint = box_math.pixel_footprint(

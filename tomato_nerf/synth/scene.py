@@ -26,6 +26,8 @@ import numpy as np
 from PIL import Image
 
 from tomato_nerf.errors import InputError
+from tomato_nerf.progress import CONSOLE
+from tomato_nerf.scene_checks import check_written_scene
 from tomato_nerf.staging import staged_dir
 from tomato_nerf.synth.cameras import PinholeCamera, fit_orbit_radius, orbit_cameras
 from tomato_nerf.synth.plant import KINDS, PART_NAMES, Plant, build_plant
@@ -199,6 +201,8 @@ def make_scene(
         test = [k for k in range(views) if k % TEST_EVERY == 0]
         train = [k for k in range(views) if k % TEST_EVERY != 0]
         _write_transforms(tmp / "transforms.json", cameras, train, test)
+        # the checks ns-train runs; a scene too small to train (tests use 2-3 views) is written with a warning
+        check_written_scene(tmp, output, fatal=False, console=CONSOLE)
         write_ply(tmp / "gt_points.ply", cloud)
         _write_preview(tmp / "preview.png", [tiles[k] for k in sorted(tiles)])
         info = SceneInfo(
