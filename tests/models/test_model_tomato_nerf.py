@@ -12,6 +12,9 @@ import torch
 
 from tests.models.model_training import build_pipeline, descend_on_term, ns_eval, ns_train, run_ns, train_steps
 
+MESH_MEDIAN_BOUND = 0.06
+"""Median distance of the Poisson mesh's vertices to the true surface, as a fraction of the plant height (measured
+2.4% on the 32 px scene after 120 steps: a 2.5x margin)."""
 LOSSES_WITH_MASKS = {"rgb_loss", "silhouette_loss", "density_loss", "smoothness_loss", "interlevel_loss"}
 
 
@@ -125,12 +128,28 @@ def test_ns_eval_reports_metrics_averaged_over_the_four_scales(trained_tomato_ne
 
 
 @pytest.mark.slow
-def test_ns_export_poisson_meshes_the_plant_with_the_models_own_normals(trained_tomato_nerf, tmp_path):
+def test_ns_export_poisson_meshes_the_plant_with_the_models_own_normals(trained_tomato_nerf, tiny_plant_scene, tmp_path):
+    """The mesh lies on the plant: catches normals that point the wrong way (Poisson then wraps the air around the
+    plant) or a mesh in another frame, which a face count alone lets through."""
     run_ns(
         "ns-export", "poisson", "--load-config", str(trained_tomato_nerf), "--output-dir", str(tmp_path),
         "--num-points", "5000", "--texture-method", "point_cloud",
     )
+    import json
+
+    import open3d as o3d
     import trimesh
+    from scipy.spatial import cKDTree
+
+    from tomato_nerf.synth import SceneInfo
 
     mesh = trimesh.load(tmp_path / "poisson_mesh.ply", force="mesh")
     assert len(mesh.faces) > 1000 and np.isfinite(mesh.vertices).all()
+    # ns-export poisson writes in the dataparser's frame: p -> s (R p + t), dataparser_transforms.json
+    frame = json.loads((trained_tomato_nerf.parent / "dataparser_transforms.json").read_text())
+    transform, scale = np.asarray(frame["transform"]), float(frame["scale"])
+    truth = np.asarray(o3d.io.read_point_cloud(str(tiny_plant_scene / "gt_points.ply")).points)
+    truth = (truth @ transform[:3, :3].T + transform[:3, 3]) * scale
+    distance, _ = cKDTree(truth).query(np.asarray(mesh.vertices))
+    height = scale * SceneInfo.load(tiny_plant_scene).plant_height
+    assert np.median(distance) < MESH_MEDIAN_BOUND * height, np.median(distance) / height
