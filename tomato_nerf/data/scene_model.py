@@ -157,6 +157,15 @@ def load_sfm_depth_sampler(
     return sampler if len(sampler) > 0 else None
 
 
+def _masks_disagree(config: "TomatoDataManagerConfig", why: str) -> InputError:
+    return InputError(
+        f"the masks do not agree with the cameras: {why}",
+        path=config.data,
+        fix="check that each mask belongs to its image and that transform_matrix is camera-to-world "
+        "in nerfstudio's OpenGL axes (or use --pipeline.datamanager.plant-box-source sfm)",
+    )
+
+
 def decide_scene_model(config: "TomatoDataManagerConfig", dataset: PlantDataset) -> SceneModel:
     """The plant box (masks' visual hull, else SfM points, as ``plant_box_source`` says), the pixel footprint
     at it, the masks / alpha flags and the usable SfM depth of the training ``dataset``; logged once."""
@@ -169,26 +178,18 @@ def decide_scene_model(config: "TomatoDataManagerConfig", dataset: PlantDataset)
     if source in ("auto", "masks"):
         if hull_inputs is None:
             reasons.append("no masks (no mask_path, no alpha channel)")
+            if source == "masks":
+                raise InputError(
+                    "plant_box_source=masks but the scene has no masks (no mask_path, no alpha channel)",
+                    path=config.data,
+                    fix="give masks (mask_path per frame, or RGBA images) that match the poses, or use plant_box_source auto",
+                )
         else:
             box, why = _hull_box(dataset, *hull_inputs, config.hull_resolution, config.hull_min_view_fraction)
             reasons.append(why)
-            chosen = "masks" if box is not None else "none"
-            if box is not None:
-                box = box_math.expand_box(box, config.plant_box_margin, clip_to=scene_aabb)
-            if box is None or not bool(torch.all(box[1] > box[0])):
-                # masks that exist but carve nothing (or only outside the scene box) do not match the cameras
-                raise InputError(
-                    f"the masks do not agree with the cameras: {why if box is None else 'their visual hull lies outside the scene box'}",
-                    path=config.data,
-                    fix="check that each mask belongs to its image and that transform_matrix is camera-to-world "
-                    "in nerfstudio's OpenGL axes (or use --pipeline.datamanager.plant-box-source sfm)",
-                )
-        if source == "masks" and box is None:
-            raise InputError(
-                f"plant_box_source=masks but {reasons[-1]}",
-                path=config.data,
-                fix="give masks (mask_path per frame, or RGBA images) that match the poses, or use plant_box_source auto",
-            )
+            if box is None:  # masks that exist but carve nothing do not match the cameras
+                raise _masks_disagree(config, why)
+            chosen = "masks"
     if box is None and source in ("auto", "sfm"):
         box, why = _sfm_box(dataset)
         reasons.append(why)
@@ -197,8 +198,10 @@ def decide_scene_model(config: "TomatoDataManagerConfig", dataset: PlantDataset)
             raise InputError(f"plant_box_source=sfm but {why}", path=config.data)
     if source == "none":
         reasons.append("plant_box_source=none")
-    if box is not None and chosen == "sfm":
+    if box is not None:
         box = box_math.expand_box(box, config.plant_box_margin, clip_to=scene_aabb)
+        if chosen == "masks" and not bool(torch.all(box[1] > box[0])):
+            raise _masks_disagree(config, "their visual hull lies outside the scene box")
     cameras = dataset.cameras
     footprint = box_math.pixel_footprint(
         cameras.camera_to_worlds[:, :3, 3].float().cpu(),
