@@ -125,6 +125,11 @@ def test_ns_eval_reports_metrics_averaged_over_the_four_scales(trained_tomato_ne
     assert {"psnr_1x", "psnr_2x", "psnr_4x", "psnr_8x"} <= set(metrics)
     per_scale = [metrics[f"psnr_{s}x"] for s in (1, 2, 4, 8)]
     assert metrics["psnr"] == pytest.approx(np.mean(per_scale), rel=1e-4) and metrics["psnr"] > 15.0
+    # the plant and the background scored apart at every scale (the scene has masks), beside the full image
+    for region in ("plant", "background"):
+        assert {f"psnr_{region}_{s}x" for s in (1, 2, 4, 8)} <= set(metrics)
+        assert f"ssim_{region}" in metrics and f"lpips_{region}_1x" in metrics
+        assert 10.0 < metrics[f"psnr_{region}"] < 60.0
 
 
 @pytest.mark.slow

@@ -7,14 +7,20 @@ torchvision reads from torch hub's cache (put there by ``python -m tomato_nerf.m
 nothing is downloaded). The ``lpips`` key is absent when the image is smaller than AlexNet's receptive
 field allows (LPIPS_MIN_SIZE; e.g. the 1/8 scale of a 64 px test image) -- never a fake 0. SSIM likewise
 needs its 11 px window.
+
+:func:`region_metrics` scores the plant and the background apart (a near background can be most of an image:
+a full-image number then says little about the plant): PSNR over the region's pixels, SSIM as the mean of
+torchmetrics' SSIM map over them, LPIPS of the prediction with everything outside the region replaced by the
+ground truth (so only the region's errors count).
 """
 
 from __future__ import annotations
 
 import functools
+import math
 
 import torch
-from jaxtyping import Float
+from jaxtyping import Bool, Float
 from torch import Tensor
 from torchmetrics.functional.image import peak_signal_noise_ratio, structural_similarity_index_measure
 from torchmetrics.image.lpip import LearnedPerceptualImagePatchSimilarity
@@ -44,6 +50,10 @@ def lpips_metric() -> LearnedPerceptualImagePatchSimilarity:
     return LearnedPerceptualImagePatchSimilarity(net_type="alex", normalize=True).eval()
 
 
+REGIONS = ("plant", "background")
+"""Suffixes of the region metrics: ``psnr_plant``, ``ssim_background``, ..."""
+
+
 @torch.no_grad()
 def image_metrics(pred: Float[Tensor, "B 3 H W"], gt: Float[Tensor, "B 3 H W"]) -> dict[str, float]:
     """``{"psnr", "ssim"[, "lpips"]}`` as floats, averaged over the batch; images in [0, 1]."""
@@ -60,4 +70,36 @@ def image_metrics(pred: Float[Tensor, "B 3 H W"], gt: Float[Tensor, "B 3 H W"]) 
             metrics["lpips"] = float(lpips(pred, gt))
         finally:
             lpips.reset()  # the metric keeps every batch's scores otherwise
+    return metrics
+
+
+@torch.no_grad()
+def region_metrics(
+    pred: Float[Tensor, "B 3 H W"], gt: Float[Tensor, "B 3 H W"], plant: Bool[Tensor, "B 1 H W"]
+) -> dict[str, float]:
+    """``{metric}_plant`` and ``{metric}_background`` (see the module docstring); a region with no pixel has none.
+
+    PSNR_region = -10 log10(sum_region (pred - gt)^2 / (3 |region|)), capped at :data:`PSNR_CAP`.
+    """
+    pred, gt = pred.float(), gt.float()
+    metrics: dict[str, float] = {}
+    ssim_map = None
+    if min(pred.shape[-2:]) >= SSIM_MIN_SIZE:
+        _, ssim_map = structural_similarity_index_measure(pred, gt, data_range=1.0, return_full_image=True)
+    for name, region in zip(REGIONS, (plant, ~plant)):
+        count = int(region.sum())
+        if count == 0:
+            continue
+        weight = region.expand_as(pred).float()
+        mse = float(((pred - gt) ** 2 * weight).sum()) / (3 * count)
+        metrics[f"psnr_{name}"] = PSNR_CAP if mse <= 10 ** (-PSNR_CAP / 10) else -10.0 * math.log10(mse)
+        if ssim_map is not None:
+            metrics[f"ssim_{name}"] = float((ssim_map * weight).sum()) / (3 * count)
+        if min(pred.shape[-2:]) >= LPIPS_MIN_SIZE:
+            only_region = torch.where(region.expand_as(pred), pred, gt)
+            lpips = lpips_metric().to(pred.device)
+            try:
+                metrics[f"lpips_{name}"] = float(lpips(only_region.clamp(0.0, 1.0), gt))
+            finally:
+                lpips.reset()
     return metrics
