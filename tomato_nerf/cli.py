@@ -1,4 +1,4 @@
-"""The `tomato-nerf` command: what nerfstudio lacks (synth, process-data, compare, demo).
+"""The `tomato-nerf` command: what nerfstudio lacks (synth, process-data, compare, demo, batch).
 
 Each subcommand is a dataclass with a ``main()`` method living next to the code it drives; this
 module only gathers them into tyro subcommands; it is the command boundary where an :class:`InputError`
@@ -18,6 +18,7 @@ from tomato_nerf.errors import exit_on_user_error
 
 def _commands():
     # Imported here so `tomato-nerf --help` stays cheap to load relative to a full nerfstudio import.
+    from tomato_nerf.batch.command import Batch
     from tomato_nerf.capture.command import ProcessData
     from tomato_nerf.demo import Demo
     from tomato_nerf.geometry.command import Compare
@@ -28,6 +29,7 @@ def _commands():
         Annotated[ProcessData, tyro.conf.subcommand(name="process-data")],
         Annotated[Compare, tyro.conf.subcommand(name="compare")],
         Annotated[Demo, tyro.conf.subcommand(name="demo")],
+        Annotated[Batch, tyro.conf.subcommand(name="batch")],
     ]
 
 
