@@ -134,7 +134,7 @@ class TomatoDataManager(VanillaDataManager[PlantDataset]):
         self.scene_model = config.scene_model or decide_scene_model(config, self.train_dataset)
         for dataset in (self.train_dataset, self.eval_dataset):
             dataset.metadata["scene_model"] = self.scene_model
-        if self.test_mode == "val" and self.scene_model.has_sfm_depth:
+        if self.is_training and self.scene_model.has_sfm_depth:
             self.train_sparse_depth = load_sfm_depth_sampler(
                 config, self.train_dataset, self._plant_aabb(), device=str(self.device)
             )
