@@ -40,6 +40,9 @@ class Synth:
     """s x s rays per pixel for colour (odd; mask and depth use the centre ray)."""
     gt_points: int = 200_000
     """Number of points in gt_points.ply."""
+    background: Literal["infinity", "near"] = "infinity"
+    """infinity: a greenhouse at infinity (colour depends on the ray direction only); near: a textured floor,
+    walls 2.5-4 m away and neighbouring plants 1.5-3 m away, ray-cast with parallax (masks stay the target's)."""
 
     def main(self) -> SceneInfo:
         from tomato_nerf.progress import progress_bar
@@ -58,6 +61,7 @@ class Synth:
                 height_jitter=self.height_jitter,
                 supersample=self.supersample,
                 gt_points=self.gt_points,
+                background=self.background,
                 progress=lambda done, total: bar.update(task, completed=done),
             )
         print(summary(info))

@@ -19,6 +19,7 @@ from jaxtyping import Bool, Float, UInt8
 from tomato_nerf.synth.cameras import PinholeCamera
 from tomato_nerf.synth.materials import Materials
 from tomato_nerf.synth.plant import Plant
+from tomato_nerf.synth.surroundings import Surroundings
 
 SUN_ELEVATION_DEG, SUN_AZIMUTH_DEG = 50.0, 35.0
 SUN_STRENGTH = 0.85
@@ -239,28 +240,35 @@ class Render:
     depth: Float[np.ndarray, "h w"]  # z-depth in metres, 0 on background
 
 
-class Renderer:
-    """Renders views of one plant; build once per scene (materials, shadow map), call per camera."""
+class OffsetGrid:
+    """The rays of ``grid`` in the frame of a plant standing at ``offset`` (a neighbour): origins shifted by
+    ``-offset``; the ray parameter ``t`` is the same in both frames, so hits compare directly."""
 
-    def __init__(self, plant: Plant, seed: int, cameras: list[PinholeCamera], supersample: int = 3, shadow_size: int | None = None):
-        if supersample < 1 or supersample % 2 == 0:
-            raise ValueError("supersample must be odd so that a sub-pixel ray sits at the pixel centre")
-        self.plant, self.s = plant, supersample
+    def __init__(self, grid: RayGrid, offset: np.ndarray):
+        self.grid, self.offset = grid, np.asarray(offset, dtype=float)
+        self.shape = grid.shape
+
+    def rects(self, centers, radii):
+        return self.grid.rects(np.asarray(centers) + self.offset, radii)
+
+    def rays_at(self, flat):
+        origin, dirs = self.grid.rays_at(flat)
+        return origin - self.offset, dirs
+
+
+class PlantShading:
+    """Materials and sun shadow map of one plant (in its own frame)."""
+
+    def __init__(self, plant: Plant, seed: int, shadow_size: int):
         self.names = list(plant.groups())
         self.groups = list(plant.groups().values())
         self.materials = Materials(plant, seed)
         self.sun = sun_direction()
-        # Shadow texels about as fine as the image pixels: 4 x res, 128..1024.
-        shadow_size = shadow_size or int(np.clip(4 * max(c.width for c in cameras), 128, 1024))
         self.shadow = ShadowMap(plant, self.sun, shadow_size)
-        self.environment = EnvironmentMap.for_cameras(self.materials.background, cameras)
 
-    def radiance(self, hits: Hits, grid: RayGrid) -> Float[np.ndarray, "n 3"]:
-        """Linear RGB of every ray of ``grid``, flattened."""
+    def shade(self, out: np.ndarray, hits: Hits, grid: RayGrid) -> None:
+        """Write the linear RGB of every ray of ``grid`` that hits the plant (``hits.group >= 0``) into ``out``."""
         t, g, idx = hits.t.reshape(-1), hits.group.reshape(-1), hits.index.reshape(-1)
-        out = np.empty((len(t), 3), dtype=np.float32)
-        bg = np.flatnonzero(g < 0)
-        out[bg] = self.environment(grid.rays_at(bg)[1])
         for gi, (name, group) in enumerate(zip(self.names, self.groups)):
             sel = np.flatnonzero(g == gi)
             if len(sel) == 0:
@@ -283,17 +291,92 @@ class Renderer:
                 through = (LEAF_TRANSMISSION * np.maximum(-ndl, 0.0) * vis)[:, None] * np.array([1.0, 1.1, 0.55])
                 colour += albedo * through.astype(np.float32)
             out[sel] = colour
+
+
+class Renderer:
+    """Renders views of one plant; build once per scene (materials, shadow map), call per camera.
+
+    With ``surroundings`` (``--background near``) the floor, walls and neighbour plants are ray-cast too
+    and the nearest hit wins; the mask and depth are the target's pixels only (the target is the nearest
+    hit). Without, the background is the direction-only environment (``--background infinity``).
+    """
+
+    def __init__(
+        self,
+        plant: Plant,
+        seed: int,
+        cameras: list[PinholeCamera],
+        supersample: int = 3,
+        shadow_size: int | None = None,
+        surroundings: Surroundings | None = None,
+    ):
+        if supersample < 1 or supersample % 2 == 0:
+            raise ValueError("supersample must be odd so that a sub-pixel ray sits at the pixel centre")
+        self.plant, self.s = plant, supersample
+        # Shadow texels about as fine as the image pixels: 4 x res, 128..1024.
+        shadow_size = shadow_size or int(np.clip(4 * max(c.width for c in cameras), 128, 1024))
+        self.target = PlantShading(plant, seed, shadow_size)
+        self.groups = self.target.groups
+        self.environment = EnvironmentMap.for_cameras(self.target.materials.background, cameras)
+        self.surroundings = surroundings
+        # Neighbours are 1.5-3 m away, smaller in the image: a coarser shadow map does.
+        self.neighbours = [PlantShading(n.plant, n.seed, max(shadow_size // 2, 128)) for n in (surroundings.neighbours if surroundings else [])]
+
+    def radiance(self, hits: Hits, grid: RayGrid) -> Float[np.ndarray, "n 3"]:
+        """Linear RGB of every ray of ``grid``, flattened (target plant in front of the environment)."""
+        g = hits.group.reshape(-1)
+        out = np.empty((len(g), 3), dtype=np.float32)
+        bg = np.flatnonzero(g < 0)
+        out[bg] = self.environment(grid.rays_at(bg)[1])
+        self.target.shade(out, hits, grid)
         return out
+
+    def _near(self, hits: Hits, grid: PinholeGrid) -> tuple[np.ndarray, np.ndarray]:
+        """Linear RGB with the surroundings, and the flat rays on which the target is the nearest hit."""
+        sur = self.surroundings
+        nearest = hits.t.reshape(-1).copy()
+        owner = np.where(np.isfinite(nearest), 0, -1)  # 0 target, k + 1 neighbour k, -1 floor/wall/sky
+        neighbour_hits = []
+        for k, (nb, shading) in enumerate(zip(sur.neighbours, self.neighbours)):
+            local = OffsetGrid(grid, nb.offset)
+            h = cast(shading.groups, local)
+            closer = h.t.reshape(-1) < nearest
+            nearest[closer], owner[closer] = h.t.reshape(-1)[closer], k + 1
+            neighbour_hits.append((local, h))
+        origin, dirs = grid.rays_at(np.arange(len(nearest)))
+        t_room, kind = sur.intersect(origin, dirs)
+        owner[t_room < nearest] = -1
+        out = np.empty((len(nearest), 3), dtype=np.float32)
+        bg = np.flatnonzero(owner < 0)
+        out[bg] = self.environment(dirs[bg])  # roof, seen over the walls
+        room = bg[kind[bg] != 0]
+        if len(room):
+            p = origin + t_room[room, None] * dirs[room]
+            n = sur.normals(p, kind[room])
+            vis = np.ones(len(room))
+            for shading, offset in [(self.target, np.zeros(3))] + [(s, nb.offset) for s, nb in zip(self.neighbours, sur.neighbours)]:
+                vis = np.minimum(vis, shading.shadow.visibility(p - offset))  # the plants' shadows on floor and walls
+            light = SKY_BASE + SKY_UP * n[:, 2] + SUN_STRENGTH * np.maximum(n @ self.target.sun, 0.0) * vis
+            out[room] = srgb_to_linear(sur.albedo(p, kind[room])) * light[:, None].astype(np.float32)
+        for k, (local, h) in enumerate([(grid, hits)] + neighbour_hits):
+            mine = Hits(h.t, np.where(owner.reshape(h.t.shape) == k, h.group, -1).astype(np.int8), h.index)
+            (self.target if k == 0 else self.neighbours[k - 1]).shade(out, mine, local)
+        return out, owner == 0
 
     def render(self, camera: PinholeCamera) -> Render:
         grid = PinholeGrid(camera, self.s)
         hits = cast(self.groups, grid)
-        linear = self.radiance(hits, grid).reshape(*grid.shape, 3)
         s, h, w = self.s, camera.height, camera.width
+        if self.surroundings is None:
+            linear = self.radiance(hits, grid)
+            target = np.isfinite(hits.t)
+        else:
+            linear, target = self._near(hits, grid)
+            target = target.reshape(hits.t.shape)
         linear = linear.reshape(h, s, w, s, 3).mean(axis=(1, 3))
         rgb = np.round(linear_to_srgb(linear) * 255.0).astype(np.uint8)
         centre = s // 2
         t_centre = hits.t[centre::s, centre::s]
-        mask = np.isfinite(t_centre)
+        mask = target[centre::s, centre::s]
         z = np.where(mask, t_centre, 0.0) * (grid.directions[centre::s, centre::s] @ camera.forward)
         return Render(rgb=rgb, mask=mask, depth=z)

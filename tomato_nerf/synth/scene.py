@@ -7,7 +7,7 @@ Folder layout (written to a temporary folder next to ``output`` and renamed into
     depth/frame_00000.png    uint16 z-depth in millimetres (nerfstudio depth_unit_scale_factor 1e-3), 0 = background
     transforms.json          nerfstudio format, OpenGL camera-to-world, train/val/test_filenames
     gt_points.ply            the true surface, metres, same world frame, normals + albedo + part labels
-    scene.json               metadata (kind, seed, sizes, bounding box, orbit, fruit list)
+    scene.json               metadata (kind, seed, sizes, bounding box, orbit, fruit list, background kind)
     preview.png              contact sheet of a few views
 """
 
@@ -33,6 +33,7 @@ from tomato_nerf.synth.cameras import PinholeCamera, fit_orbit_radius, orbit_cam
 from tomato_nerf.synth.plant import KINDS, PART_NAMES, Plant, build_plant
 from tomato_nerf.synth.render import Renderer, sun_direction
 from tomato_nerf.synth.surface_points import sample_surface, write_ply
+from tomato_nerf.synth.surroundings import BACKGROUNDS, build_surroundings
 
 GENERATOR = "tomato-nerf synth"
 TEST_EVERY = 8  # every 8th view (0, 8, 16, ...) is a test view, as in the paper's 7/8 : 1/8 split
@@ -60,6 +61,7 @@ class SceneInfo:
     train_indices: list[int] = field(default_factory=list)
     test_indices: list[int] = field(default_factory=list)
     seconds: float = 0.0
+    background: str = "infinity"  # 'infinity': direction-only environment; 'near': floor, walls, neighbours
 
     @property
     def images_dir(self) -> Path:
@@ -108,8 +110,12 @@ def _read_marker(path: Path) -> Optional[dict]:
     return meta if isinstance(meta, dict) and meta.get("generator") == GENERATOR else None
 
 
-def validate(output: Path, kind: str, views: int, res: int, fov_deg: float, supersample: int, gt_points: int, height_jitter: float) -> None:
+def validate(
+    output: Path, kind: str, views: int, res: int, fov_deg: float, supersample: int, gt_points: int, height_jitter: float, background: str = "infinity"
+) -> None:
     """Raise :class:`InputError` for unusable settings or an output path we must not overwrite."""
+    if background not in BACKGROUNDS:
+        raise InputError(f"unknown --background '{background}'", fix=f"use one of {', '.join(BACKGROUNDS)}")
     if kind not in KINDS:
         raise InputError(f"unknown plant kind '{kind}'", fix=f"use one of {', '.join(KINDS)}")
     if views < 2:
@@ -154,6 +160,7 @@ def make_scene(
     supersample: int = 3,
     gt_points: int = 200_000,
     fill: float = 0.92,
+    background: str = "infinity",
     progress: Optional[Callable[[int, int], None]] = None,
 ) -> SceneInfo:
     """Build the ``kind`` plant for ``seed``, render ``views`` orbit views of ``res x res`` and write the folder.
@@ -161,11 +168,13 @@ def make_scene(
     ``elevation_deg``: the cameras' constant height is ``centre_z + radius * tan(elevation)``, looking at the
     plant's centre; the horizontal orbit radius is the smallest at which the plant keeps within ``fill`` of
     the half-frame. ``supersample`` (odd): ``s x s`` rays per pixel for colour; mask/depth use the centre ray.
-    ``progress(done, total)`` is called after each view.
+    ``background``: ``infinity`` (a function of the ray direction only) or ``near`` (floor, walls and
+    neighbouring plants ray-cast with parallax, see :mod:`tomato_nerf.synth.surroundings`); masks, depth
+    and ``gt_points.ply`` are the target plant's either way. ``progress(done, total)`` is called after each view.
     """
     start = time.perf_counter()
     output = Path(output).expanduser().absolute()
-    validate(output, kind, views, res, fov_deg, supersample, gt_points, height_jitter)
+    validate(output, kind, views, res, fov_deg, supersample, gt_points, height_jitter, background)
 
     plant = build_plant(kind, seed)
     lo, hi = plant.aabb()
@@ -175,7 +184,8 @@ def make_scene(
     radius = fit_orbit_radius(fit_points, center, fov_deg, elevation_deg, fill)
     camera_height = float(center[2] + radius * np.tan(np.radians(elevation_deg)))
     cameras = orbit_cameras(center, radius, camera_height, views, res, fov_deg, height_jitter, np.random.default_rng([seed, 5]))
-    renderer = Renderer(plant, seed, cameras, supersample)
+    surroundings = build_surroundings(kind, seed, radius, plant) if background == "near" else None
+    renderer = Renderer(plant, seed, cameras, supersample, surroundings=surroundings)
 
     with contextlib.ExitStack() as stack:
         try:
@@ -222,9 +232,10 @@ def make_scene(
             fruit_count=plant.fruit.n,
             train_indices=train,
             test_indices=test,
+            background=background,
         )
         info.seconds = time.perf_counter() - start
-        _write_scene_json(tmp / "scene.json", info, plant, cloud, supersample, height_jitter)
+        _write_scene_json(tmp / "scene.json", info, plant, cloud, supersample, height_jitter, surroundings)
     return info
 
 
@@ -261,7 +272,7 @@ def _write_transforms(path: Path, cameras: list[PinholeCamera], train: list[int]
     path.write_text(json.dumps(meta, indent=2))
 
 
-def _write_scene_json(path: Path, info: SceneInfo, plant: Plant, cloud, supersample: int, height_jitter: float) -> None:
+def _write_scene_json(path: Path, info: SceneInfo, plant: Plant, cloud, supersample: int, height_jitter: float, surroundings=None) -> None:
     lo, hi = plant.aabb(include_pot=False)
     meta = {"generator": GENERATOR, "format_version": 1}
     meta.update({k: v for k, v in asdict(info).items() if k != "path"})
@@ -290,6 +301,8 @@ def _write_scene_json(path: Path, info: SceneInfo, plant: Plant, cloud, supersam
             "sun_direction": sun_direction().tolist(),
         }
     )
+    if surroundings is not None:
+        meta["surroundings"] = surroundings.describe()
     path.write_text(json.dumps(meta, indent=2))
 
 
