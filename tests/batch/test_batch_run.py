@@ -1,0 +1,85 @@
+"""A real batch of tiny synthetic plants: one good, one broken on purpose; rerun; Ray vs sequential.
+
+Each plant trains tiny-nerf for 5 iterations on a 16-view 32 px scene (about 40 s a plant on 2 cores).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+
+from tomato_nerf.batch.command import Batch
+
+pytestmark = pytest.mark.slow
+
+
+def _statuses(out: Path) -> dict:
+    with open(out / "summary.csv", newline="") as handle:
+        return {row["name"]: row for row in csv.DictReader(handle)}
+
+
+@pytest.fixture(scope="module")
+def manifest(tmp_path_factory) -> Path:
+    from tomato_nerf.synth import make_scene
+
+    root = tmp_path_factory.mktemp("batch")
+    make_scene(root / "good", views=16, res=32, supersample=1, gt_points=2000, seed=1)
+    (root / "broken").mkdir()
+    (root / "broken" / "transforms.json").write_text("{not json")
+    path = root / "plants.yaml"
+    path.write_text("- {name: good, scene: good, truth: good/gt_points.ply}\n- {name: broken, scene: broken}\n")
+    return path
+
+
+def _batch(manifest: Path, out: Path, engine: str) -> Batch:
+    return Batch(manifest, output_dir=out, method="tiny-nerf", max_iterations=5, rays_per_batch=64, num_points=500,
+                 engine=engine, parallel=2, cpus_per_plant=1)
+
+
+@pytest.fixture(scope="module")
+def sequential_out(manifest: Path) -> Path:
+    out = manifest.parent / "out_sequential"
+    _batch(manifest, out, "sequential").main()
+    return out
+
+
+def test_good_plant_finishes_broken_plant_recorded_with_reason(sequential_out: Path):
+    """Catches one plant's failure stopping the batch, a failure without its one-line reason, a missing
+    summary row or metric, and a half-written (staging) folder left behind."""
+    rows = _statuses(sequential_out)
+    assert list(rows) == ["good", "broken"]
+    assert rows["good"]["status"] == "done" and rows["good"]["steps"] == "5"
+    assert float(rows["good"]["psnr"]) > 5 and float(rows["good"]["c2c_mean_mm"]) > 0
+    assert rows["broken"]["status"] == "failed" and "transforms.json: is not valid JSON" in rows["broken"]["reason"]
+    assert "\n" not in rows["broken"]["reason"]
+    assert (sequential_out / "good" / "done.json").is_file() and (sequential_out / "good" / "export" / "point_cloud.ply").is_file()
+    assert not (sequential_out / "broken" / "done.json").exists()
+    assert not [p.name for p in sequential_out.iterdir() if ".partial-" in p.name]
+    assert "| good | done |" in (sequential_out / "summary.md").read_text()
+
+
+def test_rerun_skips_finished_plant_and_retries_failed(manifest: Path, sequential_out: Path):
+    """Catches a rerun that trains a finished plant again (its done.json would be rewritten) or that
+    treats a failed plant as finished."""
+    done = sequential_out / "good" / "done.json"
+    before = (done.stat().st_mtime_ns, done.read_text())
+    records = _batch(manifest, sequential_out, "sequential").main()
+    assert records["good"]["skipped"] is True and records["broken"]["skipped"] is False
+    assert (done.stat().st_mtime_ns, done.read_text()) == before
+    assert _statuses(sequential_out)["good"]["status"] == "done"
+    assert json.loads((sequential_out / "broken" / "failed.json").read_text())["status"] == "failed"
+
+
+def test_ray_path_gives_the_sequential_statuses(manifest: Path, sequential_out: Path):
+    """Catches the Ray path diverging from the sequential one (a task that runs other code, loses its
+    record, or turns a plant failure into a lost task): local Ray, num_cpus=2, same summary statuses/steps."""
+    pytest.importorskip("ray")
+    out = manifest.parent / "out_ray"
+    _batch(manifest, out, "ray").main()
+    ray_rows, seq_rows = _statuses(out), _statuses(sequential_out)
+    for name in ("good", "broken"):
+        assert (ray_rows[name]["status"], ray_rows[name]["steps"], ray_rows[name]["reason"]) == (
+            seq_rows[name]["status"], seq_rows[name]["steps"], seq_rows[name]["reason"])
