@@ -43,6 +43,10 @@ class Synth:
     background: Literal["infinity", "near"] = "infinity"
     """infinity: a greenhouse at infinity (colour depends on the ray direction only); near: a textured floor,
     walls 2.5-4 m away and neighbouring plants 1.5-3 m away, ray-cast with parallax (masks stay the target's)."""
+    specular: bool = False
+    """Glossy fruit: view-dependent (Blinn-Phong) highlights."""
+    exposure_drift: bool = False
+    """Per-frame exposure and white-balance drift, like a phone's auto-exposure (gains in scene.json)."""
 
     def main(self) -> SceneInfo:
         from tomato_nerf.progress import progress_bar
@@ -62,6 +66,8 @@ class Synth:
                 supersample=self.supersample,
                 gt_points=self.gt_points,
                 background=self.background,
+                specular=self.specular,
+                exposure_drift=self.exposure_drift,
                 progress=lambda done, total: bar.update(task, completed=done),
             )
         print(summary(info))

@@ -16,6 +16,7 @@ from typing import Protocol
 import numpy as np
 from jaxtyping import Bool, Float, UInt8
 
+from tomato_nerf.synth import appearance
 from tomato_nerf.synth.cameras import PinholeCamera
 from tomato_nerf.synth.materials import Materials
 from tomato_nerf.synth.plant import Plant
@@ -259,7 +260,8 @@ class OffsetGrid:
 class PlantShading:
     """Materials and sun shadow map of one plant (in its own frame)."""
 
-    def __init__(self, plant: Plant, seed: int, shadow_size: int):
+    def __init__(self, plant: Plant, seed: int, shadow_size: int, glossy_fruit: bool = False):
+        self.glossy_fruit = glossy_fruit
         self.names = list(plant.groups())
         self.groups = list(plant.groups().values())
         self.materials = Materials(plant, seed)
@@ -290,6 +292,8 @@ class PlantShading:
             if name == "leaflets":
                 through = (LEAF_TRANSMISSION * np.maximum(-ndl, 0.0) * vis)[:, None] * np.array([1.0, 1.1, 0.55])
                 colour += albedo * through.astype(np.float32)
+            if name == "fruit" and self.glossy_fruit:
+                colour += (appearance.specular(n, d, self.sun) * vis)[:, None].astype(np.float32)
             out[sel] = colour
 
 
@@ -309,18 +313,19 @@ class Renderer:
         supersample: int = 3,
         shadow_size: int | None = None,
         surroundings: Surroundings | None = None,
+        specular: bool = False,
     ):
         if supersample < 1 or supersample % 2 == 0:
             raise ValueError("supersample must be odd so that a sub-pixel ray sits at the pixel centre")
         self.plant, self.s = plant, supersample
         # Shadow texels about as fine as the image pixels: 4 x res, 128..1024.
         shadow_size = shadow_size or int(np.clip(4 * max(c.width for c in cameras), 128, 1024))
-        self.target = PlantShading(plant, seed, shadow_size)
+        self.target = PlantShading(plant, seed, shadow_size, specular)
         self.groups = self.target.groups
         self.environment = EnvironmentMap.for_cameras(self.target.materials.background, cameras)
         self.surroundings = surroundings
         # Neighbours are 1.5-3 m away, smaller in the image: a coarser shadow map does.
-        self.neighbours = [PlantShading(n.plant, n.seed, max(shadow_size // 2, 128)) for n in (surroundings.neighbours if surroundings else [])]
+        self.neighbours = [PlantShading(n.plant, n.seed, max(shadow_size // 2, 128), specular) for n in (surroundings.neighbours if surroundings else [])]
 
     def radiance(self, hits: Hits, grid: RayGrid) -> Float[np.ndarray, "n 3"]:
         """Linear RGB of every ray of ``grid``, flattened (target plant in front of the environment)."""
@@ -363,7 +368,8 @@ class Renderer:
             (self.target if k == 0 else self.neighbours[k - 1]).shade(out, mine, local)
         return out, owner == 0
 
-    def render(self, camera: PinholeCamera) -> Render:
+    def render(self, camera: PinholeCamera, gain: np.ndarray | None = None) -> Render:
+        """One view; ``gain`` (3,) multiplies the linear colour (exposure / white balance drift)."""
         grid = PinholeGrid(camera, self.s)
         hits = cast(self.groups, grid)
         s, h, w = self.s, camera.height, camera.width
@@ -374,6 +380,8 @@ class Renderer:
             linear, target = self._near(hits, grid)
             target = target.reshape(hits.t.shape)
         linear = linear.reshape(h, s, w, s, 3).mean(axis=(1, 3))
+        if gain is not None:
+            linear = linear * np.asarray(gain, dtype=np.float32)
         rgb = np.round(linear_to_srgb(linear) * 255.0).astype(np.uint8)
         centre = s // 2
         t_centre = hits.t[centre::s, centre::s]

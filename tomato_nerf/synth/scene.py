@@ -29,6 +29,7 @@ from tomato_nerf.errors import InputError
 from tomato_nerf.progress import CONSOLE
 from tomato_nerf.scene_checks import check_written_scene
 from tomato_nerf.staging import staged_dir
+from tomato_nerf.synth.appearance import exposure_gains
 from tomato_nerf.synth.cameras import PinholeCamera, fit_orbit_radius, orbit_cameras
 from tomato_nerf.synth.plant import KINDS, PART_NAMES, Plant, build_plant
 from tomato_nerf.synth.render import Renderer, sun_direction
@@ -61,6 +62,8 @@ class SceneInfo:
     train_indices: list[int] = field(default_factory=list)
     test_indices: list[int] = field(default_factory=list)
     seconds: float = 0.0
+    specular: bool = False  # Blinn-Phong highlights on fruit (view-dependent)
+    exposure_drift: bool = False  # per-frame exposure / white-balance gains (scene.json 'exposure_gains')
     background: str = "infinity"  # 'infinity': direction-only environment; 'near': floor, walls, neighbours
 
     @property
@@ -161,6 +164,8 @@ def make_scene(
     gt_points: int = 200_000,
     fill: float = 0.92,
     background: str = "infinity",
+    specular: bool = False,
+    exposure_drift: bool = False,
     progress: Optional[Callable[[int, int], None]] = None,
 ) -> SceneInfo:
     """Build the ``kind`` plant for ``seed``, render ``views`` orbit views of ``res x res`` and write the folder.
@@ -170,7 +175,8 @@ def make_scene(
     the half-frame. ``supersample`` (odd): ``s x s`` rays per pixel for colour; mask/depth use the centre ray.
     ``background``: ``infinity`` (a function of the ray direction only) or ``near`` (floor, walls and
     neighbouring plants ray-cast with parallax, see :mod:`tomato_nerf.synth.surroundings`); masks, depth
-    and ``gt_points.ply`` are the target plant's either way. ``progress(done, total)`` is called after each view.
+    and ``gt_points.ply`` are the target plant's either way. ``specular`` / ``exposure_drift``: see
+    :mod:`tomato_nerf.synth.appearance`. ``progress(done, total)`` is called after each view.
     """
     start = time.perf_counter()
     output = Path(output).expanduser().absolute()
@@ -185,7 +191,8 @@ def make_scene(
     camera_height = float(center[2] + radius * np.tan(np.radians(elevation_deg)))
     cameras = orbit_cameras(center, radius, camera_height, views, res, fov_deg, height_jitter, np.random.default_rng([seed, 5]))
     surroundings = build_surroundings(kind, seed, radius, plant) if background == "near" else None
-    renderer = Renderer(plant, seed, cameras, supersample, surroundings=surroundings)
+    renderer = Renderer(plant, seed, cameras, supersample, surroundings=surroundings, specular=specular)
+    gains = exposure_gains(seed, views) if exposure_drift else None
 
     with contextlib.ExitStack() as stack:
         try:
@@ -197,7 +204,7 @@ def make_scene(
         previews = set(np.linspace(0, views - 1, min(views, 8)).round().astype(int).tolist())
         tiles = {}
         for k, cam in enumerate(cameras):
-            out = renderer.render(cam)
+            out = renderer.render(cam, None if gains is None else gains[k])
             name = FRAME_FILE.format(k)
             Image.fromarray(out.rgb).save(tmp / "images" / name)
             Image.fromarray(np.where(out.mask, 255, 0).astype(np.uint8), mode="L").save(tmp / "masks" / name)
@@ -233,9 +240,11 @@ def make_scene(
             train_indices=train,
             test_indices=test,
             background=background,
+            specular=specular,
+            exposure_drift=exposure_drift,
         )
         info.seconds = time.perf_counter() - start
-        _write_scene_json(tmp / "scene.json", info, plant, cloud, supersample, height_jitter, surroundings)
+        _write_scene_json(tmp / "scene.json", info, plant, cloud, supersample, height_jitter, surroundings, gains)
     return info
 
 
@@ -272,7 +281,7 @@ def _write_transforms(path: Path, cameras: list[PinholeCamera], train: list[int]
     path.write_text(json.dumps(meta, indent=2))
 
 
-def _write_scene_json(path: Path, info: SceneInfo, plant: Plant, cloud, supersample: int, height_jitter: float, surroundings=None) -> None:
+def _write_scene_json(path: Path, info: SceneInfo, plant: Plant, cloud, supersample: int, height_jitter: float, surroundings=None, gains=None) -> None:
     lo, hi = plant.aabb(include_pot=False)
     meta = {"generator": GENERATOR, "format_version": 1}
     meta.update({k: v for k, v in asdict(info).items() if k != "path"})
@@ -303,6 +312,8 @@ def _write_scene_json(path: Path, info: SceneInfo, plant: Plant, cloud, supersam
     )
     if surroundings is not None:
         meta["surroundings"] = surroundings.describe()
+    if gains is not None:
+        meta["exposure_gains"] = gains.tolist()  # per frame, linear RGB multipliers
     path.write_text(json.dumps(meta, indent=2))
 
 
