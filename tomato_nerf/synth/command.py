@@ -42,7 +42,7 @@ class Synth:
     """Number of points in gt_points.ply."""
     background: Literal["infinity", "near"] = "infinity"
     """infinity: a greenhouse at infinity (colour depends on the ray direction only); near: a textured floor,
-    walls 2.5-4 m away and neighbouring plants 1.5-3 m away, ray-cast with parallax (masks stay the target's)."""
+    walls 2.4-3.7 m away and neighbouring plants 1.5-3 m away, ray-cast with parallax (masks stay the target's)."""
     specular: bool = False
     """Glossy fruit: view-dependent (Blinn-Phong) highlights."""
     exposure_drift: bool = False

@@ -4,8 +4,9 @@ For each primitive only the rays inside the image rectangle of its bounding sphe
 the cost grows with the area the plant covers, not with rays x primitives. Shading is Lambertian under
 a fixed sun (with a shadow map rendered once per scene) plus a sky term ``a + b n_z``; leaflets also
 let some sunlight through from behind. Nothing depends on the view except visibility, so a surface point
-has one colour from every camera (sheets: one per side). Colour is averaged over ``s x s`` sub-pixel rays
-in linear light; mask and depth come from the pixel-centre ray alone (``s`` odd), so they are exact.
+has one colour from every camera (sheets: one per side), unless ``specular`` adds highlights on fruit.
+Colour is averaged over ``s x s`` sub-pixel rays in linear light; mask and depth come from the pixel-centre
+ray alone (``s`` odd), so they are exact.
 """
 
 from __future__ import annotations
@@ -325,7 +326,8 @@ class Renderer:
         self.environment = EnvironmentMap.for_cameras(self.target.materials.background, cameras)
         self.surroundings = surroundings
         # Neighbours are 1.5-3 m away, smaller in the image: a coarser shadow map does.
-        self.neighbours = [PlantShading(n.plant, n.seed, max(shadow_size // 2, 128), specular) for n in (surroundings.neighbours if surroundings else [])]
+        around = surroundings.neighbours if surroundings else []
+        self.neighbours = [PlantShading(n.plant, n.seed, max(shadow_size // 2, 128), specular) for n in around]
 
     def radiance(self, hits: Hits, grid: RayGrid) -> Float[np.ndarray, "n 3"]:
         """Linear RGB of every ray of ``grid``, flattened (target plant in front of the environment)."""

@@ -114,7 +114,15 @@ def _read_marker(path: Path) -> Optional[dict]:
 
 
 def validate(
-    output: Path, kind: str, views: int, res: int, fov_deg: float, supersample: int, gt_points: int, height_jitter: float, background: str = "infinity"
+    output: Path,
+    kind: str,
+    views: int,
+    res: int,
+    fov_deg: float,
+    supersample: int,
+    gt_points: int,
+    height_jitter: float,
+    background: str = "infinity",
 ) -> None:
     """Raise :class:`InputError` for unusable settings or an output path we must not overwrite."""
     if background not in BACKGROUNDS:

@@ -132,7 +132,7 @@ def build_surroundings(kind: str, seed: int, orbit_radius: float, plant: Plant) 
 
     Rows at ``y = +-row`` with ``row >= orbit_radius + plant radius + 0.3`` (no camera inside a neighbour)
     and at least 1.6 m; plants 1.4-1.7 m apart along the row; walls 1-1.8 m beyond the farthest plant
-    or camera, about 2.5-4 m from the target.
+    or camera, 2.4-3.7 m from the target along the axes.
     """
     rng = np.random.default_rng([seed, 12])
     _, reach = plant.bounding_sphere()
