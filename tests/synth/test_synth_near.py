@@ -73,8 +73,10 @@ def test_background_kind_is_recorded(pair):
     assert 1.5 <= min(np.hypot(*n["position"][:2]) for n in meta["surroundings"]["neighbours"]) <= 3.0
     with pytest.raises(InputError, match="background"):
         make_scene(near.path.parent / "bad", background="sky", **SCENE)
-    cmd = tyro.cli(Synth, args=[str(near.path.parent / "cli"), "--background", "near", "--views", "2", "--res", "8", "--gt-points", "500"])
-    assert cmd.background == "near" and cmd.main().background == "near"
+    args = [str(near.path.parent / "cli"), "--background", "near", "--specular", "--exposure-drift", "--views", "2", "--res", "8", "--gt-points", "500"]
+    info = tyro.cli(Synth, args=args).main()
+    assert (info.background, info.specular, info.exposure_drift) == ("near", True, True)
+    assert len(json.loads(info.scene_json.read_text())["exposure_gains"]) == 2
 
 
 def _down(x: float, y: float, height: float, res: int = 32) -> PinholeCamera:
