@@ -362,7 +362,12 @@ class Renderer:
             n = sur.normals(p, kind[room])
             vis = np.ones(len(room))
             for shading, offset in [(self.target, np.zeros(3))] + [(s, nb.offset) for s, nb in zip(self.neighbours, sur.neighbours)]:
-                vis = np.minimum(vis, shading.shadow.visibility(p - offset))  # the plants' shadows on floor and walls
+                # the plants' shadows on floor and walls, looked up only where the ray to the sun meets the plant's sphere
+                box = shading.shadow.grid
+                q = box.center - (p - offset)
+                along = q @ self.target.sun
+                near = np.flatnonzero((along > -box.extent) & (np.einsum("ij,ij->i", q, q) - along**2 < box.extent**2))
+                vis[near] = np.minimum(vis[near], shading.shadow.visibility(p[near] - offset))
             light = SKY_BASE + SKY_UP * n[:, 2] + SUN_STRENGTH * np.maximum(n @ self.target.sun, 0.0) * vis
             out[room] = srgb_to_linear(sur.albedo(p, kind[room])) * light[:, None].astype(np.float32)
         for k, (local, h) in enumerate([(grid, hits)] + neighbour_hits):
