@@ -30,7 +30,8 @@ def manifest(tmp_path_factory) -> Path:
     (root / "broken").mkdir()
     (root / "broken" / "transforms.json").write_text("{not json")
     path = root / "plants.yaml"
-    path.write_text("- {name: good, scene: good, truth: good/gt_points.ply}\n- {name: broken, scene: broken}\n")
+    path.write_text("- {name: good, scene: good, truth: good/gt_points.ply}\n- {name: broken, scene: broken}\n"
+                    "- {name: again, scene: good}\n")
     return path
 
 
@@ -48,10 +49,12 @@ def sequential_out(manifest: Path) -> Path:
 
 def test_good_plant_finishes_broken_plant_recorded_with_reason(sequential_out: Path):
     """Catches one plant's failure stopping the batch, a failure without its one-line reason, a missing
-    summary row or metric, and a half-written (staging) folder left behind."""
+    summary row or metric, a half-written (staging) folder left behind, and a second training in the same
+    process failing on the first one's state (nerfstudio's global event writers pointed at a moved folder)."""
     rows = _statuses(sequential_out)
-    assert list(rows) == ["good", "broken"]
+    assert list(rows) == ["good", "broken", "again"]
     assert rows["good"]["status"] == "done" and rows["good"]["steps"] == "5"
+    assert rows["again"]["status"] == "done" and rows["again"]["c2c_mean_mm"] == "", rows["again"]["reason"]
     assert float(rows["good"]["psnr"]) > 5 and float(rows["good"]["c2c_mean_mm"]) > 0
     assert rows["broken"]["status"] == "failed" and "transforms.json: is not valid JSON" in rows["broken"]["reason"]
     assert "\n" not in rows["broken"]["reason"]
@@ -67,7 +70,8 @@ def test_rerun_skips_finished_plant_and_retries_failed(manifest: Path, sequentia
     done = sequential_out / "good" / "done.json"
     before = (done.stat().st_mtime_ns, done.read_text())
     records = _batch(manifest, sequential_out, "sequential").main()
-    assert records["good"]["skipped"] is True and records["broken"]["skipped"] is False
+    assert records["good"]["skipped"] is True and records["again"]["skipped"] is True
+    assert records["broken"]["skipped"] is False
     assert (done.stat().st_mtime_ns, done.read_text()) == before
     assert _statuses(sequential_out)["good"]["status"] == "done"
     assert json.loads((sequential_out / "broken" / "failed.json").read_text())["status"] == "failed"
@@ -80,6 +84,22 @@ def test_ray_path_gives_the_sequential_statuses(manifest: Path, sequential_out: 
     out = manifest.parent / "out_ray"
     _batch(manifest, out, "ray").main()
     ray_rows, seq_rows = _statuses(out), _statuses(sequential_out)
-    for name in ("good", "broken"):
+    for name in ("good", "broken", "again"):
         assert (ray_rows[name]["status"], ray_rows[name]["steps"], ray_rows[name]["reason"]) == (
             seq_rows[name]["status"], seq_rows[name]["steps"], seq_rows[name]["reason"])
+
+
+def test_without_ray_runs_one_after_another_and_says_so(tmp_path: Path, monkeypatch, capsys):
+    """Catches `batch` needing Ray (an ImportError when the extra is not installed) or switching to the
+    sequential path silently; one broken plant keeps it quick."""
+    import tomato_nerf.batch.runner as runner
+
+    (tmp_path / "broken").mkdir()
+    (tmp_path / "broken" / "transforms.json").write_text("[]")
+    manifest = tmp_path / "plants.csv"
+    manifest.write_text("name,scene\nbroken,broken\n")
+    monkeypatch.setattr(runner, "ray_available", lambda: False)
+    monkeypatch.setattr(runner, "run_on_ray", lambda *args, **kwargs: pytest.fail("Ray used without Ray"))
+    records = _batch(manifest, tmp_path / "out", "auto").main()
+    assert records["broken"]["status"] == "failed" and records["broken"]["reason"]
+    assert "Ray is not installed" in capsys.readouterr().out

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -83,7 +84,7 @@ class Batch:
             cores = os.cpu_count() or 1
             cpus = self.cpus_per_plant if self.cpus_per_plant is not None else max(cores // self.parallel, 1)
             gpus = self.gpus_per_plant if self.gpus_per_plant is not None else float(torch.cuda.is_available())
-            ray_options = RayOptions(self.address, int(cpus * self.parallel) if local else None, cpus, gpus)
+            ray_options = RayOptions(self.address, max(math.ceil(cpus * self.parallel), 1) if local else None, cpus, gpus)
             where = "a local Ray instance" if local else f"the Ray cluster at {self.address or os.environ['RAY_ADDRESS']}"
             CONSOLE.log(f"{len(specs)} plants on {where}, {cpus:g} CPU(s) and {gpus:g} GPU(s) per plant")
             records = run_on_ray(specs, options, output_dir, ray_options)
