@@ -22,8 +22,8 @@ SCENES_YAML = CONFIGS / "benchmarks" / "scenes.yaml"
 
 @dataclass
 class SceneSpec:
-    """How one scene is made: ``synth`` (plant, views, resolution), ``lego`` (resolution), ``lego-subset``
-    (resolution, train_images), ``fern`` (downscale: LLFF's images_N)."""
+    """How one scene is made: ``synth`` (plant, views, resolution, background, specular, exposure_drift),
+    ``lego`` (resolution), ``lego-subset`` (resolution, train_images), ``fern`` (downscale: LLFF's images_N)."""
 
     kind: Literal["synth", "lego", "lego-subset", "fern"]
     plant: str = "tomato"
@@ -31,6 +31,12 @@ class SceneSpec:
     resolution: int = 128
     train_images: int = 0
     downscale: int = 8
+    background: Literal["infinity", "near"] = "infinity"
+    """synth: a backdrop at infinity, or a floor, walls and neighbour plants with parallax (``synth --background``)."""
+    specular: bool = False
+    """synth: view-dependent highlights on fruit."""
+    exposure_drift: bool = False
+    """synth: per-frame exposure and white-balance gains."""
 
 
 @dataclass
@@ -52,11 +58,17 @@ class Scene:
     plant_height: Optional[float] = None  # metres, for the "C2C mean <= 1% of plant height" target
 
 
-def _synth(kind: str, views: int, res: int) -> Callable[[Path], Scene]:
+def _synth(spec: SceneSpec) -> Callable[[Path], Scene]:
     def build(folder: Path) -> Scene:
         from tomato_nerf.synth import SceneInfo, make_scene
 
-        info = SceneInfo.load(folder) if (folder / "scene.json").exists() else make_scene(folder, kind, views, res, seed=0)
+        if (folder / "scene.json").exists():
+            info = SceneInfo.load(folder)
+        else:
+            info = make_scene(
+                folder, spec.plant, spec.views, spec.resolution, seed=0, background=spec.background,
+                specular=spec.specular, exposure_drift=spec.exposure_drift,
+            )
         margin = 0.1 * info.plant_height
         crop = (tuple(v - margin for v in info.bbox_min), tuple(v + margin for v in info.bbox_max))
         return Scene(folder.name, folder, folder / "gt_points.ply", crop, float(info.plant_height))
@@ -123,7 +135,7 @@ def load_scenes(path: Path = SCENES_YAML) -> ScenesConfig:
 def builder(spec: SceneSpec, config: ScenesConfig) -> Callable[[Path], Scene]:
     """The function that builds (or finds) a scene of ``spec`` in a folder."""
     if spec.kind == "synth":
-        return _synth(spec.plant, spec.views, spec.resolution)
+        return _synth(spec)
     if spec.kind == "lego":
         return _lego(spec.resolution, config)
     if spec.kind == "lego-subset":

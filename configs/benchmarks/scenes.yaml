@@ -5,6 +5,8 @@
 # synth-tomato-128    `tomato-nerf synth` tomato, 100 views, 128 px   every 8th view (13), true surface known
 # synth-cherry-128    `tomato-nerf synth` cherry, 100 views, 128 px   every 8th view (13), true surface known
 # synth-tomato-64     `tomato-nerf synth` tomato, 48 views, 64 px     every 8th view (6), true surface known
+# synth-tomato-near-128   as synth-tomato-128 with `--background near` (floor, walls, neighbour plants, parallax)
+# greenhouse-tomato-128   as synth-tomato-near-128 plus `--specular --exposure-drift` (the realistic scene)
 # lego-100, lego-200  ../shared/data/lego400 resized to 100 / 200 px  official test split (lego_test_views of its
 #                                                                     200, evenly spaced, to keep CPU eval short)
 # lego-100-train25/50 lego-100 with the first 25 / 50 official train  as lego-100
@@ -23,6 +25,8 @@ scenes:
   synth-tomato-128: {kind: synth, plant: tomato, views: 100, resolution: 128}
   synth-cherry-128: {kind: synth, plant: cherry, views: 100, resolution: 128}
   synth-tomato-64: {kind: synth, plant: tomato, views: 48, resolution: 64}
+  synth-tomato-near-128: {kind: synth, plant: tomato, views: 100, resolution: 128, background: near}
+  greenhouse-tomato-128: {kind: synth, plant: tomato, views: 100, resolution: 128, background: near, specular: true, exposure_drift: true}
   lego-100: {kind: lego, resolution: 100}
   lego-200: {kind: lego, resolution: 200}
   lego-100-train25: {kind: lego-subset, resolution: 100, train_images: 25}
