@@ -18,7 +18,7 @@ from rich.table import Table
 
 from tomato_nerf.errors import InputError
 from tomato_nerf.progress import CONSOLE, progress_bar
-from tomato_nerf.staging import staged_dir
+from tomato_nerf.staging import retarget_paths, staged_dir
 
 
 @dataclass
@@ -73,9 +73,10 @@ class Demo:
         target = self._check()
         with staged_dir(target) as staging:
             report = self._run(staging)
-            for path in (staging / "report.json", staging / "report.md"):
-                text = path.read_text().replace(str(staging), str(target))
-                path.write_text(text)
+            retarget_paths(staging, target, ("report.json", "report.md"))
+            from tomato_nerf.workflow import retarget_run_configs
+
+            retarget_run_configs(staging, target)
         self._print(report, target)
 
     def _run(self, work: Path) -> dict:

@@ -13,7 +13,7 @@ import os
 import shutil
 import tempfile
 from pathlib import Path
-from typing import Iterator, Optional
+from typing import Iterator, Optional, Sequence
 
 
 def _umask() -> int:
@@ -101,3 +101,16 @@ def staged_file(target: Path, staging_dir: Optional[Path] = None) -> Iterator[Pa
             temporary.unlink()
         raise
     _fsync_dir(target.parent)
+
+
+def retarget_paths(staging: Path, target: Path, names: Sequence[str]) -> None:
+    """In the files under ``staging`` called one of ``names``, write ``target`` where ``staging``'s path stands.
+
+    For work done inside :func:`staged_dir`: nerfstudio's run ``config.yml`` (and our reports) record absolute
+    paths, which must name the folder the work is moved to, not the staging folder (its name is unique, so
+    replacing the string is safe). Call it last, inside the ``with`` block.
+    """
+    old, new = str(Path(staging).resolve()), str(Path(target).resolve())
+    for name in names:
+        for path in Path(staging).rglob(name):
+            path.write_text(path.read_text().replace(old, new))

@@ -81,14 +81,63 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
+def retarget_run_configs(staging: Path, target: Path) -> None:
+    """Every nerfstudio run ``config.yml`` under ``staging`` rewritten to name ``target`` where it named ``staging``.
+
+    For runs trained inside :func:`tomato_nerf.staging.staged_dir`: config.yml holds absolute paths (output_dir,
+    the scene's data) as pathlib objects, so ``ns-viewer`` / ``ns-export --load-config`` on the moved run would look
+    in the staging folder. Call it last, inside the ``with`` block.
+    """
+    import dataclasses
+
+    import yaml
+
+    old, new = Path(staging).resolve(), Path(target).resolve()
+
+    def moved(value):
+        if isinstance(value, Path):
+            return new / value.resolve().relative_to(old) if value.resolve().is_relative_to(old) else value
+        if dataclasses.is_dataclass(value) and not isinstance(value, type) and not value.__dataclass_params__.frozen:
+            for item in dataclasses.fields(value):  # (a frozen one, e.g. the SceneModel, holds no paths)
+                setattr(value, item.name, moved(getattr(value, item.name)))
+        elif isinstance(value, dict):
+            return {key: moved(item) for key, item in value.items()}
+        elif isinstance(value, (list, tuple)):
+            return type(value)(moved(item) for item in value)
+        return value
+
+    for path in Path(staging).rglob("config.yml"):
+        config = yaml.load(path.read_text(), Loader=yaml.Loader)  # nerfstudio's own format (eval_setup reads it so)
+        path.write_text(yaml.dump(moved(config)), "utf8")
+
+
+def close_nerfstudio_writers() -> None:
+    """Close and forget nerfstudio's module-level event writers after a training: a second training in the same
+    process (a Ray worker, a batch, the benchmarks) would otherwise still write to the first run's tensorboard file,
+    which may have been moved (a staged output folder)."""
+    import contextlib
+
+    from nerfstudio.utils import writer
+
+    for event_writer in writer.EVENT_WRITERS:
+        with contextlib.suppress(Exception):
+            event_writer.tb_writer.close()
+    writer.EVENT_WRITERS.clear()
+    writer.EVENT_STORAGE.clear()
+    writer.GLOBAL_BUFFER.clear()
+
+
 def train(config: TomatoTrainerConfig) -> TrainResult:
     """Run nerfstudio's training loop in this process, seeded as ns-train seeds it; returns where the config was saved."""
     seed_everything(config.machine.seed)
     start = time.perf_counter()
     config.save_config()
     trainer = config.setup(local_rank=0, world_size=1)
-    trainer.setup()
-    trainer.train()
+    try:
+        trainer.setup()
+        trainer.train()
+    finally:
+        close_nerfstudio_writers()
     return TrainResult(
         config_path=config.get_base_dir() / "config.yml",
         steps=int(trainer.step) + 1,

@@ -62,6 +62,13 @@ def test_good_plant_finishes_broken_plant_recorded_with_reason(sequential_out: P
     assert not (sequential_out / "broken" / "done.json").exists()
     assert not [p.name for p in sequential_out.iterdir() if ".partial-" in p.name]
     assert "| good | done |" in (sequential_out / "summary.md").read_text()
+    # the moved run's config.yml names its final folder, so ns-viewer / ns-export --load-config work on it
+    (config_path,) = (sequential_out / "good").rglob("config.yml")
+    import yaml
+
+    config = yaml.load(config_path.read_text(), Loader=yaml.Loader)
+    assert ".partial-" not in config_path.read_text()
+    assert config.get_base_dir() == config_path.parent and config.get_base_dir().is_relative_to(sequential_out / "good")
 
 
 def test_rerun_skips_finished_plant_and_retries_failed(manifest: Path, sequential_out: Path):

@@ -7,7 +7,6 @@ truth (when given). The folder is written through :func:`staged_dir`, so it is e
 
 from __future__ import annotations
 
-import contextlib
 import json
 import shutil
 import time
@@ -50,19 +49,6 @@ def finished_record(plant_dir: Path) -> Optional[Dict[str, Any]]:
         return json.loads((plant_dir / DONE_NAME).read_text())
     except (OSError, ValueError):
         return None
-
-
-def reset_nerfstudio_writers() -> None:
-    """Close and forget nerfstudio's module-level event writers: a second training in the same process (a Ray
-    worker, the sequential path) would otherwise still write to the first plant's (moved) tensorboard file."""
-    from nerfstudio.utils import writer
-
-    for event_writer in writer.EVENT_WRITERS:
-        with contextlib.suppress(Exception):
-            event_writer.tb_writer.close()
-    writer.EVENT_WRITERS.clear()
-    writer.EVENT_STORAGE.clear()
-    writer.GLOBAL_BUFFER.clear()
 
 
 def _prepare_scene(spec: PlantSpec, work: Path) -> Path:
@@ -113,12 +99,12 @@ def run_plant(spec: PlantSpec, options: PlantOptions, output_dir: Path) -> Dict[
                               "c2c_mean_mm": None, "method": spec.method or options.method}
     try:
         with staged_dir(target) as work:
-            try:
-                record.update(_chain(spec, options, work))
-            finally:
-                reset_nerfstudio_writers()
+            record.update(_chain(spec, options, work))
             record["seconds"] = round(time.perf_counter() - start, 1)
             (work / DONE_NAME).write_text(json.dumps({**record, "spec": _spec_dict(spec)}, indent=1))
+            from tomato_nerf.workflow import retarget_run_configs
+
+            retarget_run_configs(work, target)  # ns-viewer / ns-export --load-config on the moved run
     except (Exception, SystemExit) as error:  # a plant's failure (nerfstudio's sys.exit too) is its record; Ctrl-C stops all
         record.update(status="failed", reason=one_line_reason(error), seconds=round(time.perf_counter() - start, 1))
         with staged_dir(target) as failed:
