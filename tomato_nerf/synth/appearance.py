@@ -18,7 +18,7 @@ SPECULAR_STRENGTH, SPECULAR_POWER = 0.6, 60.0
 def specular(normals: Float[np.ndarray, "n 3"], directions: Float[np.ndarray, "n 3"], sun: np.ndarray) -> Float[np.ndarray, " n"]:
     """Blinn-Phong highlight for rays ``directions`` (camera to point) hitting surfaces with ``normals``."""
     half = sun[None, :] - directions
-    half /= np.linalg.norm(half, axis=1, keepdims=True)
+    half /= np.maximum(np.linalg.norm(half, axis=1, keepdims=True), 1e-12)  # 0 where the view is the sun's: no highlight
     facing = (normals @ sun > 0.0) & (np.einsum("ij,ij->i", normals, directions) < 0.0)
     return np.where(facing, SPECULAR_STRENGTH * np.maximum(np.einsum("ij,ij->i", normals, half), 0.0) ** SPECULAR_POWER, 0.0)
 
