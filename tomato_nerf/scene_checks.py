@@ -71,7 +71,7 @@ def check_scene_content(data: PathLike, dataparser: Any = None) -> List[str]:
         data: the scene folder (or its transforms.json), already passed by :func:`validate_scene`.
         dataparser: nerfstudio's ``NerfstudioDataParserConfig`` of the run (its split settings); None = defaults.
     """
-    from tomato_nerf.validation import _frame_intrinsics, transforms_path
+    from tomato_nerf.validation import frame_intrinsics, transforms_path
 
     transforms = transforms_path(data)
     root = transforms.parent
@@ -79,7 +79,7 @@ def check_scene_content(data: PathLike, dataparser: Any = None) -> List[str]:
     all_frames = meta["frames"]
 
     def frames_of(indices: Sequence[int]) -> Frames:
-        intrinsics = [_frame_intrinsics(meta, all_frames[i], i, transforms) for i in indices]
+        intrinsics = [frame_intrinsics(meta, all_frames[i], i, transforms) for i in indices]
         return Frames(
             indices=list(indices),
             names=[all_frames[i]["file_path"] for i in indices],

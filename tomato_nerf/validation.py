@@ -92,7 +92,7 @@ def validate_scene(
             path=transforms, fix="give mask_path for every frame or for none",
         )
     for index, frame in enumerate(frames):
-        intrinsics = _frame_intrinsics(meta, frame, index, transforms)
+        intrinsics = frame_intrinsics(meta, frame, index, transforms)
         _check_distortion(frame, transforms, f"frame {index}")
         _check_pose(frame, index, transforms)
         if check_files:
@@ -202,7 +202,7 @@ def _is_number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
-def _frame_intrinsics(meta: Dict[str, Any], frame: Dict[str, Any], index: int, transforms: Path) -> Dict[str, float]:
+def frame_intrinsics(meta: Dict[str, Any], frame: Dict[str, Any], index: int, transforms: Path) -> Dict[str, float]:
     values: Dict[str, float] = {}
     for key in INTRINSIC_KEYS:
         value = frame.get(key, meta.get(key))
