@@ -8,7 +8,7 @@ from typing import Any, Dict, List, Optional
 
 from tomato_nerf.staging import staged_file
 
-FIELDS = ("name", "status", "reason", "seconds", "steps", "psnr", "c2c_mean_mm", "method")
+FIELDS = ("name", "status", "reason", "seconds", "steps", "resumed_from_step", "psnr", "c2c_mean_mm", "method")
 
 
 def _cell(value: Any) -> str:
@@ -39,7 +39,7 @@ def write_summary(output_dir: Path, names: List[str], records: Dict[str, Dict[st
             writer = csv.DictWriter(handle, fieldnames=FIELDS)
             writer.writeheader()
             writer.writerows(rows)
-    header = ["plant", "status", "reason", "seconds", "steps", "PSNR (dB)", "C2C mean (mm)", "method"]
+    header = ["plant", "status", "reason", "seconds", "steps", "resumed from step", "PSNR (dB)", "C2C mean (mm)", "method"]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for row in rows:
         lines.append("| " + " | ".join(row[field].replace("|", "\\|") for field in FIELDS) + " |")

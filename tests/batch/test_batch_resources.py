@@ -1,0 +1,112 @@
+"""Sizing the plants' Ray tasks and the local instance; resuming arithmetic; the progress view's counts and ETA."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+import pytest
+
+from tomato_nerf.batch import resources
+from tomato_nerf.batch.resources import GIB, PlantRequest, fits_some_node, plan_local, plant_memory_gb, request_for
+
+
+def test_memory_estimate_grows_with_pixels_and_method():
+    """Catches an estimate below the measured peak, one that ignores the scene size, and an unknown method
+    sized smaller than a measured one."""
+    fast = plant_memory_gb("tomato-nerf-fast")
+    assert fast == 3.5  # the measured peak, 2.48 GB (redesign_check.jsonl) x 1.25, rounded up to 0.5 GB
+    assert plant_memory_gb("tomato-nerf-fast", 1.0) == fast  # smaller than the measured scene: the measured peak
+    assert plant_memory_gb("tomato-nerf-fast", 1.64 + 10.0) == 6.0  # (2.48 + 0.21 x 10) x 1.25 = 5.7 -> 6.0
+    assert plant_memory_gb("some-other-method") == plant_memory_gb("tomato-nerf-big") >= plant_memory_gb("nerfacto") - 1
+
+
+def test_local_plan_fits_cores_and_memory():
+    """Catches a plan that fits the cores but not the memory (or the GPUs), plants left without the spare cores,
+    and a given --parallel ignored."""
+    # 16 cores, 20 GB available (16 usable), 3 GB a plant: memory allows 5, cores 16 -> 5 plants with 3 cores each
+    plan = plan_local(16, 20 * GIB, 0, 3.0)
+    assert (plan.parallel, plan.cpus, plan.gpus, plan.limited_by) == (5, 3.0, 0.0, "memory")
+    assert plan.num_cpus == 15 and plan.memory_bytes == int(20 * GIB * resources.USABLE_MEMORY_FRACTION)
+    # the 2-core machine with plenty of memory: 2 plants on 1 core each (the faster of the two measured)
+    assert (plan_local(2, 22 * GIB, 0, 3.0).parallel, plan_local(2, 22 * GIB, 0, 3.0).cpus) == (2, 1.0)
+    # GPUs: one plant per GPU, the cores shared among them
+    gpu = plan_local(16, 100 * GIB, 2, 3.0)
+    assert (gpu.parallel, gpu.cpus, gpu.gpus, gpu.limited_by) == (2, 8.0, 1.0, "gpus")
+    # too little memory for even one: still one plant (Ray gets the plant's memory, the log warns)
+    tiny = plan_local(4, 1 * GIB, 0, 3.0)
+    assert tiny.parallel == 1 and tiny.memory_bytes == 3 * GIB
+    forced = plan_local(16, 20 * GIB, 0, 3.0, parallel=8)
+    assert (forced.parallel, forced.cpus, forced.limited_by) == (8, 2.0, "--parallel")
+    assert plan_local(16, 200 * GIB, 0, 3.0, cpus_per_plant=4).parallel == 4
+
+
+def test_requests_capped_and_node_fit():
+    """Catches a task asking for more memory than the local instance has (Ray would never schedule it) and a
+    node-fit check that looks at one resource only."""
+    assert request_for("tiny-nerf", None, 1, 0, memory_per_plant_gb=5.0).memory_bytes == 5 * GIB
+    assert request_for("tiny-nerf", None, 1, 0, memory_per_plant_gb=5.0, cap_bytes=2 * GIB).memory_bytes == 2 * GIB
+    request = PlantRequest(2, 1, 4 * GIB)
+    assert request.ray_options() == {"num_cpus": 2, "num_gpus": 1, "memory": 4 * GIB}
+    assert fits_some_node(request, [{"CPU": 8, "memory": 64 * GIB}, {"CPU": 4, "GPU": 1, "memory": 8 * GIB}])
+    assert not fits_some_node(request, [{"CPU": 8, "memory": 64 * GIB}, {"CPU": 1, "GPU": 1, "memory": 64 * GIB}])
+
+
+def test_scene_megapixels(tmp_path: Path):
+    """Catches pixels counted from one frame only or a per-frame size ignored."""
+    (tmp_path / "transforms.json").write_text(json.dumps(
+        {"w": 100, "h": 50, "frames": [{"file_path": "a"}, {"file_path": "b", "w": 200, "h": 100}]}))
+    assert resources.scene_megapixels(tmp_path) == pytest.approx((100 * 50 + 200 * 100) / 1e6)
+    assert resources.scene_megapixels(tmp_path / "missing") is None
+
+
+def test_resume_points_the_config_at_the_latest_checkpoint(tmp_path: Path):
+    """Catches a resume from an older checkpoint, nerfstudio's 'N more steps' not taken off, the time budget
+    restarting from zero, and a checkpoint of another method reused."""
+    from tomato_nerf.batch.resume import resume_training, start_training_clock
+    from tomato_nerf.workflow import method_trainer_config
+
+    work, scene = tmp_path / "work", tmp_path / "scene"
+    config = method_trainer_config("tiny-nerf", scene, work / "runs", max_iterations=100, max_seconds=60.0)
+    assert resume_training(config, work, 60.0) is None  # nothing to resume
+    models = work / "runs" / "scene" / "tiny-nerf" / "2026-01-01_000000" / "nerfstudio_models"
+    models.mkdir(parents=True)
+    start_training_clock(work, 5.0)  # 5 s trained in an earlier session
+    clock = json.loads((work / "training.json").read_text())
+    for step, age in ((20, 0.0), (40, 10.0)):
+        (models / f"step-{step:09d}.ckpt").write_bytes(b"")
+        os.utime(models / f"step-{step:09d}.ckpt", (clock["started_at"] + age, clock["started_at"] + age))
+    config = method_trainer_config("tiny-nerf", scene, work / "runs", max_iterations=100, max_seconds=60.0)
+    step, spent = resume_training(config, work, 60.0)
+    assert step == 40 and spent == pytest.approx(15.0, abs=0.01)
+    assert config.load_dir == models and config.load_step == 40 and config.get_base_dir() == models.parent
+    assert config.max_num_iterations == 100 - 41 and config.max_train_seconds == pytest.approx(45.0, abs=0.01)
+    other = method_trainer_config("tomato-nerf-fast", scene, work / "runs", max_iterations=100)
+    assert resume_training(other, work, 60.0) is None and other.load_dir is None
+
+
+def test_progress_counts_and_eta_from_this_run_only(tmp_path: Path):
+    """Catches a view without the running count, skipped plants counted as this run's speed (an ETA far too
+    short), and rich's 30 s speed window dropping the start (no ETA for plants slower than 30 s)."""
+    from tomato_nerf.batch.manifest import PlantSpec
+    from tomato_nerf.batch.runner import _Tracker
+    from tomato_nerf.progress import progress_bar
+
+    specs = [PlantSpec(f"p{i}", "scene", tmp_path) for i in range(5)]
+    clock = [1000.0]
+    with progress_bar(transient=False) as progress:
+        progress.get_time = lambda: clock[0]
+        tracker = _Tracker(tmp_path, specs, progress)
+        tracker.finish({"name": "p0", "status": "done", "skipped": True}, advance=False)
+        tracker.start(skipped=1)
+        tracker.set_running(2)
+        task = progress.tasks[0]
+        assert task.description == "plants: 1 done, 2 running, 0 failed" and task.completed == 1
+        clock[0] += 100.0  # this run's first plant after 100 s
+        tracker.running = 1
+        tracker.finish({"name": "p1", "status": "failed", "reason": "x", "skipped": False})
+        assert task.description == "plants: 1 done, 1 running, 1 failed" and task.completed == 2
+        assert task.time_remaining == pytest.approx(300.0, abs=1)  # 3 left at 1 per 100 s
+    assert (tmp_path / "summary.csv").is_file()
