@@ -28,6 +28,7 @@ from tomato_nerf.capture.process import (
 )
 from tomato_nerf.progress import CONSOLE
 from tomato_nerf.capture.pyramid import write_pyramid
+from tomato_nerf.capture.scale import ScaleOptions, resolve_point_pairs
 from tomato_nerf.capture.sfm import SfmOptions
 from tomato_nerf.capture.output_folder import RECORD_NAME, check_output_dir
 from tomato_nerf.errors import InputError
@@ -48,10 +49,16 @@ def _sfm_scene(command: Any, kind: str, read_frames: Callable[[Path], FrameSet])
     start = time.perf_counter()
     source = _source(kind, command.data)
     check_output_dir(command.output_dir, source, command.overwrite)
+    command.scale.check()
     with staged_dir(command.output_dir) as scene_dir:
         frames = read_frames(scene_dir / "images")
+        points = resolve_point_pairs(
+            command.scale.known_length_points, frames.names, frames.sources, frames.size, frames.source_size
+        )
         record = {"source": source, "options": _options_record(command)}
-        summary = process_frames(scene_dir, frames, kind == "video", command.sfm, command.scene, record, start)
+        summary = process_frames(
+            scene_dir, frames, kind == "video", command.sfm, command.scene, record, start, command.scale, points
+        )
         check_written_scene(scene_dir, command.output_dir, console=CONSOLE)  # never a scene ns-train refuses
     print_summary(summary, command.output_dir)
     return summary
@@ -77,6 +84,7 @@ class VideoCommand:
     """Replace whatever the output folder holds."""
     sfm: Annotated[SfmOptions, tyro.conf.OmitArgPrefixes] = field(default_factory=SfmOptions)
     scene: Annotated[SceneOptions, tyro.conf.OmitArgPrefixes] = field(default_factory=SceneOptions)
+    scale: Annotated[ScaleOptions, tyro.conf.OmitArgPrefixes] = field(default_factory=ScaleOptions)
 
     def run(self) -> ProcessSummary:
         def read(image_dir: Path) -> FrameSet:
@@ -113,6 +121,7 @@ class ImagesCommand:
     """Replace whatever the output folder holds."""
     sfm: Annotated[SfmOptions, tyro.conf.OmitArgPrefixes] = field(default_factory=SfmOptions)
     scene: Annotated[SceneOptions, tyro.conf.OmitArgPrefixes] = field(default_factory=SceneOptions)
+    scale: Annotated[ScaleOptions, tyro.conf.OmitArgPrefixes] = field(default_factory=ScaleOptions)
 
     def run(self) -> ProcessSummary:
         return _sfm_scene(

@@ -2,7 +2,8 @@
 
 Scene layout (nerfstudio's, plus our extras)::
 
-    SCENE/transforms.json        OPENCV camera, OpenGL c2w per frame, mask_path, sparse_depth_path
+    SCENE/transforms.json        OPENCV camera, OpenGL c2w per frame, mask_path, sparse_depth_path,
+                                 metric_scale (with --marker-size / --known-length: the units are metres)
     SCENE/images/frame_00001.png ...           the registered frames
     SCENE/images_{2,4,8}/ masks/ masks_{2,4,8}/  multiscale copies (nerfstudio's downscale_factor)
     SCENE/sparse_pc.ply          SfM points (``ply_file_path``)
@@ -28,6 +29,7 @@ from tomato_nerf.capture import masks as masks_lib
 from tomato_nerf.capture.frames import FrameSet, read_frames
 from tomato_nerf.progress import CONSOLE, progress_bar, step
 from tomato_nerf.capture.pyramid import write_pyramid
+from tomato_nerf.capture.scale import ScaleOptions, measure_scale, rescale_reconstruction
 from tomato_nerf.capture.sfm import SfmOptions, run_sfm, write_sparse_depth, write_transforms
 from tomato_nerf.capture.sfm_masks import SfmMaskOptions, sfm_colour_classifier
 from tomato_nerf.capture.output_folder import RECORD_NAME
@@ -68,15 +70,36 @@ class ProcessSummary:
     mean_reprojection_error_px: float
     num_sparse_points: int
     camera_orbit_radius: float
-    """Mean distance of the camera centres from their centroid (SfM units)."""
+    """Mean distance of the camera centres from their centroid (metres with a metric scale, else SfM units)."""
     points_extent: List[float]
-    """Size along x, y, z of the 2-98 % box of the sparse points inside the camera orbit (SfM units)."""
+    """Size along x, y, z of the 2-98 % box of the sparse points inside the camera orbit (units as above)."""
     mask_coverage: Optional[float]
     """Mean fraction of image pixels inside the masks."""
     mask_method: str
     """How the masks were made: user, sfm-colour, plant (also when sfm-colour fell back) or none."""
     image_size: Tuple[int, int]
     seconds: float
+    metric_scale: Optional[Dict[str, Any]] = None
+    """transforms.json's ``metric_scale`` (None: no scale source, the scene is in relative units)."""
+
+    @property
+    def units(self) -> str:
+        return "m" if self.metric_scale is not None else "SfM units"
+
+    def scale_row(self) -> str:
+        """How the scene's units were found, for the summary."""
+        scale = self.metric_scale
+        if scale is None:
+            return "relative units (no --marker-size or --known-length: sizes are not in metres)"
+        sigma = "unknown" if scale["uncertainty"] is None else f"{100 * scale['uncertainty']:.2f} %"
+        if scale["source"] == "known-length":
+            what = f"known length {scale['known_length_m']} m in {scale['frames']} frames"
+        else:
+            what = (
+                f"{scale['markers']} {scale['dictionary']} marker(s) of {scale['marker_size_m']} m, "
+                f"{scale['observations']} corner observations in {scale['frames']} frames"
+            )
+        return f"metres ({what}; SfM units x {scale['applied_scale']:.5g}, uncertainty {sigma})"
 
     def table(self) -> Table:
         table = Table(title="process-data summary", show_header=False)
@@ -89,8 +112,10 @@ class ProcessSummary:
         table.add_row("images registered", f"{self.images_registered} of {self.frames_kept}")
         table.add_row("mean reprojection error", f"{self.mean_reprojection_error_px:.3f} px")
         table.add_row("sparse points", str(self.num_sparse_points))
-        table.add_row("camera orbit radius", f"{self.camera_orbit_radius:.3f} (SfM units)")
-        table.add_row("scene extent (points inside the orbit)", " x ".join(f"{v:.3f}" for v in self.points_extent))
+        table.add_row("units", self.scale_row())
+        table.add_row("camera orbit radius", f"{self.camera_orbit_radius:.3f} {self.units}")
+        extent = " x ".join(f"{v:.3f}" for v in self.points_extent)
+        table.add_row("scene extent (points inside the orbit)", f"{extent} {self.units}")
         if self.mask_coverage is not None:
             table.add_row("mask coverage", f"{100 * self.mask_coverage:.1f} % of pixels ({self.mask_method})")
         table.add_row("image size", f"{self.image_size[0]} x {self.image_size[1]}")
@@ -192,14 +217,27 @@ def process_frames(
     scene_options: SceneOptions,
     record: Dict[str, Any],
     start_time: float,
+    scale_options: Optional[ScaleOptions] = None,
+    point_pixels: Optional[Dict[str, np.ndarray]] = None,
 ) -> ProcessSummary:
-    """Everything after the frames are in ``scene_dir/images``: poses, masks, depth, pyramid, record."""
+    """Everything after the frames are in ``scene_dir/images``: poses, metric scale, masks, depth, pyramid,
+    record. ``point_pixels``: the resolved --known-length-points (:func:`tomato_nerf.capture.scale.resolve_point_pairs`).
+
+    With a scale source the SfM model itself is rescaled to metres before transforms.json, sparse_pc.ply,
+    the sparse depth and colmap/sparse/0 are written, so every file agrees (``metric_scale.applied_scale``).
+    """
     user_masks = None
     if scene_options.masks is not None:
         user_masks = validate_user_masks(scene_options.masks, frames)
     source = Path(record["source"]["data"])
     result = run_sfm(scene_dir / "images", frames.names, scene_dir / "colmap", is_video, sfm_options, source)
     transforms = write_transforms(result, scene_dir)
+    metric = measure_scale(scene_dir / "images", transforms, scale_options or ScaleOptions(), point_pixels)
+    if metric is not None:
+        applied_scale = metric.metres_per_unit
+        rescale_reconstruction(result.reconstruction, applied_scale)
+        transforms = write_transforms(result, scene_dir)
+        transforms["metric_scale"] = metric.record(applied_scale)
     for leftover in ("database.db", "loop_pairs.txt", "models"):  # keep only colmap/sparse/0
         path = scene_dir / "colmap" / leftover
         if path.is_dir():
@@ -242,6 +280,7 @@ def process_frames(
         mask_method=mask_method,
         image_size=frames.size,
         seconds=time.perf_counter() - start_time,
+        metric_scale=transforms.get("metric_scale"),
     )
     record.update(summary=asdict(summary), frames={name: sources[name] for name in registered})
     write_json(scene_dir / RECORD_NAME, record)

@@ -29,11 +29,12 @@ from tomato_nerf.capture.triangulation import (
     OPENCV_TO_COLMAP_PX,
     FrameCamera,
     frame_cameras,
-    reprojection_errors,
+    normalised_residuals,
     triangulate,
+    triangulate_normalised,
 )
 from tomato_nerf.errors import InputError
-from tomato_nerf.progress import progress_bar
+from tomato_nerf.progress import CONSOLE, progress_bar
 
 PointPair = Tuple[str, float, float, float, float]
 """(frame name, P's column, P's row, Q's column, Q's row) in that frame's pixels."""
@@ -173,36 +174,53 @@ def detect_in_frames(
     return observations
 
 
-def _marker_edges(
-    views: Dict[str, np.ndarray], cameras: Dict[str, FrameCamera], max_error: float
-) -> Tuple[Optional[np.ndarray], int]:
-    """(4 edge lengths of one marker, corner observations kept), or (None, 0) when a corner has < 2 views."""
-    corners, kept = [], 0
-    for corner in range(4):
+@dataclass
+class _MarkerViews:
+    """One marker in the frames that see it: their [R | t], its corners undistorted, their focal lengths."""
+
+    names: List[str]
+    projections: np.ndarray  # (v, 3, 4)
+    corners: np.ndarray  # (v, 4, 2) normalised
+    focal: np.ndarray  # (v,)
+
+    @staticmethod
+    def of(views: Dict[str, np.ndarray], cameras: Dict[str, FrameCamera]) -> "_MarkerViews":
         names = sorted(views)
-        pixels = np.array([views[name][corner] for name in names])
-        if len(names) < 2:
-            return None, 0
-        cams = [cameras[name] for name in names]
-        point = triangulate(cams, pixels)
-        good = reprojection_errors(cams, pixels, point) <= max_error
-        if good.sum() >= 2 and not good.all():
-            point = triangulate([c for c, g in zip(cams, good) if g], pixels[good])
-        elif good.sum() < 2:
-            return None, 0
-        corners.append(point)
-        kept += int(good.sum())
-    corners = np.asarray(corners)
-    return np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1), kept
+        return _MarkerViews(
+            names,
+            np.array([cameras[name].cam_from_world for name in names]),
+            np.array([cameras[name].normalised(views[name]) for name in names]),
+            np.array([np.sqrt(cameras[name].intrinsics[0, 0] * cameras[name].intrinsics[1, 1]) for name in names]),
+        )
+
+    def edges(self, keep: np.ndarray, max_error_px: float) -> Tuple[Optional[np.ndarray], int]:
+        """(the 4 side lengths from the views in ``keep``, observations used); (None, 0) when a corner is left
+        with < 2 views within ``max_error_px`` of its triangulated point."""
+        corners, used = [], 0
+        for corner in range(4):
+            projections, observed, focal = self.projections[keep], self.corners[keep, corner], self.focal[keep]
+            if len(projections) < 2:
+                return None, 0
+            point = triangulate_normalised(projections, observed)
+            good = normalised_residuals(projections, observed, point) * focal <= max_error_px
+            if good.sum() < 2:
+                return None, 0
+            if not good.all():
+                point = triangulate_normalised(projections[good], observed[good])
+            corners.append(point)
+            used += int(good.sum())
+        corners = np.asarray(corners)
+        return np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1), used
 
 
 def _edge_scales(
-    observations: MarkerObservations, cameras: Dict[str, FrameCamera], marker_size: float, max_error: float
+    markers: Dict[int, _MarkerViews], marker_size: float, max_error_px: float, left_out: Optional[str] = None
 ) -> Tuple[Dict[int, np.ndarray], int]:
-    """({marker id: its 4 edge scales in metres per unit}, observations used)."""
+    """({marker id: its 4 edge scales in metres per unit}, observations used), without frame ``left_out``."""
     scales, used = {}, 0
-    for marker_id, views in observations.items():
-        edges, kept = _marker_edges(views, cameras, max_error)
+    for marker_id, views in markers.items():
+        keep = np.array([name != left_out for name in views.names])
+        edges, kept = views.edges(keep, max_error_px)
         if edges is not None and np.all(edges > 0):
             scales[marker_id] = marker_size / edges
             used += kept
@@ -221,35 +239,42 @@ def marker_scale(
             f"--marker-size: no {what} found in any of the {len(cameras)} registered frames",
             fix="check --marker-dictionary, film the marker flat, sharp and larger in the frame, or drop --marker-size",
         )
-    seen = {marker_id: len(views) for marker_id, views in observations.items()}
-    usable = {marker_id: views for marker_id, views in observations.items() if len(views) >= 2}
+    usable = {m: _MarkerViews.of(views, cameras) for m, views in observations.items() if len(views) >= 2}
     if not usable:
-        listed = ", ".join(f"{marker_id} in {next(iter(observations[marker_id]))}" for marker_id in sorted(seen))
+        listed = ", ".join(f"{m} in {next(iter(observations[m]))}" for m in sorted(observations))
         raise InputError(
             f"--marker-size: each {what} was found in only one registered frame ({listed}); triangulating needs >= 2",
             fix="film the marker from several viewpoints (keep it in view longer)",
         )
-    scales, used = _edge_scales(usable, cameras, options.marker_size, options.max_reprojection_px)
+    scales, used = _edge_scales(usable, options.marker_size, options.max_reprojection_px)
     if not scales:
         raise InputError(
             f"--marker-size: the {what} corners do not agree with the SfM poses (reprojection > "
             f"{options.max_reprojection_px} px in all but one frame)",
             fix="check that the marker does not move during the capture",
         )
+    ignored = sorted(set(observations) - set(scales))
+    if ignored:
+        CONSOLE.log(f"[yellow]Markers {ignored} ignored: seen in one frame, or their corners disagree with the poses[/yellow]")
     edges = np.concatenate(list(scales.values()))
     scale = float(np.median(edges))
     spread = float(1.4826 * np.median(np.abs(edges - scale)) / scale)
     per_marker = {marker_id: float(np.median(values)) for marker_id, values in scales.items()}
     marker_spread = (max(per_marker.values()) - min(per_marker.values())) / scale
     if max(spread, marker_spread) > options.max_spread:
-        sizes = ", ".join(f"marker {m} {options.marker_size * scale / s:.3f} m" for m, s in sorted(per_marker.items()))
+        sizes = ", ".join(f"marker {m} measures {options.marker_size * scale / s:.3f} m" for m, s in sorted(per_marker.items()))
         raise InputError(
             f"--marker-size: the markers' edges disagree by {100 * max(spread, marker_spread):.1f} % "
-            f"(> {100 * options.max_spread:.0f} %): at the median scale {sizes}",
+            f"(> {100 * options.max_spread:.0f} %; at the median scale {sizes})",
             fix=f"print every marker at {options.marker_size} m, keep them flat and still, or cover the odd one",
         )
-    frame_replicates = _jackknife_over_frames(usable, cameras, options)
-    sigma_frames = _jackknife_sigma(frame_replicates) / scale if len(frame_replicates) >= 2 else 0.0
+    frames = sorted({name for views in usable.values() for name in views.names})
+    replicates = []  # the median edge scale with each frame left out in turn
+    for left_out in frames:
+        reduced, _ = _edge_scales(usable, options.marker_size, options.max_reprojection_px, left_out)
+        if reduced:
+            replicates.append(float(np.median(np.concatenate(list(reduced.values())))))
+    sigma_frames = _jackknife_sigma(replicates) / scale if len(replicates) >= 2 else 0.0
     sigma_edges = 1.2533 * spread / np.sqrt(len(edges))
     return MetricScale(
         metres_per_unit=scale,
@@ -262,24 +287,9 @@ def marker_scale(
             "marker_size_m": options.marker_size,
             "dictionary": options.marker_dictionary,
             "marker_ids": sorted(int(m) for m in scales),
-            "frames": len({name for views in usable.values() for name in views}),
+            "frames": len(frames),
         },
     )
-
-
-def _jackknife_over_frames(
-    observations: MarkerObservations, cameras: Dict[str, FrameCamera], options: ScaleOptions
-) -> List[float]:
-    """The median edge scale with each frame left out in turn (replicates that lose every marker skipped)."""
-    frames = sorted({name for views in observations.values() for name in views})
-    replicates = []
-    for left_out in frames:
-        reduced = {m: {n: c for n, c in views.items() if n != left_out} for m, views in observations.items()}
-        reduced = {m: views for m, views in reduced.items() if len(views) >= 2}
-        scales, _ = _edge_scales(reduced, cameras, options.marker_size, options.max_reprojection_px)
-        if scales:
-            replicates.append(float(np.median(np.concatenate(list(scales.values())))))
-    return replicates
 
 
 def _jackknife_sigma(replicates: Sequence[float]) -> float:
@@ -335,5 +345,7 @@ def measure_scale(
         return None
     cameras = frame_cameras(transforms)
     if options.known_length is not None:
-        return known_length_scale(point_pixels or {}, cameras, options)
+        if point_pixels is None:
+            point_pixels = resolve_point_pairs(options.known_length_points, list(cameras), [], (1, 1), (1, 1))
+        return known_length_scale(point_pixels, cameras, options)
     return marker_scale(detect_in_frames(image_dir, cameras, options.marker_dictionary), cameras, options)

@@ -77,27 +77,30 @@ def frame_cameras(transforms: Dict[str, Any]) -> Dict[str, FrameCamera]:
     return cameras
 
 
+def triangulate_normalised(
+    projections: Float[np.ndarray, "v 3 4"], normalised: Float[np.ndarray, "v 2"]
+) -> Float[np.ndarray, "3"]:
+    """The DLT point from v >= 2 views' [R | t] and undistorted normalised coordinates (module docstring)."""
+    if len(projections) < 2:
+        raise ValueError("a point needs at least two views")
+    rows = np.concatenate(
+        [normalised[:, :1] * projections[:, 2] - projections[:, 0], normalised[:, 1:] * projections[:, 2] - projections[:, 1]]
+    )
+    _, _, vt = np.linalg.svd(rows)
+    return vt[-1, :3] / vt[-1, 3]
+
+
+def normalised_residuals(
+    projections: Float[np.ndarray, "v 3 4"], normalised: Float[np.ndarray, "v 2"], point: Float[np.ndarray, "3"]
+) -> Float[np.ndarray, "v"]:
+    """|x_observed - x_projected| in normalised coordinates (times the focal length: about pixels)."""
+    in_camera = projections @ np.append(point, 1.0)
+    return np.linalg.norm(in_camera[:, :2] / in_camera[:, 2:] - normalised, axis=1)
+
+
 def triangulate(
     cameras: Sequence[FrameCamera], pixels: Float[np.ndarray, "v 2"]
 ) -> Float[np.ndarray, "3"]:
     """The point seen at ``pixels[k]`` (COLMAP convention) in ``cameras[k]``, k = 1..v, v >= 2 (DLT)."""
-    if len(cameras) < 2:
-        raise ValueError("a point needs at least two views")
-    rows = []
-    for camera, pixel in zip(cameras, pixels):
-        x, y = camera.normalised(np.asarray(pixel)[None])[0]
-        projection = camera.cam_from_world
-        rows.append(x * projection[2] - projection[0])
-        rows.append(y * projection[2] - projection[1])
-    _, _, vt = np.linalg.svd(np.asarray(rows))
-    homogeneous = vt[-1]
-    return homogeneous[:3] / homogeneous[3]
-
-
-def reprojection_errors(
-    cameras: Sequence[FrameCamera], pixels: Float[np.ndarray, "v 2"], point: Float[np.ndarray, "3"]
-) -> Float[np.ndarray, "v"]:
-    """Pixel distance between each observation and the projection of ``point`` into its view."""
-    return np.array(
-        [np.linalg.norm(camera.project(point[None])[0] - np.asarray(pixel)) for camera, pixel in zip(cameras, pixels)]
-    )
+    normalised = np.array([camera.normalised(np.asarray(pixel)[None])[0] for camera, pixel in zip(cameras, pixels)])
+    return triangulate_normalised(np.array([camera.cam_from_world for camera in cameras]), normalised.reshape(-1, 2))
