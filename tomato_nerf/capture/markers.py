@@ -112,10 +112,7 @@ def refine_edges(
             points.append(point + (offsets[i - 1] + frac * (offsets[i] - offsets[i - 1])) * normal)
         if len(points) < 4:
             return None
-        normalised = camera.normalised(np.asarray(points))
-        mean = normalised.mean(axis=0)
-        _, _, vt = np.linalg.svd(normalised - mean)
-        lines.append(np.cross(np.append(mean, 1.0), np.append(mean + vt[0], 1.0)))  # homogeneous line
+        lines.append(_fit_line(camera.normalised(np.asarray(points))))
     refined = []
     for k in range(4):
         meet = np.cross(lines[(k - 1) % 4], lines[k])  # corner k joins side k-1 and side k
@@ -125,3 +122,19 @@ def refine_edges(
     rays = np.concatenate([np.asarray(refined), np.ones((4, 1))], axis=1)
     pixels, _ = cv2.projectPoints(rays.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), camera.intrinsics, camera.distortion)
     return pixels.reshape(4, 2)
+
+
+def _fit_line(points: Float[np.ndarray, "n 2"]) -> Float[np.ndarray, "3"]:
+    """Homogeneous line through 2-D points (total least squares), refitted once without the points farther
+    than 3 robust sigmas (a leaf or a glare over part of a side)."""
+    keep = np.ones(len(points), dtype=bool)
+    for _ in range(2):
+        mean = points[keep].mean(axis=0)
+        _, _, vt = np.linalg.svd(points[keep] - mean)
+        normal = vt[1]
+        distance = np.abs((points - mean) @ normal)
+        sigma = 1.4826 * np.median(distance[keep]) + 1e-12
+        if (distance <= 3 * sigma).sum() < 4:
+            break
+        keep = distance <= 3 * sigma
+    return np.append(normal, -normal @ mean)
