@@ -56,6 +56,7 @@ def detect_markers(
     if ids is None:
         return {}
     cells = detector.getDictionary().markerSize + 2 * detector.getDetectorParameters().markerBorderBits
+    intensity = grey.astype(np.float64) / 255.0
     found: Dict[int, np.ndarray] = {}
     repeated = set()
     for marker_id, marker_corners in zip(ids.ravel().tolist(), corners):
@@ -63,7 +64,7 @@ def detect_markers(
             repeated.add(marker_id)
         points = marker_corners.reshape(4, 2).astype(np.float64) + OPENCV_TO_COLMAP_PX
         if camera is not None:
-            refined = refine_edges(grey.astype(np.float64) / 255.0, points, camera, cells)
+            refined = refine_edges(intensity, points, camera, cells)
             points = refined if refined is not None else points
         found[marker_id] = points
     return {key: value for key, value in found.items() if key not in repeated}
@@ -101,8 +102,9 @@ def refine_edges(
         quarter = max(1, len(offsets) // 4)
         dark, bright = profile[:, :quarter].mean(axis=1), profile[:, -quarter:].mean(axis=1)
         points = []
+        least = 0.5 * np.median(bright - dark)  # a leaf or a shadow over the edge: no clear dark -> bright step
         for row, low, high, point in zip(profile, dark, bright, base):
-            if high - low < 0.1 * (grey.max() - grey.min()):
+            if not high - low > least:
                 continue
             above = np.nonzero(row >= (low + high) / 2)[0]
             if len(above) == 0 or above[0] == 0:
