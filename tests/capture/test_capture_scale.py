@@ -177,6 +177,19 @@ def test_cli_bad_marker_size_is_one_line_and_nothing_written(tmp_path: Path, mar
     assert not (tmp_path / "out").exists()
 
 
+def test_known_length_points_naming_no_frame_fail_before_sfm(tmp_path: Path, marker_scene, monkeypatch):
+    from tomato_nerf.capture import process
+
+    monkeypatch.setattr(process, "run_sfm", lambda *args, **kwargs: pytest.fail("SfM ran"))
+    points = (("frame_00001.png", 10, 10, 20, 20), ("IMG_9.jpg", 10, 10, 20, 20))
+    command = ImagesCommand(
+        data=marker_scene.image_dir, output_dir=tmp_path / "out", scale=ScaleOptions(known_length=0.2, known_length_points=points)
+    )
+    with pytest.raises(InputError, match="no frame or source image called IMG_9.jpg"):
+        command.run()
+    assert not (tmp_path / "out").exists()
+
+
 def test_process_data_writes_a_metric_scene(tmp_path: Path, marker_scene):
     """Real SfM on the 8 views, then --marker-size 0.10: poses, sparse points, sparse depth and the COLMAP
     model in metres (camera distances and depths as in the metric truth, within 1 %)."""

@@ -145,7 +145,8 @@ def resolve_point_pairs(
         else:
             raise InputError(
                 f"--known-length-points: no frame or source image called {name}",
-                fix="name a file of the input folder or a frame of the scene's images/",
+                fix="name a file of the input folder or a frame of the scene's images/ (not one dropped as blurry "
+                "or by --max-frames)",
             )
     return resolved
 
