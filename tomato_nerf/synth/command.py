@@ -17,7 +17,8 @@ class Synth:
     """Render a procedural tomato plant in a pot from cameras circling it at constant height.
 
     Writes images/, masks/, depth/ (uint16 mm), transforms.json (nerfstudio), gt_points.ply (the true
-    surface), scene.json and preview.png to OUTPUT. Train with e.g. `ns-train tomato-nerf --data OUTPUT`.
+    surface), traits_truth.json (every fruit, the plant's height), scene.json and preview.png to OUTPUT.
+    Train with e.g. `ns-train tomato-nerf --data OUTPUT`; measure with `tomato-nerf traits`.
     """
 
     output: Annotated[tyro.conf.Positional[Path], tyro.conf.arg(metavar="OUTPUT")]
@@ -82,5 +83,5 @@ def summary(info: SceneInfo) -> str:
         f"{size[0]:.2f} x {size[1]:.2f} m wide, {info.fruit_count} fruit; {info.views} views of {info.res}x{info.res} px "
         f"({len(info.train_indices)} train, {len(info.test_indices)} test) from a {info.orbit_radius:.2f} m orbit at "
         f"{info.camera_height:.2f} m height, field of view {info.fov_deg:g} deg, in {info.seconds:.1f} s. "
-        f"Ground truth: masks/, depth/ (uint16 mm), gt_points.ply; contact sheet: {info.preview.name}."
+        f"Ground truth: masks/, depth/ (uint16 mm), gt_points.ply, traits_truth.json; contact sheet: {info.preview.name}."
     )

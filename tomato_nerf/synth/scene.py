@@ -8,6 +8,7 @@ Folder layout (written to a temporary folder next to ``output`` and renamed into
     transforms.json          nerfstudio format, OpenGL camera-to-world, train/val/test_filenames
     gt_points.ply            the true surface, metres, same world frame, normals + albedo + part labels
     scene.json               metadata (kind, seed, sizes, bounding box, orbit, fruit list, background kind)
+    traits_truth.json        the target plant's true traits (every fruit, plant height), see synth/truth.py
     preview.png              contact sheet of a few views
 """
 
@@ -35,6 +36,7 @@ from tomato_nerf.synth.plant import KINDS, PART_NAMES, Plant, build_plant
 from tomato_nerf.synth.render import Renderer, sun_direction
 from tomato_nerf.synth.surface_points import sample_surface, write_ply
 from tomato_nerf.synth.surroundings import BACKGROUNDS, build_surroundings
+from tomato_nerf.synth.truth import TRUTH_FILE, write_truth
 
 GENERATOR = "tomato-nerf synth"
 TEST_EVERY = 8  # every 8th view (0, 8, 16, ...) is a test view, as in the paper's 7/8 : 1/8 split
@@ -229,6 +231,7 @@ def make_scene(
         # the checks ns-train runs; a scene too small to train (tests use 2-3 views) is written with a warning
         check_written_scene(tmp, output, fatal=False, console=CONSOLE)
         write_ply(tmp / "gt_points.ply", cloud)
+        write_truth(tmp / TRUTH_FILE, plant)
         _write_preview(tmp / "preview.png", [tiles[k] for k in sorted(tiles)])
         info = SceneInfo(
             path=output,
@@ -285,6 +288,9 @@ def _write_transforms(path: Path, cameras: list[PinholeCamera], train: list[int]
         # nerfstudio asks for the "val" split during training and "test" in ns-eval: same views for both.
         "val_filenames": test_files,
         "test_filenames": test_files,
+        # synthetic scenes are metric (process-data writes the same field from a marker or a known length;
+        # absent = relative units)
+        "metric_scale": {"metres_per_unit": 1.0, "uncertainty": 0.0, "source": "synthetic"},
     }
     path.write_text(json.dumps(meta, indent=2))
 

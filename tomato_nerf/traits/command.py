@@ -1,0 +1,128 @@
+"""`tomato-nerf traits RUN_OR_CLOUD --output-dir DIR`: plant height, canopy and every fruit from a coloured cloud."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal, Optional
+
+import tyro
+from typing_extensions import Annotated
+
+from tomato_nerf.errors import InputError
+
+OUTPUT_FILES = ("traits.json", "traits.csv", "traits.png")
+
+
+@dataclass
+class Traits:
+    """Measure a tomato plant: height, canopy width, convex-hull volume; every fruit's centre, equatorial and polar
+    diameter, volume, USDA ripeness stage and truss.
+
+    Writes traits.json (every trait with its unit and method), traits.csv (one row per fruit) and traits.png (the
+    plant from three sides, fruit numbered) to --output-dir. Lengths are metres / mm when the scene's
+    transforms.json has a metric scale, otherwise relative units.
+    """
+
+    source: Annotated[tyro.conf.Positional[Path], tyro.conf.arg(metavar="RUN_OR_CLOUD")]
+    """A coloured point cloud (.ply, e.g. ns-export pointcloud's or a synth scene's gt_points.ply), a scene folder,
+    a demo / batch plant folder, or a trained run folder (the folder of its config.yml)."""
+    output_dir: Path = Path("traits")
+    """Folder for traits.json, traits.csv and traits.png (replaced if it holds an earlier traits output)."""
+    scene: Optional[Path] = None
+    """The scene (folder, transforms.json, or run folder) that gives the up axis and the metric scale, when the
+    cloud does not lie in its scene folder."""
+    cloud_frame: Literal["scene", "dataparser"] = "scene"
+    """scene: the cloud is in transforms.json's frame (ns-export --save-world-frame True, gt_points.ply);
+    dataparser: ns-export without --save-world-frame (needs a run: the input or --scene)."""
+    num_points: int = 200_000
+    """Points to export when a run folder has no exported cloud."""
+
+    def _check_output(self) -> Path:
+        from tomato_nerf.validation import check_output_dir
+
+        target = self.output_dir.expanduser().absolute()
+        check_output_dir(target)
+        if target.exists() and (not target.is_dir() or (any(target.iterdir()) and not (target / "traits.json").exists())):
+            raise InputError("exists and does not hold an earlier traits output", path=target,
+                             fix="choose an empty or new --output-dir")
+        return target
+
+    def main(self) -> dict:
+        from tomato_nerf.progress import CONSOLE, spinner
+        from tomato_nerf.staging import staged_dir
+        from tomato_nerf.traits import figure, outputs
+        from tomato_nerf.traits.frame import read_scene_frame
+        from tomato_nerf.traits.measure import measure_traits
+        from tomato_nerf.traits.sources import dataparser_to_scene, resolve_input
+
+        given = resolve_input(self.source, self.scene)
+        if self.cloud_frame == "dataparser" and given.run_dir is None:
+            raise InputError("--cloud-frame dataparser needs the run the cloud was exported from",
+                             fix="give --scene RUN_FOLDER (the folder of its config.yml)")
+        target = self._check_output()
+        scene_frame = read_scene_frame(given.transforms)
+        with staged_dir(target) as staging, spinner() as bar:
+            task = bar.add_task("reading the cloud", total=None)
+            cloud_path = given.cloud
+            if cloud_path is None:
+                bar.update(task, description="exporting the run's point cloud (ns-export pointcloud)")
+                cloud_path = _export(given.run_dir, staging / "export", self.num_points)
+            points, colours = _read_cloud(cloud_path)
+            if self.cloud_frame == "dataparser":
+                points = dataparser_to_scene(points, given.run_dir)
+            result = measure_traits(points, colours, scene_frame, source=str(cloud_path),
+                                    progress=lambda message: bar.update(task, description=message))
+            bar.update(task, description="writing traits.json, traits.csv, traits.png")
+            source = {"input": str(self.source), "kind": given.kind, "cloud": str(cloud_path),
+                      "transforms": None if given.transforms is None else str(given.transforms),
+                      "run": None if given.run_dir is None else str(given.run_dir), "cloud_frame": self.cloud_frame}
+            data = outputs.traits_dict(result, source)
+            outputs.write_json(staging / "traits.json", data)
+            outputs.write_csv(staging / "traits.csv", result)
+            figure.plot_traits(staging / "traits.png", result, _title(result, self.source))
+        _print(data, target, CONSOLE)
+        return data
+
+
+def _read_cloud(path: Path):
+    from tomato_nerf.point_cloud_io import read_ply
+
+    try:
+        cloud = read_ply(path)
+    except (ValueError, RuntimeError, OSError):
+        raise InputError("not a readable PLY point cloud", path=path, fix="give a PLY file with x, y, z and colours") from None
+    return cloud.points, cloud.colors
+
+
+def _export(run_dir: Path, output_dir: Path, num_points: int) -> Path:
+    from tomato_nerf import workflow
+
+    try:
+        return workflow.export_point_cloud(run_dir / "config.yml", output_dir, num_points=num_points)
+    except SystemExit as error:  # nerfstudio's exporter exits on what it cannot do
+        raise InputError(f"ns-export pointcloud could not export this run (exit {error.code})", path=run_dir) from None
+
+
+def _title(result, source: Path) -> str:
+    units = result.scene.units
+    unit = f"metric ({units.source} scale)" if units.metric else "relative units (no metric scale)"
+    return f"{source}: {len(result.fruit)} fruit, height {result.shape.height:.3g} {units.length_unit}; {unit}"
+
+
+def _print(data: dict, target: Path, console) -> None:
+    from rich.table import Table
+
+    plant = data["plant"]
+    metric = data["units"]["metric"]
+    table = Table(title=f"plant traits ({'metric' if metric else 'relative units'})")
+    table.add_column("trait")
+    table.add_column("value", justify="right")
+    for key, value in plant.items():
+        table.add_row(key.replace("_", " "), f"{value:.4g}")
+    table.add_row("fruit", str(data["fruit_count"]))
+    table.add_row("trusses", str(data["truss_count"]))
+    for stage, count in data["fruit_by_usda_stage"].items():
+        table.add_row(f"  {stage}", str(count))
+    console.print(table)
+    console.print(f"traits written to {target}/ ({', '.join(OUTPUT_FILES)})")

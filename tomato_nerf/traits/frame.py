@@ -1,0 +1,124 @@
+"""The plant frame: up = +z, the ground (pot base) at z = 0, and the unit of length (metres or relative).
+
+- Up: the orbit's axis. With the cameras of the scene (``transforms.json``, OpenGL camera-to-world), it is
+  the normal of the plane through the camera centres, turned to the side the cameras' up vectors point to;
+  a cloud without cameras is taken as z-up (synthetic scenes, ``ns-export --save-world-frame``).
+- Scale: ``transforms.json``'s ``metric_scale.metres_per_unit`` (written by ``synth``, and by ``process-data``
+  from a marker or a known length). Without it, lengths stay in the cloud's own ("relative") units.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+from jaxtyping import Float
+
+from tomato_nerf.errors import InputError
+
+
+@dataclass(frozen=True)
+class Units:
+    metres_per_unit: Optional[float]
+    """None: relative units (no metric scale known)."""
+    uncertainty: float = 0.0
+    source: str = "none"
+
+    @property
+    def metric(self) -> bool:
+        return self.metres_per_unit is not None
+
+    @property
+    def length_unit(self) -> str:
+        return "m" if self.metric else "relative units"
+
+    @property
+    def small_unit(self) -> str:
+        """Unit of fruit diameters: mm when metric."""
+        return "mm" if self.metric else "relative units"
+
+    @property
+    def small_factor(self) -> float:
+        """Plant-frame lengths (metres when metric) to :attr:`small_unit`."""
+        return 1000.0 if self.metric else 1.0
+
+
+RELATIVE = Units(metres_per_unit=None)
+
+
+@dataclass(frozen=True)
+class SceneFrame:
+    up: Float[np.ndarray, " 3"]
+    up_source: str
+    units: Units
+
+
+def read_scene_frame(transforms: Optional[Path]) -> SceneFrame:
+    """Up axis and units from a scene's ``transforms.json`` (None: z-up, relative units)."""
+    if transforms is None:
+        return SceneFrame(np.array([0.0, 0.0, 1.0]), "assumed +z (no scene cameras given)", RELATIVE)
+    try:
+        meta = json.loads(Path(transforms).read_text())
+    except (OSError, ValueError) as error:
+        raise InputError(f"cannot read the scene's transforms.json ({error})", path=transforms) from None
+    units = RELATIVE
+    scale = meta.get("metric_scale")
+    if isinstance(scale, dict) and scale.get("metres_per_unit"):
+        value = float(scale["metres_per_unit"])
+        if not (np.isfinite(value) and value > 0):
+            raise InputError(f"metric_scale.metres_per_unit must be positive, got {value}", path=transforms)
+        units = Units(value, float(scale.get("uncertainty", 0.0)), str(scale.get("source", "unknown")))
+    c2w = [np.asarray(f["transform_matrix"], dtype=np.float64) for f in meta.get("frames", []) if "transform_matrix" in f]
+    if len(c2w) < 3:
+        return SceneFrame(np.array([0.0, 0.0, 1.0]), "assumed +z (fewer than 3 cameras)", units)
+    return SceneFrame(orbit_up(np.stack(c2w)), "normal of the plane through the camera centres (orbit axis)", units)
+
+
+def orbit_up(c2w: Float[np.ndarray, "n 4 4"]) -> Float[np.ndarray, " 3"]:
+    """Unit normal of the best plane through the camera centres (SVD), signed by the mean camera up vector."""
+    centres = c2w[:, :3, 3]
+    mean_up = c2w[:, :3, 1].mean(axis=0)  # OpenGL: +y of the camera is up in its image
+    _, singular, vt = np.linalg.svd(centres - centres.mean(axis=0))
+    if singular[1] < 1e-6 * max(singular[0], 1e-12):  # centres on a line: no orbit plane
+        normal = mean_up
+    else:
+        normal = vt[2]
+    normal = normal / np.linalg.norm(normal)
+    return normal if normal @ mean_up >= 0 else -normal
+
+
+def rotation_to_z(up: Float[np.ndarray, " 3"]) -> Float[np.ndarray, "3 3"]:
+    """A rotation taking the unit vector ``up`` to +z (Rodrigues; the identity when it already is)."""
+    up = np.asarray(up, dtype=np.float64) / np.linalg.norm(up)
+    z = np.array([0.0, 0.0, 1.0])
+    v, c = np.cross(up, z), float(up @ z)
+    if np.linalg.norm(v) < 1e-12:
+        return np.eye(3) if c > 0 else np.diag([1.0, -1.0, -1.0])
+    k = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+    return np.eye(3) + k + k @ k / (1.0 + c)
+
+
+@dataclass(frozen=True)
+class PlantFrame:
+    """``p_plant = scale * R p_cloud + offset``: z up, ground z = 0, metres when metric."""
+
+    rotation: Float[np.ndarray, "3 3"]
+    offset: Float[np.ndarray, " 3"]
+    scale: float
+
+    def apply(self, points: Float[np.ndarray, "n 3"]) -> Float[np.ndarray, "n 3"]:
+        return self.scale * points @ self.rotation.T + self.offset
+
+    def to_cloud(self, points: Float[np.ndarray, "n 3"]) -> Float[np.ndarray, "n 3"]:
+        return ((points - self.offset) / self.scale) @ self.rotation
+
+
+def plant_frame(points: Float[np.ndarray, "n 3"], scene: SceneFrame) -> PlantFrame:
+    """Rotate ``scene.up`` to +z and put the lowest point (the pot base or the ground) at z = 0."""
+    rotation = rotation_to_z(scene.up)
+    scale = scene.units.metres_per_unit or 1.0
+    rotated = scale * points @ rotation.T
+    return PlantFrame(rotation, np.array([0.0, 0.0, -rotated[:, 2].min()]), scale)

@@ -1,0 +1,149 @@
+"""Fruit from the fruit-coloured points: open3d DBSCAN clusters, each fitted with a spheroid and kept when round.
+
+A cluster is a fruit when, after one refit on the points within ``INLIER_BAND`` of its surface, at least
+``MIN_INLIER_SHARE`` of its points lie on it, the points surround its vertical axis (``MIN_AZIMUTH_BINS`` of 8
+azimuth sectors), its aspect (polar / equatorial) is fruit-like and its size is between a few point spacings and
+``MAX_RADIUS_OF_HEIGHT`` of the plant's height. Fruit that touch merge in one cluster: a cluster that fails is
+split in two by k-means (scipy) and each half judged again, down to ``MAX_SPLITS`` halvings.
+
+Lengths are in units of the cloud's ``spacing``: the median distance from a point to its 8th nearest neighbour
+(:func:`neighbour_spacing`), the radius DBSCAN needs to find ``min_points = 8`` neighbours on a surface.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Optional
+
+import numpy as np
+from jaxtyping import Float
+
+from tomato_nerf.traits.spheroid import Spheroid, fit_spheroid
+
+INLIER_BAND = 0.15  # |radial residual| <= 15 % of the equatorial radius
+MIN_INLIER_SHARE = 0.8
+MIN_AZIMUTH_BINS = 6
+ASPECT_RANGE = (0.6, 1.5)
+MAX_RADIUS_OF_HEIGHT = 0.1
+MIN_RADIUS_SPACINGS = 1.5
+EPS_SPACINGS = 1.25
+MAX_SPLITS = 5
+MIN_POINTS = 30
+
+CLUSTER_METHOD = (
+    "open3d DBSCAN (eps 1.25 x the median 8th-neighbour distance; a cluster that is not one round fruit is halved by "
+    "k-means, up to 5 times), spheroid fit (vertical polar axis; scipy least_squares, soft-L1) per cluster; kept when >= 80% "
+    "of its points lie within 15% of the radius of the surface, they surround the axis (6 of 8 sectors), aspect "
+    "0.6-1.5, radius 1.5 spacings to 10% of the plant height"
+)
+
+
+@dataclass(frozen=True)
+class FoundFruit:
+    spheroid: Spheroid
+    indices: np.ndarray
+    """Indices of the fruit's points in the cloud given to :func:`find_fruit`."""
+
+
+def neighbour_spacing(points: Float[np.ndarray, "n 3"], sample: int = 20_000) -> float:
+    """Median distance from a point to its 8th nearest neighbour (scipy cKDTree, on up to ``sample`` points)."""
+    from scipy.spatial import cKDTree
+
+    points = np.asarray(points, dtype=np.float64)
+    chosen = points[np.random.default_rng(0).choice(len(points), size=min(sample, len(points)), replace=False)]
+    distances, _ = cKDTree(points).query(chosen, k=9)
+    return float(np.median(distances[:, -1]))
+
+
+def _dbscan(points: np.ndarray, eps: float) -> np.ndarray:
+    import open3d as o3d
+
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    return np.asarray(cloud.cluster_dbscan(eps=float(eps), min_points=8, print_progress=False))
+
+
+def _judge(points: np.ndarray, spacing: float, max_radius: float) -> Optional[tuple[Spheroid, np.ndarray]]:
+    """The fruit spheroid of ``points`` and the mask of its inliers, or None when they are not one round fruit."""
+    fit = fit_spheroid(points, robust=False)  # screening: algebraic fit only
+    if fit is None or not _plausible(fit, spacing, max_radius, slack=2.0):
+        return None
+    inliers = np.abs(_radial(fit, points)) <= INLIER_BAND * fit.equatorial_radius
+    if inliers.sum() < 10 or inliers.mean() < 0.5 * MIN_INLIER_SHARE:
+        return None
+    refit = fit_spheroid(points[inliers])  # robust, on the points on its surface
+    if refit is None:
+        return None
+    fit = refit
+    inliers = np.abs(_radial(fit, points)) <= INLIER_BAND * fit.equatorial_radius
+    if not _plausible(fit, spacing, max_radius):
+        return None
+    if inliers.mean() < MIN_INLIER_SHARE:
+        return None
+    on = points[inliers] - fit.centre
+    sectors = np.floor((np.arctan2(on[:, 1], on[:, 0]) + np.pi) / (2 * np.pi) * 8).astype(int).clip(0, 7)
+    counts = np.bincount(sectors, minlength=8)
+    if (counts >= max(2, 0.02 * len(on))).sum() < MIN_AZIMUTH_BINS:
+        return None
+    return fit, inliers
+
+
+def _plausible(fit: Spheroid, spacing: float, max_radius: float, slack: float = 1.0) -> bool:
+    """Size and aspect of a fruit (``slack`` widens both ranges for the rough first fit)."""
+    a, c = fit.equatorial_radius, fit.polar_radius
+    low, high = ASPECT_RANGE
+    return MIN_RADIUS_SPACINGS * spacing / slack <= a <= max_radius * slack and low / slack <= c / a <= high * slack
+
+
+def _radial(fit: Spheroid, points: np.ndarray) -> np.ndarray:
+    d = points - fit.centre
+    rho = np.sqrt((d[:, 0] ** 2 + d[:, 1] ** 2) / fit.equatorial_radius**2 + d[:, 2] ** 2 / fit.polar_radius**2)
+    return fit.equatorial_radius * (rho - 1.0)
+
+
+def _split_in_two(points: np.ndarray) -> Optional[np.ndarray]:
+    """k-means (k = 2) labels of ``points``, seeded for repeatable results; None when a half is empty."""
+    from scipy.cluster.vq import kmeans2
+
+    _, labels = kmeans2(points, 2, seed=np.random.default_rng(0), minit="++")
+    return labels if 0 < labels.sum() < len(labels) else None
+
+
+def find_fruit(
+    points: Float[np.ndarray, "n 3"],
+    spacing: float,
+    plant_height: float,
+    progress: Optional[Callable[[int], None]] = None,
+) -> list[FoundFruit]:
+    """Fruit among ``points`` (fruit-coloured points of one colour class, plant frame: z up).
+
+    ``spacing``: the cloud's typical distance between neighbouring points (sets DBSCAN's eps and the smallest
+    fruit); ``progress(count)`` is called with the number of clusters judged so far.
+    """
+    found: list[FoundFruit] = []
+    max_radius = MAX_RADIUS_OF_HEIGHT * plant_height
+    judged = 0
+    eps = EPS_SPACINGS * spacing
+    queue: list[tuple[np.ndarray, int]] = []  # (indices into points, halvings so far)
+    labels = _dbscan(points, eps) if len(points) >= MIN_POINTS else np.zeros(0, dtype=int)
+    for label in range(labels.max() + 1 if len(labels) else 0):
+        queue.append((np.flatnonzero(labels == label), 0))
+    while queue:
+        member, splits = queue.pop()
+        if len(member) < MIN_POINTS:
+            continue
+        judged += 1
+        if progress is not None:
+            progress(judged)
+        verdict = _judge(points[member], spacing, max_radius)
+        if verdict is not None:
+            fit, inliers = verdict
+            found.append(FoundFruit(fit, member[inliers]))
+        elif splits < MAX_SPLITS and len(member) >= 2 * MIN_POINTS:
+            halves = _split_in_two(points[member])
+            if halves is not None:
+                for side in (0, 1):
+                    part = member[halves == side]
+                    # a half may fall apart (two fruit joined by a few points): cluster it again
+                    sub = _dbscan(points[part], eps)
+                    queue.extend((part[sub == k], splits + 1) for k in range(sub.max() + 1 if len(sub) else 0))
+    return found

@@ -1,0 +1,134 @@
+"""``measure_traits``: a coloured cloud -> the plant's traits (height, canopy, every fruit), in the plant frame."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Optional
+
+import numpy as np
+from jaxtyping import Float
+
+from tomato_nerf.errors import InputError
+from tomato_nerf.traits.frame import PlantFrame, SceneFrame, plant_frame
+from tomato_nerf.traits.fruit import CLUSTER_METHOD, find_fruit, neighbour_spacing
+from tomato_nerf.traits.plant_shape import PlantShape, plant_shape
+from tomato_nerf.traits.ripeness import median_hue, usda_stage
+from tomato_nerf.traits.segmentation import fruit_colour_masks
+from tomato_nerf.traits.spheroid import Spheroid
+from tomato_nerf.traits.trusses import assign_trusses
+
+MIN_POINTS = 1000
+MIN_FRUIT_COLOURED = 30
+SOR_NEIGHBOURS, SOR_STD = 20, 2.0
+
+Progress = Callable[[str], None]
+
+
+@dataclass(frozen=True)
+class MeasuredFruit:
+    spheroid: Spheroid
+    """In the plant frame (z up, ground z = 0; metres when metric)."""
+    centre_cloud: Float[np.ndarray, " 3"]
+    """The centre in the input cloud's coordinates."""
+    hue_deg: float
+    stage: str
+    colour_rgb: Float[np.ndarray, " 3"]
+    """Median colour of its points (sRGB in [0, 1])."""
+    truss: int
+    points: int
+    colour_class: str
+    """'ripening' or 'green': the colour segment it was found in."""
+
+
+@dataclass
+class TraitsResult:
+    shape: PlantShape
+    fruit: list[MeasuredFruit]
+    frame: PlantFrame
+    scene: SceneFrame
+    points: Float[np.ndarray, "n 3"]
+    """The cloud after outlier removal, in the plant frame (for the figure)."""
+    colours: Float[np.ndarray, "n 3"]
+    input_points: int = 0
+    spacing: float = 0.0
+    fruit_coloured_points: int = 0
+    notes: list[str] = field(default_factory=list)
+
+
+def _colours01(colours: np.ndarray) -> np.ndarray:
+    colours = np.asarray(colours)
+    return colours.astype(np.float64) / 255.0 if colours.dtype == np.uint8 else np.clip(colours.astype(np.float64), 0, 1)
+
+
+def measure_traits(
+    points: Float[np.ndarray, "n 3"],
+    colours: np.ndarray,
+    scene: SceneFrame,
+    source: str = "point cloud",
+    progress: Optional[Progress] = None,
+) -> TraitsResult:
+    """Traits of the plant in ``points`` (cloud coordinates) with ``colours`` (uint8, or float in [0, 1]).
+
+    Raises :class:`InputError` for a cloud with too few points, without colours, or without fruit-coloured points.
+    """
+    from tomato_nerf.geometry.filtering import statistical_outlier_mask
+
+    say = progress or (lambda message: None)
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if colours is None:
+        raise InputError("the cloud has no colours: fruit are found by colour", path=source,
+                         fix="export a coloured cloud (ns-export pointcloud writes RGB)")
+    finite = np.isfinite(points).all(axis=1)
+    points, colours = points[finite], _colours01(colours)[finite]
+    if len(points) < MIN_POINTS:
+        raise InputError(f"the cloud has {len(points)} usable points; traits need at least {MIN_POINTS}", path=source,
+                         fix="export more points (ns-export pointcloud --num-points 200000)")
+    say("removing outliers")
+    keep = statistical_outlier_mask(points, SOR_NEIGHBOURS, SOR_STD)
+    cloud_points, colours = points[keep], colours[keep]
+    frame = plant_frame(cloud_points, scene)
+    plant = frame.apply(cloud_points)
+    say("measuring the plant")
+    shape = plant_shape(plant)
+    spacing = neighbour_spacing(plant)
+    masks = fruit_colour_masks(colours)
+    coloured = int(masks.any.sum())
+    if coloured < MIN_FRUIT_COLOURED:
+        raise InputError(
+            f"no fruit-coloured points ({coloured} of {len(plant)} points are red/orange/yellow or light green)",
+            path=source, fix="give a coloured cloud of a plant with fruit (RGB colours, not shaded or normal-coloured)",
+        )
+    found: list[tuple[str, Spheroid, np.ndarray]] = []
+    for name, mask in (("ripening", masks.ripening), ("green", masks.green)):
+        indices = np.flatnonzero(mask)
+        say(f"clustering {len(indices)} {name}-fruit-coloured points")
+        for fruit in find_fruit(plant[indices], spacing, shape.height,
+                                progress=lambda n, name=name: say(f"{name} fruit: {n} clusters judged")):
+            found.append((name, fruit.spheroid, indices[fruit.indices]))
+    found = _without_duplicates(found)
+    centres = np.array([s.centre for _, s, _ in found]).reshape(-1, 3)
+    trusses = assign_trusses(centres, np.array([2 * s.equatorial_radius for _, s, _ in found]))
+    order = np.lexsort((centres[:, 0], centres[:, 2], trusses)) if len(found) else np.zeros(0, dtype=int)
+    fruit = []
+    for k in order:
+        name, spheroid, members = found[k]
+        hue = median_hue(colours[members])
+        fruit.append(MeasuredFruit(
+            spheroid=spheroid, centre_cloud=frame.to_cloud(spheroid.centre[None])[0], hue_deg=hue, stage=usda_stage(hue),
+            colour_rgb=np.median(colours[members], axis=0), truss=int(trusses[k]), points=len(members), colour_class=name,
+        ))
+    result = TraitsResult(shape, fruit, frame, scene, plant, colours, len(points), spacing, coloured)
+    if not fruit:
+        result.notes.append(f"{coloured} fruit-coloured points, but no round cluster among them: no fruit found")
+    return result
+
+
+def _without_duplicates(found: list[tuple[str, Spheroid, np.ndarray]]) -> list[tuple[str, Spheroid, np.ndarray]]:
+    """One fruit where a ripening and a green segment gave overlapping spheroids (a fruit turning colour)."""
+    kept: list[tuple[str, Spheroid, np.ndarray]] = []
+    for item in sorted(found, key=lambda item: -len(item[2])):
+        spheroid = item[1]
+        if all(np.linalg.norm(spheroid.centre - other.centre) > max(spheroid.equatorial_radius, other.equatorial_radius)
+               for _, other, _ in kept):
+            kept.append(item)
+    return kept
