@@ -229,3 +229,29 @@ def test_process_data_writes_a_metric_scene(tmp_path: Path, marker_scene):
     colmap_distance = np.linalg.norm(centres[first] - centres[second])
     ours = {Path(f["file_path"]).name: np.array(f["transform_matrix"])[:3, 3] for f in transforms["frames"]}
     assert colmap_distance == pytest.approx(np.linalg.norm(ours[first] - ours[second]), rel=1e-6)
+
+
+def test_process_data_known_length_on_resized_frames(tmp_path: Path, marker_scene):
+    """--known-length with points picked in 3 source images (320 x 240 pixels) while process-data resizes the
+    frames to 240 x 180: the camera distances come out in metres within 1 %."""
+    cameras = frame_cameras(marker_scene.transforms)
+    ends = np.array([_true_corners(marker_scene.markers[0])[0], _true_corners(marker_scene.markers[1])[2]])
+    pairs = []
+    for name in sorted(cameras)[::3]:
+        (px, py), (qx, qy) = np.round(cameras[name].project(ends) - 0.5, 1)
+        pairs.append((name, float(px), float(py), float(qx), float(qy)))
+    output = tmp_path / "scene"
+    ImagesCommand(
+        data=marker_scene.image_dir, output_dir=output, max_size=240, scene=SceneOptions(mask_method="none", pyramid=()),
+        scale=ScaleOptions(known_length=float(np.linalg.norm(ends[0] - ends[1])), known_length_points=tuple(pairs)),
+        sfm=SfmOptions(num_threads=2),
+    ).run()
+    transforms = json.loads((output / "transforms.json").read_text())
+    assert transforms["metric_scale"]["source"] == "known-length" and transforms["metric_scale"]["frames"] == 3
+    assert transforms["w"] == 240
+    centres = {Path(f["file_path"]).name: np.array(f["transform_matrix"])[:3, 3] for f in transforms["frames"]}
+    true = {name: np.linalg.inv(np.r_[camera.cam_from_world, [[0, 0, 0, 1]]])[:3, 3] for name, camera in cameras.items()}
+    names = sorted(set(centres) & set(true))
+    assert len(names) >= 6
+    ratios = [np.linalg.norm(centres[a] - centres[b]) / np.linalg.norm(true[a] - true[b]) for a in names for b in names if a < b]
+    assert np.median(ratios) == pytest.approx(1.0, abs=0.01)

@@ -55,7 +55,7 @@ class ScaleOptions:
     """Metres between two points P and Q that --known-length-points picks in >= 2 frames."""
     known_length_points: Tuple[PointPair, ...] = ()
     """NAME PX PY QX QY per frame: P and Q as (column, row) pixels, as an image viewer shows them, in that
-    frame (a name from the scene's images/, or a source image's file name and its pixels)."""
+    image: a source image's file name and its pixels, or (video) a frame name of the scene's images/ and its pixels."""
     max_spread: float = 0.05
     """Refuse markers whose sizes disagree by more than this (relative robust spread of their edges)."""
     max_reprojection_px: float = 3.0
@@ -131,17 +131,18 @@ def resolve_point_pairs(
     pairs: Sequence[PointPair], names: Sequence[str], sources: Sequence[str], size: Tuple[int, int],
     source_size: Tuple[int, int],
 ) -> Dict[str, np.ndarray]:
-    """{scene frame name: [[P], [Q]] in its COLMAP-convention pixels} for --known-length-points; a source
-    image's name maps to its frame and its pixels are resized with the frame."""
+    """{scene frame name: [[P], [Q]] in its COLMAP-convention pixels} for --known-length-points: a source
+    image's name maps to its frame and its pixels are resized with the frame; otherwise a frame's own name
+    (``frame_00012.png`` of a previous run's images/, e.g. for a video) is taken with its pixels."""
     by_source = {Path(source).name: name for source, name in zip(sources, names)}
     ratio = np.array(size, dtype=np.float64) / np.array(source_size, dtype=np.float64)
     resolved = {}
     for name, px, py, qx, qy in pairs:
         pixels = np.array([[px, py], [qx, qy]], dtype=np.float64) + OPENCV_TO_COLMAP_PX
-        if name in names:
-            resolved[name] = pixels
-        elif name in by_source:
+        if name in by_source:  # the user's own image first: a source may share a frame's name, not its pixels
             resolved[by_source[name]] = pixels * ratio
+        elif name in names:
+            resolved[name] = pixels
         else:
             raise InputError(
                 f"--known-length-points: no frame or source image called {name}",
