@@ -41,7 +41,7 @@ class Traits:
     def _check_output(self) -> Path:
         from tomato_nerf.validation import check_output_dir
 
-        target = self.output_dir.expanduser().absolute()
+        target = Path(self.output_dir).expanduser().absolute()
         check_output_dir(target)
         if target.exists() and (not target.is_dir() or (any(target.iterdir()) and not (target / "traits.json").exists())):
             raise InputError("exists and does not hold an earlier traits output", path=target,
@@ -56,7 +56,7 @@ class Traits:
         from tomato_nerf.traits.measure import measure_traits
         from tomato_nerf.traits.sources import dataparser_to_scene, resolve_input
 
-        given = resolve_input(self.source, self.scene)
+        given = resolve_input(Path(self.source), None if self.scene is None else Path(self.scene))
         if self.cloud_frame == "dataparser" and given.run_dir is None:
             raise InputError("--cloud-frame dataparser needs the run the cloud was exported from",
                              fix="give --scene RUN_FOLDER (the folder of its config.yml)")

@@ -3,8 +3,9 @@
 - ripening (breakers to red): hue angle 15-95 degrees (red, orange, tannish-yellow), chroma >= 40, L* >= 20:
   saturated warm colours; leaves and stems are never this warm, a terracotta pot partly is (the shape tests
   in :mod:`.fruit` reject it);
-- green fruit: hue 100-126 degrees, L* >= 50, chroma >= 35: a lighter, yellower green than leaves and stems
-  (hue ~130, L* ~45), but leaf veins and light stems pass too, so only round clusters are kept as fruit.
+- green fruit: hue 100-131 degrees, L* >= 55, chroma >= 35: a lighter green than leaves and stems (L* ~45;
+  their hue, ~127-133, overlaps a green fruit's), so leaf veins and sunlit stems pass too: only round clusters
+  are kept as fruit (:mod:`.fruit`).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from tomato_nerf.traits.ripeness import chroma, hue_angle, lab_of
 
 SEGMENTATION_METHOD = (
     "colour segmentation in CIELAB (scikit-image): ripening fruit = hue 15-95 deg, chroma >= 40, L* >= 20; "
-    "green fruit = hue 100-126 deg, L* >= 50, chroma >= 35; clusters that are not round are dropped"
+    "green fruit = hue 100-131 deg, L* >= 55, chroma >= 35; clusters that are not round are dropped"
 )
 
 
@@ -37,5 +38,5 @@ def fruit_colour_masks(rgb: Float[np.ndarray, "n 3"]) -> FruitColourMasks:
     lab = lab_of(rgb)
     hue, sat, lightness = hue_angle(lab), chroma(lab), lab[:, 0]
     ripening = (hue >= 15.0) & (hue < 95.0) & (sat >= 40.0) & (lightness >= 20.0)
-    green = (hue >= 100.0) & (hue < 126.0) & (sat >= 35.0) & (lightness >= 50.0)
+    green = (hue >= 100.0) & (hue < 131.0) & (sat >= 35.0) & (lightness >= 55.0)
     return FruitColourMasks(ripening=ripening, green=green)

@@ -1,0 +1,53 @@
+"""Score a traits.json against a synthetic scene's traits_truth.json (for tests and benchmarks).
+
+Fruit are matched one to one (Hungarian assignment on centre distance, scipy); a pair counts when the estimated
+centre lies within the true fruit's equatorial radius of the true centre. Precision = matched / found, recall =
+matched / true; diameter errors are relative, |estimate - truth| / truth, over the matched pairs; the plant
+height error is relative too. The truth is in metres, so the traits must be metric.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Dict
+
+import numpy as np
+
+from tomato_nerf.errors import InputError
+
+
+def score_traits(traits: Dict[str, Any], truth: Dict[str, Any]) -> Dict[str, Any]:
+    from scipy.optimize import linear_sum_assignment
+
+    if not traits["units"]["metric"]:
+        raise InputError("traits are in relative units: a score against the truth (metres) needs a metric scale")
+    metres = float(traits["units"]["metric_scale"]["metres_per_unit"])
+    found = np.array([f["centre_in_cloud"] for f in traits["fruit"]], dtype=np.float64).reshape(-1, 3) * metres
+    true = np.array([f["centre"] for f in truth["fruit"]], dtype=np.float64).reshape(-1, 3)
+    radius = np.array([f["equatorial_diameter"] / 2 for f in truth["fruit"]])
+    pairs = []
+    if len(found) and len(true):
+        distance = np.linalg.norm(true[:, None, :] - found[None, :, :], axis=-1)
+        rows, cols = linear_sum_assignment(distance)
+        pairs = [(i, j) for i, j in zip(rows, cols) if distance[i, j] <= radius[i]]
+    eq = [abs(traits["fruit"][j]["equatorial_diameter_mm"] / 1000 - truth["fruit"][i]["equatorial_diameter"])
+          / truth["fruit"][i]["equatorial_diameter"] for i, j in pairs]
+    polar = [abs(traits["fruit"][j]["polar_diameter_mm"] / 1000 - truth["fruit"][i]["polar_diameter"])
+             / truth["fruit"][i]["polar_diameter"] for i, j in pairs]
+    stage = [traits["fruit"][j]["usda_stage"] == truth["fruit"][i]["usda_stage"] for i, j in pairs]
+    precision = len(pairs) / len(found) if len(found) else 0.0
+    recall = len(pairs) / len(true) if len(true) else 0.0
+    height = traits["plant"]["height_m"]
+    return {
+        "true_count": len(true),
+        "found_count": len(found),
+        "matched": len(pairs),
+        "precision": precision,
+        "recall": recall,
+        "f1": 2 * precision * recall / (precision + recall) if precision + recall else 0.0,
+        "median_equatorial_diameter_error": float(np.median(eq)) if eq else None,
+        "max_equatorial_diameter_error": float(np.max(eq)) if eq else None,
+        "median_polar_diameter_error": float(np.median(polar)) if polar else None,
+        "stage_agreement": float(np.mean(stage)) if stage else None,
+        "height_error": abs(height - truth["plant_height"]) / truth["plant_height"],
+        "pairs": [(int(i), int(j)) for i, j in pairs],
+    }
