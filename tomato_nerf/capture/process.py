@@ -99,7 +99,7 @@ class ProcessSummary:
                 f"{scale['markers']} {scale['dictionary']} marker(s) of {scale['marker_size_m']} m, "
                 f"{scale['observations']} corner observations in {scale['frames']} frames"
             )
-        return f"metres ({what}; SfM units x {scale['applied_scale']:.5g}, uncertainty {sigma})"
+        return f"metres ({what}: 1 SfM unit = {scale['applied_scale']:.5g} m, uncertainty {sigma})"
 
     def table(self) -> Table:
         table = Table(title="process-data summary", show_header=False)
