@@ -19,7 +19,8 @@ class Batch:
 
     Writes OUT/<name>/ per plant (scene, run, eval.json, export/, compare/, done.json) and OUT/summary.csv +
     summary.md, rewritten as each plant finishes. Runs on Ray when installed (`pip install tomato_nerf[batch]`),
-    else one plant after another. A rerun skips the finished plants and retries the failed ones.
+    else one plant after another. A rerun skips the finished plants, continues the interrupted ones from their last
+    checkpoint and retries the failed ones. See docs/batch.md.
     """
 
     manifest: Annotated[tyro.conf.Positional[Path], tyro.conf.arg(metavar="MANIFEST")]

@@ -155,6 +155,7 @@ def run_plant(spec: PlantSpec, options: PlantOptions, output_dir: Path, run_id: 
     for stale in Path(output_dir).glob(f".{spec.name}.partial-*"):  # a killed worker's staging folder
         shutil.rmtree(stale, ignore_errors=True)
     marker = running_marker(output_dir, spec.name)
+    marker.parent.mkdir(parents=True, exist_ok=True)
     marker.write_text(run_id)
     start = time.perf_counter()
     record: Dict[str, Any] = {"name": spec.name, "status": "done", "reason": "", "steps": None, "psnr": None,

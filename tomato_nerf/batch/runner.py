@@ -8,6 +8,7 @@ finished by an earlier run are not submitted again.
 from __future__ import annotations
 
 import os
+import re
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,6 +21,7 @@ from tomato_nerf.batch.resume import latest_checkpoint, work_dir
 from tomato_nerf.batch.summary import write_summary
 from tomato_nerf.progress import CONSOLE, progress_bar
 
+_ANSI = re.compile(r"\x1b\[[0-9;]*m")  # Ray colours its task names
 POLL_S = 1.0
 """How often the Ray driver refreshes the running count while no plant finishes."""
 
@@ -139,7 +141,7 @@ def lost_task_reason(error: BaseException, output_dir: Path, name: str) -> str:
     """Ray's one line for a task lost with its worker, and what the rerun will do with what it left."""
     found = latest_checkpoint(work_dir(output_dir, name) / "runs")
     then = f"the rerun resumes from its checkpoint at step {found[1]}" if found else "the rerun starts it again"
-    return f"{one_line_reason(error)} ({then})"
+    return f"{_ANSI.sub('', one_line_reason(error))} ({then})"
 
 
 def run_on_ray(specs: List[PlantSpec], options: PlantOptions, output_dir: Path,
