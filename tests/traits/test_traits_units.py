@@ -1,0 +1,85 @@
+"""The small pieces against slow, obvious references: spheroid fit, USDA stages, up axis, trusses."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tomato_nerf.traits.frame import orbit_up, rotation_to_z
+from tomato_nerf.traits.ripeness import USDA_STAGES, lab_of, median_hue, usda_stage
+from tomato_nerf.traits.spheroid import fit_spheroid
+from tomato_nerf.traits.trusses import assign_trusses
+
+
+def _spheroid_points(centre, a, c, n, rng, max_polar_deg=180.0):
+    """Points on a spheroid, the cap within (180 - max_polar_deg) of the top pole left out (a calyx)."""
+    polar = np.arccos(rng.uniform(np.cos(np.radians(max_polar_deg)), np.cos(np.radians(35.0)), n))
+    azimuth = rng.uniform(0, 2 * np.pi, n)
+    unit = np.stack([np.sin(polar) * np.cos(azimuth), np.sin(polar) * np.sin(azimuth), np.cos(polar)], axis=1)
+    return np.asarray(centre) + unit * np.array([a, a, c])
+
+
+def test_spheroid_fit_recovers_a_fruit_without_its_calyx_cap():
+    rng = np.random.default_rng(0)
+    points = _spheroid_points([0.1, -0.2, 0.5], 0.031, 0.026, 800, rng)
+    points += rng.normal(scale=0.0003, size=points.shape)  # 0.3 mm noise
+    fit = fit_spheroid(points)
+    assert np.linalg.norm(fit.centre - [0.1, -0.2, 0.5]) < 5e-4
+    assert abs(fit.equatorial_radius - 0.031) < 4e-4 and abs(fit.polar_radius - 0.026) < 6e-4
+    # the same fit in millimetres: the result scales with the unit
+    in_mm = fit_spheroid(points * 1000.0)
+    assert abs(in_mm.equatorial_radius - 1000 * fit.equatorial_radius) < 1e-3 * in_mm.equatorial_radius
+
+
+def test_a_flat_patch_is_not_a_spheroid():
+    rng = np.random.default_rng(1)
+    patch = np.stack([rng.uniform(0, 0.05, 500), rng.uniform(0, 0.03, 500), np.zeros(500)], axis=1)
+    fit = fit_spheroid(patch)
+    assert fit is None or fit.equatorial_radius > 0.5 or fit.rms > 0.002
+
+
+@pytest.mark.parametrize(
+    "rgb, stage",
+    [((0.80, 0.11, 0.06), "red"), ((0.90, 0.42, 0.10), "light red"), ((0.92, 0.56, 0.12), "pink"),
+     ((0.80, 0.62, 0.12), "turning"), ((0.70, 0.66, 0.15), "breakers"), ((0.46, 0.66, 0.20), "green")],
+)
+def test_usda_stage_of_colours(rgb, stage):
+    assert usda_stage(median_hue(np.array([rgb] * 5))) == stage
+
+
+def test_stages_go_from_green_to_red_as_the_hue_falls():
+    hues = np.linspace(130, 20, 200)
+    indices = [USDA_STAGES.index(usda_stage(h)) for h in hues]
+    assert indices == sorted(indices) and set(indices) == set(range(len(USDA_STAGES)))
+    # brightness does not change the hue: a fruit in shade has the same stage
+    lit = np.array([[0.80, 0.40, 0.10]])
+    linear = np.where(lit > 0.04045, ((lit + 0.055) / 1.055) ** 2.4, lit / 12.92)  # sRGB -> linear
+    dim = 0.3 * linear  # 30% of the light
+    shade = np.where(dim > 0.0031308, 1.055 * dim ** (1 / 2.4) - 0.055, 12.92 * dim)
+    assert abs(median_hue(lit) - median_hue(shade)) < 0.05 and lab_of(shade)[0, 0] < lab_of(lit)[0, 0] - 20
+
+
+def test_orbit_up_is_the_axis_of_a_tilted_orbit():
+    rotation = rotation_to_z(np.array([0.3, -0.5, 0.8]))  # a world whose up is along (0.3, -0.5, 0.8)
+    up_true = rotation.T @ np.array([0.0, 0.0, 1.0])
+    c2w = []
+    for t in np.linspace(0, 2 * np.pi, 12, endpoint=False):
+        centre = np.array([np.cos(t), np.sin(t), 0.4])
+        forward = -centre + np.array([0, 0, 0.4 - 0.2])  # looking slightly down at the plant
+        forward /= np.linalg.norm(forward)
+        right = np.cross(forward, [0, 0, 1.0])
+        right /= np.linalg.norm(right)
+        up = np.cross(right, forward)
+        m = np.eye(4)
+        m[:3, :3] = rotation.T @ np.stack([right, up, -forward], axis=1)  # OpenGL: x right, y up, -z forward
+        m[:3, 3] = rotation.T @ centre
+        c2w.append(m)
+    np.testing.assert_allclose(orbit_up(np.stack(c2w)), up_true, atol=1e-9)
+    np.testing.assert_allclose(rotation @ up_true, [0, 0, 1], atol=1e-12)
+
+
+def test_trusses_are_numbered_from_the_lowest():
+    low = np.array([[0.1, 0, 0.3], [0.13, 0, 0.29], [0.16, 0.01, 0.28]])
+    high = np.array([[-0.1, 0, 0.6], [-0.13, 0, 0.61]])
+    trusses = assign_trusses(np.concatenate([high, low]), np.full(5, 0.03))
+    assert trusses.tolist() == [1, 1, 0, 0, 0]
