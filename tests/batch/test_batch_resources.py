@@ -110,3 +110,51 @@ def test_progress_counts_and_eta_from_this_run_only(tmp_path: Path):
         assert task.description == "plants: 1 done, 1 running, 1 failed" and task.completed == 2
         assert task.time_remaining == pytest.approx(300.0, abs=1)  # 3 left at 1 per 100 s
     assert (tmp_path / "summary.csv").is_file()
+
+
+def test_interrupted_plant_keeps_its_work_for_the_rerun(tmp_path: Path, monkeypatch):
+    """Catches Ctrl-C deleting the plant's work folder (the rerun would start over) or recording it as failed,
+    a running marker left behind, a rerun that does not get the interrupted work back, the bookkeeping files in
+    the output, a failed plant's work kept (its retry must start clean), and a changed row reusing the old work."""
+    from tomato_nerf.batch import plant_job
+    from tomato_nerf.batch.manifest import PlantSpec
+    from tomato_nerf.batch.resume import work_dir
+
+    spec, options, out = PlantSpec("p", "scene", tmp_path / "scene"), plant_job.PlantOptions("tiny-nerf"), tmp_path / "out"
+    work, seen = work_dir(out, "p"), []
+
+    def interrupted(spec, options, work):
+        (work / "runs").mkdir()
+        (work / "runs" / "state").write_text("trained so far")
+        raise KeyboardInterrupt
+
+    def finishing(spec, options, work):
+        seen.append((work / "runs" / "state").is_file())
+        return {"steps": 7, "resumed_from_step": 4, "psnr": 20.0, "c2c_mean_mm": None, "method": "tiny-nerf"}
+
+    monkeypatch.setattr(plant_job, "_chain", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        plant_job.run_plant(spec, options, out, run_id="r1")
+    assert (work / "runs" / "state").is_file() and not (out / "p").exists() and not (out / ".p.running").exists()
+    monkeypatch.setattr(plant_job, "_chain", finishing)
+    record = plant_job.run_plant(spec, options, out)
+    assert seen == [True] and record["status"] == "done" and record["resumed_from_step"] == 4
+    assert (out / "p" / "runs" / "state").is_file() and json.loads((out / "p" / "done.json").read_text())["steps"] == 7
+    assert not work.exists() and not [p.name for p in (out / "p").iterdir() if p.name in ("plant.json", "training.json", "trained.json")]
+
+    other = PlantSpec("q", "scene", tmp_path / "scene")
+    monkeypatch.setattr(plant_job, "_chain", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        plant_job.run_plant(other, options, out)
+    monkeypatch.setattr(plant_job, "_chain", finishing)
+    plant_job.run_plant(other, plant_job.PlantOptions("tiny-nerf", budget_s=60.0), out)  # other options: start over
+    assert seen == [True, False]
+
+    def failing(spec, options, work):
+        (work / "runs").mkdir()
+        raise ValueError("bad\nsecond line")
+
+    monkeypatch.setattr(plant_job, "_chain", failing)
+    record = plant_job.run_plant(PlantSpec("r", "scene", tmp_path / "scene"), options, out)
+    assert record["status"] == "failed" and record["reason"] == "ValueError: bad"
+    assert not work_dir(out, "r").exists() and (out / "r" / "failed.json").is_file()
