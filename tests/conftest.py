@@ -31,3 +31,14 @@ def tiny_plant_scene(tmp_path_factory) -> Path:
     from tomato_nerf.synth import make_scene
 
     return make_scene(tmp_path_factory.mktemp("tiny_plant") / "scene", kind="tomato", views=16, res=32, seed=0).path
+
+
+@pytest.fixture(scope="session")
+def near_plant_scene(tmp_path_factory) -> Path:
+    """A 64 x 64, 24-view synthetic tomato before a near background (floor, walls, neighbours; ~5 s)."""
+    from tomato_nerf.synth import make_scene
+
+    return make_scene(
+        tmp_path_factory.mktemp("near_plant") / "scene", kind="tomato", views=24, res=64, seed=5, supersample=1,
+        gt_points=2000, background="near",
+    ).path

@@ -10,6 +10,7 @@ data manager's config, so it is written into the run's ``config.yml``; ``ns-eval
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,7 +24,8 @@ from nerfstudio.data.scene_box import SceneBox
 from nerfstudio.utils.rich_utils import CONSOLE
 
 from tomato_nerf.data import plant_box as box_math
-from tomato_nerf.data.multiscale import max_downscale_mask
+from tomato_nerf.data.background_depth import background_evidence, dilate
+from tomato_nerf.data.multiscale import area_downscale, max_downscale_mask
 from tomato_nerf.data.plant_dataset import PlantDataset
 from tomato_nerf.data.sparse_depth import SparseDepthSampler, inside_box, load_sparse_depth
 from tomato_nerf.errors import InputError
@@ -33,6 +35,10 @@ if TYPE_CHECKING:
 
 Corner = Tuple[float, float, float]
 PlantBoxSource = Literal["auto", "masks", "sfm", "none"]
+BackgroundModel = Literal["direction", "volume", "none"]
+BACKGROUND_VIEWS = 24
+"""Views (evenly spaced) the background test looks at, as thumbnails of at most BACKGROUND_THUMBNAIL px."""
+BACKGROUND_THUMBNAIL = 128
 
 
 @dataclass(frozen=True)
@@ -53,6 +59,12 @@ class SceneModel:
     """Median over cameras of distance(camera, box centre) / fx: the world size of a training pixel at the plant."""
     sfm_depth_observations: int = 0
     """SfM depth observations the depth term can use (those in the plant box when restricted to it); 0 = off."""
+    background: BackgroundModel = "direction"
+    """What is behind the plant box: "direction" (far: colour by ray direction only), "volume" (near, with
+    parallax: a contracted 3D field) or "none" (no masks / RGBA: no separate background). Runs stored before
+    this field existed load as "direction", the model they were trained with."""
+    background_reason: str = ""
+    """Why (the direction-consistency test's numbers, :mod:`.background_depth`)."""
 
     @property
     def has_sfm_depth(self) -> bool:
@@ -71,23 +83,44 @@ class SceneModel:
         low, high = self.plant_box
         return (
             f"Plant box from {self.plant_box_source} ({self.reason}): [{', '.join(f'{v:.3f}' for v in low)}] .. "
-            f"[{', '.join(f'{v:.3f}' for v in high)}]; pixel footprint {self.pixel_footprint:.2e}"
+            f"[{', '.join(f'{v:.3f}' for v in high)}]; pixel footprint {self.pixel_footprint:.2e}; "
+            f"background {self.background} ({self.background_reason})"
         )
 
 
-def _hull_masks(dataset: PlantDataset, hull_resolution: int) -> Optional[Tuple[List[Tensor], Tensor, Tensor]]:
+@dataclass
+class _Thumbnails:
+    """A few evenly spaced views at thumbnail size (images 0..1, masks) for the background test."""
+
+    indices: List[int]
+    images: List[Tensor]
+    masks: List[Tensor]
+    factors: List[int]
+
+
+def _hull_masks(
+    dataset: PlantDataset, hull_resolution: int, thumbnails: Optional[_Thumbnails] = None
+) -> Optional[Tuple[List[Tensor], Tensor, Tensor]]:
     """Masks max-pooled to at most ~8 x hull_resolution px per side with the matching camera-to-worlds and
     (fx, fy, cx, cy) per camera; None when the scene has no masks, or only an alpha channel that is opaque
     everywhere. Empty masks are left out: one would carve away every voxel its camera sees (the content checks
-    warn about them), so a few of them would make the hull empty."""
+    warn about them), so a few of them would make the hull empty. ``thumbnails`` is filled on the way (the
+    images are decoded once for both)."""
     masks: List[Tensor] = []
     factors: List[int] = []
-    for _, mask in dataset.views():
+    wanted = set(thumbnails.indices) if thumbnails is not None else set()
+    for index, (image, mask) in enumerate(dataset.views()):
         if mask is None:
             return None
         factor = max(1, max(mask.shape) // (8 * hull_resolution))
         masks.append(max_downscale_mask(mask, factor))
         factors.append(factor)
+        if index in wanted and thumbnails is not None:
+            scale = max(1, math.ceil(max(mask.shape) / BACKGROUND_THUMBNAIL))
+            small = area_downscale(image[..., :3], scale).float() / 255.0
+            thumbnails.images.append(small)
+            thumbnails.masks.append(max_downscale_mask(mask, scale)[: small.shape[0], : small.shape[1]])
+            thumbnails.factors.append(scale)
     if not masks or (not dataset.has_mask_files and all(bool(mask.all()) for mask in masks)):
         return None
     cameras = dataset.cameras
@@ -166,12 +199,33 @@ def _masks_disagree(config: "TomatoDataManagerConfig", why: str) -> InputError:
     )
 
 
+def _decide_background(
+    dataset: PlantDataset, thumbnails: _Thumbnails, has_masks: bool, has_alpha: bool, box: Optional[Tensor]
+) -> Tuple[BackgroundModel, str]:
+    """direction / volume from the direction-consistency test of :mod:`.background_depth`, on the thumbnails."""
+    if has_alpha:
+        return "none", "RGBA images carry their own background"
+    if not has_masks or box is None:
+        return "none", "no plant masks: one field covers the whole scene"
+    cameras = dataset.cameras
+    c2ws = cameras.camera_to_worlds.float().cpu()[thumbnails.indices]
+    intrinsics = torch.cat([cameras.fx, cameras.fy, cameras.cx, cameras.cy], dim=-1).float().cpu()[thumbnails.indices]
+    intrinsics = intrinsics / torch.tensor(thumbnails.factors, dtype=torch.float32)[:, None]
+    masks = [dilate(mask, 2) for mask in thumbnails.masks]
+    evidence = background_evidence(thumbnails.images, masks, c2ws, intrinsics)
+    if evidence is None:
+        return "direction", "no two views share background directions: nothing says it is near"
+    return ("volume" if evidence.kind == "near" else "direction"), evidence.describe()
+
+
 def decide_scene_model(config: "TomatoDataManagerConfig", dataset: PlantDataset) -> SceneModel:
     """The plant box (masks' visual hull, else SfM points, as ``plant_box_source`` says), the pixel footprint
     at it, the masks / alpha flags and the usable SfM depth of the training ``dataset``; logged once."""
     source = config.plant_box_source
     scene_aabb = dataset.scene_box.aabb.float().cpu()
-    hull_inputs = _hull_masks(dataset, config.hull_resolution)
+    count = len(dataset)
+    thumbnails = _Thumbnails(sorted({round(k * (count - 1) / max(BACKGROUND_VIEWS - 1, 1)) for k in range(min(BACKGROUND_VIEWS, count))}), [], [], [])
+    hull_inputs = _hull_masks(dataset, config.hull_resolution, thumbnails)
     box: Optional[Tensor] = None
     chosen = "none"
     reasons: List[str] = []
@@ -209,14 +263,18 @@ def decide_scene_model(config: "TomatoDataManagerConfig", dataset: PlantDataset)
         (box if box is not None else scene_aabb).mean(dim=0),
     )
     depth_count, depth_reason = _sfm_depth_observations(config, dataset, box)
+    has_alpha = len(dataset) > 0 and dataset.get_numpy_image(0).shape[-1] == 4
+    background, background_reason = _decide_background(dataset, thumbnails, hull_inputs is not None, has_alpha, box)
     scene_model = SceneModel(
         plant_box=None if box is None else (tuple(box[0].tolist()), tuple(box[1].tolist())),  # type: ignore[arg-type]
         plant_box_source=chosen,
         reason="; ".join(reasons),
         has_masks=hull_inputs is not None,
-        has_alpha=len(dataset) > 0 and dataset.get_numpy_image(0).shape[-1] == 4,
+        has_alpha=has_alpha,
         pixel_footprint=footprint,
         sfm_depth_observations=depth_count,
+        background=background,
+        background_reason=background_reason,
     )
     CONSOLE.log(f"{scene_model.describe()}; SfM depth: {depth_reason}")
     return scene_model

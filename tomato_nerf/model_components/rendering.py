@@ -15,7 +15,7 @@ from __future__ import annotations
 from typing import Tuple
 
 import torch
-from jaxtyping import Float
+from jaxtyping import Bool, Float
 from torch import Tensor
 
 TAU_MAX = 1e4
@@ -55,3 +55,34 @@ def render_weights(
 ) -> Float[Tensor, "*bs num_samples 1"]:
     """Weights w_i = T_i * alpha_i of each sample along each ray."""
     return render_weights_and_transmittance(densities, deltas)[0]
+
+
+def composite_plant_in_background(
+    background_tau: Float[Tensor, "*bs num_samples 1"],
+    background_rgb: Float[Tensor, "*bs num_samples 3"],
+    behind_plant: Bool[Tensor, "*bs num_samples 1"],
+    plant_tau: Float[Tensor, "*bs 1"],
+    plant_rgb: Float[Tensor, "*bs 3"],
+) -> Tuple[Float[Tensor, "*bs 3"], Float[Tensor, "*bs num_samples 1"], Float[Tensor, "*bs 1"], Float[Tensor, "*bs 1"]]:
+    """The plant box as one slab on a background ray: (rgb, background weights, T at the slab, T left).
+
+    The plant's samples all lie in its box, where the background has no density, so merging the two
+    sample lists in depth order equals inserting the plant's total optical depth tau_p between the
+    background samples in front of the box (F) and behind it (B):
+
+        w_i   = exp(-(sum_{j<i} tau_j + [i in B] tau_p)) * -expm1(-tau_i)     background sample weights
+        T_p   = exp(-sum_{i in F} tau_i)                                       light reaching the box
+        rgb   = sum_i w_i c_i + T_p * plant_rgb                               plant_rgb = sum_k w_k c_k (box-local)
+        T_end = exp(-(sum_i tau_i + tau_p))                                    left for what lies beyond (the sky)
+
+    Every exponent is a sum of non-negative optical depths (log-space transmittance: no cumprod).
+    """
+    tau = background_tau
+    tau_before = torch.cat([torch.zeros_like(tau[..., :1, :]), torch.cumsum(tau[..., :-1, :], dim=-2)], dim=-2)
+    tau_before = tau_before + behind_plant.to(tau) * plant_tau[..., None, :]
+    weights = torch.exp(-tau_before) * -torch.expm1(-tau)
+    in_front = torch.sum(tau * (~behind_plant).to(tau), dim=-2)
+    plant_transmittance = torch.exp(-in_front)
+    rgb = torch.sum(weights * background_rgb, dim=-2) + plant_transmittance * plant_rgb
+    residual = torch.exp(-(torch.sum(tau, dim=-2) + plant_tau))
+    return rgb, weights, plant_transmittance, residual

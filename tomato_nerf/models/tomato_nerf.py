@@ -6,10 +6,15 @@ What the model builds depends on what the scene carries ("model only what a scen
 ==================  ===========================================  ==========================================
 scene has           plant field covers                           background
 ==================  ===========================================  ==========================================
-plant masks         the tight plant box (visual hull / SfM pts)   direction-only field (or RGBA alpha)
+masks, far bg       the tight plant box (visual hull / SfM pts)   direction-only field
+masks, near bg      the tight plant box                          a small contracted 3D field around the box
+                                                                 (+ the direction-only field beyond it)
 RGBA images         the object box from the alpha hull            nerfstudio's random-colour blending
 neither             the whole scene, L-inf contracted            last sample (as nerfacto)
 ==================  ===========================================  ==========================================
+
+Far or near is the scene model's ``background`` (the images' direction-consistency test,
+:mod:`tomato_nerf.data.background_depth`); ``background_model`` overrides it.
 
 What the scene carries is the :class:`~tomato_nerf.data.scene_model.SceneModel` decided once per scene and
 stored with the run (``metadata["scene_model"]``). The silhouette loss needs masks, the sparse-depth term
@@ -50,6 +55,7 @@ from tomato_nerf.model_components.losses import (
     sparse_depth_loss,
     weighted_mse,
 )
+from tomato_nerf.model_components.background_volume import BackgroundVolume, BackgroundVolumeConfig
 from tomato_nerf.model_components.rendering import optical_depth, render_weights
 from tomato_nerf.models.evaluation import rgb_eval_metrics_and_images
 
@@ -135,6 +141,11 @@ class TomatoNeRFModelConfig(ModelConfig):
     a plant box the silhouette term already empties the air around the plant."""
     depth_loss_mult: float = 0.01
     """Expected depth vs. SfM point depth on the pixels SfM points land on (needs batch['sfm_depth'])."""
+    background_model: Literal["auto", "direction", "volume"] = "auto"
+    """Background of a masked scene. auto: the scene model's choice (volume when the background shows parallax);
+    direction: colour by ray direction only (a background at infinity); volume: a contracted 3D field."""
+    background_volume: BackgroundVolumeConfig = field(default_factory=BackgroundVolumeConfig)
+    """The 3D background's size (used when background_model resolves to volume)."""
     background_color: Literal["random", "last_sample", "black", "white"] = "random"
     """Background behind the samples when there is no background field (RGBA scenes train with random)."""
     predict_normals: bool = True
@@ -210,7 +221,20 @@ class TomatoNeRFModel(Model):
             initial_sampler=UniformSampler(single_jitter=False) if use_box else None,
         )
 
-        self.background_field = DirectionalBackgroundField() if (use_box and self.has_masks and not self.has_alpha) else None
+        masked_box = use_box and self.has_masks and not self.has_alpha
+        self.background_field = DirectionalBackgroundField() if masked_box else None
+        self.background_volume: Optional[BackgroundVolume] = None
+        if masked_box and self._wants_background_volume():
+            box = plant_box if plant_box is not None else self.scene_box
+            self.background_volume = self.config.background_volume.setup(
+                scene_aabb=self.scene_box.aabb,
+                plant_aabb=box.aabb,
+                near_plane=self.config.near_plane,
+                far_plane=self.config.far_plane,
+                proposal_update_every=self.config.proposal_update_every,
+                proposal_warmup=self.config.proposal_warmup,
+                implementation=implementation,
+            )
         self.renderer_rgb = RGBRenderer(background_color=self._background_color())
         self.renderer_accumulation = AccumulationRenderer()
         self.renderer_depth = DepthRenderer(method="median")
@@ -218,6 +242,23 @@ class TomatoNeRFModel(Model):
         self.renderer_normals = NormalsRenderer()
         self.normals_shader = NormalsShader()
         self._log_active_parts(implementation)
+
+    def _wants_background_volume(self) -> bool:
+        if self.config.background_model != "auto":
+            return self.config.background_model == "volume"
+        return self.scene_model is not None and self.scene_model.background == "volume"
+
+    def _background_description(self) -> str:
+        if self.background_volume is not None:
+            how = "forced by background_model" if self.config.background_model == "volume" else self._background_reason()
+            return f"3D contracted field around the plant box + direction-only beyond ({how})"
+        if self.background_field is not None:
+            how = "forced by background_model" if self.config.background_model == "direction" else self._background_reason()
+            return f"direction-only field ({how})"
+        return "random colours (RGBA images)" if self.has_alpha else self.renderer_rgb.background_color
+
+    def _background_reason(self) -> str:
+        return self.scene_model.background_reason if self.scene_model is not None else "no scene model"
 
     def _background_color(self) -> str:
         if self.background_field is not None:
@@ -251,12 +292,7 @@ class TomatoNeRFModel(Model):
         box_reason = self.scene_model.plant_box_source if self.scene_model is not None else "no scene model"
         lines = [
             f"scene model: {'plant box' if self.uses_plant_box else 'unbounded (scene contraction)'} ({box_reason})",
-            "background: "
-            + (
-                "direction-only field (masks)"
-                if self.background_field is not None
-                else ("random colours (RGBA images)" if self.has_alpha else self.renderer_rgb.background_color)
-            ),
+            f"background: {self._background_description()}",
             f"hash grid: L={self.config.num_levels} F={self.config.features_per_level} "
             f"T=2^{self.config.log2_hashmap_size} res {self.config.min_res}..{self.finest_resolution} "
             f"({implementation}{', footprint-attenuated' if self.config.footprint_attenuation else ''})",
@@ -271,16 +307,25 @@ class TomatoNeRFModel(Model):
         groups = {"proposal_networks": list(self.proposal_networks.parameters()), "fields": list(self.field.parameters())}
         if self.background_field is not None:
             groups["fields"] += list(self.background_field.parameters())
+        if self.background_volume is not None:
+            groups["proposal_networks"] += list(self.background_volume.proposal_network.parameters())
+            groups["fields"] += list(self.background_volume.field.parameters())
         return groups
 
     def get_training_callbacks(self, training_callback_attributes: TrainingCallbackAttributes) -> List[TrainingCallback]:
         def set_anneal(step: int) -> None:
             fraction = np.clip(step / self.config.proposal_weights_anneal_max_num_iters, 0, 1)
             slope = self.config.proposal_weights_anneal_slope
-            self.proposal_sampler.set_anneal(slope * fraction / ((slope - 1) * fraction + 1))
+            anneal = slope * fraction / ((slope - 1) * fraction + 1)
+            self.proposal_sampler.set_anneal(anneal)
+            if self.background_volume is not None:
+                self.background_volume.sampler.set_anneal(anneal)
 
+        samplers = [self.proposal_sampler]
+        if self.background_volume is not None:
+            samplers.append(self.background_volume.sampler)
         callbacks = [
-            TrainingCallback([TrainingCallbackLocation.AFTER_TRAIN_ITERATION], self.proposal_sampler.step_cb, 1)
+            TrainingCallback([TrainingCallbackLocation.AFTER_TRAIN_ITERATION], sampler.step_cb, 1) for sampler in samplers
         ]
         if self.config.use_proposal_weight_anneal:
             callbacks.insert(0, TrainingCallback([TrainingCallbackLocation.BEFORE_TRAIN_ITERATION], set_anneal, 1))
@@ -299,7 +344,11 @@ class TomatoNeRFModel(Model):
 
         plant_rgb = torch.sum(weights * field_outputs[FieldHeadNames.RGB], dim=-2)
         accumulation = self.renderer_accumulation(weights)
-        if self.background_field is not None:
+        plant_tau = optical_depth(density, ray_samples.deltas).sum(dim=-2)
+        background_outputs: Dict[str, Tensor] = {}
+        if self.background_volume is not None and self.background_field is not None:
+            rgb, background_outputs = self.background_volume.composite(ray_bundle, plant_tau, plant_rgb, self.background_field)
+        elif self.background_field is not None:
             rgb = plant_rgb + (1.0 - accumulation) * self.background_field(ray_bundle.directions)
         else:
             rgb = self.renderer_rgb(rgb=field_outputs[FieldHeadNames.RGB], weights=weights)
@@ -307,7 +356,7 @@ class TomatoNeRFModel(Model):
             "rgb": rgb,
             "plant_rgb": plant_rgb,
             "accumulation": accumulation,
-            "total_optical_depth": optical_depth(density, ray_samples.deltas).sum(dim=-2),
+            "total_optical_depth": plant_tau,
             "depth": self.renderer_depth(weights=weights, ray_samples=ray_samples),
             "expected_depth": self.renderer_expected_depth(weights=weights, ray_samples=ray_samples),
         }
@@ -319,6 +368,7 @@ class TomatoNeRFModel(Model):
             outputs["ray_samples_list"] = ray_samples_list
             outputs["field_density"] = density
             outputs["sample_positions"] = ray_samples.frustums.get_positions().detach()
+        outputs.update(background_outputs)
         return outputs
 
     def get_rgba_image(self, outputs: Dict[str, Tensor], output_name: str = "rgb") -> Tensor:
@@ -363,6 +413,10 @@ class TomatoNeRFModel(Model):
             losses["interlevel_loss"] = config.interlevel_loss_mult * interlevel_loss(
                 outputs["weights_list"], outputs["ray_samples_list"]
             )
+            if "background_weights_list" in outputs:
+                losses["background_interlevel_loss"] = config.interlevel_loss_mult * interlevel_loss(
+                    outputs["background_weights_list"], outputs["background_ray_samples_list"]
+                )
         if active["distortion"]:
             losses["distortion_loss"] = config.distortion_loss_mult * distortion_loss(
                 outputs["weights_list"], outputs["ray_samples_list"]
