@@ -158,3 +158,38 @@ def test_interrupted_plant_keeps_its_work_for_the_rerun(tmp_path: Path, monkeypa
     record = plant_job.run_plant(PlantSpec("r", "scene", tmp_path / "scene"), options, out)
     assert record["status"] == "failed" and record["reason"] == "ValueError: bad"
     assert not work_dir(out, "r").exists() and (out / "r" / "failed.json").is_file()
+
+
+def test_command_sizes_each_task_from_its_scene(tmp_path: Path, monkeypatch):
+    """Catches the command submitting tasks without a memory request (or ignoring --memory-per-plant-gb), a local
+    instance not sized by the plan, and the cluster path using this machine's cores instead of 1 CPU a plant."""
+    pytest.importorskip("ray")
+    import ray
+
+    import tomato_nerf.batch.runner as runner
+    from tomato_nerf.batch.command import Batch
+
+    for name, (views, px) in {"small": (4, 32), "large": (40, 1000)}.items():  # 0.004 and 40 Mpx
+        (tmp_path / name).mkdir()
+        frames = [{"file_path": f"images/{i}.png"} for i in range(views)]
+        (tmp_path / name / "transforms.json").write_text(json.dumps({"w": px, "h": px, "frames": frames}))
+    (tmp_path / "plants.csv").write_text("name,scene\nsmall,small\nlarge,large\n")
+    seen = {}
+    monkeypatch.setattr(runner, "connect_ray", lambda options: seen.setdefault("ray_options", options) and False)
+    monkeypatch.setattr(runner, "run_on_ray", lambda specs, options, out, requests: seen.setdefault("requests", requests) and {})
+    monkeypatch.setattr(ray, "nodes", lambda: [{"Alive": True, "Resources": {"CPU": 64, "memory": 1000 * GIB}}])
+    monkeypatch.setattr(ray, "cluster_resources", lambda: {"CPU": 64, "memory": 1000 * GIB})
+    monkeypatch.setattr(resources, "available_memory_bytes", lambda: 100 * GIB)
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    Batch(tmp_path / "plants.csv", output_dir=tmp_path / "out", engine="ray", parallel=None).main()
+    small, large = seen["requests"]["small"], seen["requests"]["large"]
+    assert small.memory_bytes == 3.5 * GIB and large.memory_bytes == plant_memory_gb("tomato-nerf-fast", 40.0) * GIB
+    assert large.memory_bytes > small.memory_bytes
+    plan = plan_local(os.cpu_count() or 1, 100 * GIB, 0, plant_memory_gb("tomato-nerf-fast", 40.0))
+    assert seen["ray_options"].num_cpus == plan.num_cpus and seen["ray_options"].memory_bytes == plan.memory_bytes
+    seen.clear()
+    Batch(tmp_path / "plants.csv", output_dir=tmp_path / "out", engine="ray", address="ray://head:10001",
+          memory_per_plant_gb=2.0).main()
+    assert seen["ray_options"].address == "ray://head:10001" and seen["ray_options"].num_cpus is None
+    assert {r.ray_options()["memory"] for r in seen["requests"].values()} == {2 * GIB}
+    assert {(r.cpus, r.gpus) for r in seen["requests"].values()} == {(1.0, 0.0)}
