@@ -4,7 +4,9 @@ A cluster is a fruit when, after one refit on the points within ``INLIER_BAND`` 
 ``MIN_INLIER_SHARE`` of its points lie on it, the points surround its vertical axis (``MIN_AZIMUTH_BINS`` of 8
 azimuth sectors), its aspect (polar / equatorial) is fruit-like and its size is between a few point spacings and
 ``MAX_RADIUS_OF_HEIGHT`` of the plant's height. Fruit that touch merge in one cluster: a cluster that fails is
-split in two by k-means (scipy) and each half judged again, down to ``MAX_SPLITS`` halvings.
+split in two by k-means (scipy) and each half judged again, down to ``MAX_SPLITS`` halvings. A fruit seen from
+few views (half hidden by leaves) is sparse and falls apart at the first radius: the points left over are
+clustered again with the larger radii of ``EPS_PASSES``.
 
 Lengths are in units of the cloud's ``spacing``: the median distance from a point to its 8th nearest neighbour
 (:func:`neighbour_spacing`), the radius DBSCAN needs to find ``min_points = 8`` neighbours on a surface.
@@ -23,18 +25,20 @@ from tomato_nerf.traits.spheroid import Spheroid, fit_spheroid
 INLIER_BAND = 0.15  # |radial residual| <= 15 % of the equatorial radius
 MIN_INLIER_SHARE = 0.8
 MIN_AZIMUTH_BINS = 6
-ASPECT_RANGE = (0.6, 1.5)
+ASPECT_RANGE = (0.6, 1.35)  # oblate to round, and plum-shaped up to 1.35; a stem piece is longer
 MAX_RADIUS_OF_HEIGHT = 0.1
 MIN_RADIUS_SPACINGS = 1.5
-EPS_SPACINGS = 1.25
+EPS_PASSES = (1.25, 2.0, 3.0)
 MAX_SPLITS = 5
 MIN_POINTS = 30
+MIN_SUPPORT = 0.1
 
 CLUSTER_METHOD = (
-    "open3d DBSCAN (eps 1.25 x the median 8th-neighbour distance; a cluster that is not one round fruit is halved by "
-    "k-means, up to 5 times), spheroid fit (vertical polar axis; scipy least_squares, soft-L1) per cluster; kept when >= 80% "
-    "of its points lie within 15% of the radius of the surface, they surround the axis (6 of 8 sectors), aspect "
-    "0.6-1.5, radius 1.5 spacings to 10% of the plant height"
+    "open3d DBSCAN (eps 1.25, then 2 and 3 x the median 8th-neighbour distance on the points left over; a cluster "
+    "that is not one round fruit is halved by k-means, up to 5 times), spheroid fit (vertical polar axis; scipy "
+    "least_squares, soft-L1) per cluster; kept when >= 80% of its points lie within max(15% of the radius, half a "
+    "spacing) of the surface, they surround the axis (6 of 8 sectors) and cover >= 10% of its area at the cloud's "
+    "density, aspect 0.6-1.35, radius 1.5 spacings to 10% of the plant height"
 )
 
 
@@ -67,14 +71,15 @@ def _judge(points: np.ndarray, spacing: float, max_radius: float) -> Optional[tu
     fit = fit_spheroid(points, robust=False)  # screening: algebraic fit only
     if fit is None or not _plausible(fit, spacing, max_radius, slack=2.0):
         return None
-    inliers = np.abs(_radial(fit, points)) <= INLIER_BAND * fit.equatorial_radius
+    band = _band(fit, spacing)
+    inliers = np.abs(_radial(fit, points)) <= band
     if inliers.sum() < 10 or inliers.mean() < 0.5 * MIN_INLIER_SHARE:
         return None
     refit = fit_spheroid(points[inliers])  # robust, on the points on its surface
     if refit is None:
         return None
     fit = refit
-    inliers = np.abs(_radial(fit, points)) <= INLIER_BAND * fit.equatorial_radius
+    inliers = np.abs(_radial(fit, points)) <= _band(fit, spacing)
     if not _plausible(fit, spacing, max_radius):
         return None
     if inliers.mean() < MIN_INLIER_SHARE:
@@ -84,7 +89,21 @@ def _judge(points: np.ndarray, spacing: float, max_radius: float) -> Optional[tu
     counts = np.bincount(sectors, minlength=8)
     if (counts >= max(2, 0.02 * len(on))).sum() < MIN_AZIMUTH_BINS:
         return None
+    if inliers.sum() < MIN_SUPPORT * _expected_points(fit, spacing):
+        return None  # a few points on a big sphere: a curved leaf or a stem, not a fruit
     return fit, inliers
+
+
+def _expected_points(fit: Spheroid, spacing: float) -> float:
+    """Points a wholly seen fruit would carry: its area over the area per point, ``pi spacing^2 / 8`` (8
+    neighbours within ``spacing``); the sphere of the mean radius stands in for the spheroid."""
+    return 4.0 * np.pi * fit.mean_radius**2 / (np.pi * spacing**2 / 8.0)
+
+
+def _band(fit: Spheroid, spacing: float) -> float:
+    """Inlier distance from the surface: ``INLIER_BAND`` of the radius, at least half a point spacing (a sparse,
+    noisy cloud's small fruit)."""
+    return max(INLIER_BAND * fit.equatorial_radius, 0.5 * spacing)
 
 
 def _plausible(fit: Spheroid, spacing: float, max_radius: float, slack: float = 1.0) -> bool:
@@ -122,28 +141,32 @@ def find_fruit(
     found: list[FoundFruit] = []
     max_radius = MAX_RADIUS_OF_HEIGHT * plant_height
     judged = 0
-    eps = EPS_SPACINGS * spacing
-    queue: list[tuple[np.ndarray, int]] = []  # (indices into points, halvings so far)
-    labels = _dbscan(points, eps) if len(points) >= MIN_POINTS else np.zeros(0, dtype=int)
-    for label in range(labels.max() + 1 if len(labels) else 0):
-        queue.append((np.flatnonzero(labels == label), 0))
-    while queue:
-        member, splits = queue.pop()
-        if len(member) < MIN_POINTS:
-            continue
-        judged += 1
-        if progress is not None:
-            progress(judged)
-        verdict = _judge(points[member], spacing, max_radius)
-        if verdict is not None:
-            fit, inliers = verdict
-            found.append(FoundFruit(fit, member[inliers]))
-        elif splits < MAX_SPLITS and len(member) >= 2 * MIN_POINTS:
-            halves = _split_in_two(points[member])
-            if halves is not None:
-                for side in (0, 1):
-                    part = member[halves == side]
-                    # a half may fall apart (two fruit joined by a few points): cluster it again
-                    sub = _dbscan(points[part], eps)
-                    queue.extend((part[sub == k], splits + 1) for k in range(sub.max() + 1 if len(sub) else 0))
+    free = np.ones(len(points), dtype=bool)  # not yet part of a fruit
+    for factor in EPS_PASSES:
+        eps = factor * spacing
+        left = np.flatnonzero(free)
+        if len(left) < MIN_POINTS:
+            break
+        labels = _dbscan(points[left], eps)
+        queue = [(left[labels == label], 0) for label in range(labels.max() + 1 if len(labels) else 0)]
+        while queue:  # (indices into points, halvings so far)
+            member, splits = queue.pop()
+            if len(member) < MIN_POINTS:
+                continue
+            judged += 1
+            if progress is not None:
+                progress(judged)
+            verdict = _judge(points[member], spacing, max_radius)
+            if verdict is not None:
+                fit, inliers = verdict
+                found.append(FoundFruit(fit, member[inliers]))
+                free[member[inliers]] = False
+            elif splits < MAX_SPLITS and len(member) >= 2 * MIN_POINTS:
+                halves = _split_in_two(points[member])
+                if halves is not None:
+                    for side in (0, 1):
+                        part = member[halves == side]
+                        # a half may fall apart (two fruit joined by a few points): cluster it again
+                        sub = _dbscan(points[part], eps)
+                        queue.extend((part[sub == k], splits + 1) for k in range(sub.max() + 1 if len(sub) else 0))
     return found

@@ -23,6 +23,9 @@ SEGMENTATION_METHOD = (
 )
 
 
+GREEN_LIGHTER_BY = 10.0
+
+
 @dataclass(frozen=True)
 class FruitColourMasks:
     ripening: Bool[np.ndarray, " n"]
@@ -38,5 +41,8 @@ def fruit_colour_masks(rgb: Float[np.ndarray, "n 3"]) -> FruitColourMasks:
     lab = lab_of(rgb)
     hue, sat, lightness = hue_angle(lab), chroma(lab), lab[:, 0]
     ripening = (hue >= 15.0) & (hue < 95.0) & (sat >= 40.0) & (lightness >= 20.0)
-    green = (hue >= 100.0) & (hue < 131.0) & (sat >= 35.0) & (lightness >= 55.0)
+    greenish = (hue >= 100.0) & (hue < 140.0) & (sat >= 20.0)
+    # lighter than the plant's typical green (its leaves), under this cloud's light
+    typical = float(np.median(lightness[greenish])) if greenish.any() else 45.0
+    green = greenish & (hue < 131.0) & (sat >= 35.0) & (lightness >= np.clip(typical + GREEN_LIGHTER_BY, 35.0, 55.0))
     return FruitColourMasks(ripening=ripening, green=green)

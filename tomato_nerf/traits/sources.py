@@ -33,20 +33,40 @@ class TraitsInput:
     run_dir: Optional[Path] = None
 
 
-def _run_data(config_path: Path) -> Optional[Path]:
-    """The scene folder a nerfstudio run was trained on (config.yml's ``pipeline.datamanager.data``)."""
+def _plain_yaml(text: str):
+    """config.yml as plain dicts and lists: nerfstudio writes Python objects (``!!python/object:...`` tags); read
+    without constructing them, so no nerfstudio import is needed and a run whose classes have moved since still
+    reads. A ``pathlib.PosixPath`` comes out as the list of its parts."""
     import yaml
 
+    class PlainLoader(yaml.SafeLoader):
+        pass
+
+    def construct(loader, suffix, node):
+        if isinstance(node, yaml.MappingNode):
+            return loader.construct_mapping(node, deep=True)
+        if isinstance(node, yaml.SequenceNode):
+            return loader.construct_sequence(node, deep=True)
+        return loader.construct_scalar(node)
+
+    PlainLoader.add_multi_constructor("tag:yaml.org,2002:python/", construct)
+    return yaml.load(text, Loader=PlainLoader)
+
+
+def _run_data(config_path: Path) -> Optional[Path]:
+    """The scene folder a nerfstudio run was trained on (config.yml's ``pipeline.datamanager.data``)."""
     try:
-        config = yaml.load(config_path.read_text(), Loader=yaml.Loader)  # nerfstudio's own format
+        config = _plain_yaml(config_path.read_text())
     except Exception as error:  # a damaged or foreign YAML: said in one line
         raise InputError(f"cannot read the run's config.yml ({type(error).__name__})", path=config_path) from None
-    manager = getattr(getattr(config, "pipeline", None), "datamanager", None)
-    data = getattr(manager, "data", None) or getattr(getattr(manager, "dataparser", None), "data", None)
-    if data is None:
-        return None
-    data = Path(data)
-    return data.parent if data.suffix == ".json" else data
+    manager = (config.get("pipeline") or {}).get("datamanager") or {} if isinstance(config, dict) else {}
+    for data in (manager.get("data"), (manager.get("dataparser") or {}).get("data")):
+        if isinstance(data, list) and data:
+            data = Path(*map(str, data))
+        if isinstance(data, (str, Path)) and str(data):
+            data = Path(data)
+            return data.parent if data.suffix == ".json" else data
+    return None
 
 
 def _transforms_of(folder: Optional[Path]) -> Optional[Path]:
@@ -86,7 +106,9 @@ def resolve_input(path: Path, scene: Optional[Path] = None) -> TraitsInput:
         return TraitsInput("run", _exported_cloud_of_run(path), transforms, path)
     if (path / "export" / "point_cloud.ply").is_file() and (path / "runs").is_dir():
         configs = sorted((path / "runs").rglob("config.yml"))
-        transforms = scene_transforms or (_transforms_of(_run_data(configs[0])) if configs else None)
+        # the demo keeps its scene beside the run (PLANT/scene); a batch plant names its scene in the run's config
+        transforms = scene_transforms or _transforms_of(path / "scene") or (
+            _transforms_of(_run_data(configs[0])) if configs else None)
         return TraitsInput("plant folder", path / "export" / "point_cloud.ply", transforms, configs[0].parent if configs else None)
     if (path / "gt_points.ply").is_file() and (path / "transforms.json").is_file():
         return TraitsInput("scene", path / "gt_points.ply", scene_transforms or path / "transforms.json")
