@@ -71,6 +71,7 @@ def test_killed_worker_fails_its_plant_and_the_rerun_resumes_it(tmp_path: Path):
         while not _checkpoints(out) or not _plant_workers(driver.pid):
             assert driver.poll() is None and time.monotonic() < deadline, "the plant never saved a checkpoint"
             time.sleep(0.05)
+        assert len((out / ".plant.running").read_text()) == 32  # the driver's "running" count reads this run's id
         for worker in _plant_workers(driver.pid):
             worker.send_signal(signal.SIGKILL)
         log, _ = driver.communicate(timeout=240)
@@ -81,7 +82,7 @@ def test_killed_worker_fails_its_plant_and_the_rerun_resumes_it(tmp_path: Path):
     with open(out / "summary.csv", newline="") as handle:
         (row,) = list(csv.DictReader(handle))
     assert row["status"] == "failed" and row["reason"], row
-    assert not (out / "plant").exists()
+    assert not (out / "plant").exists() and not (out / ".plant.running").exists()
     saved = int(_checkpoints(out)[-1].stem.split("-")[1])
     assert 0 < saved < ITERATIONS - 1 and saved % STEPS_PER_SAVE == 0, "killed after the training had ended"
     assert f"the rerun resumes from its checkpoint at step {saved}" in row["reason"]
