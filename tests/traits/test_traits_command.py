@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import csv
 import json
-import shutil
 import sys
 from pathlib import Path
 
@@ -166,10 +165,11 @@ def test_bad_inputs_are_one_line_and_write_nothing(tomato_scene, tmp_path, monke
 
 def test_a_rerun_replaces_an_earlier_output(tomato_scene, tmp_path):
     target = tmp_path / "traits"
+    target.mkdir()
+    (target / "traits.json").write_text("{}")  # an earlier output (a killed run leaves none: files are staged)
+    (target / "traits.csv").write_text("stale")
+    (target / "old_extra.txt").write_text("from the earlier output")
     data = Traits(source=tomato_scene, output_dir=target).main()  # a scene folder: its true surface
     assert data["source"]["kind"] == "scene" and data["source"]["cloud"].endswith("gt_points.ply")
-    (target / "traits.csv").write_text("stale")
-    shutil.copy(target / "traits.json", tmp_path / "first.json")
-    Traits(source=tomato_scene / "gt_points.ply", output_dir=target).main()
-    assert (target / "traits.csv").read_text() != "stale"
-    assert json.loads((target / "traits.json").read_text())["fruit"] == json.loads((tmp_path / "first.json").read_text())["fruit"]
+    assert sorted(p.name for p in target.iterdir()) == ["traits.csv", "traits.json", "traits.png"]
+    assert json.loads((target / "traits.json").read_text())["fruit_count"] == data["fruit_count"] > 0
