@@ -120,7 +120,8 @@ def test_interrupted_plant_keeps_its_work_for_the_rerun(tmp_path: Path, monkeypa
     from tomato_nerf.batch.manifest import PlantSpec
     from tomato_nerf.batch.resume import work_dir
 
-    spec, options, out = PlantSpec("p", "scene", tmp_path / "scene"), plant_job.PlantOptions("tiny-nerf"), tmp_path / "out"
+    spec, options = PlantSpec("p", "scene", tmp_path / "scene"), plant_job.PlantOptions("tiny-nerf")
+    out = tmp_path / "out"
     work, seen = work_dir(out, "p"), []
 
     def interrupted(spec, options, work):
@@ -140,7 +141,8 @@ def test_interrupted_plant_keeps_its_work_for_the_rerun(tmp_path: Path, monkeypa
     record = plant_job.run_plant(spec, options, out)
     assert seen == [True] and record["status"] == "done" and record["resumed_from_step"] == 4
     assert (out / "p" / "runs" / "state").is_file() and json.loads((out / "p" / "done.json").read_text())["steps"] == 7
-    assert not work.exists() and not [p.name for p in (out / "p").iterdir() if p.name in ("plant.json", "training.json", "trained.json")]
+    assert not work.exists()
+    assert not [p.name for p in (out / "p").iterdir() if p.name in ("plant.json", "training.json", "trained.json")]
 
     other = PlantSpec("q", "scene", tmp_path / "scene")
     monkeypatch.setattr(plant_job, "_chain", interrupted)
@@ -176,7 +178,8 @@ def test_command_sizes_each_task_from_its_scene(tmp_path: Path, monkeypatch):
     (tmp_path / "plants.csv").write_text("name,scene\nsmall,small\nlarge,large\n")
     seen = {}
     monkeypatch.setattr(runner, "connect_ray", lambda options: seen.setdefault("ray_options", options) and False)
-    monkeypatch.setattr(runner, "run_on_ray", lambda specs, options, out, requests: seen.setdefault("requests", requests) and {})
+    monkeypatch.setattr(runner, "run_on_ray",
+                        lambda specs, options, out, requests: seen.setdefault("requests", requests) and {})
     monkeypatch.setattr(ray, "nodes", lambda: [{"Alive": True, "Resources": {"CPU": 64, "memory": 1000 * GIB}}])
     monkeypatch.setattr(ray, "cluster_resources", lambda: {"CPU": 64, "memory": 1000 * GIB})
     monkeypatch.setattr(resources, "available_memory_bytes", lambda: 100 * GIB)

@@ -107,12 +107,15 @@ class Batch:
 
         methods = {spec.name: spec.method or self.method for spec in specs}
         pixels = {spec.name: resources.spec_megapixels(spec) for spec in specs}
-        estimate = max(self.memory_per_plant_gb or resources.plant_memory_gb(methods[s.name], pixels[s.name]) for s in specs)
+        estimate = max(self.memory_per_plant_gb or resources.plant_memory_gb(methods[s.name], pixels[s.name])
+                       for s in specs)
         address = self.address or os.environ.get("RAY_ADDRESS")
         if address is None:
-            plan = resources.plan_local(os.cpu_count() or 1, resources.available_memory_bytes(), torch.cuda.device_count(),
-                                        estimate, self.parallel, self.cpus_per_plant, self.gpus_per_plant)
-            ray_options, cpus, gpus, cap = RayOptions(None, plan.num_cpus, plan.memory_bytes), plan.cpus, plan.gpus, plan.memory_bytes
+            plan = resources.plan_local(os.cpu_count() or 1, resources.available_memory_bytes(),
+                                        torch.cuda.device_count(), estimate, self.parallel, self.cpus_per_plant,
+                                        self.gpus_per_plant)
+            ray_options = RayOptions(None, plan.num_cpus, plan.memory_bytes)
+            cpus, gpus, cap = plan.cpus, plan.gpus, plan.memory_bytes
             where = (f"a local Ray instance, {plan.parallel} at a time (limited by {plan.limited_by}; "
                      f"{plan.memory_bytes / resources.GIB:.1f} GB for plants)")
         else:

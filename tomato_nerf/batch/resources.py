@@ -27,7 +27,7 @@ MEASURED_PEAK: Dict[str, Tuple[float, float, float]] = {
     "tomato-nerf": (3.50, 3.81, 0.44),  # coverage.jsonl, fern (20 x 504x378 px)
     "tomato-nerf-big": (10.53, 3.81, 1.05),  # coverage.jsonl, fern
     "nerfacto": (9.75, 1.64, 0.06),  # coverage.jsonl, synth-cherry-128
-    "tiny-nerf": (2.26, 0.20, 0.21),  # tiny_nerf_readme.jsonl, synth-tomato-64 (48 x 64^2 px) (slope: the fast preset's)
+    "tiny-nerf": (2.26, 0.20, 0.21),  # tiny_nerf_readme.jsonl, synth-tomato-64 (48 x 64^2 px); slope: the fast one's
 }
 UNKNOWN_METHOD = "tomato-nerf-big"
 """Methods without a measurement are sized as the largest measured one of ours."""
@@ -129,7 +129,8 @@ def plan_local(
         limited_by = min(limits, key=lambda key: limits[key])
         chosen = max(min(limits.values()), 1)
     cpus = cpus_per_plant if cpus_per_plant is not None else float(max(cores // chosen, 1))
-    return LocalPlan(chosen, cpus, gpus_each, max(math.ceil(cpus * chosen), 1), gpus, max(usable, per_plant), limited_by)
+    num_cpus = max(math.ceil(cpus * chosen), 1)
+    return LocalPlan(chosen, cpus, gpus_each, num_cpus, gpus, max(usable, per_plant), limited_by)
 
 
 def request_for(method: str, megapixels: Optional[float], cpus: float, gpus: float,

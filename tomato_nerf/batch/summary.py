@@ -39,7 +39,8 @@ def write_summary(output_dir: Path, names: List[str], records: Dict[str, Dict[st
             writer = csv.DictWriter(handle, fieldnames=FIELDS)
             writer.writeheader()
             writer.writerows(rows)
-    header = ["plant", "status", "reason", "seconds", "steps", "resumed from step", "PSNR (dB)", "C2C mean (mm)", "method"]
+    header = ["plant", "status", "reason", "seconds", "steps", "resumed from step", "PSNR (dB)", "C2C mean (mm)",
+              "method"]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for row in rows:
         lines.append("| " + " | ".join(row[field].replace("|", "\\|") for field in FIELDS) + " |")
