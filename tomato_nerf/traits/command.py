@@ -20,7 +20,8 @@ class Traits:
     diameter, volume, USDA ripeness stage and truss.
 
     Writes traits.json (every trait with its unit and method), traits.csv (one row per fruit) and traits.png (the
-    plant from three sides, fruit numbered) to --output-dir. Lengths are metres / mm when the scene's
+    plant from three sides, fruit numbered) to --output-dir, and export/point_cloud.ply when it exported a run's
+    cloud (ns-export pointcloud, in the scene's frame). Lengths are metres / mm when the scene's
     transforms.json has a metric scale, otherwise relative units.
     """
 
@@ -64,17 +65,19 @@ class Traits:
         scene_frame = read_scene_frame(given.transforms)
         with staged_dir(target) as staging, spinner() as bar:
             task = bar.add_task("reading the cloud", total=None)
-            cloud_path = given.cloud
+            cloud_path, named = given.cloud, str(given.cloud)
             if cloud_path is None:
                 bar.update(task, description="exporting the run's point cloud (ns-export pointcloud)")
                 cloud_path = _export(given.run_dir, staging / "export", self.num_points)
+                named = f"{given.run_dir} (its exported cloud)"  # the staging folder is gone when the error is read
             points, colours = _read_cloud(cloud_path)
             if self.cloud_frame == "dataparser":
                 points = dataparser_to_scene(points, given.run_dir)
-            result = measure_traits(points, colours, scene_frame, source=str(cloud_path),
+            result = measure_traits(points, colours, scene_frame, source=named,
                                     progress=lambda message: bar.update(task, description=message))
             bar.update(task, description="writing traits.json, traits.csv, traits.png")
-            source = {"input": str(self.source), "kind": given.kind, "cloud": str(cloud_path),
+            kept = target / "export" / "point_cloud.ply" if given.cloud is None else cloud_path  # where it will lie
+            source = {"input": str(self.source), "kind": given.kind, "cloud": str(kept),
                       "transforms": None if given.transforms is None else str(given.transforms),
                       "run": None if given.run_dir is None else str(given.run_dir), "cloud_frame": self.cloud_frame}
             data = outputs.traits_dict(result, source)
@@ -97,9 +100,12 @@ def _read_cloud(path: Path):
 
 def _export(run_dir: Path, output_dir: Path, num_points: int) -> Path:
     from tomato_nerf import workflow
+    from tomato_nerf.traits.sources import run_method
 
+    # only our methods output normals (as the demo and the batch decide); others get open3d's
+    model_normals = run_method(run_dir / "config.yml").startswith("tomato-nerf")
     try:
-        return workflow.export_point_cloud(run_dir / "config.yml", output_dir, num_points=num_points)
+        return workflow.export_point_cloud(run_dir / "config.yml", output_dir, num_points=num_points, model_normals=model_normals)
     except SystemExit as error:  # nerfstudio's exporter exits on what it cannot do
         raise InputError(f"ns-export pointcloud could not export this run (exit {error.code})", path=run_dir) from None
 

@@ -69,6 +69,15 @@ def _run_data(config_path: Path) -> Optional[Path]:
     return None
 
 
+def run_method(config_path: Path) -> str:
+    """The method a run was trained with (config.yml's ``method_name``), '' when it does not say."""
+    try:
+        config = _plain_yaml(Path(config_path).read_text())
+    except Exception:
+        return ""
+    return str(config.get("method_name", "")) if isinstance(config, dict) else ""
+
+
 def _transforms_of(folder: Optional[Path]) -> Optional[Path]:
     if folder is None:
         return None
