@@ -10,7 +10,7 @@ from jaxtyping import Float
 
 from tomato_nerf.errors import InputError
 from tomato_nerf.traits.frame import PlantFrame, SceneFrame, plant_frame
-from tomato_nerf.traits.fruit import CLUSTER_METHOD, find_fruit, neighbour_spacing
+from tomato_nerf.traits.fruit import find_fruit, neighbour_spacing
 from tomato_nerf.traits.plant_shape import PlantShape, plant_shape
 from tomato_nerf.traits.ripeness import median_hue, usda_stage
 from tomato_nerf.traits.segmentation import fruit_colour_masks
