@@ -3,8 +3,10 @@
 A cluster is a fruit when, after one refit on the points within ``INLIER_BAND`` of its surface, at least
 ``MIN_INLIER_SHARE`` of its points lie on it, the points surround its vertical axis (``MIN_AZIMUTH_BINS`` of 8
 azimuth sectors), its aspect (polar / equatorial) is fruit-like and its size is between a few point spacings and
-``MAX_RADIUS_OF_HEIGHT`` of the plant's height. Fruit that touch merge in one cluster: a cluster that fails is
-split in two by k-means (scipy) and each half judged again, down to ``MAX_SPLITS`` halvings. A fruit seen from
+``MAX_RADIUS_OF_HEIGHT`` of the plant's height, and not the piece of a bigger one (few points just outside it).
+Fruit that touch merge in one cluster: a cluster that fails is split by k-means (scipy) into the number of parts,
+2 to ``MAX_PARTS``, that gives the most fruit, and the parts that fail are clustered and split again, down to
+``MAX_SPLITS`` rounds. A fruit seen from
 few views (half hidden by leaves) is sparse and falls apart at the first radius: the points left over are
 clustered again with the larger radii of ``EPS_PASSES``.
 
@@ -29,16 +31,19 @@ ASPECT_RANGE = (0.6, 1.35)  # oblate to round, and plum-shaped up to 1.35; a ste
 MAX_RADIUS_OF_HEIGHT = 0.1
 MIN_RADIUS_SPACINGS = 1.5
 EPS_PASSES = (1.25, 2.0, 3.0)
-MAX_SPLITS = 5
+MAX_SPLITS = 3
+MAX_PARTS = 8
 MIN_POINTS = 30
 MIN_SUPPORT = 0.1
+MAX_CROWDING = 0.5
 
 CLUSTER_METHOD = (
     "open3d DBSCAN (eps 1.25, then 2 and 3 x the median 8th-neighbour distance on the points left over; a cluster "
-    "that is not one round fruit is halved by k-means, up to 5 times), spheroid fit (vertical polar axis; scipy "
-    "least_squares, soft-L1) per cluster; kept when >= 80% of its points lie within max(15% of the radius, half a "
+    "that is not one round fruit is split by k-means into the 2-8 parts that give the most fruit, up to 3 rounds), "
+    "spheroid fit (vertical polar axis; scipy least_squares, soft-L1) per cluster; kept when >= 80% of its points lie within max(15% of the radius, half a "
     "spacing) of the surface, they surround the axis (6 of 8 sectors) and cover >= 10% of its area at the cloud's "
-    "density, aspect 0.6-1.35, radius 1.5 spacings to 10% of the plant height"
+    "density, fewer points just outside it than half its own, aspect 0.6-1.35, radius 1.5 spacings to 10% of the "
+    "plant height"
 )
 
 
@@ -66,7 +71,7 @@ def _dbscan(points: np.ndarray, eps: float) -> np.ndarray:
     return np.asarray(cloud.cluster_dbscan(eps=float(eps), min_points=8, print_progress=False))
 
 
-def _judge(points: np.ndarray, spacing: float, max_radius: float) -> Optional[tuple[Spheroid, np.ndarray]]:
+def _judge(points: np.ndarray, spacing: float, max_radius: float, context=None) -> Optional[tuple[Spheroid, np.ndarray]]:
     """The fruit spheroid of ``points`` and the mask of its inliers, or None when they are not one round fruit."""
     fit = fit_spheroid(points, robust=False)  # screening: algebraic fit only
     if fit is None or not _plausible(fit, spacing, max_radius, slack=2.0):
@@ -91,6 +96,8 @@ def _judge(points: np.ndarray, spacing: float, max_radius: float) -> Optional[tu
         return None
     if inliers.sum() < MIN_SUPPORT * _expected_points(fit, spacing):
         return None  # a few points on a big sphere: a curved leaf or a stem, not a fruit
+    if context is not None and _crowded(fit, spacing, context) > MAX_CROWDING * inliers.sum():
+        return None  # a piece of a bigger fruit: the rest of it lies just outside
     return fit, inliers
 
 
@@ -98,6 +105,14 @@ def _expected_points(fit: Spheroid, spacing: float) -> float:
     """Points a wholly seen fruit would carry: its area over the area per point, ``pi spacing^2 / 8`` (8
     neighbours within ``spacing``); the sphere of the mean radius stands in for the spheroid."""
     return 4.0 * np.pi * fit.mean_radius**2 / (np.pi * spacing**2 / 8.0)
+
+
+def _crowded(fit: Spheroid, spacing: float, context) -> int:
+    """Fruit-coloured points (of the whole cloud: ``context = (points, cKDTree)``) just outside the spheroid,
+    between its inlier band and ``1.6`` radii: a whole fruit has only its neighbours' near sides there."""
+    points, tree = context
+    near = points[tree.query_ball_point(fit.centre, 1.6 * max(fit.equatorial_radius, fit.polar_radius))]
+    return int((_radial(fit, near) > _band(fit, spacing)).sum())
 
 
 def _band(fit: Spheroid, spacing: float) -> float:
@@ -119,12 +134,23 @@ def _radial(fit: Spheroid, points: np.ndarray) -> np.ndarray:
     return fit.equatorial_radius * (rho - 1.0)
 
 
-def _split_in_two(points: np.ndarray) -> Optional[np.ndarray]:
-    """k-means (k = 2) labels of ``points``, seeded for repeatable results; None when a half is empty."""
+def _partition(points: np.ndarray, spacing: float, max_radius: float, context) -> list[tuple[np.ndarray, Optional[tuple]]]:
+    """Split a cluster of touching fruit: k-means (scipy, seeded) for k = 2 .. ``MAX_PARTS``, keeping the k whose
+    parts are judged fruit most often (the smaller k on a tie). Returns each part's indices and its verdict."""
     from scipy.cluster.vq import kmeans2
 
-    _, labels = kmeans2(points, 2, seed=np.random.default_rng(0), minit="++")
-    return labels if 0 < labels.sum() < len(labels) else None
+    best: list[tuple[np.ndarray, Optional[tuple]]] = []
+    best_score = -1
+    for k in range(2, min(MAX_PARTS, len(points) // MIN_POINTS) + 1):
+        _, labels = kmeans2(points, k, seed=np.random.default_rng(k), minit="++")
+        parts = [np.flatnonzero(labels == side) for side in range(k)]
+        parts = [part for part in parts if len(part)]
+        verdicts = [_judge(points[part], spacing, max_radius, context) if len(part) >= MIN_POINTS else None
+                    for part in parts]
+        score = sum(v is not None for v in verdicts)
+        if score > best_score:
+            best, best_score = list(zip(parts, verdicts)), score
+    return best
 
 
 def find_fruit(
@@ -140,7 +166,10 @@ def find_fruit(
     """
     found: list[FoundFruit] = []
     max_radius = MAX_RADIUS_OF_HEIGHT * plant_height
+    from scipy.spatial import cKDTree
+
     judged = 0
+    context = (points, cKDTree(points)) if len(points) else None
     free = np.ones(len(points), dtype=bool)  # not yet part of a fruit
     for factor in EPS_PASSES:
         eps = factor * spacing
@@ -156,17 +185,18 @@ def find_fruit(
             judged += 1
             if progress is not None:
                 progress(judged)
-            verdict = _judge(points[member], spacing, max_radius)
+            verdict = _judge(points[member], spacing, max_radius, context)
             if verdict is not None:
                 fit, inliers = verdict
                 found.append(FoundFruit(fit, member[inliers]))
                 free[member[inliers]] = False
             elif splits < MAX_SPLITS and len(member) >= 2 * MIN_POINTS:
-                halves = _split_in_two(points[member])
-                if halves is not None:
-                    for side in (0, 1):
-                        part = member[halves == side]
-                        # a half may fall apart (two fruit joined by a few points): cluster it again
-                        sub = _dbscan(points[part], eps)
-                        queue.extend((part[sub == k], splits + 1) for k in range(sub.max() + 1 if len(sub) else 0))
+                for part, part_verdict in _partition(points[member], spacing, max_radius, context):
+                    if part_verdict is not None:
+                        fit, inliers = part_verdict
+                        found.append(FoundFruit(fit, member[part][inliers]))
+                        free[member[part][inliers]] = False
+                    else:  # a part that is still not one fruit: cluster it again (it may have fallen apart)
+                        sub = _dbscan(points[member[part]], eps) if len(part) >= MIN_POINTS else np.zeros(0, dtype=int)
+                        queue.extend((member[part][sub == k], splits + 1) for k in range(sub.max() + 1 if len(sub) else 0))
     return found
