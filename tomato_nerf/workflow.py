@@ -148,11 +148,18 @@ def train(config: TomatoTrainerConfig) -> TrainResult:
 
 
 def evaluate(config_path: Path, output_json: Optional[Path] = None) -> Dict[str, float]:
-    """ns-eval in-process: mean metrics over the test images (over the four scales when multiscale)."""
+    """ns-eval in-process: mean metrics over the test images (over the four scales when multiscale). A model
+    that is not ours (nerfacto) is scored by rendering its test views once with our metric functions, so its
+    rows carry the plant / background metrics too (:mod:`tomato_nerf.metrics.rendered_eval`)."""
     from nerfstudio.utils.eval_utils import eval_setup
 
+    from tomato_nerf.metrics.rendered_eval import rendered_image_metrics
+
     _, pipeline, _, _ = eval_setup(config_path, test_mode="test")
-    metrics = pipeline.get_average_eval_image_metrics(get_std=False)
+    if type(pipeline.model).__module__.startswith("tomato_nerf."):
+        metrics = pipeline.get_average_eval_image_metrics(get_std=False)
+    else:
+        metrics = rendered_image_metrics(pipeline)
     metrics = {k: float(v) for k, v in metrics.items()}
     if output_json is not None:
         output_json.write_text(json.dumps(metrics, indent=1))

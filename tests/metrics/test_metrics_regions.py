@@ -48,3 +48,59 @@ def test_a_region_without_pixels_has_no_metrics():
     pred, gt, _ = _images()
     metrics = region_metrics(pred, gt, torch.ones(1, 1, 48, 48, dtype=torch.bool))
     assert "psnr_plant" in metrics and not any(key.endswith("_background") for key in metrics)
+
+
+class _FakeCameras:
+    def __init__(self, count: int) -> None:
+        self.count = count
+
+    def to(self, device):
+        return self
+
+    def __getitem__(self, index):
+        return index.start
+
+
+class _FakeModel(torch.nn.Module):
+    """Renders view k as its ground truth off by 0.1 on the plant and 0.2 on the background (like _images)."""
+
+    device = "cpu"
+
+    def __init__(self, views) -> None:
+        super().__init__()
+        self.views = views
+
+    def get_outputs_for_camera(self, index):
+        image, mask = self.views[index]
+        return {"rgb": torch.where(mask, image + 0.1, image + 0.2)}
+
+
+def test_a_peer_model_rendered_view_by_view_gets_the_same_region_scores_as_a_hand_computation():
+    """rendered_image_metrics (for nerfacto) renders every test view and scores it with region_metrics: the
+    plant's 20 dB and the background's 13.98 dB, averaged over two views."""
+    from types import SimpleNamespace
+
+    from tomato_nerf.metrics.rendered_eval import rendered_image_metrics
+
+    pred, gt, plant = _images()
+    view = (torch.moveaxis(gt[0], 0, -1), torch.moveaxis(plant[0], 0, -1))
+    dataset = [{"image": view[0], "mask": view[1]}, {"image": view[0], "mask": view[1]}]
+    pipeline = SimpleNamespace(
+        datamanager=SimpleNamespace(eval_dataset=_Dataset(dataset)), model=_FakeModel([view, view])
+    )
+    metrics = rendered_image_metrics(pipeline)
+    assert metrics["psnr_plant"] == pytest.approx(20.0, abs=1e-4)
+    assert metrics["psnr_background"] == pytest.approx(-10 * math.log10(0.04), abs=1e-4)
+    assert metrics["psnr"] == pytest.approx(image_metrics(pred, gt)["psnr"], abs=1e-4)
+
+
+class _Dataset:
+    def __init__(self, items) -> None:
+        self.items = items
+        self.cameras = _FakeCameras(len(items))
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def __getitem__(self, index):
+        return self.items[index]
