@@ -40,5 +40,8 @@ def test_demo_trains_a_model_that_renders_held_out_views_and_puts_its_cloud_on_t
     assert report["cloud_to_truth_mean_percent_of_height"] == pytest.approx(100 * cloud["mean"] / height_mm)
     for path in report["files"].values():  # paths point into the final folder, not the staging one
         assert path.startswith(str(target.resolve())) and (target / path[len(str(target.resolve())) + 1 :]).exists()
-    assert (target / "report.md").read_text().startswith("# Tomato-NeRF demo")
+    markdown = (target / "report.md").read_text()
+    assert markdown.startswith("# Tomato-NeRF demo") and "## Plant traits" in markdown
+    traits = report["traits"]  # a toy cloud may hold no measurable fruit: then one reason, not a crash
+    assert ("measured" in traits and (target / "traits" / "traits.png").exists()) or traits["error"]
     assert [p.name for p in tmp_path.iterdir()] == ["demo"]  # no staging folder left behind

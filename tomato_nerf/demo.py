@@ -73,7 +73,7 @@ class Demo:
         target = self._check()
         with staged_dir(target) as staging:
             report = self._run(staging)
-            retarget_paths(staging, target, ("report.json", "report.md"))
+            retarget_paths(staging, target, ("report.json", "report.md", "traits.json"))
             from tomato_nerf.workflow import retarget_run_configs
 
             retarget_run_configs(staging, target)
@@ -152,6 +152,7 @@ class Demo:
             "PSNR/SSIM/LPIPS: held-out views, mean over the scales 1, 1/2, 1/4, 1/8. Cloud: `ns-export pointcloud` "
             "(world frame) against the true surface, after SOR.",
             "",
+            *_traits_markdown(report["traits"]),
             *(f"- {name.replace('_', ' ')}: `{path}`" for name, path in report["files"].items()),
         ]
         return "\n".join(lines) + "\n"
@@ -168,4 +169,45 @@ class Demo:
             f"{report['cloud_to_truth_mean_percent_of_height']:.2f}%",
         )
         CONSOLE.print(table)
+        traits = report["traits"]
+        if "measured" in traits:
+            from tomato_nerf.traits.command import print_traits
+
+            print_traits(traits["measured"], target / "traits", CONSOLE)
+            score = traits["against_truth"]
+            CONSOLE.print(
+                f"against the truth: {score['matched']} of {score['true_count']} fruit found "
+                f"({score['found_count']} reported), height error {100 * score['height_error']:.1f}%; "
+                f"picture: {target / 'traits' / 'traits.png'}"
+            )
+        else:
+            CONSOLE.print(f"[yellow]plant traits: {traits['error']}[/yellow]")
         CONSOLE.print(f"report: {target / 'report.md'}")
+
+
+def _traits_markdown(traits: dict) -> list:
+    """The demo report's traits section: what was measured and how it compares with the synthetic truth."""
+    if "measured" not in traits:
+        return ["## Plant traits", "", f"Not measured: {traits['error']}", ""]
+    data, score = traits["measured"], traits["against_truth"]
+    plant = data["plant"]
+    diameter = score["median_equatorial_diameter_error"]
+    lines = [
+        "## Plant traits (`tomato-nerf traits` on the exported cloud)",
+        "",
+        "| trait | measured | against the synthetic truth |",
+        "|---|---|---|",
+        f"| height | {plant.get('height_m', float('nan')):.3f} m | error {100 * score['height_error']:.1f}% |",
+        f"| fruit | {data['fruit_count']} | {score['matched']} of {score['true_count']} matched "
+        f"(precision {score['precision']:.2f}, recall {score['recall']:.2f}) |",
+        f"| median fruit diameter error | | {'-' if diameter is None else f'{100 * diameter:.1f}%'} |",
+        "",
+        "| fruit | truss | equatorial diameter (mm) | polar diameter (mm) | USDA stage |",
+        "|---|---|---|---|---|",
+    ]
+    for fruit in data["fruit"]:
+        lines.append(
+            f"| {fruit['fruit']} | {fruit['truss']} | {fruit.get('equatorial_diameter_mm', float('nan')):.1f} | "
+            f"{fruit.get('polar_diameter_mm', float('nan')):.1f} | {fruit['usda_stage']} |"
+        )
+    return lines + ["", "![traits](traits/traits.png)", ""]

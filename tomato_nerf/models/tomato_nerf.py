@@ -57,6 +57,7 @@ from tomato_nerf.model_components.losses import (
 )
 from tomato_nerf.model_components.background_volume import BackgroundVolume, BackgroundVolumeConfig
 from tomato_nerf.model_components.rendering import optical_depth, render_weights
+from tomato_nerf.models.active_parts import describe_active_parts
 from tomato_nerf.models.evaluation import rgb_eval_metrics_and_images
 
 
@@ -241,24 +242,12 @@ class TomatoNeRFModel(Model):
         self.renderer_expected_depth = DepthRenderer(method="expected")
         self.renderer_normals = NormalsRenderer()
         self.normals_shader = NormalsShader()
-        self._log_active_parts(implementation)
+        CONSOLE.print(describe_active_parts(self, implementation))
 
     def _wants_background_volume(self) -> bool:
         if self.config.background_model != "auto":
             return self.config.background_model == "volume"
         return self.scene_model is not None and self.scene_model.background == "volume"
-
-    def _background_description(self) -> str:
-        if self.background_volume is not None:
-            how = "forced by background_model" if self.config.background_model == "volume" else self._background_reason()
-            return f"3D contracted field around the plant box + direction-only beyond ({how})"
-        if self.background_field is not None:
-            how = "forced by background_model" if self.config.background_model == "direction" else self._background_reason()
-            return f"direction-only field ({how})"
-        return "random colours (RGBA images)" if self.has_alpha else self.renderer_rgb.background_color
-
-    def _background_reason(self) -> str:
-        return self.scene_model.background_reason if self.scene_model is not None else "no scene model"
 
     def _background_color(self) -> str:
         if self.background_field is not None:
@@ -287,21 +276,6 @@ class TomatoNeRFModel(Model):
             and self.scene_model.has_sfm_depth
             and self.config.depth_loss_mult > 0,
         }
-
-    def _log_active_parts(self, implementation: str) -> None:
-        box_reason = self.scene_model.plant_box_source if self.scene_model is not None else "no scene model"
-        lines = [
-            f"scene model: {'plant box' if self.uses_plant_box else 'unbounded (scene contraction)'} ({box_reason})",
-            f"background: {self._background_description()}",
-            f"hash grid: L={self.config.num_levels} F={self.config.features_per_level} "
-            f"T=2^{self.config.log2_hashmap_size} res {self.config.min_res}..{self.finest_resolution} "
-            f"({implementation}{', footprint-attenuated' if self.config.footprint_attenuation else ''})",
-            f"samples/ray: proposals {tuple(self.config.num_proposal_samples_per_ray)}, field {self.config.num_nerf_samples_per_ray}",
-        ]
-        reasons = {"silhouette": "needs plant masks", "sparse_depth": "needs SfM depth"}
-        for name, on in self.active_losses.items():
-            lines.append(f"loss {name}: {'on' if on else 'off'}" + ("" if on else f" ({reasons.get(name, 'multiplier is 0')})"))
-        CONSOLE.print("[bold green]Tomato-NeRF[/bold green] " + "; ".join(lines))
 
     def get_param_groups(self) -> Dict[str, List[Parameter]]:
         groups = {"proposal_networks": list(self.proposal_networks.parameters()), "fields": list(self.field.parameters())}

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal, Optional
+from typing import Callable, Literal, Optional
 
 import tyro
 from typing_extensions import Annotated
@@ -52,9 +52,7 @@ class Traits:
     def main(self) -> dict:
         from tomato_nerf.progress import CONSOLE, spinner
         from tomato_nerf.staging import staged_dir
-        from tomato_nerf.traits import figure, outputs
         from tomato_nerf.traits.frame import read_scene_frame
-        from tomato_nerf.traits.measure import measure_traits
         from tomato_nerf.traits.sources import dataparser_to_scene, resolve_input
 
         given = resolve_input(Path(self.source), None if self.scene is None else Path(self.scene))
@@ -70,22 +68,35 @@ class Traits:
                 bar.update(task, description="exporting the run's point cloud (ns-export pointcloud)")
                 cloud_path = _export(given.run_dir, staging / "export", self.num_points)
                 named = f"{given.run_dir} (its exported cloud)"  # the staging folder is gone when the error is read
-            points, colours = _read_cloud(cloud_path)
-            if self.cloud_frame == "dataparser":
-                points = dataparser_to_scene(points, given.run_dir)
-            result = measure_traits(points, colours, scene_frame, source=named,
-                                    progress=lambda message: bar.update(task, description=message))
-            bar.update(task, description="writing traits.json, traits.csv, traits.png")
             kept = target / "export" / "point_cloud.ply" if given.cloud is None else cloud_path  # where it will lie
             source = {"input": str(self.source), "kind": given.kind, "cloud": str(kept),
                       "transforms": None if given.transforms is None else str(given.transforms),
                       "run": None if given.run_dir is None else str(given.run_dir), "cloud_frame": self.cloud_frame}
-            data = outputs.traits_dict(result, source)
-            outputs.write_json(staging / "traits.json", data)
-            outputs.write_csv(staging / "traits.csv", result)
-            figure.plot_traits(staging / "traits.png", result, _title(result, self.source))
-        _print(data, target, CONSOLE)
+            to_scene = (lambda points: dataparser_to_scene(points, given.run_dir)) if self.cloud_frame == "dataparser" else None
+            data = write_traits(cloud_path, scene_frame, staging, source, named, self.source,
+                                progress=lambda message: bar.update(task, description=message), to_scene=to_scene)
+        print_traits(data, target, CONSOLE)
         return data
+
+
+def write_traits(cloud_path: Path, scene_frame, output_dir: Path, source: dict, named: str, title_source,
+                 progress: Optional[Callable[[str], None]] = None, to_scene=None) -> dict:
+    """Measure the cloud at ``cloud_path`` and write traits.json / traits.csv / traits.png into ``output_dir``
+    (a staging folder: the caller renames it); ``to_scene`` maps its points into the scene's frame if needed."""
+    from tomato_nerf.traits import figure, outputs
+    from tomato_nerf.traits.measure import measure_traits
+
+    say = progress or (lambda message: None)
+    points, colours = _read_cloud(cloud_path)
+    if to_scene is not None:
+        points = to_scene(points)
+    result = measure_traits(points, colours, scene_frame, source=named, progress=say)
+    say("writing traits.json, traits.csv, traits.png")
+    data = outputs.traits_dict(result, source)
+    outputs.write_json(output_dir / "traits.json", data)
+    outputs.write_csv(output_dir / "traits.csv", result)
+    figure.plot_traits(output_dir / "traits.png", result, _title(result, title_source))
+    return data
 
 
 def _read_cloud(path: Path):
@@ -116,7 +127,7 @@ def _title(result, source: Path) -> str:
     return f"{source}: {len(result.fruit)} fruit, height {result.shape.height:.3g} {units.length_unit}; {unit}"
 
 
-def _print(data: dict, target: Path, console) -> None:
+def print_traits(data: dict, target: Path, console) -> None:
     from rich.table import Table
 
     plant = data["plant"]
