@@ -31,10 +31,13 @@ def plot_pareto(rows: Sequence[dict], scene: str, out: Path) -> Optional[Path]:
         return None
     known = suite_methods()
     has_cloud = any(cloud(r, "mean") is not None for r in rows)
-    fig, axes = plt.subplots(1, 2 if has_cloud else 1, figsize=(10 if has_cloud else 5.5, 4), squeeze=False)
+    has_plant = any(metric(r, "psnr_plant") is not None for r in rows)
     panels = [("PSNR 1x (dB), higher is better", lambda r: metric(r, "psnr"), True)]
+    if has_plant:  # a near background is most of an image: the plant's own pixels, apart
+        panels.append(("plant-pixel PSNR 1x (dB), higher is better", lambda r: metric(r, "psnr_plant"), True))
     if has_cloud:
         panels.append(("C2C mean to truth (mm), lower is better", lambda r: cloud(r, "mean"), False))
+    fig, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 4), squeeze=False)
     for ax, (label, get, higher) in zip(axes[0], panels):
         everything = []
         for method in known:

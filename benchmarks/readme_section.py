@@ -11,7 +11,7 @@ from benchmarks.tables import coverage_matrix, profile_shares, runs_table, step_
 
 def readme_section(
     equal: Sequence[dict], long_rows: Sequence[dict], steps: Sequence[dict], coverage: Sequence[dict] = (),
-    ablation: Sequence[dict] = (), multiscale: Sequence[dict] = (),
+    ablation: Sequence[dict] = (), multiscale: Sequence[dict] = (), background: Sequence[dict] = (),
 ) -> str:
     """The README's results: step speed, the 10/30-minute tables on synth-tomato-128, the Pareto plot, coverage."""
     cores = cores_of(list(steps) + list(equal) + list(long_rows))
@@ -38,6 +38,8 @@ def readme_section(
                   f"(`{COMMANDS['coverage.jsonl'].format(budget=budget_of(coverage))}`): test PSNR 1x in dB "
                   "(iterations), and C2C mean to the true surface where there is one; why some cells were not run: Notes in "
                   "docs/benchmarks.md.", "", coverage_matrix(coverage, rows), ""]
+    if background:
+        lines += background_section(background)
     lines += [which_preset(rows, steps, [r for r in long_rows if r["scene"] == "fern"], coverage, multiscale) + coverage_sentence(coverage)
               + multiscale_clause(list(ablation) + list(multiscale)) + exponent_clause(multiscale)]
     return "\n".join(lines)
@@ -216,3 +218,29 @@ def exponent_clause(rows: Sequence[dict]) -> str:
             f"(2 = Mip-NeRF's area weighting, the default; 0 = every pixel alike). Side by side for {preset['budget_s'] / 60:g} min "
             f"({preset.get('iterations')} iterations), PSNR at 1x / 1/2 / 1/4 / 1/8: p = 2: {per_scale(preset)} dB, C2C mean "
             f"{fmt(cloud(preset, 'mean'), 1)} mm; {described}.")
+
+
+def background_section(rows: Sequence[dict]) -> list:
+    """The near-background block: its table (full image, plant and background PSNR side by side) and the sentence
+    that compares the data's choice with the direction-only background, the backdrop at infinity and nerfacto."""
+    tagged = {r.get("tag"): r for r in rows if status(r).startswith("ok")}
+    lines = [f"**A background with parallax** (floor, walls 2.4-3.7 m away, five neighbouring plants; "
+             f"`{COMMANDS['background.jsonl']}`): the same plant and cameras before a backdrop at infinity and before a "
+             "near background, 10 minutes each, one run at a time:", "", runs_table(list(rows)), ""]
+    near, far, forced, peer = (tagged.get(t) for t in ("near-auto", "infinity-auto", "near-direction", "near-nerfacto"))
+    if near and far:
+        sentence = (f"The scene model chose the 3D background on the near scene and the direction-only one at infinity "
+                    f"(logged with its numbers). Near: {fmt(metric(near, 'psnr'))} dB full image "
+                    f"({fmt(metric(near, 'psnr_plant'))} plant, {fmt(metric(near, 'psnr_background'))} background), C2C mean "
+                    f"{fmt(cloud(near, 'mean'))} mm, {near.get('iterations')} iterations; at infinity: "
+                    f"{fmt(metric(far, 'psnr'))} dB ({fmt(metric(far, 'psnr_plant'))} plant), {fmt(cloud(far, 'mean'))} mm, "
+                    f"{far.get('iterations')} iterations.")
+        if forced:
+            sentence += (f" Forcing the direction-only background on the near scene gives {fmt(metric(forced, 'psnr'))} dB "
+                         f"({fmt(metric(forced, 'psnr_plant'))} plant, {fmt(metric(forced, 'psnr_background'))} background), "
+                         f"{fmt(cloud(forced, 'mean'))} mm.")
+        if peer:
+            sentence += (f" nerfacto at the same budget: {fmt(metric(peer, 'psnr'))} dB "
+                         f"({fmt(metric(peer, 'psnr_plant'))} plant), {peer.get('iterations')} iterations.")
+        lines += [sentence, ""]
+    return lines

@@ -1,4 +1,4 @@
-"""Redo the point-cloud export + comparison of finished runs whose export failed or timed out.
+"""Redo the evaluation and / or the point-cloud export + comparison of finished runs where they failed or timed out.
 
     python -m benchmarks.redo_cloud benchmarks/results/equal_budget.jsonl [--method nerfacto] [--points 10000]
 
@@ -34,11 +34,16 @@ def main() -> None:
     rows = load_rows(args.results)
     for index, row in enumerate(rows):
         wanted = (args.method in (None, row["method"])) and (args.scene in (None, row["scene"]))
-        if not wanted or "export_error" not in row or not row.get("work_dir"):
+        if not wanted or not ("export_error" in row or "eval_error" in row) or not row.get("work_dir"):
             continue
         scene = get_scene(row["scene"])
         config = kept_config(row)
-        if scene.truth is None or config is None:
+        if config is None:
+            continue
+        if "eval_error" in row:
+            redo_evaluation(row, config)
+            replace_row(args.results, row)
+        if scene.truth is None or "export_error" not in row:
             continue
         print(f"re-exporting {row['method']} on {row['scene']} ({row['budget_s']:g} s) with {args.points} points")
         start = time.perf_counter()
@@ -57,6 +62,23 @@ def main() -> None:
         replace_row(args.results, row)
         rows[index] = row
         print(json.dumps(row.get("cloud_metrics", {}).get("pred_to_truth_mm"), indent=1) if "cloud_metrics" in row else row["export_error"])
+
+
+def redo_evaluation(row: dict, config: Path) -> None:
+    """ns-eval of the kept model again (a peer inside its registry entry), into the row's image_metrics."""
+    from tomato_nerf import workflow
+
+    print(f"evaluating {row['method']} on {row['scene']} ({row['budget_s']:g} s) again")
+    start = time.perf_counter()
+    row.setdefault("first_eval_error", row["eval_error"])
+    try:
+        with peer_registered(row["method"]) if is_peer(row["method"]) else contextlib.nullcontext():
+            row["image_metrics"] = workflow.evaluate(config)
+        row.pop("eval_error")
+        row["eval_redone"] = time.strftime("%Y-%m-%dT%H:%M:%S")
+    except Exception as error:
+        row["eval_error"] = f"{type(error).__name__}: {error} (redo)"
+    row["eval_seconds_redo"] = time.perf_counter() - start
 
 
 if __name__ == "__main__":

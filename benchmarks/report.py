@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Dict, List, Optional
 
 from benchmarks.figures import plot_citrus, plot_curves, plot_pareto
-from benchmarks.readme_section import readme_section
+from benchmarks.readme_section import background_section, readme_section
 from benchmarks.results_rows import write_atomic
 from benchmarks.rows import COMMANDS, budget_of, latest_per_key, read_rows
 from benchmarks.suite import RESULTS, blocks, row_key
@@ -105,8 +105,12 @@ def build(results: Path, docs: Path, readme: Optional[Path]) -> str:
                   f"Command: `{COMMANDS['multiscale.jsonl']}`", "", runs_table(multiscale), "", ran_together(multiscale), ""]
         parts += scales_section(multiscale, "multiscale.jsonl")
 
+    background = by_file.get("background.jsonl", [])
+    if background:
+        parts += ["## A background with parallax (issue 12)", ""] + background_section(background)
+
     known = {"step_speed.jsonl", "equal_budget.jsonl", "ablation.jsonl", "long.jsonl", "coverage.jsonl", "citrus.jsonl", "quick.jsonl",
-             "multiscale.jsonl"}
+             "multiscale.jsonl", "background.jsonl"}
     for name in sorted(set(by_file) - known):
         parts += [f"## Other runs: `{name}`", "", "Rows written by `python -m benchmarks.run_one --output benchmarks/results/"
                   f"{name}` (flags in the variant column).", "", runs_table(by_file[name]), ""]
@@ -130,7 +134,7 @@ def build(results: Path, docs: Path, readme: Optional[Path]) -> str:
     parts.append("")
     write_atomic(docs / "benchmarks.md", "\n".join(parts))
 
-    summary = readme_section(equal, long_rows, by_file.get("step_speed.jsonl", []), coverage, ablation, multiscale)
+    summary = readme_section(equal, long_rows, by_file.get("step_speed.jsonl", []), coverage, ablation, multiscale, background)
     if readme is not None:
         splice_readme(readme, summary)
         return f"wrote {docs / 'benchmarks.md'}, {figures}/*.png and the README results section"

@@ -29,7 +29,7 @@ import torch
 
 from benchmarks.harness import machine_info
 from benchmarks.run_one_markers import TRAINED_MARKER
-from benchmarks.peers import configure_peer, is_peer
+from benchmarks.peers import configure_peer, is_peer, peer_registered
 from benchmarks.scenes import get_scene
 from benchmarks.yaml_config import Scalar
 from tomato_nerf.errors import InputError, exit_on_user_error
@@ -231,20 +231,22 @@ def run(args: RunOneCommand) -> None:
         # at a low priority, so they slow down the timed training of a run beside them as little as possible
         torch.set_num_threads(args.eval_threads or os.cpu_count() or 1)
         os.nice(10)
-        start = time.perf_counter()
-        try:  # a failure after training is recorded; the trained model stays in work_dir to redo it
-            row["image_metrics"] = workflow.evaluate(trained.config_path)
-        except Exception as error:
-            row["eval_error"] = f"{type(error).__name__}: {error}"
-        row["eval_seconds"] = time.perf_counter() - start
-        if scene.truth is not None:
+        # a nerfacto model is loaded with the single-process data manager it trained with (benchmarks.peers)
+        with peer_registered(args.method) if is_peer(args.method) else contextlib.nullcontext():
             start = time.perf_counter()
-            try:
-                with time_limit(args.export_timeout_s):
-                    row["cloud_metrics"] = cloud_accuracy(trained.config_path, scene, work, args.export_points, args.method)
-            except Exception as error:  # keep the image metrics of a run whose export fails
-                row["export_error"] = f"{type(error).__name__}: {error}"
-            row["export_seconds"] = time.perf_counter() - start
+            try:  # a failure after training is recorded; the trained model stays in work_dir to redo it
+                row["image_metrics"] = workflow.evaluate(trained.config_path)
+            except Exception as error:
+                row["eval_error"] = f"{type(error).__name__}: {error}"
+            row["eval_seconds"] = time.perf_counter() - start
+            if scene.truth is not None:
+                start = time.perf_counter()
+                try:
+                    with time_limit(args.export_timeout_s):
+                        row["cloud_metrics"] = cloud_accuracy(trained.config_path, scene, work, args.export_points, args.method)
+                except Exception as error:  # keep the image metrics of a run whose export fails
+                    row["export_error"] = f"{type(error).__name__}: {error}"
+                row["export_seconds"] = time.perf_counter() - start
         row["work_dir"] = str(work)
     row["peak_rss_mib"] = workflow.peak_rss_mib()
     args.output.parent.mkdir(parents=True, exist_ok=True)

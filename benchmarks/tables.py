@@ -18,8 +18,8 @@ def table(header: Sequence[str], lines: Sequence[Sequence[str]]) -> str:
 
 
 RUN_HEADER = [
-    "scene", "method", "variant", "budget", "iters", "rays/s", "peak RSS train / all MiB", "PSNR 1x", "SSIM 1x", "LPIPS 1x",
-    "PSNR 4-scale", "C2C mean mm", "C2C std mm", "F-score", "status",
+    "scene", "method", "variant", "budget", "iters", "rays/s", "peak RSS train / all MiB", "PSNR 1x", "PSNR plant / bg 1x",
+    "SSIM 1x", "LPIPS 1x", "PSNR 4-scale", "C2C mean mm", "C2C std mm", "F-score", "status",
 ]
 
 
@@ -34,6 +34,7 @@ def run_line(row: dict, variant: Optional[str] = None) -> List[str]:
         fmt(row.get("rays_per_s"), 0),
         f"{fmt(row.get('peak_rss_train_mib'), 0)} / {fmt(row.get('peak_rss_mib'), 0)}",
         fmt(metric(row, "psnr")),
+        f"{fmt(metric(row, 'psnr_plant'))} / {fmt(metric(row, 'psnr_background'))}",
         fmt(metric(row, "ssim"), 3),
         fmt(metric(row, "lpips"), 3),
         fmt(metric(row, "psnr", None)),
