@@ -56,6 +56,9 @@ def plot_pareto(rows: Sequence[dict], scene: str, out: Path) -> Optional[Path]:
         ax.xaxis.set_major_locator(matplotlib.ticker.FixedLocator([1, 2, 3, 5, 10, 20, 30, 60]))
         ax.xaxis.set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
         ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+        low, high = ax.get_xlim()
+        if high < 1.5 * low:  # equal budgets only: widen so the budget's tick shows
+            ax.set_xlim(low / 1.5, high * 1.5)
         ax.set_xlabel("training time (min, log)")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)

@@ -229,8 +229,8 @@ def background_section(rows: Sequence[dict]) -> list:
              "near background, 10 minutes each, one run at a time:", "", runs_table(list(rows)), ""]
     near, far, forced, peer = (tagged.get(t) for t in ("near-auto", "infinity-auto", "near-direction", "near-nerfacto"))
     if near and far:
-        sentence = (f"The scene model chose the 3D background on the near scene and the direction-only one at infinity "
-                    f"(logged with its numbers). Near: {fmt(metric(near, 'psnr'))} dB full image "
+        sentence = (f"Background model the scene model chose: {chosen(near)} on the near scene, {chosen(far)} at infinity. "
+                    f"Near: {fmt(metric(near, 'psnr'))} dB full image "
                     f"({fmt(metric(near, 'psnr_plant'))} plant, {fmt(metric(near, 'psnr_background'))} background), C2C mean "
                     f"{fmt(cloud(near, 'mean'))} mm, {near.get('iterations')} iterations; at infinity: "
                     f"{fmt(metric(far, 'psnr'))} dB ({fmt(metric(far, 'psnr_plant'))} plant), {fmt(cloud(far, 'mean'))} mm, "
@@ -244,3 +244,9 @@ def background_section(rows: Sequence[dict]) -> list:
                          f"({fmt(metric(peer, 'psnr_plant'))} plant), {peer.get('iterations')} iterations.")
         lines += [sentence, ""]
     return lines
+
+
+def chosen(row: dict) -> str:
+    """The background model a run's scene model chose (rows from before it was recorded: see the run's log)."""
+    recorded = row.get("scene_background")
+    return recorded["model"] if recorded else "(not in the row: its log in .cache/bench_logs says)"

@@ -42,12 +42,17 @@ def skipped_runs(by_file: Dict[str, List[dict]], coverage_budget: float, citrus_
 def build(results: Path, docs: Path, readme: Optional[Path]) -> str:
     by_file: Dict[str, List[dict]] = {}
     for path in sorted(results.glob("*.jsonl")):
-        by_file[path.name] = read_rows(path) if path.name == "step_speed.jsonl" else latest_per_key(read_rows(path))
+        if path.name == "step_speed.jsonl":
+            by_file[path.name] = read_rows(path)
+            continue
+        runs = [r for r in read_rows(path) if {"method", "scene", "budget_s"} <= set(r)]  # batch / startup rows are not runs
+        if runs:
+            by_file[path.name] = latest_per_key(runs)
     figures = docs / "figures"
     figures.mkdir(parents=True, exist_ok=True)
     budgeted = [r for name, rows in by_file.items() if name not in ("step_speed.jsonl", "quick.jsonl") for r in rows]
     main_rows = [r for r in budgeted if r["_file"] in ("equal_budget.jsonl", "long.jsonl", "coverage.jsonl", "suite.jsonl")
-                 or (r["_file"] == "multiscale.jsonl" and not r.get("overrides"))]  # its "on" run is the plain preset
+                 or (r["_file"] in ("multiscale.jsonl", "background.jsonl") and not r.get("overrides"))]  # preset runs
 
     parts = [
         "# Benchmarks",

@@ -213,6 +213,9 @@ def run(args: RunOneCommand) -> None:
     try:
         trained, setup_seconds = train_with_curve(config, curve)
         row["setup_seconds"] = setup_seconds
+        scene_model = getattr(config.pipeline.datamanager, "scene_model", None)  # decided by ns-train's save_config
+        if scene_model is not None:
+            row["scene_background"] = {"model": scene_model.background, "reason": scene_model.background_reason}
     except TrainingDiverged as error:
         row.update({"diverged": True, "error": str(error)})
     row["train_curve"] = curve

@@ -83,7 +83,7 @@ class Demo:
         from tomato_nerf import workflow
         from tomato_nerf.synth import make_scene
 
-        stages = ["synthetic scene", "training", "evaluation", "point cloud export", "comparison with the truth"]
+        stages = ["synthetic scene", "training", "evaluation", "point cloud export", "comparison with the truth", "plant traits"]
         timings = {}
         with progress_bar(transient=False) as progress:
             task = progress.add_task("demo", total=len(stages))
@@ -110,6 +110,10 @@ class Demo:
             stage("comparison with the truth")
             cloud_metrics = workflow.cloud_accuracy(cloud, scene.path / "gt_points.ply", work / "compare", sor_neighbors=20)
             progress.advance(task)
+            stage("plant traits")
+            say = lambda message: progress.update(task, description=f"demo: {message}")  # noqa: E731
+            traits = self._traits(cloud, scene.path, work / "traits", say)
+            progress.advance(task)
         ends = list(timings.values())[1:] + [time.perf_counter()]
         seconds = {name: round(end - start, 1) for (name, start), end in zip(timings.items(), ends)}
         pred_to_truth = cloud_metrics["pred_to_ref"]
@@ -123,16 +127,40 @@ class Demo:
             "cloud_to_truth_mm": {k: pred_to_truth[k] for k in ("mean", "std", "median", "p90")},
             "cloud_to_truth_mean_percent_of_height": 100 * pred_to_truth["mean"] / 1000 / scene.plant_height,
             "fscore": cloud_metrics["fscore"],
+            "traits": traits,
             "files": {
                 "config": str(trained.config_path),
                 "point_cloud": str(cloud),
                 "error_cloud": str(work / "compare" / "error_cloud.ply"),
                 "error_views": str(work / "compare" / "error_views.png"),
+                **(
+                    {"traits_table": str(work / "traits" / "traits.csv"), "traits_picture": str(work / "traits" / "traits.png")}
+                    if "measured" in traits
+                    else {}
+                ),
             },
         }
         (work / "report.json").write_text(json.dumps(report, indent=1))
         (work / "report.md").write_text(self._markdown(report))
         return report
+
+    @staticmethod
+    def _traits(cloud: Path, scene: Path, output_dir: Path, say) -> dict:
+        """traits.json / .csv / .png of the exported cloud, scored against the scene's traits_truth.json; a cloud
+        the traits cannot read (no fruit found) is reported, not fatal: the reconstruction itself is the demo."""
+        from tomato_nerf.traits.command import write_traits
+        from tomato_nerf.traits.frame import read_scene_frame
+        from tomato_nerf.traits.scoring import score_traits
+
+        output_dir.mkdir(parents=True, exist_ok=True)
+        try:
+            data = write_traits(cloud, read_scene_frame(scene / "transforms.json"), output_dir,
+                                {"input": str(cloud), "kind": "cloud", "cloud": str(cloud)}, str(cloud), "demo plant",
+                                progress=say)
+        except InputError as error:
+            return {"error": str(error)}
+        score = score_traits(data, json.loads((scene / "traits_truth.json").read_text()))
+        return {"measured": data, "against_truth": {k: v for k, v in score.items() if k != "pairs"}}
 
     @staticmethod
     def _markdown(report: dict) -> str:

@@ -36,17 +36,6 @@ blocks:
     grids:
       - {methods: [nerfacto, tomato-nerf-fast], scenes: [synth-tomato-128], budgets_s: [600]}
 
-  - name: background
-    description: "issue 12: a near background (floor, walls, neighbours) vs one at infinity, 10 minutes: the background model the data chose, the direction-only one forced, and nerfacto"
-    results: background.jsonl
-    method: tomato-nerf-fast
-    budget_s: 600
-    runs:
-      - {scene: synth-tomato-near-128, tag: near-auto}
-      - {scene: synth-tomato-128, tag: infinity-auto}
-      - {scene: synth-tomato-near-128, method: nerfacto, tag: near-nerfacto}
-      - {scene: synth-tomato-near-128, tag: near-direction, overrides: {background_model: direction}}
-
   - name: ablation
     description: "tomato-nerf-fast, 5-minute budget, one part off at a time"
     results: ablation.jsonl
@@ -115,3 +104,14 @@ blocks:
       - {tag: multiscale/loss-p0, overrides: {datamanager.scale_loss_exponent: 0.0}}
       - {tag: multiscale/loss-p1, overrides: {datamanager.scale_loss_exponent: 1.0}}
       - {tag: multiscale/on-p2}
+
+  - name: background
+    description: "issue 12: a near background (floor, walls, neighbours) vs one at infinity, 10 minutes: the background model the data chose, the direction-only one forced, and nerfacto"
+    results: background.jsonl
+    method: tomato-nerf-fast
+    budget_s: 600
+    runs:
+      - {scene: synth-tomato-near-128, tag: near-auto}
+      - {scene: synth-tomato-128, tag: infinity-auto}
+      - {scene: synth-tomato-near-128, method: nerfacto, tag: near-nerfacto}
+      - {scene: synth-tomato-near-128, tag: near-direction, overrides: {background_model: direction}}

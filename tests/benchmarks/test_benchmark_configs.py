@@ -23,7 +23,14 @@ def test_the_suite_file_gives_the_runs_in_order_with_typed_overrides():
     """A loader that kept YAML ints where a float is meant, or lost a block's default, would change the run keys
     (and so re-run finished runs): the ablation keys must hold float budgets and float/bool overrides."""
     by_name = {b.name: b for b in blocks()}
-    assert list(by_name) == ["step", "equal-10min", "ablation", "long", "coverage", "citrus", "multiscale"]
+    assert list(by_name) == ["step", "equal-10min", "ablation", "long", "coverage", "citrus", "multiscale", "background"]
+    background = by_name["background"].runs
+    assert [(r.method, r.scene, r.tag) for r in background][:3] == [
+        ("tomato-nerf-fast", "synth-tomato-near-128", "near-auto"),
+        ("tomato-nerf-fast", "synth-tomato-128", "infinity-auto"),
+        ("nerfacto", "synth-tomato-near-128", "near-nerfacto"),
+    ]
+    assert background[3].overrides == (("background_model", "direction"),)
     ablation = by_name["ablation"].runs
     assert [r.tag for r in ablation][:2] == ["ablation/full", "ablation/silhouette-off"]
     assert all(r.budget_s == 300.0 and isinstance(r.budget_s, float) and r.method == "tomato-nerf-fast" for r in ablation)
