@@ -199,6 +199,11 @@ def _masks_disagree(config: "TomatoDataManagerConfig", why: str) -> InputError:
     )
 
 
+def _evenly_spaced(count: int, wanted: int) -> List[int]:
+    """At most ``wanted`` indices of 0..count-1, first and last included, evenly spaced."""
+    return sorted({round(k * (count - 1) / max(wanted - 1, 1)) for k in range(min(wanted, count))})
+
+
 def _decide_background(
     dataset: PlantDataset, thumbnails: _Thumbnails, has_masks: bool, has_alpha: bool, box: Optional[Tensor]
 ) -> Tuple[BackgroundModel, str]:
@@ -223,8 +228,7 @@ def decide_scene_model(config: "TomatoDataManagerConfig", dataset: PlantDataset)
     at it, the masks / alpha flags and the usable SfM depth of the training ``dataset``; logged once."""
     source = config.plant_box_source
     scene_aabb = dataset.scene_box.aabb.float().cpu()
-    count = len(dataset)
-    thumbnails = _Thumbnails(sorted({round(k * (count - 1) / max(BACKGROUND_VIEWS - 1, 1)) for k in range(min(BACKGROUND_VIEWS, count))}), [], [], [])
+    thumbnails = _Thumbnails(_evenly_spaced(len(dataset), BACKGROUND_VIEWS), [], [], [])
     hull_inputs = _hull_masks(dataset, config.hull_resolution, thumbnails)
     box: Optional[Tensor] = None
     chosen = "none"
