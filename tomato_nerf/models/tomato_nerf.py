@@ -307,7 +307,9 @@ class TomatoNeRFModel(Model):
 
     # ----------------------------------------------------------------------------------------------------
     # rendering
-    def get_outputs(self, ray_bundle: RayBundle) -> Dict[str, Tensor]:
+    def get_outputs(self, ray_bundle: RayBundle, with_background_volume: bool = True) -> Dict[str, Tensor]:
+        """Everything the renderers give; ``with_background_volume=False`` skips the 3D background (a pass that
+        needs the plant's depth only, as the SfM-depth term's, then gets the direction-only background's rgb)."""
         ray_samples, weights_list, ray_samples_list = self.proposal_sampler(ray_bundle, density_fns=self.density_fns)
         compute_normals = self.config.predict_normals and not self.training
         field_outputs = self.field(ray_samples, compute_normals=compute_normals)
@@ -320,7 +322,7 @@ class TomatoNeRFModel(Model):
         accumulation = self.renderer_accumulation(weights)
         plant_tau = optical_depth(density, ray_samples.deltas).sum(dim=-2)
         background_outputs: Dict[str, Tensor] = {}
-        if self.background_volume is not None and self.background_field is not None:
+        if with_background_volume and self.background_volume is not None and self.background_field is not None:
             rgb, background_outputs = self.background_volume.composite(ray_bundle, plant_tau, plant_rgb, self.background_field)
         elif self.background_field is not None:
             rgb = plant_rgb + (1.0 - accumulation) * self.background_field(ray_bundle.directions)
@@ -409,8 +411,10 @@ class TomatoNeRFModel(Model):
                 self.field.density_at, chosen, step
             )
         if active["sparse_depth"] and "sfm_depth_rays" in batch:
-            # The SfM depth rays are a batch entry of their own: one more forward pass, only their expected depth.
-            depth_outputs = self(batch["sfm_depth_rays"])  # forward: the collider sets near / far first
+            # The SfM depth rays are a batch entry of their own: one more pass, only their expected depth (the plant's;
+            # the collider sets near / far first, as Model.forward does).
+            depth_rays = self.collider(batch["sfm_depth_rays"])
+            depth_outputs = self.get_outputs(depth_rays, with_background_volume=False)
             target = batch["sfm_depth"].to(self.device)
             losses["depth_loss"] = config.depth_loss_mult * sparse_depth_loss(depth_outputs["expected_depth"], target)
         return losses
