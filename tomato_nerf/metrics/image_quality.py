@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import functools
 import math
+from typing import Optional
 
 import torch
 from jaxtyping import Bool, Float
@@ -102,4 +103,17 @@ def region_metrics(
                 metrics[f"lpips_{name}"] = float(lpips(only_region.clamp(0.0, 1.0), gt))
             finally:
                 lpips.reset()
+    return metrics
+
+
+def view_metrics(
+    rgb: Float[Tensor, "H W 3"], gt: Float[Tensor, "H W 3"], plant: Optional[Bool[Tensor, "H W 1"]] = None
+) -> dict[str, float]:
+    """One rendered view against its ground truth (HWC, 0..1): :func:`image_metrics`, plus :func:`region_metrics`
+    when the view has a plant mask."""
+    to_bchw = lambda image: torch.moveaxis(image, -1, 0)[None]  # noqa: E731
+    pred, target = to_bchw(rgb).clamp(0.0, 1.0), to_bchw(gt).clamp(0.0, 1.0)
+    metrics = image_metrics(pred, target)
+    if plant is not None:
+        metrics.update(region_metrics(pred, target, to_bchw(plant.to(rgb.device)).bool()))
     return metrics

@@ -1,7 +1,7 @@
 """Plant / background / full-image scores for a model whose own evaluation scores whole images only (nerfacto).
 
-Each test view is rendered once (``model.get_outputs_for_camera``) and scored with the same functions our
-models use (:func:`~tomato_nerf.metrics.image_quality.image_metrics`, :func:`~.image_quality.region_metrics`),
+Each test view is rendered once (``model.get_outputs_for_camera``) and scored with the function our models'
+evaluation uses (:func:`~tomato_nerf.metrics.image_quality.view_metrics`),
 so a peer's ``psnr`` / ``psnr_plant`` / ``psnr_background`` rows compare with ours number for number.
 """
 
@@ -12,7 +12,7 @@ from typing import Dict, List
 
 import torch
 
-from tomato_nerf.metrics.image_quality import image_metrics, region_metrics
+from tomato_nerf.metrics.image_quality import view_metrics
 from tomato_nerf.progress import progress_bar
 
 
@@ -30,13 +30,8 @@ def rendered_image_metrics(pipeline) -> Dict[str, float]:
             task = progress.add_task("rendering the test views", total=len(dataset))
             for index in range(len(dataset)):
                 data = dataset[index]
-                rgb = model.get_outputs_for_camera(cameras[index : index + 1])["rgb"].clamp(0.0, 1.0)
-                gt = data["image"][..., :3].to(rgb.device)
-                to_bchw = lambda image: torch.moveaxis(image, -1, 0)[None]  # noqa: E731
-                scores = image_metrics(to_bchw(rgb), to_bchw(gt))
-                if "mask" in data:
-                    plant = to_bchw(data["mask"].to(rgb.device)).bool()
-                    scores.update(region_metrics(to_bchw(rgb), to_bchw(gt), plant))
+                rgb = model.get_outputs_for_camera(cameras[index : index + 1])["rgb"]
+                scores = view_metrics(rgb, data["image"][..., :3].to(rgb.device), data.get("mask"))
                 for name, value in scores.items():
                     values[name].append(value)
                 progress.advance(task)

@@ -21,15 +21,11 @@ def rgb_eval_metrics_and_images(
     mask in the batch (mask files, or an RGBA image's alpha), the plant and the background are also scored
     apart (``psnr_plant``, ``psnr_background``, ...; :func:`~tomato_nerf.metrics.image_quality.region_metrics`).
     """
-    from tomato_nerf.metrics.image_quality import image_metrics, region_metrics  # torchmetrics: evaluation only
+    from tomato_nerf.metrics.image_quality import view_metrics  # torchmetrics: evaluation only
 
     rgb = outputs["rgb"]
     gt = renderer_rgb.blend_background(batch["image"].to(rgb.device))
-    to_bchw = lambda image: torch.moveaxis(image, -1, 0)[None].clamp(0.0, 1.0)  # noqa: E731
-    metrics = image_metrics(to_bchw(rgb), to_bchw(gt))
-    if "mask" in batch:
-        plant = torch.moveaxis(batch["mask"].to(rgb.device), -1, 0)[None].bool()
-        metrics.update(region_metrics(to_bchw(rgb), to_bchw(gt), plant))
+    metrics = view_metrics(rgb, gt, batch.get("mask"))
     accumulation = colormaps.apply_colormap(outputs["accumulation"])
     depth = colormaps.apply_depth_colormap(outputs["depth"], accumulation=outputs["accumulation"])
     images = {"img": torch.cat([gt, rgb], dim=1), "accumulation": accumulation, "depth": depth}
