@@ -1,0 +1,165 @@
+"""Pose sanity checks (tomato_nerf.capture.pose_checks) on constructed camera sets: real captures pass,
+the impossible ones SfM produces on repetitive texture fail, with the check that names the problem."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from tomato_nerf.capture.pose_checks import CameraSet, check_poses, span_ratio, view_turn_deg
+from tomato_nerf.synth.cameras import look_at
+
+RES, FOCAL = 256, 274.0  # 50 deg field of view
+
+
+def _plant_points(rng: np.random.Generator, count: int = 400, size: float = 0.3):
+    """A plant-sized cloud at the origin and its track lengths (3-8 views)."""
+    return rng.normal(0, size / 2, (count, 3)), rng.integers(3, 9, count)
+
+
+def _cameras(c2w: np.ndarray, rng: np.random.Generator, points=True, order=None) -> CameraSet:
+    xyz, tracks = _plant_points(rng) if points else (None, None)
+    return CameraSet.from_c2w(c2w, "opengl", RES, RES, FOCAL, FOCAL, xyz, tracks, order)
+
+
+def _orbit(views: int = 40, radius: float = 1.0, height: float = 0.2, target=(0, 0, 0)) -> np.ndarray:
+    azimuth = 2 * np.pi * np.arange(views) / views
+    return np.stack([look_at(np.array([radius * np.cos(a), radius * np.sin(a), height]), np.asarray(target, float)) for a in azimuth])
+
+
+def _rotate(c2w: np.ndarray, axis: np.ndarray, degrees: float) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    rotation = Rotation.from_rotvec(np.radians(degrees) * np.asarray(axis, float)).as_matrix()
+    out = c2w.copy()
+    out[..., :3, :3] = rotation @ c2w[..., :3, :3]
+    out[..., :3, 3] = c2w[..., :3, 3] @ rotation.T
+    return out
+
+
+def _failed(report) -> list:
+    return [check.name for check in report.checks if not check.passed]
+
+
+def test_circle_orbit_passes_as_images_and_video():
+    rng = np.random.default_rng(0)
+    for is_video in (False, True):
+        report = check_poses(_cameras(_orbit(), rng), is_video=is_video)
+        assert report.passed, report.rows()
+        assert np.linalg.norm(report.focus) < 0.01
+    names = [check.name for check in report.checks]
+    assert names == ["common_region", "centre_span", "smooth_motion", "central_points"]
+
+
+def test_tilted_hand_held_orbit_passes():
+    """Orbit plane tilted 25 deg, height and radius jitter, aim off the plant by up to 10 % of the radius, roll."""
+    rng = np.random.default_rng(1)
+    views = 36
+    c2w = []
+    for k, a in enumerate(2 * np.pi * np.arange(views) / views + rng.normal(0, 0.03, views)):
+        radius = 1.0 + rng.normal(0, 0.05)
+        position = np.array([radius * np.cos(a), radius * np.sin(a), 0.3 + rng.normal(0, 0.05)])
+        pose = look_at(position, rng.normal(0, 0.05, 3))
+        pose[:3, :3] = pose[:3, :3] @ _rotate(np.eye(4), [0, 0, 1], rng.normal(0, 5))[:3, :3]  # roll about the axis
+        c2w.append(pose)
+    c2w = _rotate(np.stack(c2w), [1, 0, 0], 25.0)
+    report = check_poses(_cameras(c2w, rng), is_video=True)
+    assert report.passed, report.rows()
+    assert np.linalg.norm(report.focus) < 0.1
+
+
+def test_linear_sweep_looking_at_the_plant_passes():
+    """A dolly 2 m along a row, 1.2 m from the plant, always aimed at it (turn 80 deg, centres collinear)."""
+    rng = np.random.default_rng(2)
+    c2w = np.stack([look_at(np.array([x, -1.2, 0.3]), np.zeros(3)) for x in np.linspace(-1, 1, 30)])
+    cameras = _cameras(c2w, rng)
+    assert span_ratio(cameras.centres) < 1e-6 and 70 < view_turn_deg(cameras.axes) < 90
+    report = check_poses(cameras, is_video=True)
+    assert report.passed, report.rows()
+
+
+def test_forward_facing_capture_passes():
+    """LLFF-like: a 4 x 5 grid of parallel cameras 0.3 m wide, the scene 2 m ahead (nearly parallel axes)."""
+    rng = np.random.default_rng(3)
+    c2w = np.stack([look_at(np.array([x, -2.0, z]), np.array([x, 0.0, z])) for x in np.linspace(-0.15, 0.15, 5) for z in np.linspace(-0.1, 0.1, 4)])
+    points, tracks = _plant_points(rng)
+    cameras = CameraSet.from_c2w(c2w, "opengl", RES, RES, FOCAL, FOCAL, points, tracks)
+    report = check_poses(cameras, is_video=False)
+    assert report.passed, report.rows()
+    assert abs(report.focus[1]) < 0.5  # the prior put p at the points' depth
+
+
+def test_collinear_centres_with_orbit_rotations_fail():
+    """The issue-13 failure: the orbit's rotations (turn 180 deg), centres squeezed onto a line."""
+    rng = np.random.default_rng(4)
+    c2w = _orbit()
+    c2w[:, :3, 3] = np.linspace(-1, 1, len(c2w))[:, None] * np.array([1.0, 0.2, 0.0]) + rng.normal(0, 0.01, (len(c2w), 3))
+    report = check_poses(_cameras(c2w, rng), is_video=False)
+    assert {"common_region", "centre_span"} <= set(_failed(report)), report.rows()
+    assert report.first_failure.name == "common_region"
+    span = next(check for check in report.checks if check.name == "centre_span")
+    assert span.message.startswith("camera centres collinear") and span.value < 0.1
+
+
+def test_video_with_one_jump_fails():
+    """One frame registered 30 % of the radius off the path (and its rotation 20 deg off)."""
+    rng = np.random.default_rng(5)
+    c2w = _orbit(60)
+    c2w[31] = _rotate(c2w[31:32], [0, 0, 1], 20.0)[0]
+    c2w[31, :3, 3] += np.array([0.3, 0.0, 0.0])
+    report = check_poses(_cameras(c2w, rng), is_video=True)
+    assert _failed(report) == ["smooth_motion"], report.rows()
+    assert "jumps at frame 31" in report.first_failure.message
+    assert check_poses(_cameras(c2w, rng), is_video=False).passed  # an image set has no order to check
+
+
+def test_video_with_missing_frames_and_varying_speed_passes():
+    """Frames 20-24 without a pose (the gap is in ``order``), the user walking 2x faster for a while."""
+    rng = np.random.default_rng(6)
+    azimuth = np.cumsum(np.where(np.arange(80) % 20 < 10, 1.0, 2.0))
+    azimuth = 2 * np.pi * azimuth / azimuth[-1] * 0.98
+    order = np.array([k for k in range(80) if not 20 <= k < 25])
+    c2w = np.stack([look_at(np.array([np.cos(a), np.sin(a), 0.2]), np.zeros(3)) for a in azimuth[order]])
+    report = check_poses(_cameras(c2w, rng, order=order), is_video=True)
+    assert report.passed, report.rows()
+
+
+def test_video_folding_back_fails():
+    """The path zig-zags: every other frame steps back (a mirrored, interleaved solution)."""
+    rng = np.random.default_rng(7)
+    azimuth = 2 * np.pi * np.arange(40) / 40
+    azimuth[1::2] -= 2 * (2 * np.pi / 40)
+    c2w = np.stack([look_at(np.array([np.cos(a), np.sin(a), 0.2]), np.zeros(3)) for a in azimuth])
+    report = check_poses(_cameras(c2w, rng), is_video=True)
+    assert "smooth_motion" in _failed(report), report.rows()
+
+
+def test_cameras_looking_outward_fail():
+    rng = np.random.default_rng(8)
+    c2w = _orbit()
+    c2w[:, :3, 0] *= -1  # turn each camera 180 deg about its up axis: it looks away from the plant
+    c2w[:, :3, 2] *= -1
+    report = check_poses(_cameras(c2w, rng), is_video=False)
+    assert report.first_failure.name == "common_region", report.rows()
+    assert report.first_failure.value < 0.1
+
+
+def test_no_shared_points_near_the_focus_fail():
+    rng = np.random.default_rng(9)
+    cameras = _cameras(_orbit(), rng)
+    cameras.points = cameras.points + np.array([5.0, 0.0, 0.0])  # all structure far outside the orbit
+    assert _failed(check_poses(cameras, is_video=False)) == ["central_points"]
+
+
+def test_report_rows_and_record():
+    rng = np.random.default_rng(10)
+    report = check_poses(_cameras(_orbit(), rng), is_video=False)
+    rows = report.rows()
+    assert [name for name, _ in rows] == ["pose check: common_region", "pose check: centre_span", "pose check: central_points"]
+    assert all(text.startswith("ok: ") for _, text in rows)
+    record = json.loads(json.dumps(report.record()))
+    assert record["passed"] is True and len(record["checks"]) == 3
+    assert record["checks"][0]["value"] == pytest.approx(1.0)
+    assert check_poses(_cameras(_orbit(2), rng), is_video=True).checks == []

@@ -1,0 +1,325 @@
+"""Is this reconstruction the capture the user made? Cheap geometric sanity checks of SfM poses.
+
+SfM can return a wrong model with a good reprojection error: on repetitive textures (tiles, glass panes,
+rows of identical plants) the matcher links the wrong views and the mapper builds a self-consistent but
+false scene, e.g. camera centres on a line while the views turn through 360 deg (issue 13). A capture of one
+plant has structure such a model lacks; the checks below test it, each against a threshold chosen from
+measurements (see the constants):
+
+``common_region``  the cameras look at a common region. ``p`` is the point nearest to all optical axes in
+    the least-squares sense, ``p = argmin sum_i |(I - d_i d_i^T)(p - c_i)|^2``, i.e. ``A p = b`` with
+    ``A = sum_i (I - d_i d_i^T)``, ``b = sum_i (I - d_i d_i^T) c_i`` (``c_i`` centre, ``d_i`` unit axis). With
+    nearly parallel axes (a forward-facing capture) ``A`` is singular along the mean axis; a weak prior
+    ``p0 = mean(c) + depth * mean(d)`` (``depth``: median depth of the SfM points) regularises it:
+    ``(A + eps n I) p = b + eps n p0``. Value: the fraction of cameras for which ``p`` lies in front and
+    within the half field of view (the user keeps the plant in frame).
+``centre_span``  the centres span more than a line when the views turn around the subject. ``turn``: the
+    largest angle between two viewing axes; ``line``: ``s2 / s1``, the ratio of the second to the first
+    singular value of the centred camera centres (1 for a circle, 0 for a line). A real orbit that turns
+    more than :data:`TURN_NEEDS_SPAN_DEG` cannot have collinear centres (cameras on a line looking at one
+    region see it from within a half-plane); a linear sweep with little turning passes.
+``smooth_motion`` (video only: frames in order) consecutive frames move smoothly: no change of velocity or
+    angular velocity (per frame of index gap) beyond :data:`JUMP_FACTOR` times the 75th percentile speed, and
+    the path does not fold back (successive steps turning by more than 120 deg) at more than
+    :data:`MAX_FOLD_FRACTION` of the frames.
+``central_points`` the SfM points around ``p`` are a shared multi-view structure: at least
+    :data:`MIN_CENTRAL_POINTS` points seen by >= 3 views lie within half the median camera distance of ``p``.
+
+:func:`check_poses` runs them on a pycolmap reconstruction or on :class:`CameraSet` arrays.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
+
+import numpy as np
+from jaxtyping import Float
+
+MIN_IN_VIEW_FRACTION = 0.9
+"""Fraction of cameras that must see the common point p in front and within the half field of view. A user
+keeps the plant in frame; measured: 1.0 on correct orbits and the fern, the collinear failure far below."""
+TURN_NEEDS_SPAN_DEG = 150.0
+"""Above this turn of the viewing axes the centres must not be collinear. A straight sweep past a plant at
+distance D turns by 2 atan(L / D): 150 deg needs a sweep 7.5 x longer than the distance, which nobody films."""
+MIN_SPAN_RATIO = 0.1
+"""s2 / s1 of the centres needed when the views turn more than :data:`TURN_NEEDS_SPAN_DEG`: a circular arc
+of 150 deg has 0.37, a full circle 1.0, a tilted or hand-held circle ~1; the collinear failure < 0.05."""
+JUMP_FACTOR = 3.0
+"""A change of velocity between successive video steps above this x the 75th percentile speed is a jump. A
+smooth orbit of n frames changes it by 2 pi / n (0.16 at 40), a user doubling the speed by 1; a frame
+registered off the path by d adds ~2 d / step."""
+JUMP_MIN_ROTATION_DEG = 5.0
+"""Changes of angular velocity below this many degrees per frame are never jumps (hand-held jitter)."""
+MAX_FOLD_FRACTION = 0.15
+"""Most fraction of video steps that may reverse direction (turn > 120 deg from the step before)."""
+MIN_CENTRAL_POINTS = 20
+"""Fewest SfM points seen by >= 3 views within half the median camera distance of p."""
+DEFAULT_HALF_FOV_DEG = 30.0
+"""Half field of view used when no intrinsics are given."""
+PRIOR_WEIGHT = 1e-3
+"""eps of the regularised common-point solve: negligible when the axes cross (orbit: eigenvalues of A / n
+~0.5-1), decisive along the mean axis when they are parallel (eigenvalue ~ sin^2 of the axes' spread)."""
+
+
+@dataclass
+class CameraSet:
+    """What the checks read: camera centres and viewing axes in frame order, optional intrinsics and points."""
+
+    centres: Float[np.ndarray, "n 3"]
+    axes: Float[np.ndarray, "n 3"]
+    """Unit viewing directions (the optical axis, pointing into the scene)."""
+    rotations: Float[np.ndarray, "n 3 3"]
+    """Camera-to-world rotations (any fixed camera axis convention)."""
+    order: Optional[np.ndarray] = None
+    """Index of each camera in the capture order (gaps: frames without a pose); None: 0..n-1."""
+    half_fov_deg: float = DEFAULT_HALF_FOV_DEG
+    """Half of the smaller field of view (horizontal / vertical)."""
+    points: Optional[Float[np.ndarray, "m 3"]] = None
+    track_lengths: Optional[np.ndarray] = None
+    """Number of views that see each point (None: unknown, the point checks are skipped)."""
+
+    @classmethod
+    def from_c2w(
+        cls,
+        c2w: Float[np.ndarray, "n 4 4"],
+        convention: str = "opengl",
+        width: Optional[float] = None,
+        height: Optional[float] = None,
+        fx: Optional[float] = None,
+        fy: Optional[float] = None,
+        points: Optional[np.ndarray] = None,
+        track_lengths: Optional[np.ndarray] = None,
+        order: Optional[np.ndarray] = None,
+    ) -> "CameraSet":
+        """From camera-to-world matrices: ``opengl`` (nerfstudio: looking down -z) or ``opencv`` (COLMAP: +z)."""
+        c2w = np.asarray(c2w, dtype=float)
+        sign = -1.0 if convention == "opengl" else 1.0
+        axes = sign * c2w[:, :3, 2]
+        half_fov = DEFAULT_HALF_FOV_DEG
+        if width and height and fx and fy:
+            half_fov = float(np.degrees(min(np.arctan(0.5 * width / fx), np.arctan(0.5 * height / fy))))
+        return cls(
+            centres=c2w[:, :3, 3],
+            axes=axes / np.linalg.norm(axes, axis=1, keepdims=True),
+            rotations=c2w[:, :3, :3],
+            order=None if order is None else np.asarray(order),
+            half_fov_deg=half_fov,
+            points=None if points is None else np.asarray(points, dtype=float),
+            track_lengths=None if track_lengths is None else np.asarray(track_lengths),
+        )
+
+    @classmethod
+    def from_reconstruction(cls, reconstruction: Any, names: Optional[Sequence[str]] = None) -> "CameraSet":
+        """A pycolmap Reconstruction; ``names``: the frames in capture order (the order of the cameras)."""
+        images = [image for image in reconstruction.images.values() if image.has_pose]
+        position = {name: index for index, name in enumerate(names)} if names is not None else None
+        if position is not None:
+            images = sorted((image for image in images if image.name in position), key=lambda im: position[im.name])
+        else:
+            images = sorted(images, key=lambda im: im.name)
+        c2w = np.zeros((len(images), 4, 4))
+        for k, image in enumerate(images):
+            c2w[k] = np.linalg.inv(np.vstack([image.cam_from_world().matrix(), [0, 0, 0, 1]]))
+        order = np.array([position[im.name] for im in images]) if position is not None else None
+        points = reconstruction.points3D
+        xyz = np.array([p.xyz for p in points.values()], dtype=float).reshape(-1, 3)
+        tracks = np.array([p.track.length() for p in points.values()], dtype=int)
+        camera = reconstruction.cameras[images[0].camera_id] if images else None
+        kwargs = {}
+        if camera is not None:
+            kwargs = dict(width=camera.width, height=camera.height, fx=camera.focal_length_x, fy=camera.focal_length_y)
+        return cls.from_c2w(c2w, "opencv", points=xyz, track_lengths=tracks, order=order, **kwargs)
+
+
+@dataclass
+class PoseCheck:
+    """One check: its measured value against its threshold."""
+
+    name: str
+    value: float
+    threshold: float
+    passed: bool
+    message: str
+    """One line: what was measured and, on failure, what it means."""
+
+
+@dataclass
+class PoseCheckReport:
+    """All checks of one reconstruction."""
+
+    checks: List[PoseCheck] = field(default_factory=list)
+    focus: Optional[List[float]] = None
+    """The common point p the cameras look at (world units of the reconstruction)."""
+
+    @property
+    def passed(self) -> bool:
+        return all(check.passed for check in self.checks)
+
+    @property
+    def first_failure(self) -> Optional[PoseCheck]:
+        return next((check for check in self.checks if not check.passed), None)
+
+    def rows(self) -> List[Tuple[str, str]]:
+        """(name, "ok: message" / "FAILED: message") per check, for a summary table."""
+        return [(f"pose check: {c.name}", f"{'ok' if c.passed else 'FAILED'}: {c.message}") for c in self.checks]
+
+    def record(self) -> Dict[str, Any]:
+        """JSON-able: {"passed", "focus", "checks": [{name, value, threshold, passed, message}]}."""
+        return {
+            "passed": self.passed,
+            "focus": self.focus,
+            "checks": [{k: (float(v) if isinstance(v, (np.floating, float)) else v) for k, v in asdict(c).items()} for c in self.checks],
+        }
+
+    def summary(self) -> str:
+        """One line for a log."""
+        failure = self.first_failure
+        return "all pose checks passed" if failure is None else f"{failure.name}: {failure.message}"
+
+
+def _angles_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Angle between unit vectors row by row, by atan2(|a x b|, a.b) (accurate near 0 and 180 deg)."""
+    return np.degrees(np.arctan2(np.linalg.norm(np.cross(a, b), axis=-1), np.sum(a * b, axis=-1)))
+
+
+def common_point(cameras: CameraSet) -> np.ndarray:
+    """The least-squares point nearest to every optical axis, regularised towards ``p0`` (module docstring)."""
+    c, d = cameras.centres, cameras.axes
+    n = len(c)
+    projectors = np.eye(3)[None] - d[:, :, None] * d[:, None, :]
+    a = projectors.sum(0)
+    b = np.einsum("nij,nj->i", projectors, c)
+    mean_axis = d.mean(0)
+    mean_axis = mean_axis / max(np.linalg.norm(mean_axis), 1e-12)
+    depth = _median_point_depth(cameras)
+    if depth is None:
+        depth = 2.0 * max(float(np.linalg.norm(c - c.mean(0), axis=1).max()), 1e-9)
+    prior = c.mean(0) + depth * mean_axis
+    return np.linalg.solve(a + PRIOR_WEIGHT * n * np.eye(3), b + PRIOR_WEIGHT * n * prior)
+
+
+def _median_point_depth(cameras: CameraSet) -> Optional[float]:
+    """Median over cameras of the median depth of the (subsampled) points in front of each camera."""
+    if cameras.points is None or len(cameras.points) < 10:
+        return None
+    points = cameras.points[:: max(1, len(cameras.points) // 2000)]
+    depths = np.einsum("nmk,nk->nm", points[None] - cameras.centres[:, None], cameras.axes)
+    per_camera = [np.median(row[row > 0]) for row in depths if (row > 0).any()]
+    return float(np.median(per_camera)) if per_camera else None
+
+
+def check_common_region(cameras: CameraSet, focus: np.ndarray) -> PoseCheck:
+    to_focus = focus - cameras.centres
+    distance = np.linalg.norm(to_focus, axis=1)
+    off_axis = _angles_deg(cameras.axes, to_focus / np.maximum(distance, 1e-12)[:, None])
+    in_view = off_axis < cameras.half_fov_deg  # also excludes p behind the camera (angle > 90 deg)
+    fraction = float(in_view.mean())
+    passed = fraction >= MIN_IN_VIEW_FRACTION
+    message = (
+        f"{int(in_view.sum())} of {len(in_view)} cameras see the common point within the half field of view "
+        f"({cameras.half_fov_deg:.0f} deg; median off-axis {np.median(off_axis):.1f} deg, "
+        f"{int((off_axis >= 90).sum())} looking away)"
+    )
+    if not passed:
+        message += "; the cameras do not look at one region"
+    return PoseCheck("common_region", fraction, MIN_IN_VIEW_FRACTION, passed, message)
+
+
+def view_turn_deg(axes: np.ndarray, limit: int = 300) -> float:
+    """Largest angle between two viewing axes (subsampled to ``limit`` cameras)."""
+    axes = axes[:: max(1, len(axes) // limit)]
+    cosines = np.clip(axes @ axes.T, -1.0, 1.0)
+    return float(np.degrees(np.arccos(cosines.min())))
+
+
+def span_ratio(centres: np.ndarray) -> float:
+    """s2 / s1 of the centred camera centres (0: on a line, 1: a circle's spread)."""
+    singular = np.linalg.svd(centres - centres.mean(0), compute_uv=False)
+    return float(singular[1] / singular[0]) if singular[0] > 0 else 0.0
+
+
+def check_centre_span(cameras: CameraSet) -> PoseCheck:
+    turn, ratio = view_turn_deg(cameras.axes), span_ratio(cameras.centres)
+    needs_span = turn > TURN_NEEDS_SPAN_DEG
+    passed = not needs_span or ratio >= MIN_SPAN_RATIO
+    message = f"views turn {turn:.0f} deg, centre spread s2/s1 {ratio:.3f}"
+    if not passed:
+        message = f"camera centres collinear (s2/s1 {ratio:.3f}) while the views turn {turn:.0f} deg"
+    elif not needs_span:
+        message += f" (a sweep: turn <= {TURN_NEEDS_SPAN_DEG:.0f} deg)"
+    return PoseCheck("centre_span", ratio, MIN_SPAN_RATIO if needs_span else 0.0, passed, message)
+
+
+def check_smooth_motion(cameras: CameraSet) -> PoseCheck:
+    """Jumps: the change of velocity between successive steps, ``|v_{j+1} - v_j|`` with ``v_j = (c_{j+1} - c_j) /
+    gap_j``, against the 75th percentile speed; the same with the angular velocity (rotation vector of
+    ``R_j^T R_{j+1}`` per frame, in the camera frame). A frame registered off the path makes a spike (in and
+    out), a broken path one large change; a smooth orbit changes its velocity by ~2 pi / n of its speed."""
+    from scipy.spatial.transform import Rotation
+
+    order = np.arange(len(cameras.centres)) if cameras.order is None else np.asarray(cameras.order)
+    if len(order) < 4:
+        return PoseCheck("smooth_motion", 0.0, 0.0, True, f"only {len(order)} frames")
+    gap = np.maximum(np.diff(order), 1).astype(float)[:, None]
+    moves = np.diff(cameras.centres, axis=0)
+    velocity = moves / gap
+    relative = np.swapaxes(cameras.rotations[:-1], 1, 2) @ cameras.rotations[1:]
+    spin = np.degrees(Rotation.from_matrix(relative).as_rotvec()) / gap
+    speed, turn = np.linalg.norm(velocity, axis=1), np.linalg.norm(spin, axis=1)
+    position_change = np.linalg.norm(np.diff(velocity, axis=0), axis=1)
+    rotation_change = np.linalg.norm(np.diff(spin, axis=0), axis=1)
+    badness = np.maximum(
+        position_change / (JUMP_FACTOR * max(np.percentile(speed, 75), 1e-12)),
+        rotation_change / max(JUMP_FACTOR * np.percentile(turn, 75), JUMP_MIN_ROTATION_DEG),
+    )
+    jumps = badness > 1.0
+    moving = speed > 0.25 * np.median(speed)
+    both = moving[:-1] & moving[1:]
+    folds = both & (_angles_deg(moves[:-1], moves[1:]) > 120.0)
+    fold_fraction = float(folds.sum() / max(both.sum(), 1))
+    passed = not jumps.any() and fold_fraction <= MAX_FOLD_FRACTION
+    message = (
+        f"{int(jumps.sum())} jumps (velocity change > {JUMP_FACTOR:.0f}x the usual step), "
+        f"{int(folds.sum())} of {int(both.sum())} steps reverse"
+    )
+    if jumps.any():
+        worst = int(np.argmax(badness))
+        message += f"; the path jumps at frame {int(order[worst + 1])}: the video's poses are not continuous"
+    elif not passed:
+        message += "; the path folds back on itself"
+    return PoseCheck("smooth_motion", float(jumps.sum() + fold_fraction), MAX_FOLD_FRACTION, passed, message)
+
+
+def check_central_points(cameras: CameraSet, focus: np.ndarray) -> Optional[PoseCheck]:
+    if cameras.points is None or cameras.track_lengths is None:
+        return None
+    radius = 0.5 * float(np.median(np.linalg.norm(cameras.centres - focus, axis=1)))
+    near = np.linalg.norm(cameras.points - focus, axis=1) < radius
+    shared = int((near & (cameras.track_lengths >= 3)).sum())
+    median_track = float(np.median(cameras.track_lengths)) if len(cameras.track_lengths) else 0.0
+    passed = shared >= MIN_CENTRAL_POINTS
+    message = (
+        f"{shared} points seen by >= 3 views near the common point ({int(near.sum())} of {len(near)} points; "
+        f"median track {median_track:.1f} views)"
+    )
+    if not passed:
+        message += "; the views share no structure where they look"
+    return PoseCheck("central_points", float(shared), float(MIN_CENTRAL_POINTS), passed, message)
+
+
+def check_poses(cameras: Union[CameraSet, Any], is_video: bool, names: Optional[Sequence[str]] = None) -> PoseCheckReport:
+    """Run the checks (module docstring) on a :class:`CameraSet` or a pycolmap Reconstruction (``names``: the
+    frames in capture order; video checks need it). Fewer than 3 cameras: nothing to check."""
+    if not isinstance(cameras, CameraSet):
+        cameras = CameraSet.from_reconstruction(cameras, names)
+    if len(cameras.centres) < 3:
+        return PoseCheckReport()
+    focus = common_point(cameras)
+    checks = [check_common_region(cameras, focus), check_centre_span(cameras)]
+    if is_video:
+        checks.append(check_smooth_motion(cameras))
+    central = check_central_points(cameras, focus)
+    if central is not None:
+        checks.append(central)
+    return PoseCheckReport(checks=checks, focus=[float(v) for v in focus])
