@@ -121,6 +121,22 @@ def fit_orbit_radius(
     return needed * np.cos(el)
 
 
+WOBBLE_HEIGHT_CYCLES, WOBBLE_RADIUS_CYCLES = 3, 2
+"""Periods per orbit of the hand-held wobble (whole numbers: the path closes smoothly on itself)."""
+
+
+def wobble_offsets(views: int, wobble: float) -> tuple[np.ndarray, np.ndarray]:
+    """(height, radius) offsets in metres of a smooth hand-held orbit, view ``k`` at phase ``t = k / views``:
+
+    ``dh = M sin(2 pi 3 t + pi / 4)``, ``dr = M sin(2 pi 2 t)``, ``M = wobble``: three slow bobs up and down
+    and two in and out per turn; neighbouring views differ by at most ``2 pi 3 M / views``.
+    """
+    t = np.arange(views) / views
+    if wobble <= 0:
+        return np.zeros(views), np.zeros(views)
+    return wobble * np.sin(2 * np.pi * WOBBLE_HEIGHT_CYCLES * t + np.pi / 4), wobble * np.sin(2 * np.pi * WOBBLE_RADIUS_CYCLES * t)
+
+
 def orbit_cameras(
     center: np.ndarray,
     radius: float,
@@ -130,16 +146,21 @@ def orbit_cameras(
     fov_deg: float,
     height_jitter: float = 0.0,
     rng: Optional[np.random.Generator] = None,
+    wobble: float = 0.0,
 ) -> list[PinholeCamera]:
     """``views`` cameras evenly spaced in azimuth on a horizontal circle, all looking at ``center``.
 
-    ``height_jitter`` (m) adds a uniform offset in ``[-j, j]`` to each camera's height (a hand-held phone).
+    ``height_jitter`` (m) adds a uniform offset in ``[-j, j]`` to each camera's height (a hand-held phone,
+    independent per view); ``wobble`` (m) moves them along the smooth path of :func:`wobble_offsets`
+    (a hand-held video: height and radius vary slowly along the orbit).
     """
     f = focal_from_fov(res, fov_deg)
     offsets = np.zeros(views) if height_jitter <= 0 else (rng or np.random.default_rng(0)).uniform(-height_jitter, height_jitter, views)
+    dh, dr = wobble_offsets(views, wobble)
     cams = []
     for k in range(views):
         az = 2 * np.pi * k / views
-        pos = np.array([center[0] + radius * np.cos(az), center[1] + radius * np.sin(az), camera_height + offsets[k]])
+        r = radius + dr[k]
+        pos = np.array([center[0] + r * np.cos(az), center[1] + r * np.sin(az), camera_height + offsets[k] + dh[k]])
         cams.append(PinholeCamera(res, res, f, f, res / 2.0, res / 2.0, look_at(pos, center)))
     return cams

@@ -44,6 +44,16 @@ class Synth:
     background: Literal["infinity", "near"] = "infinity"
     """infinity: a greenhouse at infinity (colour depends on the ray direction only); near: a textured floor,
     walls 2.4-3.7 m away and neighbouring plants 1.5-3 m away, ray-cast with parallax (masks stay the target's)."""
+    background_texture: Literal["random", "regular"] = "random"
+    """With --background near. random: non-repeating concrete and corrugated walls, neighbours of other seeds;
+    regular: what a greenhouse looks like to SfM: identical 0.3 m floor tiles, identical glass panes, posts
+    and pipes at a fixed period, and eight exact copies of the target on a square grid around it."""
+    wobble: float = 0.0
+    """Smooth hand-held path: camera height and orbit radius vary sinusoidally (3 and 2 periods per turn)
+    with this amplitude in metres; 0 = exact circle."""
+    video: bool = False
+    """Also write OUTPUT/video.mp4 (H.264, yuv444p): frame k (0-based) = view k, in orbit order. With
+    `process-data video OUTPUT/video.mp4 --every N` the source 'video.mp4#k' is view k."""
     specular: bool = False
     """Glossy fruit: view-dependent (Blinn-Phong) highlights."""
     exposure_drift: bool = False
@@ -69,6 +79,9 @@ class Synth:
                 background=self.background,
                 specular=self.specular,
                 exposure_drift=self.exposure_drift,
+                background_texture=self.background_texture,
+                wobble=self.wobble,
+                video=self.video,
                 progress=lambda done, total: bar.update(task, completed=done),
             )
         print(summary(info))
@@ -84,4 +97,6 @@ def summary(info: SceneInfo) -> str:
         f"({len(info.train_indices)} train, {len(info.test_indices)} test) from a {info.orbit_radius:.2f} m orbit at "
         f"{info.camera_height:.2f} m height, field of view {info.fov_deg:g} deg, in {info.seconds:.1f} s. "
         f"Ground truth: masks/, depth/ (uint16 mm), gt_points.ply, traits_truth.json; contact sheet: {info.preview.name}."
+        + (f" Background: near, {info.background_texture} texture." if info.background == "near" else "")
+        + (f" Video: {info.video_path.name} (frame k = view k)." if info.video else "")
     )

@@ -10,6 +10,7 @@ Folder layout (written to a temporary folder next to ``output`` and renamed into
     scene.json               metadata (kind, seed, sizes, bounding box, orbit, fruit list, background kind)
     traits_truth.json        the target plant's true traits (every fruit, plant height), see synth/truth.py
     preview.png              contact sheet of a few views
+    video.mp4                with ``video=True``: frame k = view k, see :mod:`tomato_nerf.synth.video`
 """
 
 from __future__ import annotations
@@ -35,8 +36,10 @@ from tomato_nerf.synth.cameras import PinholeCamera, fit_orbit_radius, orbit_cam
 from tomato_nerf.synth.plant import KINDS, PART_NAMES, Plant, build_plant
 from tomato_nerf.synth.render import Renderer, sun_direction
 from tomato_nerf.synth.surface_points import sample_surface, write_ply
-from tomato_nerf.synth.surroundings import BACKGROUNDS, build_surroundings
+from tomato_nerf.synth.surroundings import BACKGROUNDS, TEXTURES, build_surroundings
 from tomato_nerf.synth.truth import TRUTH_FILE, write_truth
+from tomato_nerf.synth.video import VIDEO_FILE, VideoWriter
+from tomato_nerf.synth.visibility import neighbour_visibility
 
 GENERATOR = "tomato-nerf synth"
 TEST_EVERY = 8  # every 8th view (0, 8, 16, ...) is a test view, as in the paper's 7/8 : 1/8 split
@@ -67,6 +70,9 @@ class SceneInfo:
     specular: bool = False  # Blinn-Phong highlights on fruit (view-dependent)
     exposure_drift: bool = False  # per-frame exposure / white-balance gains (scene.json 'exposure_gains')
     background: str = "infinity"  # 'infinity': direction-only environment; 'near': floor, walls, neighbours
+    background_texture: str = "random"  # near only: 'random' (solid noise) or 'regular' (periodic, copies of the target)
+    wobble: float = 0.0  # m, amplitude of the smooth hand-held height / radius variation (cameras.wobble_offsets)
+    video: bool = False  # video.mp4 written (frame k = view k)
 
     @property
     def images_dir(self) -> Path:
@@ -95,6 +101,10 @@ class SceneInfo:
     @property
     def preview(self) -> Path:
         return self.path / "preview.png"
+
+    @property
+    def video_path(self) -> Path:
+        return self.path / VIDEO_FILE
 
     @classmethod
     def load(cls, path: Path) -> "SceneInfo":
@@ -125,10 +135,21 @@ def validate(
     gt_points: int,
     height_jitter: float,
     background: str = "infinity",
+    background_texture: str = "random",
+    wobble: float = 0.0,
 ) -> None:
     """Raise :class:`InputError` for unusable settings or an output path we must not overwrite."""
     if background not in BACKGROUNDS:
         raise InputError(f"unknown --background '{background}'", fix=f"use one of {', '.join(BACKGROUNDS)}")
+    if background_texture not in TEXTURES:
+        raise InputError(f"unknown --background-texture '{background_texture}'", fix=f"use one of {', '.join(TEXTURES)}")
+    if background_texture != "random" and background != "near":
+        raise InputError(
+            f"--background-texture {background_texture} needs --background near (the background at infinity has no floor or walls)",
+            fix="add --background near, or drop --background-texture",
+        )
+    if not 0.0 <= wobble <= 0.2:
+        raise InputError(f"--wobble must be between 0 and 0.2 m (got {wobble})")
     if kind not in KINDS:
         raise InputError(f"unknown plant kind '{kind}'", fix=f"use one of {', '.join(KINDS)}")
     if views < 2:
@@ -177,6 +198,9 @@ def make_scene(
     specular: bool = False,
     exposure_drift: bool = False,
     progress: Optional[Callable[[int, int], None]] = None,
+    background_texture: str = "random",
+    wobble: float = 0.0,
+    video: bool = False,
 ) -> SceneInfo:
     """Build the ``kind`` plant for ``seed``, render ``views`` orbit views of ``res x res`` and write the folder.
 
@@ -187,10 +211,14 @@ def make_scene(
     neighbouring plants ray-cast with parallax, see :mod:`tomato_nerf.synth.surroundings`); masks, depth
     and ``gt_points.ply`` are the target plant's either way. ``specular`` / ``exposure_drift``: see
     :mod:`tomato_nerf.synth.appearance`. ``progress(done, total)`` is called after each view.
+    ``background_texture`` (near only): ``random`` or ``regular`` (periodic tiles / panes and copies of the
+    target as neighbours, :func:`tomato_nerf.synth.surroundings.regular_surroundings`). ``wobble`` (m): smooth
+    height / radius variation along the orbit (:func:`tomato_nerf.synth.cameras.wobble_offsets`). ``video``:
+    also write ``video.mp4``, frame k = view k.
     """
     start = time.perf_counter()
     output = Path(output).expanduser().absolute()
-    validate(output, kind, views, res, fov_deg, supersample, gt_points, height_jitter, background)
+    validate(output, kind, views, res, fov_deg, supersample, gt_points, height_jitter, background, background_texture, wobble)
 
     plant = build_plant(kind, seed)
     lo, hi = plant.aabb()
@@ -199,8 +227,10 @@ def make_scene(
     fit_points = cloud.points[:: max(len(cloud.points) // 20000, 1)]
     radius = fit_orbit_radius(fit_points, center, fov_deg, elevation_deg, fill)
     camera_height = float(center[2] + radius * np.tan(np.radians(elevation_deg)))
-    cameras = orbit_cameras(center, radius, camera_height, views, res, fov_deg, height_jitter, np.random.default_rng([seed, 5]))
-    surroundings = build_surroundings(kind, seed, radius, plant) if background == "near" else None
+    cameras = orbit_cameras(
+        center, radius, camera_height, views, res, fov_deg, height_jitter, np.random.default_rng([seed, 5]), wobble=wobble
+    )
+    surroundings = build_surroundings(kind, seed, radius, plant, background_texture) if background == "near" else None
     renderer = Renderer(plant, seed, cameras, supersample, surroundings=surroundings, specular=specular)
     gains = exposure_gains(seed, views) if exposure_drift else None
 
@@ -213,8 +243,11 @@ def make_scene(
             (tmp / sub).mkdir()
         previews = set(np.linspace(0, views - 1, min(views, 8)).round().astype(int).tolist())
         tiles = {}
+        writer = stack.enter_context(VideoWriter(tmp / VIDEO_FILE)) if video else None
         for k, cam in enumerate(cameras):
             out = renderer.render(cam, None if gains is None else gains[k])
+            if writer is not None:
+                writer.write(out.rgb)
             name = FRAME_FILE.format(k)
             Image.fromarray(out.rgb).save(tmp / "images" / name)
             Image.fromarray(np.where(out.mask, 255, 0).astype(np.uint8), mode="L").save(tmp / "masks" / name)
@@ -225,6 +258,8 @@ def make_scene(
                 tiles[k] = out.rgb
             if progress is not None:
                 progress(k + 1, views)
+        if writer is not None:
+            writer.close()  # before the folder is renamed into place
         test = [k for k in range(views) if k % TEST_EVERY == 0]
         train = [k for k in range(views) if k % TEST_EVERY != 0]
         _write_transforms(tmp / "transforms.json", cameras, train, test)
@@ -253,9 +288,12 @@ def make_scene(
             background=background,
             specular=specular,
             exposure_drift=exposure_drift,
+            background_texture=background_texture if background == "near" else "random",
+            wobble=float(wobble),
+            video=bool(video),
         )
         info.seconds = time.perf_counter() - start
-        _write_scene_json(tmp / "scene.json", info, plant, cloud, supersample, height_jitter, surroundings, gains)
+        _write_scene_json(tmp / "scene.json", info, plant, cloud, supersample, height_jitter, surroundings, gains, cameras)
     return info
 
 
@@ -295,7 +333,9 @@ def _write_transforms(path: Path, cameras: list[PinholeCamera], train: list[int]
     path.write_text(json.dumps(meta, indent=2))
 
 
-def _write_scene_json(path: Path, info: SceneInfo, plant: Plant, cloud, supersample: int, height_jitter: float, surroundings=None, gains=None) -> None:
+def _write_scene_json(
+    path: Path, info: SceneInfo, plant: Plant, cloud, supersample: int, height_jitter: float, surroundings=None, gains=None, cameras=()
+) -> None:
     lo, hi = plant.aabb(include_pot=False)
     meta = {"generator": GENERATOR, "format_version": 1}
     meta.update({k: v for k, v in asdict(info).items() if k != "path"})
@@ -326,6 +366,9 @@ def _write_scene_json(path: Path, info: SceneInfo, plant: Plant, cloud, supersam
     )
     if surroundings is not None:
         meta["surroundings"] = surroundings.describe()
+        meta["surroundings"]["visibility"] = neighbour_visibility(plant, surroundings, list(cameras))
+    if info.video:
+        meta["video_file"] = {"file": VIDEO_FILE, "frames": info.views, "frame_to_view": "frame k (0-based) = view k = images/frame_{k:05d}.png"}
     if gains is not None:
         meta["exposure_gains"] = gains.tolist()  # per frame, linear RGB multipliers
     path.write_text(json.dumps(meta, indent=2))
