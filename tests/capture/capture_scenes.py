@@ -48,3 +48,20 @@ def encode_video(image_dir: Path, video: Path, repeat: int = 5, fps: int = 30) -
         for packet in stream.encode():
             container.mux(packet)
     return count
+
+
+TEST_SEEDS = (3, 4)
+"""Seeds the capture tests may tune on; benchmarks/capture_greenhouse.py reports seeds 101 and 102."""
+
+
+def greenhouse_capture(folder: Path, texture: str = "random", seed: int = 3, video: bool = False, views: int = 40, res: int = 256):
+    """A greenhouse-like capture as the benchmark renders it (near floor / walls / look-alike neighbours,
+    supersample 3): ``texture`` random or regular; ``video``: twice the views on a hand-held path
+    (``wobble`` 3 cm) with ``video.mp4`` (frame k = view k; process it with ``--every 2``).
+    ~5 min per 40 views at 256 px on 2 busy cores: share it with a session-scoped fixture."""
+    from tomato_nerf.synth import make_scene
+
+    return make_scene(
+        folder, kind="tomato", views=2 * views if video else views, res=res, seed=seed, gt_points=5000,
+        background="near", background_texture=texture, video=video, wobble=0.03 if video else 0.0,
+    )

@@ -1,0 +1,324 @@
+"""The capture benchmark (issue 13): does ``tomato-nerf process-data`` recover the true poses and the target's
+masks on greenhouse-like synthetic captures, or refuse with one line?
+
+    .venv/bin/python -m benchmarks.capture_greenhouse --output benchmarks/results/capture.jsonl
+    .venv/bin/python -m benchmarks.capture_greenhouse --kinds near-random-images --seeds 101   # one row
+
+For every capture kind x seed (one run at a time): render the synth scene (cached in .cache/capture_scenes/),
+run ``tomato-nerf process-data images|video`` as a subprocess (exit code, its one-line ``error:`` if any,
+wall time, load average at the start), score the result with
+:func:`tomato_nerf.metrics.capture_scoring.score_processed_scene`, append one JSON row to ``--output`` and
+rewrite the markdown table (``--table``, docs/benchmarks-capture.md) from the newest row of every kind x seed.
+
+Kinds (40 views at 256 px, supersample 3, tomato; seeds 101, 102 are the benchmark's, tests use others):
+
+- ``near-random-images``: ``--background near`` (noise-textured floor and walls, 5 neighbours of other seeds)
+- ``near-regular-images``: ``--background-texture regular`` (identical tiles / panes, 8 copies of the target)
+- ``near-random-video``: 80 views on a hand-held path (``--wobble 0.03``) as ``video.mp4``,
+  ``process-data video --every 2`` (40 frames; frame k = view k)
+- ``infinity-images``: today's scenes, the background at infinity
+
+Status: ``ok`` (exit 0, >= 90 % of views within 1 deg and 1 % of the orbit radius), ``refused`` (non-zero
+exit with an ``error:`` line: what issue 13 accepts on a bad capture), ``WRONG`` (exit 0 but poses off: a
+silent failure), ``crash`` (non-zero exit without an ``error:`` line) or ``timeout``. Masks pass when the
+target-mask IoU is >= 0.85 mean and >= 0.75 on every frame.
+"""
+
+from __future__ import annotations
+
+import datetime
+import json
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Dict, List, Optional, Sequence
+
+import tyro
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENE_CACHE = ROOT / ".cache" / "capture_scenes"
+RUN_DIR = ROOT / ".cache" / "capture_runs"
+OK_FRACTION = 0.9
+IOU_MEAN, IOU_MIN = 0.85, 0.75
+
+
+@dataclass(frozen=True)
+class CaptureKind:
+    """One kind of capture: how the synth scene is rendered and how process-data reads it."""
+
+    background: str = "near"
+    texture: str = "random"
+    views: int = 40
+    res: int = 256
+    supersample: int = 3
+    video: bool = False
+    every: int = 1
+    """process-data video --every (video kinds only)."""
+    wobble: float = 0.0
+
+    def scene_args(self, seed: int) -> Dict[str, object]:
+        """make_scene's keyword arguments."""
+        return dict(
+            kind="tomato",
+            views=self.views,
+            res=self.res,
+            seed=seed,
+            supersample=self.supersample,
+            background=self.background,
+            background_texture=self.texture,
+            video=self.video,
+            wobble=self.wobble,
+            gt_points=20_000,
+        )
+
+    @property
+    def expected_frames(self) -> int:
+        """Views process-data is given: all images, or the frames --every keeps (0, N, 2N, ...)."""
+        return len(range(0, self.views, self.every)) if self.video else self.views
+
+
+KINDS: Dict[str, CaptureKind] = {
+    "near-random-images": CaptureKind(),
+    "near-regular-images": CaptureKind(texture="regular"),
+    "near-random-video": CaptureKind(views=80, video=True, every=2, wobble=0.03),
+    "infinity-images": CaptureKind(background="infinity"),
+}
+SEEDS = (101, 102)
+
+
+@dataclass
+class Benchmark:
+    """Run process-data on greenhouse-like synthetic captures and score poses and masks against the truth."""
+
+    output: Path = ROOT / "benchmarks" / "results" / "capture.jsonl"
+    """Results file (one JSON row appended per run)."""
+    table: Path = ROOT / "docs" / "benchmarks-capture.md"
+    """Markdown page rewritten from the newest row of every kind x seed in ``output``."""
+    kinds: List[str] = field(default_factory=lambda: list(KINDS))
+    """Capture kinds to run (see the module docstring)."""
+    seeds: List[int] = field(default_factory=lambda: list(SEEDS))
+    timeout: int = 3600
+    """Seconds before a process-data run is killed (status timeout)."""
+    extra_args: List[str] = field(default_factory=list)
+    """Passed on to every process-data call (e.g. --extra-args --matching sequential)."""
+
+
+def load_rows(path: Path) -> List[dict]:
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.exists() else []
+
+
+def cached_scene(name: str, kind: CaptureKind, seed: int, progress=None) -> tuple[Path, Optional[float]]:
+    """(scene folder, render seconds or None when it was cached): rendered once per kind's scene settings."""
+    from tomato_nerf.synth.scene import SceneInfo, make_scene
+
+    args = kind.scene_args(seed)
+    scene_id = f"{args['background']}-{args['background_texture']}-v{kind.views}-r{kind.res}-s{seed}" + ("-video" if kind.video else "")
+    path = SCENE_CACHE / scene_id
+    marker = path / "capture_benchmark_args.json"
+    if marker.exists() and json.loads(marker.read_text()) == args:
+        try:
+            SceneInfo.load(path)
+            return path, None
+        except Exception:  # noqa: BLE001 -- a half-written cache entry: render again
+            pass
+    start = time.perf_counter()
+    make_scene(path, progress=progress, **args)
+    marker.write_text(json.dumps(args, indent=1))
+    return path, time.perf_counter() - start
+
+
+def error_line(stderr: str) -> Optional[str]:
+    """The command's one-line ``error: ...`` (the last one), else the last line of a traceback, else None."""
+    lines = [line.strip() for line in stderr.splitlines() if line.strip()]
+    errors = [line for line in lines if line.startswith("error:")]
+    if errors:
+        return errors[-1]
+    return lines[-1] if lines and "Traceback" in stderr else None
+
+
+def git_commit() -> str:
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
+        return head + ("+dirty" if dirty else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def status_of(exit_code: Optional[int], error: Optional[str], fraction_ok: Optional[float]) -> str:
+    if exit_code is None:
+        return "timeout"
+    if exit_code != 0:
+        return "refused" if error and error.startswith("error:") else "crash"
+    return "ok" if fraction_ok is not None and fraction_ok >= OK_FRACTION else "WRONG"
+
+
+def run_one(name: str, seed: int, bench: Benchmark, progress=None) -> dict:
+    """Render (or reuse) the scene, run process-data on it, score it: one results row."""
+    from tomato_nerf.metrics.capture_scoring import score_processed_scene
+    from tomato_nerf.synth.video import VIDEO_FILE
+
+    kind = KINDS[name]
+    scene, render_seconds = cached_scene(name, kind, seed, progress)
+    dest = RUN_DIR / f"{name}-s{seed}"
+    if dest.exists():
+        shutil.rmtree(dest)
+    source = ["video", "--data", str(scene / VIDEO_FILE), "--every", str(kind.every)] if kind.video else ["images", "--data", str(scene / "images")]
+    command = [str(Path(sys.executable).with_name("tomato-nerf")), "process-data", *source, "--output-dir", str(dest), *bench.extra_args]
+    load = os.getloadavg()
+    start = time.perf_counter()
+    try:
+        done = subprocess.run(command, capture_output=True, text=True, timeout=bench.timeout, cwd=ROOT)
+        exit_code, stderr = done.returncode, done.stderr
+    except subprocess.TimeoutExpired as expired:
+        exit_code, stderr = None, (expired.stderr or b"").decode(errors="replace") if isinstance(expired.stderr, bytes) else (expired.stderr or "")
+    seconds = time.perf_counter() - start
+    RUN_DIR.mkdir(parents=True, exist_ok=True)
+    (RUN_DIR / f"{name}-s{seed}.stderr.txt").write_text(stderr)
+    error = error_line(stderr) if exit_code != 0 else None
+    row = {
+        "benchmark": "capture_greenhouse",
+        "time": datetime.datetime.now().isoformat(timespec="seconds"),
+        "kind": name,
+        "seed": seed,
+        "capture": {k: v for k, v in kind.scene_args(seed).items() if k != "seed"} | {"every": kind.every},
+        "expected_frames": kind.expected_frames,
+        "exit_code": exit_code,
+        "error": error,
+        "seconds": round(seconds, 1),
+        "render_seconds": None if render_seconds is None else round(render_seconds, 1),
+        "load_average_start": [round(x, 2) for x in load],
+        "command": " ".join(command[1:]),
+        "commit": git_commit(),
+        "machine": {"cpu": cpu_name(), "cores": os.cpu_count()},
+        "scene": str(scene.relative_to(ROOT)),
+        "output_dir": str(dest.relative_to(ROOT)),
+    }
+    meta = json.loads((scene / "scene.json").read_text())
+    visibility = meta.get("surroundings", {}).get("visibility", [])
+    row["neighbours_seen"] = sum(1 for v in visibility if v["views_visible"] >= 3)
+    fraction_ok = None
+    if exit_code == 0 and (dest / "process_data.json").exists():
+        result = score_processed_scene(dest, scene, expected=kind.expected_frames)
+        row.update(result.row())
+        row["mask_ious"] = {k: round(v, 4) for k, v in result.mask_ious.items()}
+        fraction_ok = result.fraction_ok
+        row["masks_pass"] = result.mask_iou_mean is not None and result.mask_iou_mean >= IOU_MEAN and result.mask_iou_min >= IOU_MIN
+        summary = json.loads((dest / "process_data.json").read_text()).get("summary", {})
+        row["reported_reprojection_error_px"] = summary.get("mean_reprojection_error_px")
+    row["status"] = status_of(exit_code, error, fraction_ok)
+    return row
+
+
+def _fmt(value, spec: str, scale: float = 1.0) -> str:
+    return "–" if value is None or value != value else format(value * scale, spec)
+
+
+def markdown_table(rows: Sequence[dict]) -> str:
+    """One line per kind x seed (the newest row of each), in KINDS then seed order."""
+    newest: Dict[tuple, dict] = {}
+    for row in rows:
+        if row.get("benchmark") == "capture_greenhouse":
+            newest[(row["kind"], row["seed"])] = row
+    order = {name: i for i, name in enumerate(KINDS)}
+    header = ["kind", "seed", "exit / status", "registered", "% views within 1° & 1 %", "median rotation (°)",
+              "median position (% radius)", "mask IoU mean / min", "mask method", "seconds", "load at start"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for (kind, seed), row in sorted(newest.items(), key=lambda item: (order.get(item[0][0], 99), item[0][1])):
+        exit_status = f"{row['exit_code']} / {row['status']}"
+        if row.get("error"):
+            exit_status += f": {row['error'][:120]}"
+        registered = f"{row['registered']} / {row['expected_frames']}" if "registered" in row else f"– / {row['expected_frames']}"
+        iou = f"{_fmt(row.get('mask_iou_mean'), '.3f')} / {_fmt(row.get('mask_iou_min'), '.3f')}"
+        lines.append("| " + " | ".join([
+            kind, str(seed), exit_status, registered, _fmt(row.get("fraction_ok"), ".0f", 100.0),
+            _fmt(row.get("rotation_deg_median"), ".2f"), _fmt(row.get("position_rel_median"), ".2f", 100.0), iou,
+            row.get("mask_method") or "–", _fmt(row.get("seconds"), ".0f"), _fmt(row["load_average_start"][0], ".1f"),
+        ]) + " |")
+    return "\n".join(lines)
+
+
+PAGE_HEAD = """# Capture benchmark: process-data on greenhouse-like synthetic captures
+
+Made by `.venv/bin/python -m benchmarks.capture_greenhouse --output benchmarks/results/capture.jsonl`
+(`--kinds` / `--seeds` run a subset; this page is rewritten from the newest row of every kind x seed in the
+results file). Issue 13 asks for: either >= 90 % of the views within 1° and 1 % of the orbit radius, or a
+non-zero exit with one line naming the problem (never a success with wrong poses); and target-mask IoU
+>= 0.85 mean, >= 0.75 on every frame, the neighbours excluded.
+
+| kind | what the capture is |
+|---|---|
+| near-random-images | `tomato-nerf synth --background near`: 40 views at 256 px (supersample 3) of a tomato orbit; concrete floor and corrugated walls with non-repeating noise textures, 5 neighbours of other seeds 1.6-2 m away; `process-data images` |
+| near-regular-images | as above with `--background-texture regular`: identical 0.3 m floor tiles, identical 0.6 m glass panes, posts every 1.8 m, pipes, and 8 exact copies of the target on a square grid (one straight behind the target every 45°) |
+| near-random-video | near-random with 80 views on a smooth hand-held path (`--wobble 0.03`: height and radius vary by ±3 cm) written as `video.mp4` (H.264 yuv444p, CRF 14; frame k = view k); `process-data video --every 2` (40 frames; the source `video.mp4#k` is view k) |
+| infinity-images | today's scenes: the greenhouse at infinity (no parallax), no neighbours |
+
+Scored by `tomato_nerf.metrics.capture_scoring.score_processed_scene`: camera centres aligned to the truth by
+a similarity (Umeyama), rotation error per view, centre error as % of the true orbit radius; unregistered
+views count as failures. Mask IoU of `DEST/masks` against the true target masks (`SCENE/masks`, 255 = plant
+or pot) over the registered frames. Status: ok (exit 0, >= 90 % views good), refused (non-zero exit with
+an `error:` line), WRONG (exit 0 with poses off: a silent failure), crash, timeout. Seeds 101 and 102 are
+the benchmark's; the tests use other seeds. Seconds: process-data wall time on this machine (2 cores),
+with the 1-minute load average at the start; rendering is cached and not counted.
+
+"""
+
+
+def write_page(rows: Sequence[dict], path: Path) -> str:
+    from tomato_nerf.staging import staged_file
+
+    table = markdown_table(rows)
+    machines = sorted({f"{r['machine']['cpu']} ({r['machine']['cores']} cores)" for r in rows if r.get("benchmark") == "capture_greenhouse"})
+    commits = sorted({r["commit"] for r in rows if r.get("benchmark") == "capture_greenhouse"})
+    text = PAGE_HEAD + table + "\n\n" + f"Machine: {', '.join(machines) or '–'}; commits: {', '.join(commits) or '–'}.\n"
+    with staged_file(path) as temporary:
+        temporary.write_text(text)
+    return table
+
+
+def main(bench: Benchmark) -> None:
+    from tomato_nerf.errors import InputError
+    from tomato_nerf.progress import CONSOLE, progress_bar
+
+    unknown = [k for k in bench.kinds if k not in KINDS]
+    if unknown:
+        raise InputError(f"unknown capture kind(s) {', '.join(unknown)}", fix=f"use some of {', '.join(KINDS)}")
+    bench.output.parent.mkdir(parents=True, exist_ok=True)
+    runs = [(k, s) for k in bench.kinds for s in bench.seeds]
+    with progress_bar(transient=False) as bar:
+        overall = bar.add_task("capture benchmark", total=len(runs))
+        for name, seed in runs:
+            render = bar.add_task(f"{name} seed {seed}: rendering", total=KINDS[name].views)
+            row = run_one(name, seed, bench, progress=lambda done, total: bar.update(render, completed=done))
+            bar.remove_task(render)
+            with bench.output.open("a") as results:
+                results.write(json.dumps(row) + "\n")
+            bar.advance(overall)
+            CONSOLE.log(
+                f"{name} seed {seed}: {row['status']} (exit {row['exit_code']}), registered {row.get('registered', '–')} / "
+                f"{row['expected_frames']}, ok {_fmt(row.get('fraction_ok'), '.0%')}, mask IoU {_fmt(row.get('mask_iou_mean'), '.3f')}, "
+                f"{row['seconds']:.0f} s" + (f" -- {row['error']}" if row.get("error") else "")
+            )
+    print(write_page(load_rows(bench.output), bench.table))
+
+
+if __name__ == "__main__":
+    from tomato_nerf.errors import exit_on_user_error
+
+    with exit_on_user_error():
+        main(tyro.cli(Benchmark))
