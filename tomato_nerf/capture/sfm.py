@@ -2,7 +2,10 @@
 
 Steps (Schoenberger & Frahm 2016, "Structure-from-Motion Revisited"): SIFT feature extraction
 with one shared camera, feature matching (sequential for video frames, exhaustive for small image
-sets), incremental mapping; the model with the most registered images is kept. The result is
+sets), incremental mapping; the model with the most registered images is kept. Its poses then go through
+the sanity checks of :mod:`tomato_nerf.capture.pose_checks` (repetitive texture can give a wrong model with a
+good reprojection error); when they fail, SfM is retried with the strategies of :func:`strategies`, and when
+every attempt fails the run stops with an InputError naming the problem. The result is
 written as nerfstudio's ``transforms.json`` with ``nerfstudio.process_data.colmap_utils.colmap_to_json``
 (OPENCV intrinsics and distortion kept, OpenGL camera axes, ``applied_transform``), its sparse
 points as ``sparse_pc.ply`` and, optionally, per-image sparse depth (:func:`write_sparse_depth`).
@@ -12,13 +15,15 @@ from __future__ import annotations
 
 import contextlib
 import json
-from dataclasses import dataclass
+import shutil
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Dict, Iterator, List, Literal, Optional, Sequence
 
 import numpy as np
 
-from tomato_nerf.progress import progress_bar, step
+from tomato_nerf.capture.pose_checks import PoseCheckReport, check_poses
+from tomato_nerf.progress import CONSOLE, progress_bar, step
 from tomato_nerf.errors import InputError
 
 Matching = Literal["auto", "sequential", "exhaustive"]
@@ -55,6 +60,28 @@ class SfmOptions:
     """Random seed of COLMAP's RANSAC and mapper."""
     verbose: bool = False
     """Show COLMAP's own log."""
+    pose_checks: bool = True
+    """Check that the poses are the capture made (cameras look at one region, centres span more than a line
+    when the views turn, a video moves smoothly); on failure retry SfM, then stop with the problem.
+    --no-pose-checks keeps the first model whatever it looks like."""
+    retries: bool = True
+    """When the pose checks fail, retry with other matching (sequential in file order + loop closure /
+    exhaustive) and then plain SIFT with stricter matching and mapping; --no-retries fails at once."""
+
+
+@dataclass
+class Strategy:
+    """One way to run SfM: its matching and how it differs from the options' features and thresholds."""
+
+    name: str
+    matching: str
+    """sequential or exhaustive"""
+    strict: bool = False
+    """Plain SIFT, :data:`STRICT_MAX_FEATURES` features, ratio test 0.7, >= 30 inliers per pair, mapper
+    initialisation >= 200 inliers, registration >= 60 inliers at >= 40 %, points kept under 2 px."""
+
+
+STRICT_MAX_FEATURES = 4096
 
 
 @dataclass
@@ -64,6 +91,10 @@ class SfmResult:
     reconstruction: "pycolmap.Reconstruction"  # noqa: F821
     num_images: int
     num_models: int
+    checks: PoseCheckReport = field(default_factory=PoseCheckReport)
+    """The pose checks of the chosen model (empty with --no-pose-checks)."""
+    attempts: List[str] = field(default_factory=list)
+    """The strategies that ran, in order, each with its outcome (the last one is the chosen model's)."""
 
     @property
     def num_registered(self) -> int:
@@ -95,8 +126,11 @@ def _use_affine(image_dir: Path, names: Sequence[str], options: SfmOptions) -> b
         return max(image.size) <= options.affine_max_size
 
 
-def _extract_features(database: Path, image_dir: Path, names: Sequence[str], options: SfmOptions) -> None:
-    """SIFT on the CPU, in chunks so that a progress bar can follow; one camera for all frames."""
+def _extract_features(
+    database: Path, image_dir: Path, names: Sequence[str], options: SfmOptions, strict: bool = False
+) -> None:
+    """SIFT on the CPU, in chunks so that a progress bar can follow; one camera for all frames.
+    ``strict``: plain SIFT with at most :data:`STRICT_MAX_FEATURES` (the strongest) features."""
     import pycolmap
 
     reader = pycolmap.ImageReaderOptions()
@@ -104,8 +138,8 @@ def _extract_features(database: Path, image_dir: Path, names: Sequence[str], opt
     extraction = pycolmap.FeatureExtractionOptions()
     extraction.num_threads = options.num_threads
     extraction.use_gpu = False
-    extraction.sift.max_num_features = options.max_num_features
-    if _use_affine(image_dir, names, options):
+    extraction.sift.max_num_features = min(options.max_num_features, STRICT_MAX_FEATURES) if strict else options.max_num_features
+    if not strict and _use_affine(image_dir, names, options):
         extraction.sift.estimate_affine_shape = True
         extraction.sift.domain_size_pooling = True
     chunk = 8
@@ -139,23 +173,34 @@ def loop_closure_pairs(names: Sequence[str], overlap: int) -> List[tuple]:
     return [(a, b) for a in head for b in tail]
 
 
-def _match(database: Path, work_dir: Path, names: Sequence[str], matching: str, options: SfmOptions) -> None:
+def _match(
+    database: Path, work_dir: Path, names: Sequence[str], matching: str, options: SfmOptions, strict: bool = False
+) -> None:
     import pycolmap
 
     matcher = pycolmap.FeatureMatchingOptions()
     matcher.num_threads = options.num_threads
     matcher.use_gpu = False
     matcher.guided_matching = options.guided_matching
+    verification = pycolmap.TwoViewGeometryOptions()
+    if strict:
+        matcher.sift.max_ratio = 0.7  # Lowe's ratio test: drop ambiguous (repeated) features
+        verification.min_num_inliers = 30
     if matching == "exhaustive":
         with step(f"Matching all {len(names) * (len(names) - 1) // 2} image pairs"):
-            pycolmap.match_exhaustive(database, matching_options=matcher, device=pycolmap.Device.cpu)
+            pycolmap.match_exhaustive(
+                database, matching_options=matcher, verification_options=verification, device=pycolmap.Device.cpu
+            )
         return
     pairing = pycolmap.SequentialPairingOptions()
     pairing.overlap = options.sequential_overlap
     pairing.quadratic_overlap = True
     pairing.loop_detection = False  # needs a vocabulary tree download; the pairs below close the orbit
     with step(f"Matching neighbouring frames (overlap {pairing.overlap})"):
-        pycolmap.match_sequential(database, matching_options=matcher, pairing_options=pairing, device=pycolmap.Device.cpu)
+        pycolmap.match_sequential(
+            database, matching_options=matcher, pairing_options=pairing, verification_options=verification,
+            device=pycolmap.Device.cpu,
+        )
     pairs = loop_closure_pairs(names, options.sequential_overlap)
     if pairs:
         pair_file = work_dir / "loop_pairs.txt"
@@ -164,11 +209,14 @@ def _match(database: Path, work_dir: Path, names: Sequence[str], matching: str, 
         imported.match_list_path = str(pair_file)
         with step(f"Matching {len(pairs)} loop-closure pairs (last frames -> first frames)"):
             pycolmap.match_image_pairs(
-                database, matching_options=matcher, pairing_options=imported, device=pycolmap.Device.cpu
+                database, matching_options=matcher, pairing_options=imported, verification_options=verification,
+                device=pycolmap.Device.cpu,
             )
 
 
-def _map(database: Path, image_dir: Path, work_dir: Path, num_images: int, options: SfmOptions) -> Dict[int, object]:
+def _map(
+    database: Path, image_dir: Path, work_dir: Path, num_images: int, options: SfmOptions, strict: bool = False
+) -> Dict[int, object]:
     import pycolmap
 
     mapping = pycolmap.IncrementalPipelineOptions()
@@ -176,6 +224,15 @@ def _map(database: Path, image_dir: Path, work_dir: Path, num_images: int, optio
     mapping.random_seed = options.seed
     mapping.multiple_models = True
     mapping.min_model_size = 3
+    if strict:
+        mapping.mapper.init_min_num_inliers = 200
+        mapping.mapper.abs_pose_min_num_inliers = 60
+        mapping.mapper.abs_pose_min_inlier_ratio = 0.4
+        mapping.mapper.filter_max_reproj_error = 2.0
+    models_dir = work_dir / "models"
+    if models_dir.exists():
+        shutil.rmtree(models_dir)
+    models_dir.mkdir(parents=True)
     with progress_bar() as progress:
         task = progress.add_task("Incremental mapping (registered images)", total=num_images)
         return pycolmap.incremental_mapping(
@@ -187,6 +244,71 @@ def _map(database: Path, image_dir: Path, work_dir: Path, num_images: int, optio
         )
 
 
+def strategies(names: Sequence[str], is_video: bool, options: SfmOptions) -> List[Strategy]:
+    """The attempts in order: the default matching (sequential for video or many images, else exhaustive);
+    then the other matching (an image set in file order as a sequence with the loop-closure pairs: a walk
+    around the plant; a video exhaustively when it has at most ``exhaustive_max_images`` frames); then
+    the strict features / mapper with sequential matching. pycolmap's vocabulary-tree loop detection and
+    matching need a tree file downloaded from the internet, so they are not among the retries (offline)."""
+    first = options.matching
+    if first == "auto":
+        first = "sequential" if is_video or len(names) > options.exhaustive_max_images else "exhaustive"
+    attempts = [Strategy("default " + first, first)]
+    if not options.retries:
+        return attempts
+    if first == "exhaustive":
+        attempts.append(Strategy("sequential (file order) + loop closure", "sequential"))
+    elif len(names) <= options.exhaustive_max_images:
+        attempts.append(Strategy("exhaustive", "exhaustive"))
+    attempts.append(Strategy("strict plain SIFT, sequential + loop closure", "sequential", strict=True))
+    return attempts
+
+
+def _attempt(
+    strategy: Strategy, image_dir: Path, names: Sequence[str], work_dir: Path, options: SfmOptions, reuse_features: bool
+) -> Dict[int, object]:
+    """Features (kept from the previous attempt when ``reuse_features``: its matches are cleared), matching, mapping."""
+    import pycolmap
+
+    database = work_dir / "database.db"
+    if reuse_features:
+        db = pycolmap.Database.open(database)
+        try:
+            db.clear_matches()
+            db.clear_two_view_geometries()
+        finally:
+            db.close()
+    else:
+        if database.exists():
+            database.unlink()
+        _extract_features(database, image_dir, names, options, strategy.strict)
+    _match(database, work_dir, names, strategy.matching, options, strategy.strict)
+    return _map(database, image_dir, work_dir, len(names), options, strategy.strict)
+
+
+def _registration_problem(models: Dict[int, object], total: int, need: int) -> Optional[str]:
+    """None when the largest model has ``need`` images, else what went wrong."""
+    best = max(models.values(), key=lambda r: r.num_reg_images()) if models else None
+    registered = best.num_reg_images() if best is not None else 0
+    if registered >= need:
+        return None
+    if registered == 0:
+        why = "no two images share enough features"
+    elif len(models) > 1:
+        why = f"the views split into {len(models)} separate models"
+    else:
+        why = "the other images share too few features with them"
+    return f"{registered} of {total} images registered ({why}); the capture needs more overlap"
+
+
+CHECK_ADVICE = {
+    "centre_span": "repetitive texture (tiles, panes, pipes, look-alike plants) fooled the feature matcher",
+    "common_region": "the views were matched to the wrong places (repetitive texture?) or the capture does not circle one subject",
+    "smooth_motion": "frames were matched to the wrong places (repetitive texture, motion blur or a cut in the video)",
+    "central_points": "the views share almost no structure where they look (a bare or repetitive subject)",
+}
+
+
 def run_sfm(
     image_dir: Path,
     names: Sequence[str],
@@ -195,38 +317,53 @@ def run_sfm(
     options: Optional[SfmOptions] = None,
     source: Optional[Path] = None,
 ) -> SfmResult:
-    """Solve the poses of ``image_dir/<names>``; InputError (naming ``source``) when too few get one."""
+    """Solve the poses of ``image_dir/<names>``; InputError (naming ``source``) when too few get one, or
+    when no strategy gives poses that pass the checks (:mod:`tomato_nerf.capture.pose_checks`)."""
     import pycolmap
 
     options = options or SfmOptions()
     work_dir.mkdir(parents=True, exist_ok=True)
-    database = work_dir / "database.db"
-    if database.exists():
-        database.unlink()
-    matching = options.matching
-    if matching == "auto":
-        matching = "sequential" if is_video or len(names) > options.exhaustive_max_images else "exhaustive"
-    pycolmap.set_random_seed(options.seed)
-    with _colmap_log(options.verbose):
-        _extract_features(database, image_dir, names, options)
-        _match(database, work_dir, names, matching, options)
-        models = _map(database, image_dir, work_dir, len(names), options)
     need = max(3, int(np.ceil(options.min_registered_fraction * len(names))))
-    best = max(models.values(), key=lambda r: r.num_reg_images()) if models else None
-    registered = best.num_reg_images() if best is not None else 0
-    if registered < need:
-        if registered == 0:
-            why = "no two images share enough features"
-        elif len(models) > 1:
-            why = f"the views split into {len(models)} separate models"
-        else:
-            why = "the other images share too few features with them"
-        raise InputError(
-            f"{registered} of {len(names)} images registered ({why}); the capture needs more overlap",
-            path=source or image_dir,
-            fix="film slower / closer, keep more frames (smaller --every) or use sharper images",
-        )
-    return SfmResult(reconstruction=best, num_images=len(names), num_models=len(models))
+    plan = strategies(names, is_video, options) if options.pose_checks else strategies(names, is_video, _no_retries(options))
+    attempts: List[str] = []
+    first_report: Optional[PoseCheckReport] = None
+    for index, strategy in enumerate(plan):
+        pycolmap.set_random_seed(options.seed)
+        reuse = index > 0 and not strategy.strict and not plan[index - 1].strict
+        with _colmap_log(options.verbose):
+            models = _attempt(strategy, image_dir, names, work_dir, options, reuse_features=reuse)
+        problem = _registration_problem(models, len(names), need)
+        if problem is not None:
+            if index == 0:
+                raise InputError(problem, path=source or image_dir, fix="film slower / closer, keep more frames (smaller --every) or use sharper images")
+            attempts.append(f"{strategy.name}: {problem}")
+            CONSOLE.log(f"[yellow]SfM attempt {index + 1} ({strategy.name}): {problem}[/yellow]")
+            continue
+        best = max(models.values(), key=lambda r: r.num_reg_images())
+        report = check_poses(best, is_video, names) if options.pose_checks else PoseCheckReport()
+        first_report = first_report or report
+        outcome = f"{best.num_reg_images()}/{len(names)} registered, {best.compute_mean_reprojection_error():.2f} px, {report.summary()}"
+        attempts.append(f"{strategy.name}: {outcome}")
+        colour = "green" if report.passed else "yellow"
+        CONSOLE.log(f"[{colour}]SfM attempt {index + 1} ({strategy.name}): {outcome}[/{colour}]")
+        if report.passed:
+            return SfmResult(reconstruction=best, num_images=len(names), num_models=len(models), checks=report, attempts=attempts)
+    failure = first_report.first_failure if first_report is not None else None
+    if failure is None:  # every retry registered too few images
+        raise InputError(attempts[0].split(": ", 1)[1], path=source or image_dir, fix="film slower / closer")
+    raise InputError(
+        f"SfM poses are not the capture ({failure.message}; {CHECK_ADVICE[failure.name]}), "
+        f"also after {len(attempts) - 1} retries ({', '.join(s.name for s in plan[1:]) or 'none'})",
+        path=source or image_dir,
+        fix="film closer so the plant fills most of the frame, put non-repeating texture (a patterned cloth, "
+        "newspaper) around the pot, or mask the neighbours out (--masks); --no-pose-checks keeps these poses anyway",
+    )
+
+
+def _no_retries(options: SfmOptions) -> SfmOptions:
+    from dataclasses import replace
+
+    return replace(options, retries=False)
 
 
 def write_sparse_depth(reconstruction, scene_dir: Path, folder: str = "sparse_depth") -> Dict[str, str]:
