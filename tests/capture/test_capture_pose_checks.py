@@ -75,7 +75,7 @@ def test_linear_sweep_looking_at_the_plant_passes():
     rng = np.random.default_rng(2)
     c2w = np.stack([look_at(np.array([x, -1.2, 0.3]), np.zeros(3)) for x in np.linspace(-1, 1, 30)])
     cameras = _cameras(c2w, rng)
-    assert span_ratio(cameras.centres) < 1e-6 and 70 < view_turn_deg(cameras.axes) < 90
+    assert span_ratio(cameras.centres) < 1e-6 and 70 < view_turn_deg(cameras.rotations) < 90
     report = check_poses(cameras, is_video=True)
     assert report.passed, report.rows()
 
@@ -163,3 +163,14 @@ def test_report_rows_and_record():
     assert record["passed"] is True and len(record["checks"]) == 3
     assert record["checks"][0]["value"] == pytest.approx(1.0)
     assert check_poses(_cameras(_orbit(2), rng), is_video=True).checks == []
+
+
+def test_steep_orbit_passes_and_its_centres_on_a_line_fail_the_span():
+    """At 45 deg elevation the axes differ by at most 90 deg, the cameras' rotations still by 180 deg."""
+    rng = np.random.default_rng(11)
+    c2w = _orbit(height=1.0)
+    assert check_poses(_cameras(c2w, rng), is_video=True).passed
+    assert view_turn_deg(c2w[:, :3, :3]) == pytest.approx(180.0, abs=0.5)
+    c2w[:, :3, 3] = np.linspace(-1, 1, len(c2w))[:, None] * np.array([1.0, 0.0, 0.0])
+    span = next(check for check in check_poses(_cameras(c2w, rng), is_video=False).checks if check.name == "centre_span")
+    assert not span.passed and span.message.startswith("camera centres collinear")

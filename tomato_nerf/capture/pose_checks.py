@@ -14,7 +14,7 @@ measurements (see the constants):
     ``(A + eps n I) p = b + eps n p0``. Value: the fraction of cameras for which ``p`` lies in front and
     within the half field of view (the user keeps the plant in frame).
 ``centre_span``  the centres span more than a line when the views turn around the subject. ``turn``: the
-    largest angle between two viewing axes; ``line``: ``s2 / s1``, the ratio of the second to the first
+    largest rotation between two cameras (180 deg for an orbit at any elevation); ``line``: ``s2 / s1``, the ratio of the second to the first
     singular value of the centred camera centres (1 for a circle, 0 for a line). A real orbit that turns
     more than :data:`TURN_NEEDS_SPAN_DEG` cannot have collinear centres (cameras on a line looking at one
     region see it from within a half-plane); a linear sweep with little turning passes.
@@ -226,11 +226,15 @@ def check_common_region(cameras: CameraSet, focus: np.ndarray) -> PoseCheck:
     return PoseCheck("common_region", fraction, MIN_IN_VIEW_FRACTION, passed, message)
 
 
-def view_turn_deg(axes: np.ndarray, limit: int = 300) -> float:
-    """Largest angle between two viewing axes (subsampled to ``limit`` cameras)."""
-    axes = axes[:: max(1, len(axes) // limit)]
-    cosines = np.clip(axes @ axes.T, -1.0, 1.0)
-    return float(np.degrees(np.arccos(cosines.min())))
+def view_turn_deg(rotations: np.ndarray, limit: int = 300) -> float:
+    """Largest rotation between two cameras (subsampled to ``limit``): ``2 arccos(min_ij |q_i . q_j|)``
+    over unit quaternions. An orbit at any elevation turns 180 deg (opposite cameras differ by a half turn
+    about the vertical, although their axes differ by only 180 - 2 x elevation), a sweep by its pan angle."""
+    from scipy.spatial.transform import Rotation
+
+    quaternions = Rotation.from_matrix(rotations[:: max(1, len(rotations) // limit)]).as_quat()
+    smallest = float(np.abs(quaternions @ quaternions.T).min())
+    return float(np.degrees(2.0 * np.arccos(np.clip(smallest, 0.0, 1.0))))
 
 
 def span_ratio(centres: np.ndarray) -> float:
@@ -240,14 +244,14 @@ def span_ratio(centres: np.ndarray) -> float:
 
 
 def check_centre_span(cameras: CameraSet) -> PoseCheck:
-    turn, ratio = view_turn_deg(cameras.axes), span_ratio(cameras.centres)
+    turn, ratio = view_turn_deg(cameras.rotations), span_ratio(cameras.centres)
     needs_span = turn > TURN_NEEDS_SPAN_DEG
     passed = not needs_span or ratio >= MIN_SPAN_RATIO
     message = f"views turn {turn:.0f} deg, centre spread s2/s1 {ratio:.3f}"
     if not passed:
         message = f"camera centres collinear (s2/s1 {ratio:.3f}) while the views turn {turn:.0f} deg"
     elif not needs_span:
-        message += f" (a sweep: turn <= {TURN_NEEDS_SPAN_DEG:.0f} deg)"
+        message += f" (a sweep: turn <= {TURN_NEEDS_SPAN_DEG:.0f} deg, a line is possible)"
     return PoseCheck("centre_span", ratio, MIN_SPAN_RATIO if needs_span else 0.0, passed, message)
 
 
