@@ -263,7 +263,7 @@ non-zero exit with one line naming the problem (never a success with wrong poses
 
 | kind | what the capture is |
 |---|---|
-| near-random-images | `tomato-nerf synth --background near`: 40 views at 256 px (supersample 3) of a tomato orbit; concrete floor and corrugated walls with non-repeating noise textures, 5 neighbours of other seeds 1.6-2 m away; `process-data images` |
+| near-random-images | `tomato-nerf synth --background near`: 40 views at 256 px (supersample 3) of a tomato orbit; concrete floor and corrugated walls with non-repeating noise textures, 5 neighbours of other seeds 1.6-2.6 m away; `process-data images` |
 | near-regular-images | as above with `--background-texture regular`: identical 0.3 m floor tiles, identical 0.6 m glass panes, posts every 1.8 m, pipes, and 8 exact copies of the target on a square grid (one straight behind the target every 45°) |
 | near-random-video | near-random with 80 views on a smooth hand-held path (`--wobble 0.03`: height and radius vary by ±3 cm) written as `video.mp4` (H.264 yuv444p, CRF 14; frame k = view k); `process-data video --every 2` (40 frames; the source `video.mp4#k` is view k) |
 | infinity-images | today's scenes: the greenhouse at infinity (no parallax), no neighbours |
