@@ -112,7 +112,10 @@ def test_video_with_one_jump_fails():
     report = check_poses(_cameras(c2w, rng), is_video=True)
     assert _failed(report) == ["smooth_motion"], report.rows()
     assert "jumps at frame 31" in report.first_failure.message
-    assert check_poses(_cameras(c2w, rng), is_video=False).passed  # an image set has no order to check
+    assert _failed(check_poses(_cameras(c2w, rng), is_video=False)) == ["smooth_motion"]  # photos in path order
+    shuffled = rng.permutation(len(c2w))
+    report = check_poses(_cameras(c2w[shuffled], rng), is_video=False)  # no order to check
+    assert report.passed and "smooth_motion" not in [check.name for check in report.checks]
 
 
 def test_video_with_missing_frames_and_varying_speed_passes():
@@ -155,7 +158,7 @@ def test_no_shared_points_near_the_focus_fail():
 
 def test_report_rows_and_record():
     rng = np.random.default_rng(10)
-    report = check_poses(_cameras(_orbit(), rng), is_video=False)
+    report = check_poses(_cameras(_orbit()[rng.permutation(40)], rng), is_video=False)
     rows = report.rows()
     assert [name for name, _ in rows] == ["pose check: common_region", "pose check: centre_span", "pose check: central_points"]
     assert all(text.startswith("ok: ") for _, text in rows)

@@ -18,7 +18,7 @@ measurements (see the constants):
     singular value of the centred camera centres (1 for a circle, 0 for a line). A real orbit that turns
     more than :data:`TURN_NEEDS_SPAN_DEG` cannot have collinear centres (cameras on a line looking at one
     region see it from within a half-plane); a linear sweep with little turning passes.
-``smooth_motion`` (video only: frames in order) consecutive frames move smoothly: no change of velocity or
+``smooth_motion`` (video, or an image set whose file order follows the path) consecutive frames move smoothly: no change of velocity or
     angular velocity (per frame of index gap) beyond :data:`JUMP_FACTOR` times the 75th percentile speed, and
     the path does not fold back (successive steps turning by more than 120 deg) at more than
     :data:`MAX_FOLD_FRACTION` of the frames.
@@ -53,6 +53,10 @@ JUMP_MIN_ROTATION_DEG = 5.0
 """Changes of angular velocity below this many degrees per frame are never jumps (hand-held jitter)."""
 MAX_FOLD_FRACTION = 0.15
 """Most fraction of video steps that may reverse direction (turn > 120 deg from the step before)."""
+ORDERED_STEP_RATIO = 0.5
+ORDERED_FRACTION = 0.8
+"""An image set counts as ordered when this fraction of its steps are short (:func:`looks_ordered`); one or
+two misplaced views (the failure to catch) leave 37 of 39 steps short."""
 MIN_CENTRAL_POINTS = 20
 """Fewest SfM points seen by >= 3 views within half the median camera distance of p."""
 DEFAULT_HALF_FOV_DEG = 30.0
@@ -289,7 +293,7 @@ def check_smooth_motion(cameras: CameraSet) -> PoseCheck:
     )
     if jumps.any():
         worst = int(np.argmax(badness))
-        message += f"; the path jumps at frame {int(order[worst + 1])}: the video's poses are not continuous"
+        message += f"; the camera path jumps at frame {int(order[worst + 1])}"
     elif not passed:
         message += "; the path folds back on itself"
     return PoseCheck("smooth_motion", float(jumps.sum() + fold_fraction), MAX_FOLD_FRACTION, passed, message)
@@ -312,16 +316,30 @@ def check_central_points(cameras: CameraSet, focus: np.ndarray) -> Optional[Pose
     return PoseCheck("central_points", float(shared), float(MIN_CENTRAL_POINTS), passed, message)
 
 
+def looks_ordered(cameras: CameraSet) -> bool:
+    """Were the images taken in this order (a photo walk around the plant, named by the phone)? True when at
+    least :data:`ORDERED_FRACTION` of the consecutive steps are shorter than :data:`ORDERED_STEP_RATIO` x the
+    median distance between two cameras. An ordered orbit of n views steps 2 sin(pi / n) of the radius,
+    the median distance is ~1.41 radii: ratio 0.11 at 40 views, 0.37 at 12; a shuffled set ~1."""
+    centres = cameras.centres
+    if len(centres) < 8:
+        return False
+    steps = np.linalg.norm(np.diff(centres, axis=0), axis=1)
+    pairwise = np.linalg.norm(centres[:, None] - centres[None], axis=-1)[np.triu_indices(len(centres), 1)]
+    return bool((steps < ORDERED_STEP_RATIO * np.median(pairwise)).mean() >= ORDERED_FRACTION)
+
+
 def check_poses(cameras: Union[CameraSet, Any], is_video: bool, names: Optional[Sequence[str]] = None) -> PoseCheckReport:
     """Run the checks (module docstring) on a :class:`CameraSet` or a pycolmap Reconstruction (``names``: the
-    frames in capture order; video checks need it). Fewer than 3 cameras: nothing to check."""
+    frames in capture order). ``smooth_motion`` runs for a video and for an image set whose names follow the
+    path (:func:`looks_ordered`). Fewer than 3 cameras: nothing to check."""
     if not isinstance(cameras, CameraSet):
         cameras = CameraSet.from_reconstruction(cameras, names)
     if len(cameras.centres) < 3:
         return PoseCheckReport()
     focus = common_point(cameras)
     checks = [check_common_region(cameras, focus), check_centre_span(cameras)]
-    if is_video:
+    if is_video or looks_ordered(cameras):
         checks.append(check_smooth_motion(cameras))
     central = check_central_points(cameras, focus)
     if central is not None:

@@ -66,7 +66,7 @@ class SfmOptions:
     --no-pose-checks keeps the first model whatever it looks like."""
     retries: bool = True
     """When the pose checks fail, retry with other matching (sequential in file order + loop closure /
-    exhaustive) and then plain SIFT with stricter matching and mapping; --no-retries fails at once."""
+    exhaustive) and then stricter matching and mapping; --no-retries fails at once."""
 
 
 @dataclass
@@ -77,11 +77,13 @@ class Strategy:
     matching: str
     """sequential or exhaustive"""
     strict: bool = False
-    """Plain SIFT, :data:`STRICT_MAX_FEATURES` features, ratio test 0.7, >= 30 inliers per pair, mapper
-    initialisation >= 200 inliers, registration >= 60 inliers at >= 40 %, points kept under 2 px."""
+    """Stricter matching and mapping on the same features: Lowe's ratio test at :data:`STRICT_RATIO`
+    (default 0.8: an ambiguous, repeated feature has a second-best match almost as close), >= 20
+    inliers per pair, points kept under :data:`STRICT_MAX_REPROJ_PX`."""
 
 
-STRICT_MAX_FEATURES = 4096
+STRICT_RATIO = 0.7
+STRICT_MAX_REPROJ_PX = 2.0
 
 
 @dataclass
@@ -126,11 +128,8 @@ def _use_affine(image_dir: Path, names: Sequence[str], options: SfmOptions) -> b
         return max(image.size) <= options.affine_max_size
 
 
-def _extract_features(
-    database: Path, image_dir: Path, names: Sequence[str], options: SfmOptions, strict: bool = False
-) -> None:
-    """SIFT on the CPU, in chunks so that a progress bar can follow; one camera for all frames.
-    ``strict``: plain SIFT with at most :data:`STRICT_MAX_FEATURES` (the strongest) features."""
+def _extract_features(database: Path, image_dir: Path, names: Sequence[str], options: SfmOptions) -> None:
+    """SIFT on the CPU, in chunks so that a progress bar can follow; one camera for all frames."""
     import pycolmap
 
     reader = pycolmap.ImageReaderOptions()
@@ -138,8 +137,8 @@ def _extract_features(
     extraction = pycolmap.FeatureExtractionOptions()
     extraction.num_threads = options.num_threads
     extraction.use_gpu = False
-    extraction.sift.max_num_features = min(options.max_num_features, STRICT_MAX_FEATURES) if strict else options.max_num_features
-    if not strict and _use_affine(image_dir, names, options):
+    extraction.sift.max_num_features = options.max_num_features
+    if _use_affine(image_dir, names, options):
         extraction.sift.estimate_affine_shape = True
         extraction.sift.domain_size_pooling = True
     chunk = 8
@@ -184,8 +183,8 @@ def _match(
     matcher.guided_matching = options.guided_matching
     verification = pycolmap.TwoViewGeometryOptions()
     if strict:
-        matcher.sift.max_ratio = 0.7  # Lowe's ratio test: drop ambiguous (repeated) features
-        verification.min_num_inliers = 30
+        matcher.sift.max_ratio = STRICT_RATIO
+        verification.min_num_inliers = 20
     if matching == "exhaustive":
         with step(f"Matching all {len(names) * (len(names) - 1) // 2} image pairs"):
             pycolmap.match_exhaustive(
@@ -225,10 +224,7 @@ def _map(
     mapping.multiple_models = True
     mapping.min_model_size = 3
     if strict:
-        mapping.mapper.init_min_num_inliers = 200
-        mapping.mapper.abs_pose_min_num_inliers = 60
-        mapping.mapper.abs_pose_min_inlier_ratio = 0.4
-        mapping.mapper.filter_max_reproj_error = 2.0
+        mapping.mapper.filter_max_reproj_error = STRICT_MAX_REPROJ_PX
     models_dir = work_dir / "models"
     if models_dir.exists():
         shutil.rmtree(models_dir)
@@ -248,7 +244,7 @@ def strategies(names: Sequence[str], is_video: bool, options: SfmOptions) -> Lis
     """The attempts in order: the default matching (sequential for video or many images, else exhaustive);
     then the other matching (an image set in file order as a sequence with the loop-closure pairs: a walk
     around the plant; a video exhaustively when it has at most ``exhaustive_max_images`` frames); then
-    the strict features / mapper with sequential matching. pycolmap's vocabulary-tree loop detection and
+    the default matching again with the strict ratio test and point filter. pycolmap's vocabulary-tree loop detection and
     matching need a tree file downloaded from the internet, so they are not among the retries (offline)."""
     first = options.matching
     if first == "auto":
@@ -260,14 +256,14 @@ def strategies(names: Sequence[str], is_video: bool, options: SfmOptions) -> Lis
         attempts.append(Strategy("sequential (file order) + loop closure", "sequential"))
     elif len(names) <= options.exhaustive_max_images:
         attempts.append(Strategy("exhaustive", "exhaustive"))
-    attempts.append(Strategy("strict plain SIFT, sequential + loop closure", "sequential", strict=True))
+    attempts.append(Strategy(f"strict (ratio test {STRICT_RATIO}) {first}", first, strict=True))
     return attempts
 
 
 def _attempt(
     strategy: Strategy, image_dir: Path, names: Sequence[str], work_dir: Path, options: SfmOptions, reuse_features: bool
 ) -> Dict[int, object]:
-    """Features (kept from the previous attempt when ``reuse_features``: its matches are cleared), matching, mapping."""
+    """Features (those of the first attempt when ``reuse_features``: the matches are cleared), matching, mapping."""
     import pycolmap
 
     database = work_dir / "database.db"
@@ -281,7 +277,7 @@ def _attempt(
     else:
         if database.exists():
             database.unlink()
-        _extract_features(database, image_dir, names, options, strategy.strict)
+        _extract_features(database, image_dir, names, options)
     _match(database, work_dir, names, strategy.matching, options, strategy.strict)
     return _map(database, image_dir, work_dir, len(names), options, strategy.strict)
 
@@ -329,7 +325,7 @@ def run_sfm(
     first_report: Optional[PoseCheckReport] = None
     for index, strategy in enumerate(plan):
         pycolmap.set_random_seed(options.seed)
-        reuse = index > 0 and not strategy.strict and not plan[index - 1].strict
+        reuse = index > 0
         with _colmap_log(options.verbose):
             models = _attempt(strategy, image_dir, names, work_dir, options, reuse_features=reuse)
         problem = _registration_problem(models, len(names), need)
