@@ -65,7 +65,8 @@ def test_sfm_colour_without_a_model_falls_back_to_colour_indices(tmp_path: Path)
     (tmp_path / "images").mkdir()
     image, truth = plant_photo(2)
     Image.fromarray(np.round(image * 255).astype(np.uint8)).save(tmp_path / "images" / "a.png")
-    coverage, method = write_masks(tmp_path, ["a.png"], SceneOptions(), None, (256, 192), (256, 192), None)
+    report = write_masks(tmp_path, ["a.png"], SceneOptions(), None, (256, 192), (256, 192), None)
+    coverage, method = report.coverage, report.method
     assert method == "plant" and coverage > 0.05
     written = np.asarray(Image.open(tmp_path / "masks" / "a.png")) > 127
     assert mask_iou(written, truth) > 0.9 and (tmp_path / "masks_preview.png").exists()

@@ -161,7 +161,8 @@ class LlffCommand:
             transforms = import_llff(self.data, scene_dir, self.downscale, self.max_size)
             names = [Path(frame["file_path"]).name for frame in transforms["frames"]]
             size = (transforms["w"], transforms["h"])
-            coverage, mask_method = write_masks(scene_dir, names, self.scene, None, size, size)
+            masks = write_masks(scene_dir, names, self.scene, None, size, size)
+            coverage, mask_method = masks.coverage, masks.method
             if coverage is not None:
                 for frame in transforms["frames"]:
                     frame["mask_path"] = f"masks/{Path(frame['file_path']).name}"

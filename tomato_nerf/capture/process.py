@@ -32,24 +32,30 @@ from tomato_nerf.capture.pyramid import write_pyramid
 from tomato_nerf.capture.scale import ScaleOptions, measure_scale, rescale_reconstruction
 from tomato_nerf.capture.sfm import SfmOptions, run_sfm, write_sparse_depth, write_transforms
 from tomato_nerf.capture.sfm_masks import SfmMaskOptions, sfm_colour_classifier
+from tomato_nerf.capture.geometry_masks import GeometryMaskOptions, GeometryMasker, multiview_consistency
+from tomato_nerf.capture.sfm_masks import orbit_frame
+from tomato_nerf.capture.target_region import find_target_region
 from tomato_nerf.capture.output_folder import RECORD_NAME
 from tomato_nerf.point_cloud_io import read_ply
 
-MaskMethod = Literal["sfm-colour", "plant", "none"]
+MaskMethod = Literal["geometry", "sfm-colour", "plant", "none"]
 
 
 @dataclass
 class SceneOptions:
     """What to write besides images and poses."""
 
-    mask_method: MaskMethod = "sfm-colour"
-    """sfm-colour: colours labelled by the SfM points near / far from the orbit's axis, k-NN vote per pixel
-    (falls back to plant without an orbit); plant: colour indices (ExG + red index, Otsu); none: no masks
-    (ignored with --masks)."""
+    mask_method: MaskMethod = "geometry"
+    """geometry: the target is what the cameras orbit -- stereo says which pixels see a surface inside the orbit's
+    central box rather than behind it, those pixels train a colour vote, GrabCut sharpens the edges
+    (:mod:`tomato_nerf.capture.geometry_masks`; falls back to sfm-colour, then plant, without an orbit);
+    sfm-colour: colours labelled by the SfM points near / far from the orbit's axis, k-NN vote per pixel;
+    plant: colour indices (ExG + red index, Otsu), the last fallback; none: no masks (ignored with --masks)."""
     masks: Optional[Path] = None
     """Folder of user masks (one single-channel image per input image, same size); overrides --mask-method."""
     mask_options: masks_lib.MaskOptions = field(default_factory=masks_lib.MaskOptions)
     sfm_mask_options: SfmMaskOptions = field(default_factory=SfmMaskOptions)
+    geometry_mask_options: GeometryMaskOptions = field(default_factory=GeometryMaskOptions)
     pyramid: Tuple[int, ...] = (2, 4, 8)
     """Downscale factors of the images_N / masks_N copies (empty: none)."""
     sparse_depth: bool = True
@@ -76,11 +82,27 @@ class ProcessSummary:
     mask_coverage: Optional[float]
     """Mean fraction of image pixels inside the masks."""
     mask_method: str
-    """How the masks were made: user, sfm-colour, plant (also when sfm-colour fell back) or none."""
+    """How the masks were made: user, geometry, sfm-colour, plant (also as a fallback, see mask_note) or none."""
     image_size: Tuple[int, int]
     seconds: float
     metric_scale: Optional[Dict[str, Any]] = None
     """transforms.json's ``metric_scale`` (None: no scale source, the scene is in relative units)."""
+    mask_coverage_range: Optional[Tuple[float, float]] = None
+    """Smallest and largest per-frame mask coverage."""
+    mask_consistency: Optional[float] = None
+    """Mean multi-view consistency of the masks (1: they describe one 3-D object; None: no orbit model)."""
+    mask_consistency_min: Optional[float] = None
+    mask_note: str = ""
+    """Why the mask method fell back ("" when none did)."""
+    pose_checks: Optional[Dict[str, Any]] = None
+    """The SfM pose checks (:meth:`tomato_nerf.capture.pose_checks.PoseCheckReport.record`)."""
+    sfm_attempts: List[str] = field(default_factory=list)
+    """The SfM strategies tried, in order, with why each earlier one was rejected."""
+
+    @property
+    def pose_check_rows(self) -> List[Tuple[str, str]]:
+        checks = (self.pose_checks or {}).get("checks", [])
+        return [(f"pose check: {c['name']}", f"{'ok' if c['passed'] else 'FAILED'}: {c['message']}") for c in checks]
 
     @property
     def units(self) -> str:
@@ -116,8 +138,24 @@ class ProcessSummary:
         table.add_row("camera orbit radius", f"{self.camera_orbit_radius:.3f} {self.units}")
         extent = " x ".join(f"{v:.3f}" for v in self.points_extent)
         table.add_row("scene extent (points inside the orbit)", f"{extent} {self.units}")
+        for attempt in self.sfm_attempts[:-1]:
+            table.add_row("SfM retry", attempt)
+        for name, text in self.pose_check_rows:
+            table.add_row(name, text)
         if self.mask_coverage is not None:
-            table.add_row("mask coverage", f"{100 * self.mask_coverage:.1f} % of pixels ({self.mask_method})")
+            text = f"{100 * self.mask_coverage:.1f} % of pixels ({self.mask_method})"
+            if self.mask_coverage_range is not None:
+                low, high = self.mask_coverage_range
+                text += f", per frame {100 * low:.1f}-{100 * high:.1f} %"
+            table.add_row("mask coverage", text)
+            if self.mask_note:
+                table.add_row("mask fallback", self.mask_note)
+            if self.mask_consistency is not None:
+                table.add_row(
+                    "mask multi-view consistency",
+                    f"{self.mask_consistency:.2f} mean, {self.mask_consistency_min:.2f} worst frame "
+                    "(IoU with the others' visual hull; 1 = one 3-D object)",
+                )
         table.add_row("image size", f"{self.image_size[0]} x {self.image_size[1]}")
         table.add_row("time", f"{self.seconds:.1f} s")
         return table
@@ -150,22 +188,66 @@ def validate_user_masks(mask_dir: Path, frames: FrameSet) -> Dict[str, Path]:
     return matched
 
 
+@dataclass
+class MaskReport:
+    """How the masks came out (the summary's mask rows)."""
+
+    method: str
+    """user, geometry, sfm-colour, plant or none."""
+    coverage: Optional[float] = None
+    """Mean fraction of image pixels inside the masks."""
+    coverage_range: Optional[Tuple[float, float]] = None
+    """Smallest and largest per-frame coverage."""
+    consistency: Optional[float] = None
+    """Mean multi-view consistency (:func:`tomato_nerf.capture.geometry_masks.multiview_consistency`)."""
+    consistency_min: Optional[float] = None
+    note: str = ""
+    """Why a fallback was taken ("" when the requested method ran)."""
+    per_frame: Dict[str, Dict[str, float]] = field(default_factory=dict)
+    """{frame: {"coverage", "consistency"}}."""
+
+
+MaskMaker = Callable[[str, np.ndarray], np.ndarray]
+
+
 def _mask_maker(
     scene_dir: Path, names: Sequence[str], options: SceneOptions, reconstruction: Optional[Any]
-) -> Tuple[str, Callable[[np.ndarray], np.ndarray]]:
-    """(method used, image -> mask) for computed masks; sfm-colour falls back to plant when it cannot fit."""
-    if options.mask_method == "sfm-colour":
+) -> Tuple[str, MaskMaker, str, Optional[GeometryMasker]]:
+    """(method used, (name, image) -> mask, why a fallback was taken, the geometry masker if used).
+
+    geometry -> sfm-colour -> plant: each falls back to the next when the capture does not allow it."""
+    load = lambda name: next(read_frames(scene_dir / "images", [name]))  # noqa: E731
+    method, notes = options.mask_method, []
+    if method == "geometry":
+        masker = None
+        if reconstruction is not None:
+            masker = GeometryMasker.fit(reconstruction, names, load, options.geometry_mask_options)
+        if masker is not None:
+            return "geometry", masker.mask, "", masker
+        notes.append("geometry: " + ("no SfM model" if reconstruction is None else "the cameras orbit no central subject (or stereo found too little of it)"))
+        method = "sfm-colour"
+    if method == "sfm-colour":
         classifier = None
         if reconstruction is not None:
             with step("Fitting the SfM-labelled colour classifier"):
-                classifier = sfm_colour_classifier(
-                    reconstruction, names, lambda name: next(read_frames(scene_dir / "images", [name])), options.sfm_mask_options
-                )
+                classifier = sfm_colour_classifier(reconstruction, names, load, options.sfm_mask_options)
         if classifier is not None:
-            return "sfm-colour", classifier.mask
-        why = "no SfM model" if reconstruction is None else "too few SfM points near / far from the orbit's axis"
-        CONSOLE.log(f"[yellow]sfm-colour masks: {why}; plant masks from colour indices instead[/yellow]")
-    return "plant", lambda image: masks_lib.plant_mask(image, options.mask_options)
+            return "sfm-colour", lambda name, image: classifier.mask(image), "; ".join(notes), None
+        notes.append("sfm-colour: " + ("no SfM model" if reconstruction is None else "too few SfM points near / far from the orbit's axis"))
+    note = "; ".join(notes)
+    if note:
+        CONSOLE.log(f"[yellow]{note}; plant masks from colour indices (the last fallback) instead[/yellow]")
+    return "plant", lambda name, image: masks_lib.plant_mask(image, options.mask_options), note, None
+
+
+def preview_indices(count: int, azimuths: Optional[np.ndarray] = None, tiles: int = 12) -> List[int]:
+    """Which frames the contact sheet shows: evenly spaced in azimuth around the orbit when known, else in name order."""
+    if count == 0:
+        return []
+    if azimuths is None:
+        return list(range(0, count, max(1, count // tiles)))[:tiles]
+    order = np.argsort(azimuths)
+    return sorted(int(order[k]) for k in np.linspace(0, count, min(tiles, count), endpoint=False).astype(int))
 
 
 def write_masks(
@@ -176,21 +258,28 @@ def write_masks(
     frame_size: Tuple[int, int],
     source_size: Tuple[int, int],
     reconstruction: Optional[Any] = None,
-) -> Tuple[Optional[float], str]:
-    """``masks/<name>`` for every frame and ``masks_preview.png``; returns (mean coverage, method used).
+) -> MaskReport:
+    """``masks/<name>`` for every frame and ``masks_preview.png`` (frames from all around the orbit).
 
-    ``reconstruction`` (the pycolmap model of the frames) enables ``mask_method="sfm-colour"``.
+    ``reconstruction`` (the pycolmap model of the frames) enables the geometry and sfm-colour methods and the
+    multi-view consistency score.
     """
     if user_masks is None and options.mask_method == "none":
-        return None, "none"
+        return MaskReport(method="none")
     (scene_dir / "masks").mkdir(exist_ok=True)
+    note, masker = "", None
     if user_masks is not None:
         method, description = "user", "Loading user masks"
     else:
-        method, make_mask = _mask_maker(scene_dir, names, options, reconstruction)
-        description = {"sfm-colour": "Computing plant masks (SfM-labelled colours)", "plant": "Computing plant masks (ExG + red, Otsu)"}[method]
-    coverage = []
-    preview_every = max(1, len(names) // 12)
+        method, make_mask, note, masker = _mask_maker(scene_dir, names, options, reconstruction)
+        description = {
+            "geometry": "Computing target masks (stereo-labelled colours + GrabCut)",
+            "sfm-colour": "Computing plant masks (SfM-labelled colours)",
+            "plant": "Computing plant masks (ExG + red, Otsu)",
+        }[method]
+    azimuths = _azimuths(reconstruction, names)
+    show = set(preview_indices(len(names), azimuths))
+    masks: Dict[str, np.ndarray] = {}
     preview_images, preview_masks = [], []
     with progress_bar() as progress:
         for index, (name, image) in enumerate(progress.track(
@@ -199,14 +288,46 @@ def write_masks(
             if user_masks is not None:
                 mask = masks_lib.user_mask(user_masks[name], source_size, frame_size)
             else:
-                mask = make_mask(image)
+                mask = make_mask(name, image)
             masks_lib.save_mask(scene_dir / "masks" / name, mask)
-            coverage.append(float(mask.mean()))
-            if index % preview_every == 0 and len(preview_images) < 12:
+            masks[name] = mask
+            if index in show:
                 preview_images.append(image)
                 preview_masks.append(mask)
     masks_lib.contact_sheet(preview_images, preview_masks).save(scene_dir / "masks_preview.png")
-    return (float(np.mean(coverage)) if coverage else 0.0), method
+    coverage = {name: float(mask.mean()) for name, mask in masks.items()}
+    report = MaskReport(
+        method=method, note=note,
+        coverage=float(np.mean(list(coverage.values()))) if coverage else 0.0,
+        coverage_range=(min(coverage.values()), max(coverage.values())) if coverage else None,
+        per_frame={name: {"coverage": value} for name, value in coverage.items()},
+    )
+    region = masker.region if masker is not None else None
+    if region is None and reconstruction is not None:
+        region = find_target_region(reconstruction, options.geometry_mask_options.region_options())
+    if region is not None and len(masks) >= 3:
+        with step("Scoring the masks' multi-view consistency"):
+            consistency = multiview_consistency(reconstruction, masks, region)
+        for name, value in consistency.items():
+            report.per_frame[name]["consistency"] = value
+        report.consistency = float(np.mean(list(consistency.values())))
+        report.consistency_min = float(min(consistency.values()))
+    return report
+
+
+def _azimuths(reconstruction: Optional[Any], names: Sequence[str]) -> Optional[np.ndarray]:
+    """Each frame's camera azimuth about the orbit's axis (None without a model or when a frame has no pose)."""
+    if reconstruction is None:
+        return None
+    by_name = {image.name: image for image in reconstruction.images.values() if image.has_pose}
+    if not all(name in by_name for name in names) or len(names) < 3:
+        return None
+    centres = np.array([by_name[name].projection_center() for name in names])
+    centroid, axis, _ = orbit_frame(centres)
+    e1 = np.linalg.svd(centres - centroid, full_matrices=False)[2][0]
+    e2 = np.cross(axis, e1)
+    offsets = centres - centroid
+    return np.arctan2(offsets @ e2, offsets @ e1)
 
 
 def process_frames(
@@ -248,9 +369,10 @@ def process_frames(
     for name in set(frames.names) - set(registered):
         (scene_dir / "images" / name).unlink()
     sources = dict(zip(frames.names, frames.sources))
-    coverage, mask_method = write_masks(
+    masks = write_masks(
         scene_dir, registered, scene_options, user_masks, frames.size, frames.source_size, result.reconstruction
     )
+    coverage = masks.coverage
     depth_paths = write_sparse_depth(result.reconstruction, scene_dir) if scene_options.sparse_depth else {}
     for frame in transforms["frames"]:
         name = Path(frame["file_path"]).name
@@ -277,12 +399,20 @@ def process_frames(
         camera_orbit_radius=radius,
         points_extent=extent,
         mask_coverage=coverage,
-        mask_method=mask_method,
+        mask_method=masks.method,
         image_size=frames.size,
         seconds=time.perf_counter() - start_time,
         metric_scale=transforms.get("metric_scale"),
+        mask_coverage_range=masks.coverage_range,
+        mask_consistency=masks.consistency,
+        mask_consistency_min=masks.consistency_min,
+        mask_note=masks.note,
+        pose_checks=result.checks.record() if result.checks.checks else None,
+        sfm_attempts=list(result.attempts),
     )
-    record.update(summary=asdict(summary), frames={name: sources[name] for name in registered})
+    record.update(
+        summary=asdict(summary), frames={name: sources[name] for name in registered}, masks_per_frame=masks.per_frame
+    )
     write_json(scene_dir / RECORD_NAME, record)
     return summary
 

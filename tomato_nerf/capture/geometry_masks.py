@@ -1,0 +1,197 @@
+"""Target masks from the capture's geometry first: what the cameras orbit, seen in front of what lies behind it.
+
+1. Region (:mod:`tomato_nerf.capture.target_region`): the box the cameras orbit, standing on the ground.
+2. Stereo (:mod:`tomato_nerf.capture.region_stereo`): per pixel whose ray crosses the box, is the surface it
+   sees inside the box (score > 0) or behind it (score < 0)? Pixels whose ray misses the box are background.
+3. Colour, trained by geometry: pixels with score > ``plant_score`` are plant samples, pixels with score <
+   ``background_score`` or off the box are background samples (``samples_per_view`` of each per view, CIE Lab);
+   a k-NN vote (:class:`tomato_nerf.capture.sfm_masks.ColourVote`) labels every pixel inside the box's
+   image. Neighbour plants of the same colours never enter the plant samples: stereo puts them behind the box.
+4. Edges (OpenCV's GrabCut, Rother et al. 2004): the vote is the probable label, stereo-confident pixels are
+   hard labels (plant: vote and score > ``plant_score``; background: off the box, or score <
+   ``hard_background_score`` where the vote says background), ``grabcut_iterations`` rounds.
+
+The score of each mask's agreement with the others is :func:`multiview_consistency`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Callable, Dict, List, Optional, Sequence
+
+import cv2
+import numpy as np
+import tyro
+import torch  # noqa: F401  (before pycolmap: pycolmap first, then torch, breaks PIL's PNG writer)
+from jaxtyping import Bool, Float
+from skimage import morphology
+
+from tomato_nerf.capture.region_stereo import RegionStereoOptions, StereoView, grey_at, region_scores
+from tomato_nerf.capture.sfm_masks import ColourVote, SfmMaskOptions, rgb_to_lab
+from tomato_nerf.capture.target_region import TargetRegion, TargetRegionOptions, find_target_region
+from tomato_nerf.progress import progress_bar
+
+
+@dataclass
+class GeometryMaskOptions:
+    """Settings of the geometry-first masks (see the module docstring)."""
+
+    plant_radius: float = 0.55
+    """How far the plant may reach from the orbit's axis, as a fraction of the cameras' distance from it
+    (raise it when the camera circled close around a wide plant)."""
+    plant_score: float = 0.3
+    """Stereo score above which a pixel is a plant sample of the colour vote."""
+    background_score: float = -0.05
+    """Stereo score below which a pixel is a background sample."""
+    hard_background_score: float = -0.15
+    """Stereo score below which GrabCut must keep a pixel (the vote says background) in the background."""
+    samples_per_view: int = 1000
+    grabcut_iterations: int = 3
+    region: tyro.conf.Suppress[TargetRegionOptions] = field(default_factory=TargetRegionOptions)
+    stereo: tyro.conf.Suppress[RegionStereoOptions] = field(default_factory=RegionStereoOptions)
+    colour: tyro.conf.Suppress[SfmMaskOptions] = field(default_factory=SfmMaskOptions)
+    """k of the colour vote, edge refinement and hole filling."""
+
+    def region_options(self) -> TargetRegionOptions:
+        return replace(self.region, inner_radius=self.plant_radius)
+
+
+@dataclass
+class ViewEvidence:
+    """Stereo evidence of one view, upsampled to the frame."""
+
+    score: Float[np.ndarray, "h w"]
+    """0 where stereo has no decision."""
+    hits: Bool[np.ndarray, "h w"]
+
+
+class GeometryMasker:
+    """Masks of one capture; build with :meth:`fit`."""
+
+    def __init__(self, region: TargetRegion, evidence: Dict[str, ViewEvidence], vote: ColourVote, options: GeometryMaskOptions):
+        self.region = region
+        self.evidence = evidence
+        self.vote = vote
+        self.options = options
+
+    @classmethod
+    def fit(
+        cls, reconstruction, names: Sequence[str], load: Callable[[str], np.ndarray], options: Optional[GeometryMaskOptions] = None
+    ) -> Optional["GeometryMasker"]:
+        """None when the capture is no orbit of a subject, or stereo labels too few samples of either class."""
+        options = options or GeometryMaskOptions()
+        region = find_target_region(reconstruction, options.region_options())
+        if region is None:
+            return None
+        images = {image.name: image for image in reconstruction.images.values() if image.has_pose}
+        names = [name for name in names if name in images]
+        frames = {name: _as_float(load(name)) for name in names}
+        views = [_stereo_view(images[name], frames[name], options.stereo.size) for name in names]
+        evidence: Dict[str, ViewEvidence] = {}
+        with progress_bar() as progress:
+            for index in progress.track(range(len(views)), description="Stereo: plant in front of its surroundings"):
+                score, hits = region_scores(views, region, index, options.stereo)
+                height, width = frames[names[index]].shape[:2]
+                evidence[names[index]] = ViewEvidence(
+                    score=cv2.resize(np.nan_to_num(score, nan=0.0), (width, height), interpolation=cv2.INTER_LINEAR),
+                    hits=cv2.resize(hits.astype(np.uint8), (width, height), interpolation=cv2.INTER_NEAREST) > 0,
+                )
+        lab, labels = _colour_samples(frames, evidence, options)
+        vote = ColourVote.fit(lab, labels, options.colour)
+        return None if vote is None else cls(region, evidence, vote, options)
+
+    def mask(self, name: str, image: np.ndarray) -> Bool[np.ndarray, "h w"]:
+        """The target's mask of the frame ``name`` (see the module docstring, steps 3-4)."""
+        image = _as_float(image)
+        evidence = self.evidence[name]
+        hits, score = evidence.hits, evidence.score
+        vote = self.vote.mask(image) & hits
+        labels = np.where(vote, cv2.GC_PR_FGD, cv2.GC_PR_BGD).astype(np.uint8)
+        labels[vote & (score > self.options.plant_score)] = cv2.GC_FGD
+        labels[~vote & (score < self.options.hard_background_score)] = cv2.GC_BGD
+        labels[cv2.dilate(hits.astype(np.uint8), np.ones((5, 5), np.uint8)) == 0] = cv2.GC_BGD
+        probable = (labels == cv2.GC_PR_FGD) | (labels == cv2.GC_FGD)
+        if self.options.grabcut_iterations > 0 and probable.any() and (~probable).any():
+            bgr = np.ascontiguousarray((np.clip(image[..., 2::-1], 0, 1) * 255).astype(np.uint8))
+            models = (np.zeros((1, 65)), np.zeros((1, 65)))
+            cv2.grabCut(bgr, labels, None, models[0], models[1], self.options.grabcut_iterations, cv2.GC_INIT_WITH_MASK)
+        mask = (labels == cv2.GC_FGD) | (labels == cv2.GC_PR_FGD)
+        return morphology.remove_small_holes(mask, max_size=int(self.options.colour.hole_fraction * mask.size) + 1)
+
+
+def _as_float(image: np.ndarray) -> Float[np.ndarray, "h w 3"]:
+    image = np.asarray(image)[..., :3]
+    return image.astype(np.float32) / 255.0 if image.dtype == np.uint8 else image.astype(np.float32)
+
+
+def _stereo_view(image, frame: np.ndarray, size: int) -> StereoView:
+    grey = grey_at(frame, size)
+    pose = image.cam_from_world()
+    return StereoView(
+        name=image.name, grey=grey, camera=image.camera, rotation=pose.rotation.matrix(),
+        translation=np.asarray(pose.translation), scale=frame.shape[1] / grey.shape[1],
+    )
+
+
+def _colour_samples(frames: Dict[str, np.ndarray], evidence: Dict[str, ViewEvidence], options: GeometryMaskOptions):
+    """Lab colours and labels (1 plant) of stereo-confident pixels, ``samples_per_view`` per class per view."""
+    rng = np.random.default_rng(0)
+    colours: List[np.ndarray] = []
+    labels: List[np.ndarray] = []
+    for name, frame in frames.items():
+        view = evidence[name]
+        plant = view.hits & (view.score > options.plant_score)
+        background = ~view.hits | (view.score < options.background_score)
+        for where, label in ((plant, 1), (background, 0)):
+            rows, cols = np.nonzero(where)
+            pick = rng.choice(len(rows), size=min(options.samples_per_view, len(rows)), replace=False)
+            colours.append(frame[rows[pick], cols[pick]])
+            labels.append(np.full(len(pick), label, dtype=np.int8))
+    if not colours:
+        return None, None
+    rgb = np.clip(np.round(np.concatenate(colours) * 255.0), 0, 255).astype(np.uint8)
+    return rgb_to_lab(rgb), np.concatenate(labels)
+
+
+def multiview_consistency(
+    reconstruction, masks: Dict[str, Bool[np.ndarray, "h w"]], region: TargetRegion, resolution: int = 80, agree: float = 0.9
+) -> Dict[str, float]:
+    """Per frame, IoU of its mask with the silhouette of the others' robust visual hull.
+
+    A voxel of the region's box is kept when it projects inside the masks of at least ``agree`` of the views
+    that see it; the kept voxels are projected back into each frame (closed by 3 px). 1 = the masks describe
+    one 3-D object; a frame whose mask holds something the others do not see there scores lower.
+    """
+    images = {image.name: image for image in reconstruction.images.values() if image.has_pose and image.name in masks}
+    axes = [region.box_min[k] + (region.box_max[k] - region.box_min[k]) * (np.arange(resolution) + 0.5) / resolution for k in range(3)]
+    local = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    world = region.origin + local @ region.frame
+    inside = np.zeros(len(world))
+    seen = np.zeros(len(world))
+    pixels = {}
+    for name, image in images.items():
+        rows, cols, visible = _project(image, world, masks[name].shape)
+        pixels[name] = (rows, cols, visible)
+        inside[visible] += masks[name][rows[visible], cols[visible]]
+        seen += visible
+    kept = (seen >= 3) & (inside >= agree * seen)
+    scores = {}
+    for name, (rows, cols, visible) in pixels.items():
+        mask = masks[name]
+        hull = np.zeros(mask.shape, dtype=np.uint8)
+        hull[rows[visible & kept], cols[visible & kept]] = 1
+        hull = cv2.morphologyEx(hull, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)) > 0
+        union = (hull | mask).sum()
+        scores[name] = 1.0 if union == 0 else float((hull & mask).sum() / union)
+    return scores
+
+
+def _project(image, points: np.ndarray, shape) -> tuple:
+    pose = image.cam_from_world()
+    in_camera = points @ pose.rotation.matrix().T + np.asarray(pose.translation)
+    front = in_camera[:, 2] > 1e-9
+    uv = np.full((len(points), 2), -1.0)
+    uv[front] = image.camera.img_from_cam(in_camera[front])
+    cols, rows = np.floor(uv[:, 0]).astype(np.int64), np.floor(uv[:, 1]).astype(np.int64)
+    visible = front & (cols >= 0) & (cols < shape[1]) & (rows >= 0) & (rows < shape[0])
+    return np.where(visible, rows, 0), np.where(visible, cols, 0), visible

@@ -1,0 +1,178 @@
+"""Where the target plant is, from the capture's own geometry: the region the cameras orbit, above the ground.
+
+A capture that circles a plant has it on the orbit's axis (camera centres c_i, centroid c, orbit
+radius r = mean |c_i - c|, axis n = normal of their best-fit plane, see
+:func:`tomato_nerf.capture.sfm_masks.orbit_frame`). Up is the mean of the cameras' own up vectors
+(-y of the OpenCV camera in world coordinates: a phone is held upright), and n is oriented along it.
+
+1. The ground: the dominant plane of the SfM points within ``ground_search`` r of the axis
+   (RANSAC, open3d's ``segment_plane``), accepted when its normal is within ``max_ground_tilt`` of up,
+   the cameras stand above it and it holds at least ``min_ground_fraction`` of those points.
+2. The target's points: reliable SfM points (track >= 3, error <= 3 x median) with radial distance
+   rho < ``inner_radius`` r and more than ``ground_clearance`` r above the ground.
+3. The target box: their 1-99 % extent along the frame (e1, e2, up), grown by ``box_margin`` of its
+   size, its floor on the ground plane (the pot stands there).
+
+Rays are tested against the box by the slab method; the ground plane is an occluder, so a floor
+pixel in front of the pot has an empty in-box interval.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional, Tuple
+
+import numpy as np
+from jaxtyping import Float
+
+from tomato_nerf.capture.sfm_masks import orbit_frame, radial_distance
+
+
+@dataclass
+class TargetRegionOptions:
+    """How the target's region is found; lengths are fractions of the orbit radius r."""
+
+    inner_radius: float = 0.55
+    """SfM points closer than this to the orbit's axis can be the target (its half-width must be smaller:
+    raise it when the camera moved close around a wide plant)."""
+    ground_search: float = 1.5
+    """Points within this of the axis are searched for the ground plane."""
+    ground_tolerance: float = 0.01
+    """RANSAC inlier distance of the ground plane."""
+    ground_clearance: float = 0.02
+    """Target points must lie this far above the ground (floor texture is not the plant)."""
+    max_ground_tilt_deg: float = 25.0
+    min_ground_fraction: float = 0.15
+    box_margin: float = 0.08
+    """Grow the target box by this fraction of its size on every side (thin leaf tips have no SfM points)."""
+    min_points: int = 30
+    """Fewer target points than this: no region (the caller falls back to colour)."""
+    min_turn_deg: float = 120.0
+    """The cameras must see the axis from azimuths spanning at least this much (an orbit, not a forward-facing capture)."""
+
+
+@dataclass
+class TargetRegion:
+    """The target's box in the orbit frame and the ground plane (world coordinates, SfM units)."""
+
+    origin: Float[np.ndarray, "3"]
+    frame: Float[np.ndarray, "3 3"]
+    """Rows e1, e2, up."""
+    box_min: Float[np.ndarray, "3"]
+    box_max: Float[np.ndarray, "3"]
+    ground: Optional[Tuple[np.ndarray, float]]
+    """(unit normal pointing up, offset d) with n . x + d = 0 on the ground, or None (no floor seen)."""
+    orbit_radius: float
+    num_points: int
+
+    def to_frame(self, points: Float[np.ndarray, "*b 3"]) -> Float[np.ndarray, "*b 3"]:
+        return (points - self.origin) @ self.frame.T
+
+    def ray_interval(
+        self, origins: Float[np.ndarray, "n 3"], directions: Float[np.ndarray, "n 3"]
+    ) -> Tuple[np.ndarray, np.ndarray]:
+        """(t_near, t_far) of each ray x = o + t d inside the box and in front of the ground (empty: t_far <= t_near).
+
+        Slab method per axis a: t = (box_a - o_a) / d_a; the ground cuts t_far at n . (o + t d) + d0 = 0.
+        """
+        o = self.to_frame(origins)
+        d = directions @ self.frame.T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            safe = np.where(np.abs(d) < 1e-12, 1e-12, d)
+            t0 = (self.box_min - o) / safe
+            t1 = (self.box_max - o) / safe
+        t_near = np.maximum(np.minimum(t0, t1).max(axis=1), 0.0)
+        t_far = np.maximum(t0, t1).min(axis=1)
+        if self.ground is not None:
+            normal, offset = self.ground
+            height = origins @ normal + offset
+            rate = directions @ normal
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t_ground = np.where(rate < 0, -height / np.where(rate < 0, rate, -1.0), np.inf)
+            t_far = np.minimum(t_far, t_ground)
+        return t_near, t_far
+
+    def record(self) -> dict:
+        size = (self.box_max - self.box_min) / self.orbit_radius
+        return {
+            "box_size_in_orbit_radii": [round(float(v), 3) for v in size],
+            "ground_plane": self.ground is not None,
+            "target_points": self.num_points,
+        }
+
+
+def camera_up(rotations: Float[np.ndarray, "n 3 3"]) -> np.ndarray:
+    """Mean world direction of the cameras' up (-y of the OpenCV camera; rows of R_cam_from_world)."""
+    up = -rotations[:, 1, :].mean(axis=0)
+    return up / max(np.linalg.norm(up), 1e-12)
+
+
+def azimuth_span_deg(centres: np.ndarray, origin: np.ndarray, frame: np.ndarray) -> float:
+    """Largest azimuth interval the camera centres cover around the axis (360 minus the widest empty gap)."""
+    local = (centres - origin) @ frame.T
+    angles = np.sort(np.degrees(np.arctan2(local[:, 1], local[:, 0])))
+    if len(angles) < 2:
+        return 0.0
+    gaps = np.diff(np.concatenate([angles, angles[:1] + 360.0]))
+    return float(360.0 - gaps.max())
+
+
+def _ground_plane(points: np.ndarray, up: np.ndarray, centres: np.ndarray, radius: float, options: TargetRegionOptions):
+    if len(points) < 50:
+        return None
+    import open3d as o3d
+
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points.astype(np.float64)))
+    plane, inliers = cloud.segment_plane(options.ground_tolerance * radius, 3, 1000)
+    normal, offset = np.asarray(plane[:3], dtype=float), float(plane[3])
+    scale = np.linalg.norm(normal)
+    normal, offset = normal / scale, offset / scale
+    if normal @ up < 0:
+        normal, offset = -normal, -offset
+    tilt = np.degrees(np.arccos(np.clip(normal @ up, -1.0, 1.0)))
+    cameras_above = np.mean(centres @ normal + offset > 0) > 0.9
+    if tilt > options.max_ground_tilt_deg or not cameras_above or len(inliers) < options.min_ground_fraction * len(points):
+        return None
+    return normal, offset
+
+
+def find_target_region(reconstruction, options: Optional[TargetRegionOptions] = None) -> Optional[TargetRegion]:
+    """The region the cameras orbit (see the module docstring), or None when the capture is no orbit of a subject."""
+    options = options or TargetRegionOptions()
+    images = [image for image in reconstruction.images.values() if image.has_pose]
+    if len(images) < 3 or reconstruction.num_points3D() == 0:
+        return None
+    centres = np.array([image.projection_center() for image in images])
+    rotations = np.array([image.cam_from_world().rotation.matrix() for image in images])
+    centroid, axis, radius = orbit_frame(centres)
+    up = camera_up(rotations)
+    axis = axis if axis @ up >= 0 else -axis
+    e1 = np.cross(axis, [1.0, 0.0, 0.0] if abs(axis[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    frame = np.stack([e1, np.cross(axis, e1), axis])
+    if azimuth_span_deg(centres, centroid, frame) < options.min_turn_deg:
+        return None
+    points = reconstruction.points3D
+    xyz = np.array([p.xyz for p in points.values()])
+    errors = np.array([p.error for p in points.values()])
+    tracks = np.array([p.track.length() for p in points.values()])
+    reliable = (tracks >= 3) & (errors <= 3.0 * np.median(errors))
+    rho = radial_distance(xyz, centroid, axis, radius)
+    ground = _ground_plane(xyz[reliable & (rho < options.ground_search)], axis, centres, radius, options)
+    candidate = reliable & (rho < options.inner_radius)
+    if ground is not None:
+        normal, offset = ground
+        candidate &= xyz @ normal + offset > options.ground_clearance * radius
+    if candidate.sum() < options.min_points:
+        return None
+    local = (xyz[candidate] - centroid) @ frame.T
+    low, high = np.percentile(local, [1, 99], axis=0)
+    grow = options.box_margin * (high - low)
+    low, high = low - grow, high + grow
+    if ground is not None:  # the box stands on the ground: its floor is where the plane crosses the axis
+        normal, offset = ground
+        low[2] = -(centroid @ normal + offset) / max(normal @ axis, 1e-6)
+    return TargetRegion(
+        origin=centroid, frame=frame, box_min=low, box_max=high, ground=ground,
+        orbit_radius=radius, num_points=int(candidate.sum()),
+    )
