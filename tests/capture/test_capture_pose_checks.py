@@ -177,3 +177,23 @@ def test_steep_orbit_passes_and_its_centres_on_a_line_fail_the_span():
     c2w[:, :3, 3] = np.linspace(-1, 1, len(c2w))[:, None] * np.array([1.0, 0.0, 0.0])
     span = next(check for check in check_poses(_cameras(c2w, rng), is_video=False).checks if check.name == "centre_span")
     assert not span.passed and span.message.startswith("camera centres collinear")
+
+
+def test_photo_set_breaking_off_passes_but_a_video_does_not():
+    """Photos in file order: an orbit, then three close-ups from elsewhere (a break, not a spike) is a capture;
+    the same poses as a video are a jump."""
+    rng = np.random.default_rng(12)
+    c2w = np.concatenate([_orbit(36), np.stack([look_at(np.array([0.3, 0.3 + 0.1 * k, 0.5]), np.zeros(3)) for k in range(3)])])
+    assert check_poses(_cameras(c2w, rng), is_video=False).passed
+    assert _failed(check_poses(_cameras(c2w, rng), is_video=True)) == ["smooth_motion"]
+
+
+def test_photo_set_folded_onto_itself_fails():
+    """Measured on a regular-texture orbit: SfM put views 0-7, 8-27 and 28-39 on three overlapping arcs (the
+    scene's 4-fold symmetry); every camera still aims at the plant and the centres span a circle."""
+    rng = np.random.default_rng(13)
+    azimuth = np.radians(np.concatenate([-172 + 7 * np.arange(8), -52 + 10.5 * np.arange(20), 29 + 13.7 * np.arange(12)]))
+    c2w = np.stack([look_at(np.array([np.cos(a), np.sin(a), 0.2]), np.zeros(3)) for a in azimuth])
+    report = check_poses(_cameras(c2w, rng), is_video=False)
+    assert _failed(report) == ["smooth_motion"], report.rows()
+    assert "jumps at frame 28" in report.first_failure.message  # the larger of its two breaks

@@ -18,7 +18,8 @@ measurements (see the constants):
     singular value of the centred camera centres (1 for a circle, 0 for a line). A real orbit that turns
     more than :data:`TURN_NEEDS_SPAN_DEG` cannot have collinear centres (cameras on a line looking at one
     region see it from within a half-plane); a linear sweep with little turning passes.
-``smooth_motion`` (video, or an image set whose file order follows the path) consecutive frames move smoothly: no change of velocity or
+``smooth_motion`` (video, or an image set whose file order follows the path: then breaks near its ends are
+    allowed) consecutive frames move smoothly: no change of velocity or
     angular velocity (per frame of index gap) beyond :data:`JUMP_FACTOR` times the 75th percentile speed, and
     the path does not fold back (successive steps turning by more than 120 deg) at more than
     :data:`MAX_FOLD_FRACTION` of the frames.
@@ -57,6 +58,8 @@ ORDERED_STEP_RATIO = 0.5
 ORDERED_FRACTION = 0.8
 """An image set counts as ordered when this fraction of its steps are short (:func:`looks_ordered`); one or
 two misplaced views (the failure to catch) leave 37 of 39 steps short."""
+PHOTO_BREAK_ENDS = 0.15
+"""Fraction of a photo set at either end where the path may break off (extra photos before / after the orbit)."""
 MIN_CENTRAL_POINTS = 20
 """Fewest SfM points seen by >= 3 views within half the median camera distance of p."""
 DEFAULT_HALF_FOV_DEG = 30.0
@@ -259,11 +262,18 @@ def check_centre_span(cameras: CameraSet) -> PoseCheck:
     return PoseCheck("centre_span", ratio, MIN_SPAN_RATIO if needs_span else 0.0, passed, message)
 
 
-def check_smooth_motion(cameras: CameraSet) -> PoseCheck:
+def check_smooth_motion(cameras: CameraSet, photos: bool = False) -> PoseCheck:
     """Jumps: the change of velocity between successive steps, ``|v_{j+1} - v_j|`` with ``v_j = (c_{j+1} - c_j) /
     gap_j``, against the 75th percentile speed; the same with the angular velocity (rotation vector of
     ``R_j^T R_{j+1}`` per frame, in the camera frame). A frame registered off the path makes a spike (in and
-    out), a broken path one large change; a smooth orbit changes its velocity by ~2 pi / n of its speed."""
+    out), a broken path one large change; a smooth orbit changes its velocity by ~2 pi / n of its speed.
+
+    ``photos`` (an image set in file order): a break of the path within the first or last
+    :data:`PHOTO_BREAK_ENDS` of the frames is allowed (close-ups before or after the orbit), unless it is a
+    spike, a frame off a path that its neighbours continue (``|c_{j+2} - c_j|`` and the rotation
+    ``R_j -> R_{j+2}`` per frame within 1.5x the usual step): a wrongly registered view. No fold-back test.
+    Measured on a regular-texture orbit (40 views, plain SIFT, 1 thread): a model folded onto itself by the
+    scene's 4-fold symmetry (rotation errors 45 deg) breaks at frames 8 and 28 of 40 and passes every other check."""
     from scipy.spatial.transform import Rotation
 
     order = np.arange(len(cameras.centres)) if cameras.order is None else np.asarray(cameras.order)
@@ -282,9 +292,19 @@ def check_smooth_motion(cameras: CameraSet) -> PoseCheck:
         rotation_change / max(JUMP_FACTOR * np.percentile(turn, 75), JUMP_MIN_ROTATION_DEG),
     )
     jumps = badness > 1.0
+    if photos:
+        skip_gap = (gap[:-1] + gap[1:])[:, 0]
+        skip_move = np.linalg.norm(cameras.centres[2:] - cameras.centres[:-2], axis=1) / skip_gap
+        skip = np.swapaxes(cameras.rotations[:-2], 1, 2) @ cameras.rotations[2:]
+        skip_turn = np.degrees(Rotation.from_matrix(skip).magnitude()) / skip_gap
+        continues = (skip_move <= 1.5 * np.percentile(speed, 75)) & (skip_turn <= 1.5 * np.percentile(turn, 75) + JUMP_MIN_ROTATION_DEG)
+        position = np.arange(1, len(order) - 1) / (len(order) - 1)
+        counts = continues | ((position > PHOTO_BREAK_ENDS) & (position < 1 - PHOTO_BREAK_ENDS))
+        jumps &= counts
+        badness = np.where(counts, badness, 0.0)
     moving = speed > 0.25 * np.median(speed)
     both = moving[:-1] & moving[1:]
-    folds = both & (_angles_deg(moves[:-1], moves[1:]) > 120.0)
+    folds = both & (_angles_deg(moves[:-1], moves[1:]) > 120.0) & (not photos)
     fold_fraction = float(folds.sum() / max(both.sum(), 1))
     passed = not jumps.any() and fold_fraction <= MAX_FOLD_FRACTION
     message = (
@@ -340,7 +360,7 @@ def check_poses(cameras: Union[CameraSet, Any], is_video: bool, names: Optional[
     focus = common_point(cameras)
     checks = [check_common_region(cameras, focus), check_centre_span(cameras)]
     if is_video or looks_ordered(cameras):
-        checks.append(check_smooth_motion(cameras))
+        checks.append(check_smooth_motion(cameras, photos=not is_video))
     central = check_central_points(cameras, focus)
     if central is not None:
         checks.append(central)

@@ -313,8 +313,10 @@ def run_sfm(
     options: Optional[SfmOptions] = None,
     source: Optional[Path] = None,
 ) -> SfmResult:
-    """Solve the poses of ``image_dir/<names>``; InputError (naming ``source``) when too few get one, or
-    when no strategy gives poses that pass the checks (:mod:`tomato_nerf.capture.pose_checks`)."""
+    """Solve the poses of ``image_dir/<names>``: the attempts of :func:`strategies` in turn until one registers
+    ``min_registered_fraction`` of the images with poses that pass :mod:`tomato_nerf.capture.pose_checks`
+    (each attempt logged); InputError (naming ``source``) when none does: the failed check of the first
+    attempt that registered enough images, else the first attempt's registration problem."""
     import pycolmap
 
     options = options or SfmOptions()
@@ -323,15 +325,14 @@ def run_sfm(
     plan = strategies(names, is_video, options) if options.pose_checks else strategies(names, is_video, _no_retries(options))
     attempts: List[str] = []
     first_report: Optional[PoseCheckReport] = None
+    first_problem: Optional[str] = None
     for index, strategy in enumerate(plan):
         pycolmap.set_random_seed(options.seed)
-        reuse = index > 0
         with _colmap_log(options.verbose):
-            models = _attempt(strategy, image_dir, names, work_dir, options, reuse_features=reuse)
+            models = _attempt(strategy, image_dir, names, work_dir, options, reuse_features=index > 0)
         problem = _registration_problem(models, len(names), need)
         if problem is not None:
-            if index == 0:
-                raise InputError(problem, path=source or image_dir, fix="film slower / closer, keep more frames (smaller --every) or use sharper images")
+            first_problem = first_problem or problem
             attempts.append(f"{strategy.name}: {problem}")
             CONSOLE.log(f"[yellow]SfM attempt {index + 1} ({strategy.name}): {problem}[/yellow]")
             continue
@@ -345,8 +346,11 @@ def run_sfm(
         if report.passed:
             return SfmResult(reconstruction=best, num_images=len(names), num_models=len(models), checks=report, attempts=attempts)
     failure = first_report.first_failure if first_report is not None else None
-    if failure is None:  # every retry registered too few images
-        raise InputError(attempts[0].split(": ", 1)[1], path=source or image_dir, fix="film slower / closer")
+    if failure is None:  # no attempt registered enough images
+        raise InputError(
+            first_problem, path=source or image_dir,
+            fix="film slower / closer, keep more frames (smaller --every) or use sharper images",
+        )
     raise InputError(
         f"SfM poses are not the capture ({failure.message}; {CHECK_ADVICE[failure.name]}), "
         f"also after {len(attempts) - 1} retries ({', '.join(s.name for s in plan[1:]) or 'none'})",
