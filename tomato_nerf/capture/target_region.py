@@ -7,7 +7,8 @@ radius r = mean |c_i - c|, axis n = normal of their best-fit plane, see
 
 1. The ground: the dominant plane of the SfM points within ``ground_search`` r of the axis
    (RANSAC, open3d's ``segment_plane``), accepted when its normal is within ``max_ground_tilt`` of up,
-   the cameras stand above it and it holds at least ``min_ground_fraction`` of those points.
+   the cameras stand above it, it holds at least ``min_ground_fraction`` of those points and they reach
+   ``min_ground_spread`` r from the axis (the soil surface in the pot is a plane too).
 2. The target's points: reliable SfM points (track >= 3, error <= 3 x median) with radial distance
    rho < ``inner_radius`` r and more than ``ground_clearance`` r above the ground.
 3. The target box: their 1-99 % extent along the frame (e1, e2, up), grown by ``box_margin`` of its
@@ -43,6 +44,9 @@ class TargetRegionOptions:
     """Target points must lie this far above the ground (floor texture is not the plant)."""
     max_ground_tilt_deg: float = 25.0
     min_ground_fraction: float = 0.15
+    min_ground_spread: float = 0.7
+    """The ground's points must reach this far from the axis (90th percentile): a floor around the plant,
+    not the soil surface in its pot."""
     box_margin: float = 0.08
     """Grow the target box by this fraction of its size on every side (thin leaf tips have no SfM points)."""
     min_points: int = 30
@@ -117,7 +121,9 @@ def azimuth_span_deg(centres: np.ndarray, origin: np.ndarray, frame: np.ndarray)
     return float(360.0 - gaps.max())
 
 
-def _ground_plane(points: np.ndarray, up: np.ndarray, centres: np.ndarray, radius: float, options: TargetRegionOptions):
+def _ground_plane(
+    points: np.ndarray, rho: np.ndarray, up: np.ndarray, centres: np.ndarray, radius: float, options: TargetRegionOptions
+):
     if len(points) < 50:
         return None
     import open3d as o3d
@@ -131,7 +137,13 @@ def _ground_plane(points: np.ndarray, up: np.ndarray, centres: np.ndarray, radiu
         normal, offset = -normal, -offset
     tilt = np.degrees(np.arccos(np.clip(normal @ up, -1.0, 1.0)))
     cameras_above = np.mean(centres @ normal + offset > 0) > 0.9
-    if tilt > options.max_ground_tilt_deg or not cameras_above or len(inliers) < options.min_ground_fraction * len(points):
+    spread = np.percentile(rho[np.asarray(inliers, dtype=np.int64)], 90) if len(inliers) else 0.0
+    if (
+        tilt > options.max_ground_tilt_deg
+        or not cameras_above
+        or len(inliers) < options.min_ground_fraction * len(points)
+        or spread < options.min_ground_spread  # the soil in the pot or a table top under it, not the floor
+    ):
         return None
     return normal, offset
 
@@ -158,7 +170,8 @@ def find_target_region(reconstruction, options: Optional[TargetRegionOptions] = 
     tracks = np.array([p.track.length() for p in points.values()])
     reliable = (tracks >= 3) & (errors <= 3.0 * np.median(errors))
     rho = radial_distance(xyz, centroid, axis, radius)
-    ground = _ground_plane(xyz[reliable & (rho < options.ground_search)], axis, centres, radius, options)
+    near_axis = reliable & (rho < options.ground_search)
+    ground = _ground_plane(xyz[near_axis], rho[near_axis], axis, centres, radius, options)
     candidate = reliable & (rho < options.inner_radius)
     if ground is not None:
         normal, offset = ground

@@ -1,0 +1,132 @@
+"""The target region's ray intervals and the two-range stereo, against plain reference computations.
+
+A small ray-cast world: a textured square card (the 'plant') inside the target box in front of a textured
+wall far behind it, seen by five pinhole cameras on an arc; the stereo score must be positive on the card's
+pixels and negative on the wall's, and the ZNCC cost must equal a loop over windows.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from tomato_nerf.capture.region_stereo import RegionStereoOptions, StereoView, _window_cost, region_scores
+from tomato_nerf.capture.target_region import TargetRegion, _ground_plane, azimuth_span_deg, TargetRegionOptions
+
+SIZE, FOCAL = 64, 70.0
+
+
+def _box(ground=None) -> TargetRegion:
+    return TargetRegion(
+        origin=np.zeros(3), frame=np.eye(3), box_min=np.array([-0.3, -0.3, 0.0]), box_max=np.array([0.3, 0.3, 0.8]),
+        ground=ground, orbit_radius=2.0, num_points=100,
+    )
+
+
+def test_ray_interval_matches_sampling_along_the_rays():
+    rng = np.random.default_rng(0)
+    region = _box(ground=(np.array([0.0, 0.0, 1.0]), -0.2))  # floor at z = 0.2 cuts the box
+    origins = rng.uniform([-2, -2, 0.25], [2, 2, 3.0], (400, 3))  # cameras stand above the ground
+    directions = rng.normal(size=(400, 3))
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    t_near, t_far = region.ray_interval(origins, directions)
+    t = np.linspace(0, 6, 6001)
+    points = origins[:, None] + t[None, :, None] * directions[:, None]
+    inside = np.all((points >= region.box_min) & (points <= region.box_max), axis=-1)
+    in_front_of_ground = np.cumprod(points[..., 2] >= 0.2, axis=1).astype(bool)  # the ground occludes what lies past it
+    reference = inside & in_front_of_ground
+    for k in range(len(origins)):
+        hit = reference[k]
+        if hit.sum() < 3:
+            assert t_far[k] - t_near[k] < 0.01
+            continue
+        assert t_far[k] > t_near[k]
+        assert abs(t[hit].min() - t_near[k]) < 2e-3 and abs(t[hit].max() - t_far[k]) < 2e-3
+
+
+def test_azimuth_span_of_an_orbit_and_of_a_forward_facing_arc():
+    angles = np.radians(np.arange(0, 360, 10))
+    orbit = np.stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)], 1)
+    assert azimuth_span_deg(orbit, np.zeros(3), np.eye(3)) == pytest.approx(350.0)
+    arc = orbit[:4]  # 0-30 deg
+    assert azimuth_span_deg(arc, np.zeros(3), np.eye(3)) == pytest.approx(30.0)
+
+
+def test_ground_plane_is_the_floor_not_the_soil_in_the_pot():
+    rng = np.random.default_rng(1)
+    centres = np.stack([2 * np.cos(np.linspace(0, 6, 30)), 2 * np.sin(np.linspace(0, 6, 30)), np.full(30, 1.2)], 1)
+    floor = np.c_[rng.uniform(-3, 3, (600, 2)), np.zeros(600)]
+    plant = rng.normal(0, 0.15, (300, 3)) + np.array([0, 0, 0.6])
+    soil = np.c_[rng.uniform(-0.15, 0.15, (400, 2)), np.full(400, 0.3)]
+    up = np.array([0.0, 0.0, 1.0])
+    options = TargetRegionOptions()
+    with_floor = np.concatenate([floor, plant, soil])
+    rho = np.linalg.norm(with_floor[:, :2], axis=1) / 2.0
+    normal, offset = _ground_plane(with_floor, rho, up, centres, 2.0, options)
+    assert normal @ up > 0.99 and abs(offset) < 0.03
+    no_floor = np.concatenate([plant, soil])
+    assert _ground_plane(no_floor, np.linalg.norm(no_floor[:, :2], axis=1) / 2.0, up, centres, 2.0, options) is None
+
+
+def test_window_cost_is_one_minus_zncc_of_each_window():
+    rng = np.random.default_rng(2)
+    reference = torch.from_numpy(rng.uniform(0, 1, (12, 12)).astype(np.float32))
+    warped = torch.from_numpy(rng.uniform(0, 1, (2, 12, 12)).astype(np.float32))
+    warped[1] = 0.5 * reference + 0.2  # a gain and an offset: ZNCC 1, cost 0
+    warped[0, 0, 0] = float("nan")  # a source pixel off its frame
+    cost = _window_cost(reference, warped, 3).numpy()
+    assert np.allclose(cost[1, 1:-1, 1:-1], 0.0, atol=1e-4)
+    for i, j in [(5, 5), (2, 9), (10, 3)]:
+        a = reference[i - 1 : i + 2, j - 1 : j + 2].numpy().ravel()
+        b = warped[0, i - 1 : i + 2, j - 1 : j + 2].numpy().ravel()
+        zncc = np.mean((a - a.mean()) * (b - b.mean())) / (a.std() * b.std())
+        assert cost[0, i, j] == pytest.approx(1 - zncc, abs=1e-4)
+    assert np.isnan(cost[0, 1, 1]) and not np.isnan(cost[0, 3, 3])  # windows touching the missing pixel
+
+
+def _texture(u: np.ndarray, v: np.ndarray, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    out = np.zeros_like(u)
+    for _ in range(12):
+        k = rng.uniform(4, 25, 2)
+        out += np.sin(k[0] * u + rng.uniform(0, 6)) * np.sin(k[1] * v + rng.uniform(0, 6))
+    return 0.5 + 0.08 * out
+
+
+def _render(camera_from_world: np.ndarray, centre: np.ndarray) -> tuple:
+    """Grey image and 'card' mask: a card x in [-0.2, 0.2], z in [0.2, 0.6] at y = 0; a wall at y = 6."""
+    jj, ii = np.meshgrid(np.arange(SIZE) + 0.5, np.arange(SIZE) + 0.5)
+    rays = np.stack([(jj - SIZE / 2) / FOCAL, (ii - SIZE / 2) / FOCAL, np.ones_like(jj)], -1) @ camera_from_world[:3, :3]
+    t_card = (0.0 - centre[1]) / rays[..., 1]
+    hit = centre + t_card[..., None] * rays
+    card = (t_card > 0) & (np.abs(hit[..., 0]) < 0.2) & (hit[..., 2] > 0.2) & (hit[..., 2] < 0.6)
+    t_wall = (6.0 - centre[1]) / rays[..., 1]
+    wall = centre + t_wall[..., None] * rays
+    image = np.where(card, _texture(hit[..., 0], hit[..., 2], 1), _texture(wall[..., 0] / 3, wall[..., 2] / 3, 2))
+    return image.astype(np.float32), card
+
+
+def test_stereo_puts_the_card_inside_the_region_and_the_wall_behind_it():
+    import pycolmap
+
+    views, masks = [], []
+    for azimuth in np.radians([-16, -8, 0, 8, 16]):
+        centre = np.array([2.0 * np.sin(azimuth), -2.0 * np.cos(azimuth), 0.4])
+        forward = np.array([0.0, 0.0, 0.4]) - centre
+        forward /= np.linalg.norm(forward)
+        right = np.cross(forward, [0.0, 0.0, 1.0])
+        right /= np.linalg.norm(right)
+        rotation = np.stack([right, np.cross(forward, right), forward])  # OpenCV: x right, y down, z forward
+        image, card = _render(np.c_[rotation.T, np.zeros(3)].T, centre)
+        camera = pycolmap.Camera(model="SIMPLE_PINHOLE", width=SIZE, height=SIZE, params=[FOCAL, SIZE / 2, SIZE / 2])
+        views.append(StereoView(f"{len(views)}", torch.from_numpy(image), camera, rotation, -rotation @ centre, 1.0))
+        masks.append(card)
+    score, hits = region_scores(views, _box(), 2, RegionStereoOptions(size=SIZE, sources=4, window=5))
+    card = masks[2]
+    inner = card & np.roll(card, 3, 0) & np.roll(card, -3, 0) & np.roll(card, 3, 1) & np.roll(card, -3, 1)
+    wall = hits & ~card
+    wall &= ~np.roll(card, 3, 0) & ~np.roll(card, -3, 0) & ~np.roll(card, 3, 1) & ~np.roll(card, -3, 1)
+    assert np.all(hits[card])
+    assert np.nanmean(score[inner] > 0) > 0.9, np.nanmean(score[inner] > 0)
+    assert np.nanmean(score[wall] < 0) > 0.9, np.nanmean(score[wall] < 0)
