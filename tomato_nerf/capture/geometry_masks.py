@@ -154,9 +154,16 @@ def _colour_samples(frames: Dict[str, np.ndarray], evidence: Dict[str, ViewEvide
 
 
 def multiview_consistency(
-    reconstruction, masks: Dict[str, Bool[np.ndarray, "h w"]], region: TargetRegion, resolution: int = 80, agree: float = 0.9
+    reconstruction,
+    masks: Dict[str, Bool[np.ndarray, "h w"]],
+    region: TargetRegion,
+    resolution: int = 80,
+    agree: float = 0.9,
+    scale: float = 1.0,
 ) -> Dict[str, float]:
     """Per frame, IoU of its mask with the silhouette of the others' robust visual hull.
+
+    ``scale``: frame px per mask px (masks may be downscaled copies).
 
     A voxel of the region's box is kept when it projects inside the masks of at least ``agree`` of the views
     that see it; the kept voxels are projected back into each frame (closed by 3 px). 1 = the masks describe
@@ -170,7 +177,7 @@ def multiview_consistency(
     seen = np.zeros(len(world))
     pixels = {}
     for name, image in images.items():
-        rows, cols, visible = _project(image, world, masks[name].shape)
+        rows, cols, visible = _project(image, world, masks[name].shape, scale)
         pixels[name] = (rows, cols, visible)
         inside[visible] += masks[name][rows[visible], cols[visible]]
         seen += visible
@@ -186,12 +193,12 @@ def multiview_consistency(
     return scores
 
 
-def _project(image, points: np.ndarray, shape) -> tuple:
+def _project(image, points: np.ndarray, shape, scale: float = 1.0) -> tuple:
     pose = image.cam_from_world()
     in_camera = points @ pose.rotation.matrix().T + np.asarray(pose.translation)
     front = in_camera[:, 2] > 1e-9
     uv = np.full((len(points), 2), -1.0)
     uv[front] = image.camera.img_from_cam(in_camera[front])
-    cols, rows = np.floor(uv[:, 0]).astype(np.int64), np.floor(uv[:, 1]).astype(np.int64)
+    cols, rows = np.floor(uv[:, 0] / scale).astype(np.int64), np.floor(uv[:, 1] / scale).astype(np.int64)
     visible = front & (cols >= 0) & (cols < shape[1]) & (rows >= 0) & (rows < shape[0])
     return np.where(visible, rows, 0), np.where(visible, cols, 0), visible

@@ -34,7 +34,7 @@ from tomato_nerf.capture.sfm import SfmOptions, run_sfm, write_sparse_depth, wri
 from tomato_nerf.capture.sfm_masks import SfmMaskOptions, sfm_colour_classifier
 from tomato_nerf.capture.geometry_masks import GeometryMaskOptions, GeometryMasker, multiview_consistency
 from tomato_nerf.capture.sfm_masks import orbit_frame
-from tomato_nerf.capture.target_region import find_target_region
+from tomato_nerf.capture.target_region import TargetRegion, find_target_region
 from tomato_nerf.capture.output_folder import RECORD_NAME
 from tomato_nerf.point_cloud_io import read_ply
 
@@ -210,34 +210,43 @@ class MaskReport:
 MaskMaker = Callable[[str, np.ndarray], np.ndarray]
 
 
-def _mask_maker(
+def _mask_makers(
     scene_dir: Path, names: Sequence[str], options: SceneOptions, reconstruction: Optional[Any]
-) -> Tuple[str, MaskMaker, str, Optional[GeometryMasker]]:
-    """(method used, (name, image) -> mask, why a fallback was taken, the geometry masker if used).
+) -> Tuple[List[Tuple[str, MaskMaker]], str, Optional[TargetRegion]]:
+    """(candidate (method, (name, image) -> mask) pairs, why a method was unavailable, the target region).
 
-    geometry -> sfm-colour -> plant: each falls back to the next when the capture does not allow it."""
+    geometry: the geometry masks and, when it fits, sfm-colour -- the caller keeps the candidate whose masks
+    agree best across views; sfm-colour alone falls back to plant; plant is the last fallback of both."""
     load = lambda name: next(read_frames(scene_dir / "images", [name]))  # noqa: E731
-    method, notes = options.mask_method, []
-    if method == "geometry":
+    candidates: List[Tuple[str, MaskMaker]] = []
+    notes: List[str] = []
+    region = None
+    if options.mask_method == "geometry":
         masker = None
         if reconstruction is not None:
             masker = GeometryMasker.fit(reconstruction, names, load, options.geometry_mask_options)
         if masker is not None:
-            return "geometry", masker.mask, "", masker
-        notes.append("geometry: " + ("no SfM model" if reconstruction is None else "the cameras orbit no central subject (or stereo found too little of it)"))
-        method = "sfm-colour"
-    if method == "sfm-colour":
+            candidates.append(("geometry", masker.mask))
+            region = masker.region
+        else:
+            notes.append("geometry: " + ("no SfM model" if reconstruction is None else "the cameras orbit no central subject (or stereo found too little of it)"))
+    if options.mask_method in ("geometry", "sfm-colour"):
         classifier = None
         if reconstruction is not None:
             with step("Fitting the SfM-labelled colour classifier"):
                 classifier = sfm_colour_classifier(reconstruction, names, load, options.sfm_mask_options)
         if classifier is not None:
-            return "sfm-colour", lambda name, image: classifier.mask(image), "; ".join(notes), None
-        notes.append("sfm-colour: " + ("no SfM model" if reconstruction is None else "too few SfM points near / far from the orbit's axis"))
-    note = "; ".join(notes)
-    if note:
-        CONSOLE.log(f"[yellow]{note}; plant masks from colour indices (the last fallback) instead[/yellow]")
-    return "plant", lambda name, image: masks_lib.plant_mask(image, options.mask_options), note, None
+            candidates.append(("sfm-colour", lambda name, image: classifier.mask(image)))
+        else:
+            notes.append("sfm-colour: " + ("no SfM model" if reconstruction is None else "too few SfM points near / far from the orbit's axis"))
+    note = "; ".join(notes) if options.mask_method != "plant" else ""
+    if not candidates:
+        if note:
+            CONSOLE.log(f"[yellow]{note}; plant masks from colour indices (the last fallback) instead[/yellow]")
+        candidates.append(("plant", lambda name, image: masks_lib.plant_mask(image, options.mask_options)))
+    if region is None and reconstruction is not None:
+        region = find_target_region(reconstruction, options.geometry_mask_options.region_options())
+    return candidates, note, region
 
 
 def preview_indices(count: int, azimuths: Optional[np.ndarray] = None, tiles: int = 12) -> List[int]:
@@ -248,6 +257,14 @@ def preview_indices(count: int, azimuths: Optional[np.ndarray] = None, tiles: in
         return list(range(0, count, max(1, count // tiles)))[:tiles]
     order = np.argsort(azimuths)
     return sorted(int(order[k]) for k in np.linspace(0, count, min(tiles, count), endpoint=False).astype(int))
+
+
+DESCRIPTIONS = {
+    "user": "Loading user masks",
+    "geometry": "Computing target masks (stereo-labelled colours + GrabCut)",
+    "sfm-colour": "Computing plant masks (SfM-labelled colours)",
+    "plant": "Computing plant masks (ExG + red, Otsu)",
+}
 
 
 def write_masks(
@@ -262,57 +279,77 @@ def write_masks(
     """``masks/<name>`` for every frame and ``masks_preview.png`` (frames from all around the orbit).
 
     ``reconstruction`` (the pycolmap model of the frames) enables the geometry and sfm-colour methods and the
-    multi-view consistency score.
+    multi-view consistency score. With several candidate methods each writes its masks and the one whose
+    masks agree best across views (:func:`tomato_nerf.capture.geometry_masks.multiview_consistency`) is kept.
     """
     if user_masks is None and options.mask_method == "none":
         return MaskReport(method="none")
-    (scene_dir / "masks").mkdir(exist_ok=True)
-    note, masker = "", None
     if user_masks is not None:
-        method, description = "user", "Loading user masks"
+        candidates = [("user", lambda name, image: masks_lib.user_mask(user_masks[name], source_size, frame_size))]
+        note, region = "", None
     else:
-        method, make_mask, note, masker = _mask_maker(scene_dir, names, options, reconstruction)
-        description = {
-            "geometry": "Computing target masks (stereo-labelled colours + GrabCut)",
-            "sfm-colour": "Computing plant masks (SfM-labelled colours)",
-            "plant": "Computing plant masks (ExG + red, Otsu)",
-        }[method]
+        candidates, note, region = _mask_makers(scene_dir, names, options, reconstruction)
+    reports = []
+    for method, make_mask in candidates:
+        folder = scene_dir / ("masks" if len(candidates) == 1 else f".masks_{method}")
+        reports.append(_write_mask_folder(scene_dir, folder, names, method, make_mask, reconstruction, region))
+    best = max(range(len(reports)), key=lambda k: reports[k][0].consistency or 0.0)
+    report, folder = reports[best]
+    if len(reports) > 1:
+        scores = ", ".join(f"{r.method} {r.consistency:.2f}" for r, _ in reports if r.consistency is not None)
+        CONSOLE.log(f"Masks: kept {report.method} (multi-view consistency {scores})")
+        report.note = "; ".join(filter(None, [note, f"kept the most consistent of {scores}"]))
+        for _, other in reports:
+            if other != folder:
+                shutil.rmtree(other)
+        if (scene_dir / "masks").exists():
+            shutil.rmtree(scene_dir / "masks")
+        folder.rename(scene_dir / "masks")
+    else:
+        report.note = note
     azimuths = _azimuths(reconstruction, names)
-    show = set(preview_indices(len(names), azimuths))
+    shown = [names[k] for k in preview_indices(len(names), azimuths)]
+    masks_lib.contact_sheet(
+        list(read_frames(scene_dir / "images", shown)), [masks_lib.load_mask(scene_dir / "masks" / name) for name in shown]
+    ).save(scene_dir / "masks_preview.png")
+    return report
+
+
+def _write_mask_folder(
+    scene_dir: Path, folder: Path, names: Sequence[str], method: str, make_mask: MaskMaker,
+    reconstruction: Optional[Any], region: Optional[TargetRegion],
+) -> Tuple[MaskReport, Path]:
+    """Write one method's masks to ``folder`` and score them (coverage, multi-view consistency)."""
+    folder.mkdir(exist_ok=True)
     masks: Dict[str, np.ndarray] = {}
-    preview_images, preview_masks = [], []
+    factor = 1
     with progress_bar() as progress:
-        for index, (name, image) in enumerate(progress.track(
-            zip(names, read_frames(scene_dir / "images", names)), total=len(names), description=description
-        )):
-            if user_masks is not None:
-                mask = masks_lib.user_mask(user_masks[name], source_size, frame_size)
-            else:
-                mask = make_mask(name, image)
-            masks_lib.save_mask(scene_dir / "masks" / name, mask)
-            masks[name] = mask
-            if index in show:
-                preview_images.append(image)
-                preview_masks.append(mask)
-    masks_lib.contact_sheet(preview_images, preview_masks).save(scene_dir / "masks_preview.png")
+        for name, image in progress.track(
+            zip(names, read_frames(scene_dir / "images", names)), total=len(names), description=DESCRIPTIONS[method]
+        ):
+            mask = make_mask(name, image)
+            masks_lib.save_mask(folder / name, mask)
+            factor = max(1, int(np.ceil(max(mask.shape) / THUMBNAIL_SIZE)))
+            masks[name] = mask[factor // 2 :: factor, factor // 2 :: factor]  # nearest downscale for the score
     coverage = {name: float(mask.mean()) for name, mask in masks.items()}
     report = MaskReport(
-        method=method, note=note,
+        method=method,
         coverage=float(np.mean(list(coverage.values()))) if coverage else 0.0,
         coverage_range=(min(coverage.values()), max(coverage.values())) if coverage else None,
         per_frame={name: {"coverage": value} for name, value in coverage.items()},
     )
-    region = masker.region if masker is not None else None
-    if region is None and reconstruction is not None:
-        region = find_target_region(reconstruction, options.geometry_mask_options.region_options())
     if region is not None and len(masks) >= 3:
-        with step("Scoring the masks' multi-view consistency"):
-            consistency = multiview_consistency(reconstruction, masks, region)
+        with step(f"Scoring the {method} masks' multi-view consistency"):
+            consistency = multiview_consistency(reconstruction, masks, region, scale=factor)
         for name, value in consistency.items():
             report.per_frame[name]["consistency"] = value
         report.consistency = float(np.mean(list(consistency.values())))
         report.consistency_min = float(min(consistency.values()))
-    return report
+    return report, folder
+
+
+THUMBNAIL_SIZE = 320
+"""Masks are scored for consistency at most this many px on their long side."""
 
 
 def _azimuths(reconstruction: Optional[Any], names: Sequence[str]) -> Optional[np.ndarray]:
