@@ -17,16 +17,17 @@ from tomato_nerf.capture.target_region import TargetRegion, _ground_plane, azimu
 SIZE, FOCAL = 64, 70.0
 
 
-def _box(ground=None) -> TargetRegion:
+def _box(ground=None, clearance: float = 0.0) -> TargetRegion:
     return TargetRegion(
         origin=np.zeros(3), frame=np.eye(3), box_min=np.array([-0.3, -0.3, 0.0]), box_max=np.array([0.3, 0.3, 0.8]),
-        ground=ground, orbit_radius=2.0, num_points=100,
+        ground=ground, orbit_radius=2.0, num_points=100, clearance=clearance,
     )
 
 
-def test_ray_interval_matches_sampling_along_the_rays():
+@pytest.mark.parametrize("clearance", [0.0, 0.05])
+def test_ray_interval_matches_sampling_along_the_rays(clearance: float):
     rng = np.random.default_rng(0)
-    region = _box(ground=(np.array([0.0, 0.0, 1.0]), -0.2))  # floor at z = 0.2 cuts the box
+    region = _box(ground=(np.array([0.0, 0.0, 1.0]), -0.2), clearance=clearance)  # floor at z = 0.2 cuts the box
     origins = rng.uniform([-2, -2, 0.25], [2, 2, 3.0], (400, 3))  # cameras stand above the ground
     directions = rng.normal(size=(400, 3))
     directions /= np.linalg.norm(directions, axis=1, keepdims=True)
@@ -34,7 +35,7 @@ def test_ray_interval_matches_sampling_along_the_rays():
     t = np.linspace(0, 6, 6001)
     points = origins[:, None] + t[None, :, None] * directions[:, None]
     inside = np.all((points >= region.box_min) & (points <= region.box_max), axis=-1)
-    in_front_of_ground = np.cumprod(points[..., 2] >= 0.2, axis=1).astype(bool)  # the ground occludes what lies past it
+    in_front_of_ground = np.cumprod(points[..., 2] >= 0.2 + clearance, axis=1).astype(bool)  # the ground occludes
     reference = inside & in_front_of_ground
     for k in range(len(origins)):
         hit = reference[k]

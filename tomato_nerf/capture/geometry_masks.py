@@ -7,9 +7,11 @@
    ``background_score`` or off the box are background samples (``samples_per_view`` of each per view, CIE Lab);
    a k-NN vote (:class:`tomato_nerf.capture.sfm_masks.ColourVote`) labels every pixel inside the box's
    image. Neighbour plants of the same colours never enter the plant samples: stereo puts them behind the box.
-4. Edges (OpenCV's GrabCut, Rother et al. 2004): the vote is the probable label, stereo-confident pixels are
-   hard labels (plant: vote and score > ``plant_score``; background: off the box, or score <
-   ``hard_background_score`` where the vote says background), ``grabcut_iterations`` rounds.
+4. Parts: connected parts of the mask whose mean stereo score is below ``min_component_score`` are dropped
+   (stereo puts them behind the box: a neighbour's pot of the target's colours). The vote's own edge
+   refinement (:func:`tomato_nerf.capture.masks.refine_edges`) places the edges. GrabCut (OpenCV) after the
+   vote was measured worse on a greenhouse capture (IoU 0.82 / 0.63 worst frame vs 0.875 / 0.80): its
+   per-frame colour models drop whole leaves seen against the wall, so it is not used.
 
 The score of each mask's agreement with the others is :func:`multiview_consistency`.
 """
@@ -24,7 +26,7 @@ import numpy as np
 import tyro
 import torch  # noqa: F401  (before pycolmap: pycolmap first, then torch, breaks PIL's PNG writer)
 from jaxtyping import Bool, Float
-from skimage import morphology
+from skimage import measure, morphology
 
 from tomato_nerf.capture.region_stereo import RegionStereoOptions, StereoView, grey_at, region_scores
 from tomato_nerf.capture.sfm_masks import ColourVote, SfmMaskOptions, rgb_to_lab
@@ -43,10 +45,10 @@ class GeometryMaskOptions:
     """Stereo score above which a pixel is a plant sample of the colour vote."""
     background_score: float = -0.05
     """Stereo score below which a pixel is a background sample."""
-    hard_background_score: float = -0.15
-    """Stereo score below which GrabCut must keep a pixel (the vote says background) in the background."""
+    min_component_score: float = 0.0
+    """Connected parts of a mask whose mean stereo score is below this are dropped (a neighbour's pot of the
+    target's colours, seen beside it)."""
     samples_per_view: int = 1000
-    grabcut_iterations: int = 3
     region: tyro.conf.Suppress[TargetRegionOptions] = field(default_factory=TargetRegionOptions)
     stereo: tyro.conf.Suppress[RegionStereoOptions] = field(default_factory=RegionStereoOptions)
     colour: tyro.conf.Suppress[SfmMaskOptions] = field(default_factory=SfmMaskOptions)
@@ -102,21 +104,22 @@ class GeometryMasker:
 
     def mask(self, name: str, image: np.ndarray) -> Bool[np.ndarray, "h w"]:
         """The target's mask of the frame ``name`` (see the module docstring, steps 3-4)."""
-        image = _as_float(image)
         evidence = self.evidence[name]
-        hits, score = evidence.hits, evidence.score
-        vote = self.vote.mask(image) & hits
-        labels = np.where(vote, cv2.GC_PR_FGD, cv2.GC_PR_BGD).astype(np.uint8)
-        labels[vote & (score > self.options.plant_score)] = cv2.GC_FGD
-        labels[~vote & (score < self.options.hard_background_score)] = cv2.GC_BGD
-        labels[cv2.dilate(hits.astype(np.uint8), np.ones((5, 5), np.uint8)) == 0] = cv2.GC_BGD
-        probable = (labels == cv2.GC_PR_FGD) | (labels == cv2.GC_FGD)
-        if self.options.grabcut_iterations > 0 and probable.any() and (~probable).any():
-            bgr = np.ascontiguousarray((np.clip(image[..., 2::-1], 0, 1) * 255).astype(np.uint8))
-            models = (np.zeros((1, 65)), np.zeros((1, 65)))
-            cv2.grabCut(bgr, labels, None, models[0], models[1], self.options.grabcut_iterations, cv2.GC_INIT_WITH_MASK)
-        mask = (labels == cv2.GC_FGD) | (labels == cv2.GC_PR_FGD)
+        mask = self.vote.mask(_as_float(image)) & evidence.hits
+        mask = drop_components_behind(mask, evidence.score, self.options.min_component_score)
         return morphology.remove_small_holes(mask, max_size=int(self.options.colour.hole_fraction * mask.size) + 1)
+
+
+def drop_components_behind(mask: Bool[np.ndarray, "h w"], score: Float[np.ndarray, "h w"], threshold: float) -> Bool[np.ndarray, "h w"]:
+    """The mask without its 8-connected components whose mean ``score`` is below ``threshold``."""
+    labels = measure.label(mask, connectivity=2)
+    if labels.max() == 0:
+        return mask
+    counts = np.bincount(labels.ravel())
+    means = np.bincount(labels.ravel(), weights=score.ravel()) / np.maximum(counts, 1)
+    keep = means >= threshold
+    keep[0] = False
+    return keep[labels]
 
 
 def _as_float(image: np.ndarray) -> Float[np.ndarray, "h w 3"]:

@@ -47,8 +47,9 @@ class SceneOptions:
 
     mask_method: MaskMethod = "geometry"
     """geometry: the target is what the cameras orbit -- stereo says which pixels see a surface inside the orbit's
-    central box rather than behind it, those pixels train a colour vote, GrabCut sharpens the edges
-    (:mod:`tomato_nerf.capture.geometry_masks`; falls back to sfm-colour, then plant, without an orbit);
+    central box rather than behind it, those pixels train a colour vote, parts stereo puts behind are dropped
+    (:mod:`tomato_nerf.capture.geometry_masks`); the sfm-colour masks are made too and the set that agrees best
+    across views is kept (a far background suits sfm-colour); without an orbit: sfm-colour, then plant;
     sfm-colour: colours labelled by the SfM points near / far from the orbit's axis, k-NN vote per pixel;
     plant: colour indices (ExG + red index, Otsu), the last fallback; none: no masks (ignored with --masks)."""
     masks: Optional[Path] = None
@@ -261,7 +262,7 @@ def preview_indices(count: int, azimuths: Optional[np.ndarray] = None, tiles: in
 
 DESCRIPTIONS = {
     "user": "Loading user masks",
-    "geometry": "Computing target masks (stereo-labelled colours + GrabCut)",
+    "geometry": "Computing target masks (stereo-labelled colours)",
     "sfm-colour": "Computing plant masks (SfM-labelled colours)",
     "plant": "Computing plant masks (ExG + red, Otsu)",
 }

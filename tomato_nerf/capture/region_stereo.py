@@ -15,7 +15,8 @@ cross-correlation over a ``window`` x ``window`` box of grey levels,
     score(x) = min_{t beyond} C(x, t) - min_{t inside} C(x, t)
 
 is positive when the surface it sees lies inside the region (the plant), negative when it lies
-behind (floor, walls, the neighbours in the row). Textureless pixels (grey std under ``min_std``)
+behind (floor, walls, the neighbours in the row). The ray's hit with the ground plane is one more
+'beyond' hypothesis: the floor right under the plant is tested at its exact depth. Textureless pixels (grey std under ``min_std``)
 get no score: stereo cannot tell and the colour refinement decides.
 """
 
@@ -153,7 +154,9 @@ def region_scores(
     far = options.far * region.orbit_radius
     t_inside = t0[None] + (t1 - t0)[None] * inside[:, None]
     inverse = 1.0 / t1[None] + (1.0 / far - 1.0 / t1[None]) * beyond[:, None]
-    depths = np.concatenate([t_inside, 1.0 / np.maximum(inverse, 1e-12)], axis=0)  # (K, h*w)
+    t_ground = region.ground_distance(origins, directions)
+    t_ground = np.where(np.isfinite(t_ground) & (t_ground > t1), t_ground, far)  # the floor, tested exactly
+    depths = np.concatenate([t_inside, 1.0 / np.maximum(inverse, 1e-12), t_ground[None]], axis=0)  # (K, h*w)
     points = origins[None] + depths[..., None] * directions[None]
     costs = []
     for source_index in pick_sources(views, index, options):

@@ -16,7 +16,7 @@ from __future__ import annotations
 import contextlib
 import json
 import shutil
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Dict, Iterator, List, Literal, Optional, Sequence
 
@@ -52,6 +52,13 @@ class SfmOptions:
     affine_max_size: int = 1024
     guided_matching: bool = True
     """Re-match each verified pair guided by its epipolar geometry (more inliers, more accurate poses)."""
+    max_reproj_error: float = 4.0
+    """Observations with a reprojection error above this (px) are dropped after each bundle adjustment
+    (COLMAP's filter_max_reproj_error). Measured (plain SIFT, exhaustive, 1 thread): 4 -> 2 px takes the
+    median rotation error of a 40-view 256 px regular-texture greenhouse orbit from 0.63 to 0.34 deg and of
+    a random-texture one from 0.068 to 0.065 deg, but that of the 32-view 320 px orbit before a background at
+    infinity (tests/capture) from 0.18 to 0.71 deg (84 % of the views within 1 deg / 1 %): so 4 by default,
+    2 in the strict retry (:data:`STRICT_MAX_REPROJ_PX`)."""
     min_registered_fraction: float = 0.5
     """Fail when fewer than this fraction of the frames get a pose."""
     num_threads: int = -1
@@ -77,9 +84,12 @@ class Strategy:
     matching: str
     """sequential or exhaustive"""
     strict: bool = False
-    """Stricter matching and mapping on the same features: Lowe's ratio test at :data:`STRICT_RATIO`
-    (default 0.8: an ambiguous, repeated feature has a second-best match almost as close), >= 20
-    inliers per pair, points kept under :data:`STRICT_MAX_REPROJ_PX`."""
+    """Stricter matching and mapping: Lowe's ratio test at :data:`STRICT_RATIO` (default 0.8: an ambiguous,
+    repeated feature has a second-best match almost as close), >= 20 inliers per pair, points kept under
+    :data:`STRICT_MAX_REPROJ_PX`."""
+    plain_features: bool = False
+    """Plain SIFT (no affine shape / domain-size pooling: fewer features that match a repeated pattern's
+    other copies under a skew); features are extracted again when the first attempt used affine SIFT."""
 
 
 STRICT_RATIO = 0.7
@@ -223,8 +233,7 @@ def _map(
     mapping.random_seed = options.seed
     mapping.multiple_models = True
     mapping.min_model_size = 3
-    if strict:
-        mapping.mapper.filter_max_reproj_error = STRICT_MAX_REPROJ_PX
+    mapping.mapper.filter_max_reproj_error = min(options.max_reproj_error, STRICT_MAX_REPROJ_PX) if strict else options.max_reproj_error
     models_dir = work_dir / "models"
     if models_dir.exists():
         shutil.rmtree(models_dir)
@@ -244,8 +253,10 @@ def strategies(names: Sequence[str], is_video: bool, options: SfmOptions) -> Lis
     """The attempts in order: the default matching (sequential for video or many images, else exhaustive);
     then the other matching (an image set in file order as a sequence with the loop-closure pairs: a walk
     around the plant; a video exhaustively when it has at most ``exhaustive_max_images`` frames); then
-    the default matching again with the strict ratio test and point filter. pycolmap's vocabulary-tree loop detection and
-    matching need a tree file downloaded from the internet, so they are not among the retries (offline)."""
+    plain SIFT with the strict ratio test and point filter, sequential with loop closure (measured alone on a
+    40-view 256 px regular-texture orbit: 40/40 within 1 deg / 1 %, median 0.13 deg, 0.24 % of the radius).
+    pycolmap's vocabulary-tree loop detection and matching need a tree file downloaded from the internet,
+    so they are not among the retries (offline)."""
     first = options.matching
     if first == "auto":
         first = "sequential" if is_video or len(names) > options.exhaustive_max_images else "exhaustive"
@@ -256,17 +267,22 @@ def strategies(names: Sequence[str], is_video: bool, options: SfmOptions) -> Lis
         attempts.append(Strategy("sequential (file order) + loop closure", "sequential"))
     elif len(names) <= options.exhaustive_max_images:
         attempts.append(Strategy("exhaustive", "exhaustive"))
-    attempts.append(Strategy(f"strict (ratio test {STRICT_RATIO}) {first}", first, strict=True))
+    attempts.append(Strategy(f"plain SIFT, ratio test {STRICT_RATIO}, sequential + loop closure", "sequential", True, True))
     return attempts
 
 
 def _attempt(
     strategy: Strategy, image_dir: Path, names: Sequence[str], work_dir: Path, options: SfmOptions, reuse_features: bool
 ) -> Dict[int, object]:
-    """Features (those of the first attempt when ``reuse_features``: the matches are cleared), matching, mapping."""
+    """Features (those of the attempt before when ``reuse_features`` and they suit: the matches are cleared),
+    matching, mapping."""
     import pycolmap
 
     database = work_dir / "database.db"
+    if strategy.plain_features and options.affine_features is not False:
+        affine_before = _use_affine(image_dir, names, options)
+        options = replace(options, affine_features=False)
+        reuse_features = reuse_features and not affine_before
     if reuse_features:
         db = pycolmap.Database.open(database)
         try:
@@ -361,8 +377,6 @@ def run_sfm(
 
 
 def _no_retries(options: SfmOptions) -> SfmOptions:
-    from dataclasses import replace
-
     return replace(options, retries=False)
 
 

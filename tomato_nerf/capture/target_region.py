@@ -41,7 +41,8 @@ class TargetRegionOptions:
     ground_tolerance: float = 0.01
     """RANSAC inlier distance of the ground plane."""
     ground_clearance: float = 0.02
-    """Target points must lie this far above the ground (floor texture is not the plant)."""
+    """Target points must lie this far above the ground (floor texture is not the plant); the box's inside
+    starts at half of it."""
     max_ground_tilt_deg: float = 25.0
     min_ground_fraction: float = 0.15
     min_ground_spread: float = 0.7
@@ -68,16 +69,29 @@ class TargetRegion:
     """(unit normal pointing up, offset d) with n . x + d = 0 on the ground, or None (no floor seen)."""
     orbit_radius: float
     num_points: int
+    clearance: float = 0.0
+    """Height above the ground (SfM units) below which nothing counts as inside the box."""
 
     def to_frame(self, points: Float[np.ndarray, "*b 3"]) -> Float[np.ndarray, "*b 3"]:
         return (points - self.origin) @ self.frame.T
 
+    def ground_distance(self, origins: Float[np.ndarray, "n 3"], directions: Float[np.ndarray, "n 3"], lift: float = 0.0) -> np.ndarray:
+        """t at which each ray comes down to ``lift`` above the ground, n . (o + t d) + d0 = lift (inf: never, or no ground)."""
+        if self.ground is None:
+            return np.full(len(directions), np.inf)
+        normal, offset = self.ground
+        height = origins @ normal + offset - lift
+        rate = directions @ normal
+        down = rate < 0
+        return np.where(down, -height / np.where(down, rate, -1.0), np.inf)
+
     def ray_interval(
         self, origins: Float[np.ndarray, "n 3"], directions: Float[np.ndarray, "n 3"]
     ) -> Tuple[np.ndarray, np.ndarray]:
-        """(t_near, t_far) of each ray x = o + t d inside the box and in front of the ground (empty: t_far <= t_near).
+        """(t_near, t_far) of each ray x = o + t d inside the box and above the ground (empty: t_far <= t_near).
 
-        Slab method per axis a: t = (box_a - o_a) / d_a; the ground cuts t_far at n . (o + t d) + d0 = 0.
+        Slab method per axis a: t = (box_a - o_a) / d_a; t_far stops ``clearance`` above the ground, so the
+        floor under the box never counts as inside it (:meth:`ground_distance`).
         """
         o = self.to_frame(origins)
         d = directions @ self.frame.T
@@ -86,14 +100,7 @@ class TargetRegion:
             t0 = (self.box_min - o) / safe
             t1 = (self.box_max - o) / safe
         t_near = np.maximum(np.minimum(t0, t1).max(axis=1), 0.0)
-        t_far = np.maximum(t0, t1).min(axis=1)
-        if self.ground is not None:
-            normal, offset = self.ground
-            height = origins @ normal + offset
-            rate = directions @ normal
-            with np.errstate(divide="ignore", invalid="ignore"):
-                t_ground = np.where(rate < 0, -height / np.where(rate < 0, rate, -1.0), np.inf)
-            t_far = np.minimum(t_far, t_ground)
+        t_far = np.minimum(np.maximum(t0, t1).min(axis=1), self.ground_distance(origins, directions, self.clearance))
         return t_near, t_far
 
     def record(self) -> dict:
@@ -188,4 +195,5 @@ def find_target_region(reconstruction, options: Optional[TargetRegionOptions] = 
     return TargetRegion(
         origin=centroid, frame=frame, box_min=low, box_max=high, ground=ground,
         orbit_radius=radius, num_points=int(candidate.sum()),
+        clearance=0.5 * options.ground_clearance * radius if ground is not None else 0.0,
     )
