@@ -7,8 +7,9 @@ radius r = mean |c_i - c|, axis n = normal of their best-fit plane, see
 
 1. The ground: the dominant plane of the SfM points within ``ground_search`` r of the axis
    (RANSAC, open3d's ``segment_plane``), accepted when its normal is within ``max_ground_tilt`` of up,
-   the cameras stand above it, it holds at least ``min_ground_fraction`` of those points and they reach
-   ``min_ground_spread`` r from the axis (the soil surface in the pot is a plane too).
+   the cameras stand above it, it holds at least ``min_ground_fraction`` of those points, they reach
+   ``min_ground_spread`` r from the axis and 90 % of the other points near the axis lie above it (the soil
+   surface in the pot is a plane too, with the pot's sides below it).
 2. The target's points: reliable SfM points (track >= 3, error <= 3 x median) with radial distance
    rho < ``inner_radius`` r and more than ``ground_clearance`` r above the ground.
 3. The target box: their 1-99 % extent along the frame (e1, e2, up), grown by ``box_margin`` of its
@@ -45,9 +46,9 @@ class TargetRegionOptions:
     starts at half of it."""
     max_ground_tilt_deg: float = 25.0
     min_ground_fraction: float = 0.15
-    min_ground_spread: float = 0.7
-    """The ground's points must reach this far from the axis (90th percentile): a floor around the plant,
-    not the soil surface in its pot."""
+    min_ground_spread: float = 0.3
+    """The ground's points must reach this far from the axis (90th percentile), and (nearly) every other point
+    near the axis must lie above it: a floor around the plant, not the soil surface in its pot."""
     box_margin: float = 0.08
     """Grow the target box by this fraction of its size on every side (thin leaf tips have no SfM points)."""
     min_points: int = 30
@@ -144,12 +145,19 @@ def _ground_plane(
         normal, offset = -normal, -offset
     tilt = np.degrees(np.arccos(np.clip(normal @ up, -1.0, 1.0)))
     cameras_above = np.mean(centres @ normal + offset > 0) > 0.9
-    spread = np.percentile(rho[np.asarray(inliers, dtype=np.int64)], 90) if len(inliers) else 0.0
+    inliers = np.asarray(inliers, dtype=np.int64)
+    spread = np.percentile(rho[inliers], 90) if len(inliers) else 0.0
+    others = np.ones(len(points), dtype=bool)
+    others[inliers] = False
+    others &= rho < options.inner_radius
+    heights = points[others] @ normal + offset
+    below_all = np.mean(heights > -options.ground_tolerance * radius) >= 0.9 if others.any() else True
     if (
         tilt > options.max_ground_tilt_deg
         or not cameras_above
         or len(inliers) < options.min_ground_fraction * len(points)
-        or spread < options.min_ground_spread  # the soil in the pot or a table top under it, not the floor
+        or spread < options.min_ground_spread
+        or not below_all  # the soil surface in the pot: the pot's sides lie below it
     ):
         return None
     return normal, offset
