@@ -94,12 +94,14 @@ def _mask_ious(scene: Path, output: Path, source_name) -> np.ndarray:
 
 @pytest.mark.parametrize("kind", ["images", "video"])
 def test_default_masks_match_the_true_masks(kind: str, scene: Path, request):
-    """The default masks (geometry) against the true masks; colour indices alone (plant) reach IoU ~0.3
-    here (they take the green hedge and miss the pot). Measured with sfm-colour, the default before the
-    geometry masks: images mean 0.940, min 0.932; video (H.264) mean 0.932, min 0.926."""
+    """The default masks against the true masks. Before a background at infinity the sfm-colour candidate
+    agrees better across views than the geometry one (0.57 vs 0.50) and is kept: images mean 0.940, min
+    0.932; video (H.264) mean 0.932, min 0.926 (the geometry masks alone: 0.66 / 0.44 before the ground-plane
+    test). Colour indices alone (plant) reach IoU ~0.3 here (they take the green hedge and miss the pot)."""
     output = request.getfixturevalue(f"{kind}_output")
     record = json.loads((output / "process_data.json").read_text())
-    assert record["summary"]["mask_method"] == "geometry"
+    assert record["summary"]["mask_method"] == "sfm-colour"
+    assert "geometry" in record["summary"]["mask_note"]  # both candidates were scored
     video_name = lambda source: f"frame_{int(source.split('#')[1]) // EVERY:05d}.png"  # noqa: E731
     ious = _mask_ious(scene, output, video_name if kind == "video" else lambda source: source)
     print(kind, "mask IoU mean", ious.mean().round(4), "min", ious.min().round(4))

@@ -140,7 +140,9 @@ class ProcessSummary:
         extent = " x ".join(f"{v:.3f}" for v in self.points_extent)
         table.add_row("scene extent (points inside the orbit)", f"{extent} {self.units}")
         for attempt in self.sfm_attempts[:-1]:
-            table.add_row("SfM retry", attempt)
+            table.add_row("SfM attempt not kept", attempt)
+        if len(self.sfm_attempts) > 1:
+            table.add_row("SfM model kept", self.sfm_attempts[-1])
         for name, text in self.pose_check_rows:
             table.add_row(name, text)
         if self.mask_coverage is not None:

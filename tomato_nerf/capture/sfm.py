@@ -59,6 +59,9 @@ class SfmOptions:
     a random-texture one from 0.068 to 0.065 deg, but that of the 32-view 320 px orbit before a background at
     infinity (tests/capture) from 0.18 to 0.71 deg (84 % of the views within 1 deg / 1 %): so 4 by default,
     2 in the strict retry (:data:`STRICT_MAX_REPROJ_PX`)."""
+    refine_near_background: bool = True
+    """When the model shows a near background (floor, walls, neighbours: see :func:`near_background_fraction`),
+    map the same matches again with the 2 px point filter and keep that model if it passes the checks."""
     min_registered_fraction: float = 0.5
     """Fail when fewer than this fraction of the frames get a pose."""
     num_threads: int = -1
@@ -298,6 +301,48 @@ def _attempt(
     return _map(database, image_dir, work_dir, len(names), options, strategy.strict)
 
 
+NEAR_BACKGROUND_FRACTION = 0.15
+"""Measured fractions: 0.35-0.49 on greenhouse-like captures (floor, walls 2.4-3.7 m away), 0.00 on orbits before a
+background at infinity (its points triangulate beyond 10 orbit radii, or not at all)."""
+
+
+def near_background_fraction(reconstruction) -> float:
+    """Fraction of the points seen in >= 3 views that lie 1.2-10 orbit radii from the orbit's axis."""
+    from tomato_nerf.capture.sfm_masks import orbit_frame, radial_distance
+
+    centres = np.array([image.projection_center() for image in reconstruction.images.values() if image.has_pose])
+    points = [p.xyz for p in reconstruction.points3D.values() if p.track.length() >= 3]
+    if len(centres) < 3 or not points:
+        return 0.0
+    rho = radial_distance(np.array(points), *orbit_frame(centres))
+    return float(np.mean((rho > 1.2) & (rho < 10.0)))
+
+
+def _refine_near_background(best, report, image_dir: Path, names: Sequence[str], work_dir: Path, is_video: bool, options: SfmOptions, attempts: List[str]):
+    """Map the database's matches again with the :data:`STRICT_MAX_REPROJ_PX` point filter; keep that model when
+    it registers as many views and passes the checks. Measured (40-view 256 px greenhouse orbits, plain SIFT,
+    exhaustive): median rotation error 0.63 -> 0.34 deg on a regular texture (92.5 -> 100 % of the views within
+    1 deg / 1 %), 0.068 -> 0.065 deg on a random one; before a background at infinity the same filter made
+    it worse (0.18 -> 0.71 deg), hence only with a near background."""
+    with _colmap_log(options.verbose):
+        models = _map(work_dir / "database.db", image_dir, work_dir, len(names), options, strict=True)
+    if not models:
+        return best, report
+    refined = max(models.values(), key=lambda r: r.num_reg_images())
+    refined_report = check_poses(refined, is_video, names)
+    outcome = f"{refined.num_reg_images()}/{len(names)} registered, {refined.compute_mean_reprojection_error():.2f} px, {refined_report.summary()}"
+    keep = refined_report.passed and refined.num_reg_images() >= best.num_reg_images()
+    entry = f"near background: mapped again with a {STRICT_MAX_REPROJ_PX:g} px point filter: {outcome}"
+    if keep:
+        attempts.append(entry)  # the model kept is the last entry
+    else:
+        attempts.insert(len(attempts) - 1, entry + " (not kept)")
+    CONSOLE.log(f"SfM near background: re-mapped with a {STRICT_MAX_REPROJ_PX:g} px point filter: {outcome}" + ("" if keep else " -- kept the first model"))
+    if keep:
+        return refined, refined_report
+    return best, report
+
+
 def _registration_problem(models: Dict[int, object], total: int, need: int) -> Optional[str]:
     """None when the largest model has ``need`` images, else what went wrong."""
     best = max(models.values(), key=lambda r: r.num_reg_images()) if models else None
@@ -360,6 +405,8 @@ def run_sfm(
         colour = "green" if report.passed else "yellow"
         CONSOLE.log(f"[{colour}]SfM attempt {index + 1} ({strategy.name}): {outcome}[/{colour}]")
         if report.passed:
+            if options.pose_checks and options.refine_near_background and near_background_fraction(best) >= NEAR_BACKGROUND_FRACTION:
+                best, report = _refine_near_background(best, report, image_dir, names, work_dir, is_video, options, attempts)
             return SfmResult(reconstruction=best, num_images=len(names), num_models=len(models), checks=report, attempts=attempts)
     failure = first_report.first_failure if first_report is not None else None
     if failure is None:  # no attempt registered enough images

@@ -1,0 +1,73 @@
+"""process-data's default masks on a greenhouse-like capture: the target, not the floor, walls or look-alike neighbours.
+
+A 28-view, 224 px orbit (seed 3, supersample 1) before a textured floor, walls and five neighbours of the same
+kind (tomato_nerf.synth.surroundings). Measured: geometry masks IoU 0.875 mean, 0.793 worst frame against
+the true target masks; the sfm-colour masks of the same capture 0.18 (they take the neighbours and the floor);
+~25 s render + ~60 s SfM + ~45 s masks on 2 busy cores.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tomato_nerf.capture.command import ImagesCommand
+from tomato_nerf.capture.sfm import SfmOptions
+from tomato_nerf.metrics.capture_scoring import score_processed_scene
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def greenhouse(tmp_path_factory) -> Path:
+    from tomato_nerf.synth import make_scene
+
+    scene = make_scene(
+        tmp_path_factory.mktemp("greenhouse_masks") / "scene", kind="tomato", views=28, res=224, seed=3,
+        supersample=1, gt_points=2000, background="near", background_texture="random",
+    )
+    return scene.path
+
+
+@pytest.fixture(scope="module")
+def processed(greenhouse: Path) -> Path:
+    output = greenhouse.parent / "processed"
+    ImagesCommand(data=greenhouse / "images", output_dir=output, sfm=SfmOptions(affine_features=False, num_threads=1)).run()
+    return output
+
+
+def test_geometry_masks_find_the_target_among_its_neighbours(greenhouse: Path, processed: Path):
+    scored = score_processed_scene(processed, greenhouse)
+    print(scored.row())
+    assert scored.fraction_ok >= 0.9, scored.row()
+    assert scored.mask_method == "geometry"
+    assert scored.mask_iou_mean >= 0.8 and scored.mask_iou_min >= 0.7, scored.row()
+
+
+def test_summary_reports_the_checks_the_choice_and_per_frame_masks(processed: Path):
+    record = json.loads((processed / "process_data.json").read_text())
+    summary = record["summary"]
+    assert summary["pose_checks"]["passed"] is True
+    assert {check["name"] for check in summary["pose_checks"]["checks"]} >= {"common_region", "centre_span"}
+    assert "geometry" in summary["mask_note"] and "sfm-colour" in summary["mask_note"]
+    low, high = summary["mask_coverage_range"]
+    assert 0.02 < low <= summary["mask_coverage"] <= high < 0.5
+    assert 0.0 < summary["mask_consistency_min"] <= summary["mask_consistency"] <= 1.0
+    per_frame = record["masks_per_frame"]
+    assert len(per_frame) == summary["images_registered"]
+    assert all(0.0 <= frame["consistency"] <= 1.0 and frame["coverage"] > 0.0 for frame in per_frame.values())
+    assert not any(p.name.startswith(".masks_") for p in processed.iterdir())  # the losing candidate is gone
+
+
+def test_contact_sheet_shows_frames_from_all_around_the_orbit():
+    from tomato_nerf.capture.process import preview_indices
+
+    azimuths = np.radians(np.array([0, 5, 10, 15, 20, 180, 185, 190, 270, 275, 90, 95, 300, 330, 45, 135]))
+    shown = preview_indices(len(azimuths), azimuths, tiles=4)
+    assert len(shown) == 4
+    spread = np.sort(np.degrees(azimuths[shown]))
+    assert np.diff(np.concatenate([spread, spread[:1] + 360])).max() <= 135  # no half of the orbit left out
+    assert preview_indices(30, None, tiles=12) == list(range(0, 30, 2))[:12]
