@@ -52,14 +52,14 @@ def test_summary_reports_the_checks_the_choice_and_per_frame_masks(processed: Pa
     summary = record["summary"]
     assert summary["pose_checks"]["passed"] is True
     assert {check["name"] for check in summary["pose_checks"]["checks"]} >= {"common_region", "centre_span"}
-    assert "geometry" in summary["mask_note"] and "sfm-colour" in summary["mask_note"]
+    assert summary["mask_note"].startswith("near background")  # the floor and walls are near: geometry alone
     low, high = summary["mask_coverage_range"]
     assert 0.02 < low <= summary["mask_coverage"] <= high < 0.5
     assert 0.0 < summary["mask_consistency_min"] <= summary["mask_consistency"] <= 1.0
     per_frame = record["masks_per_frame"]
     assert len(per_frame) == summary["images_registered"]
     assert all(0.0 <= frame["consistency"] <= 1.0 and frame["coverage"] > 0.0 for frame in per_frame.values())
-    assert not any(p.name.startswith(".masks_") for p in processed.iterdir())  # the losing candidate is gone
+    assert not any(p.name.startswith(".masks_") for p in processed.iterdir())  # no candidate folder left
 
 
 def test_contact_sheet_shows_frames_from_all_around_the_orbit():

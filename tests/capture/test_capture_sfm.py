@@ -102,6 +102,7 @@ def test_default_masks_match_the_true_masks(kind: str, scene: Path, request):
     record = json.loads((output / "process_data.json").read_text())
     assert record["summary"]["mask_method"] == "sfm-colour"
     assert "geometry" in record["summary"]["mask_note"]  # both candidates were scored
+    assert not any(p.name.startswith(".masks_") for p in output.iterdir())  # the other candidate's folder is gone
     video_name = lambda source: f"frame_{int(source.split('#')[1]) // EVERY:05d}.png"  # noqa: E731
     ious = _mask_ious(scene, output, video_name if kind == "video" else lambda source: source)
     print(kind, "mask IoU mean", ious.mean().round(4), "min", ious.min().round(4))

@@ -30,7 +30,14 @@ from tomato_nerf.capture.frames import FrameSet, read_frames
 from tomato_nerf.progress import CONSOLE, progress_bar, step
 from tomato_nerf.capture.pyramid import write_pyramid
 from tomato_nerf.capture.scale import ScaleOptions, measure_scale, rescale_reconstruction
-from tomato_nerf.capture.sfm import SfmOptions, run_sfm, write_sparse_depth, write_transforms
+from tomato_nerf.capture.sfm import (
+    NEAR_BACKGROUND_FRACTION,
+    SfmOptions,
+    near_background_fraction,
+    run_sfm,
+    write_sparse_depth,
+    write_transforms,
+)
 from tomato_nerf.capture.sfm_masks import SfmMaskOptions, sfm_colour_classifier
 from tomato_nerf.capture.geometry_masks import GeometryMaskOptions, GeometryMasker, multiview_consistency
 from tomato_nerf.capture.sfm_masks import orbit_frame
@@ -48,8 +55,9 @@ class SceneOptions:
     mask_method: MaskMethod = "geometry"
     """geometry: the target is what the cameras orbit -- stereo says which pixels see a surface inside the orbit's
     central box rather than behind it, those pixels train a colour vote, parts stereo puts behind are dropped
-    (:mod:`tomato_nerf.capture.geometry_masks`); the sfm-colour masks are made too and the set that agrees best
-    across views is kept (a far background suits sfm-colour); without an orbit: sfm-colour, then plant;
+    (:mod:`tomato_nerf.capture.geometry_masks`); before a far background the sfm-colour masks are made too and
+    the set that agrees best across views is kept (a far background suits sfm-colour); without an orbit:
+    sfm-colour, then plant;
     sfm-colour: colours labelled by the SfM points near / far from the orbit's axis, k-NN vote per pixel;
     plant: colour indices (ExG + red index, Otsu), the last fallback; none: no masks (ignored with --masks)."""
     masks: Optional[Path] = None
@@ -218,8 +226,12 @@ def _mask_makers(
 ) -> Tuple[List[Tuple[str, MaskMaker]], str, Optional[TargetRegion]]:
     """(candidate (method, (name, image) -> mask) pairs, why a method was unavailable, the target region).
 
-    geometry: the geometry masks and, when it fits, sfm-colour -- the caller keeps the candidate whose masks
-    agree best across views; sfm-colour alone falls back to plant; plant is the last fallback of both."""
+    geometry: the geometry masks; before a far background (:func:`tomato_nerf.capture.sfm.near_background_fraction`
+    under :data:`~tomato_nerf.capture.sfm.NEAR_BACKGROUND_FRACTION`) also sfm-colour, and the caller keeps the
+    candidate whose masks agree best across views (measured: sfm-colour 0.94 vs geometry 0.66 IoU before a
+    background at infinity; with a near floor the multi-view score can prefer sfm-colour masks that hold the
+    whole floor, so the geometry masks are kept alone there); sfm-colour alone falls back to plant; plant is
+    the last fallback of both."""
     load = lambda name: next(read_frames(scene_dir / "images", [name]))  # noqa: E731
     candidates: List[Tuple[str, MaskMaker]] = []
     notes: List[str] = []
@@ -231,6 +243,9 @@ def _mask_makers(
         if masker is not None:
             candidates.append(("geometry", masker.mask))
             region = masker.region
+            near = near_background_fraction(reconstruction)
+            if near >= NEAR_BACKGROUND_FRACTION:  # a colour vote labelled by distance alone takes the floor
+                return candidates, f"near background ({100 * near:.0f} % of the SfM points 1.2-10 orbit radii out): geometry masks", region
         else:
             notes.append("geometry: " + ("no SfM model" if reconstruction is None else "the cameras orbit no central subject (or stereo found too little of it)"))
     if options.mask_method in ("geometry", "sfm-colour"):

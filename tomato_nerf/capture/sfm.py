@@ -301,9 +301,11 @@ def _attempt(
     return _map(database, image_dir, work_dir, len(names), options, strategy.strict)
 
 
-NEAR_BACKGROUND_FRACTION = 0.15
-"""Measured fractions: 0.35-0.49 on greenhouse-like captures (floor, walls 2.4-3.7 m away), 0.00 on orbits before a
-background at infinity (its points triangulate beyond 10 orbit radii, or not at all)."""
+NEAR_BACKGROUND_FRACTION = 0.03
+"""Measured fractions (:func:`near_background_fraction`): 0.35-0.52 on greenhouse-like captures with a random
+texture (floor, walls 2.4-3.7 m away), 0.086 with a regular one (its repeated features triangulate less),
+0.00 on orbits before a background at infinity (no parallax: its points are not triangulated, or lie beyond
+10 orbit radii)."""
 
 
 def near_background_fraction(reconstruction) -> float:
