@@ -131,3 +131,21 @@ def test_stereo_puts_the_card_inside_the_region_and_the_wall_behind_it():
     assert np.all(hits[card])
     assert np.nanmean(score[inner] > 0) > 0.9, np.nanmean(score[inner] > 0)
     assert np.nanmean(score[wall] < 0) > 0.9, np.nanmean(score[wall] < 0)
+
+
+def test_parts_stereo_puts_behind_are_dropped_but_never_the_plant():
+    from tomato_nerf.capture.geometry_masks import drop_components_behind
+
+    mask = np.zeros((20, 40), dtype=bool)
+    mask[2:18, 2:12] = True  # the plant, its mean score pulled down by floor pixels joined to it
+    mask[2:8, 25:30] = True  # a neighbour's pot beside it: stereo puts it behind
+    mask[12:18, 25:30] = True  # a leaf tip stereo is unsure of but not against
+    score = np.zeros((20, 40))
+    score[2:6, 2:12] = 0.6
+    score[6:18, 2:12] = -0.3
+    score[2:8, 25:30] = -0.4
+    score[12:18, 25:30] = 0.1
+    kept = drop_components_behind(mask, score, threshold=0.05, sure=0.3)
+    assert kept[2:18, 2:12].all()  # mean -0.08, but it holds every sure pixel
+    assert not kept[2:8, 25:30].any()
+    assert kept[12:18, 25:30].all()

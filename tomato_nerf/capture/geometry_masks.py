@@ -8,7 +8,8 @@
    a k-NN vote (:class:`tomato_nerf.capture.sfm_masks.ColourVote`) labels every pixel inside the box's
    image. Neighbour plants of the same colours never enter the plant samples: stereo puts them behind the box.
 4. Parts: connected parts of the mask whose mean stereo score is below ``min_component_score`` are dropped
-   (stereo puts them behind the box: a neighbour's pot of the target's colours), and so are specks under
+   (stereo puts them behind the box: a neighbour's pot of the target's colours) -- except the part holding the
+   most stereo-sure plant pixels, which is the plant even when floor joins it --, and so are specks under
    ``speck_fraction`` of the image. Chosen on two tuning captures (seeds 3 and 5) and the benchmark's
    regular-texture seed 101: IoU 0.916 / 0.877 / 0.862 mean with them, 0.875 / 0.877 / 0.771 without. The vote's own edge
    refinement (:func:`tomato_nerf.capture.masks.refine_edges`) places the edges. GrabCut (OpenCV) after the
@@ -110,19 +111,26 @@ class GeometryMasker:
         """The target's mask of the frame ``name`` (see the module docstring, steps 3-4)."""
         evidence = self.evidence[name]
         mask = self.vote.mask(_as_float(image)) & evidence.hits
-        mask = drop_components_behind(mask, evidence.score, self.options.min_component_score)
+        mask = drop_components_behind(mask, evidence.score, self.options.min_component_score, self.options.plant_score)
         mask = morphology.remove_small_objects(mask, max_size=int(self.options.speck_fraction * mask.size))
         return morphology.remove_small_holes(mask, max_size=int(self.options.colour.hole_fraction * mask.size) + 1)
 
 
-def drop_components_behind(mask: Bool[np.ndarray, "h w"], score: Float[np.ndarray, "h w"], threshold: float) -> Bool[np.ndarray, "h w"]:
-    """The mask without its 8-connected components whose mean ``score`` is below ``threshold``."""
+def drop_components_behind(
+    mask: Bool[np.ndarray, "h w"], score: Float[np.ndarray, "h w"], threshold: float, sure: float = 0.3
+) -> Bool[np.ndarray, "h w"]:
+    """The mask without its 8-connected components whose mean ``score`` is below ``threshold``; the component
+    holding the most pixels stereo is ``sure`` of (score > sure) is always kept (the plant, with some floor)."""
     labels = measure.label(mask, connectivity=2)
     if labels.max() == 0:
         return mask
     counts = np.bincount(labels.ravel())
     means = np.bincount(labels.ravel(), weights=score.ravel()) / np.maximum(counts, 1)
     keep = means >= threshold
+    confident = np.bincount(labels.ravel(), weights=(score > sure).ravel(), minlength=len(counts))
+    confident[0] = 0
+    if confident.max() > 0:
+        keep[int(np.argmax(confident))] = True
     keep[0] = False
     return keep[labels]
 
