@@ -16,3 +16,40 @@ def orbit_scene(tmp_path_factory):
     return make_scene(
         tmp_path_factory.mktemp("orbit") / "tomato", kind="tomato", views=ORBIT_VIEWS, res=ORBIT_RES, seed=0, gt_points=2000
     )
+
+
+GREENHOUSE_VIEWS, GREENHOUSE_RES, GREENHOUSE_SEED = 28, 224, 7
+"""The small greenhouse captures of the pose-check and mask tests (supersample 1: ~15-25 s to render)."""
+_greenhouse_runs: dict = {}
+
+
+def greenhouse_run(texture: str, folder) -> tuple:
+    """(synth scene, process-data output, completed process) of a greenhouse capture, once per session and texture.
+
+    process-data runs as a user runs it (the CLI in a subprocess): default masks for the random texture (the
+    mask tests score them), none for the regular one (it is refused at SfM)."""
+    import subprocess
+    import sys
+
+    from tomato_nerf.synth import make_scene
+
+    if texture not in _greenhouse_runs:
+        scene = make_scene(
+            folder / texture, kind="tomato", views=GREENHOUSE_VIEWS, res=GREENHOUSE_RES, seed=GREENHOUSE_SEED,
+            supersample=1, gt_points=2000, background="near", background_texture=texture,
+        )
+        output = folder / f"{texture}_out"
+        masks = [] if texture == "random" else ["--mask-method", "none"]
+        result = subprocess.run(
+            [sys.executable, "-m", "tomato_nerf.cli", "process-data", "images", "--data", str(scene.path / "images"),
+             "--output-dir", str(output), *masks, "--no-sparse-depth", "--pyramid", "--affine-features", "False",
+             "--num-threads", "1"],
+            capture_output=True, text=True, timeout=400,
+        )
+        _greenhouse_runs[texture] = (scene, output, result)
+    return _greenhouse_runs[texture]
+
+
+@pytest.fixture(scope="session")
+def greenhouse_folder(tmp_path_factory):
+    return tmp_path_factory.mktemp("greenhouse")

@@ -1,9 +1,9 @@
 """process-data's default masks on a greenhouse-like capture: the target, not the floor, walls or look-alike neighbours.
 
-A 28-view, 224 px orbit (seed 3, supersample 1) before a textured floor, walls and five neighbours of the same
-kind (tomato_nerf.synth.surroundings). Measured: geometry masks IoU 0.875 mean, 0.793 worst frame against
-the true target masks; the sfm-colour masks of the same capture 0.18 (they take the neighbours and the floor);
-~25 s render + ~60 s SfM + ~45 s masks on 2 busy cores.
+The pose-check tests' 28-view, 224 px orbit (tests/capture/conftest.py: seed 7, supersample 1) before a textured
+floor, walls and five neighbours of the same kind, processed once per session by the CLI. Measured: geometry
+masks IoU 0.882 mean, 0.795 worst frame against the true target masks (seed 3: 0.879 / 0.801); sfm-colour masks
+of such a capture score 0.18 (they take the neighbours and the floor).
 """
 
 from __future__ import annotations
@@ -14,28 +14,21 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tomato_nerf.capture.command import ImagesCommand
-from tomato_nerf.capture.sfm import SfmOptions
+from tests.capture.conftest import greenhouse_run
 from tomato_nerf.metrics.capture_scoring import score_processed_scene
 
 pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
-def greenhouse(tmp_path_factory) -> Path:
-    from tomato_nerf.synth import make_scene
-
-    scene = make_scene(
-        tmp_path_factory.mktemp("greenhouse_masks") / "scene", kind="tomato", views=28, res=224, seed=3,
-        supersample=1, gt_points=2000, background="near", background_texture="random",
-    )
-    return scene.path
+def greenhouse(greenhouse_folder) -> Path:
+    return greenhouse_run("random", greenhouse_folder)[0].path
 
 
 @pytest.fixture(scope="module")
-def processed(greenhouse: Path) -> Path:
-    output = greenhouse.parent / "processed"
-    ImagesCommand(data=greenhouse / "images", output_dir=output, sfm=SfmOptions(affine_features=False, num_threads=1)).run()
+def processed(greenhouse_folder) -> Path:
+    scene, output, result = greenhouse_run("random", greenhouse_folder)
+    assert result.returncode == 0, result.stderr[-2000:]
     return output
 
 

@@ -200,37 +200,17 @@ def test_photo_set_folded_onto_itself_fails():
 
 
 # -- real SfM on small greenhouse captures ------------------------------------------------------------------
-GREENHOUSE_VIEWS, GREENHOUSE_RES = 28, 224
-
-
-@pytest.fixture(scope="module", params=["random", "regular"])
-def greenhouse(request, tmp_path_factory):
-    """A 28-view, 224 px orbit before a near floor, walls and neighbours (seed 7; supersample 1: ~15-25 s)."""
-    from tomato_nerf.synth import make_scene
-
-    return make_scene(
-        tmp_path_factory.mktemp("greenhouse") / request.param, kind="tomato", views=GREENHOUSE_VIEWS,
-        res=GREENHOUSE_RES, seed=7, supersample=1, gt_points=2000, background="near", background_texture=request.param,
-    )
-
-
 @pytest.mark.slow
-def test_greenhouse_capture_gets_right_poses_or_one_error_line(greenhouse, tmp_path):
-    """process-data as a user runs it: exit 0 with >= 90 % of the views within 1 deg / 1 % of the orbit radius,
-    or exit 2 with one line on stderr. Measured: random texture exits 0 (28/28 ok, median 0.5 deg, 0.3 %);
-    the regular texture registers 5-9 of 28 views in all three attempts and exits 2."""
-    import subprocess
-    import sys
-
+@pytest.mark.parametrize("texture", ["random", "regular"])
+def test_greenhouse_capture_gets_right_poses_or_one_error_line(texture: str, greenhouse_folder):
+    """process-data as a user runs it on a 28-view, 224 px orbit before a near floor, walls and neighbours
+    (tests/capture/conftest.py): exit 0 with >= 90 % of the views within 1 deg / 1 % of the orbit radius, or exit 2
+    with one line on stderr. Measured: random texture exits 0 (28/28 ok, median 0.5 deg, 0.3 %); the regular
+    texture registers 5-9 of 28 views in all three attempts and exits 2."""
+    from tests.capture.conftest import greenhouse_run
     from tomato_nerf.metrics.capture_scoring import score_processed_scene
 
-    output = tmp_path / "out"
-    result = subprocess.run(
-        [sys.executable, "-m", "tomato_nerf.cli", "process-data", "images", "--data", str(greenhouse.path / "images"),
-         "--output-dir", str(output), "--mask-method", "none", "--no-sparse-depth", "--pyramid",
-         "--affine-features", "False", "--num-threads", "1"],
-        capture_output=True, text=True, timeout=300,
-    )
+    greenhouse, output, result = greenhouse_run(texture, greenhouse_folder)
     if result.returncode == 0:
         scored = score_processed_scene(output, greenhouse.path)
         print(greenhouse.path.name, scored.row())
@@ -242,5 +222,5 @@ def test_greenhouse_capture_gets_right_poses_or_one_error_line(greenhouse, tmp_p
         assert len(lines) == 1 and lines[0].startswith("error: "), result.stderr[-2000:]
         assert not output.exists()
         print(greenhouse.path.name, lines[0])
-    if greenhouse.path.name == "random":
+    if texture == "random":
         assert result.returncode == 0, result.stderr[-2000:]  # a good capture must not be refused
