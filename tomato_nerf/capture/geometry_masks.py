@@ -65,11 +65,17 @@ class GeometryMaskOptions:
 
 @dataclass
 class ViewEvidence:
-    """Stereo evidence of one view, upsampled to the frame."""
+    """Stereo evidence of one view at the sweep's size (a few kB per view, whatever the frame size)."""
 
     score: Float[np.ndarray, "h w"]
     """0 where stereo has no decision."""
     hits: Bool[np.ndarray, "h w"]
+
+    def at(self, height: int, width: int) -> tuple:
+        """(score, hits) resized to a frame of ``height x width`` (bilinear / nearest)."""
+        score = cv2.resize(self.score, (width, height), interpolation=cv2.INTER_LINEAR)
+        hits = cv2.resize(self.hits.astype(np.uint8), (width, height), interpolation=cv2.INTER_NEAREST) > 0
+        return score, hits
 
 
 class GeometryMasker:
@@ -92,26 +98,22 @@ class GeometryMasker:
             return None
         images = {image.name: image for image in reconstruction.images.values() if image.has_pose}
         names = [name for name in names if name in images]
-        frames = {name: _as_float(load(name)) for name in names}
-        views = [_stereo_view(images[name], frames[name], options.stereo.size) for name in names]
+        views = [_stereo_view(images[name], _as_float(load(name)), options.stereo.size) for name in names]
         evidence: Dict[str, ViewEvidence] = {}
         with progress_bar() as progress:
             for index in progress.track(range(len(views)), description="Stereo: plant in front of its surroundings"):
                 score, hits = region_scores(views, region, index, options.stereo)
-                height, width = frames[names[index]].shape[:2]
-                evidence[names[index]] = ViewEvidence(
-                    score=cv2.resize(np.nan_to_num(score, nan=0.0), (width, height), interpolation=cv2.INTER_LINEAR),
-                    hits=cv2.resize(hits.astype(np.uint8), (width, height), interpolation=cv2.INTER_NEAREST) > 0,
-                )
-        lab, labels = _colour_samples(frames, evidence, options)
+                evidence[names[index]] = ViewEvidence(score=np.nan_to_num(score, nan=0.0).astype(np.float32), hits=hits)
+        lab, labels = _colour_samples(names, load, evidence, options)
         vote = ColourVote.fit(lab, labels, options.colour)
         return None if vote is None else cls(region, evidence, vote, options)
 
     def mask(self, name: str, image: np.ndarray) -> Bool[np.ndarray, "h w"]:
         """The target's mask of the frame ``name`` (see the module docstring, steps 3-4)."""
-        evidence = self.evidence[name]
-        mask = self.vote.mask(_as_float(image)) & evidence.hits
-        mask = drop_components_behind(mask, evidence.score, self.options.min_component_score, self.options.plant_score)
+        image = _as_float(image)
+        score, hits = self.evidence[name].at(*image.shape[:2])
+        mask = self.vote.mask(image) & hits
+        mask = drop_components_behind(mask, score, self.options.min_component_score, self.options.plant_score)
         mask = morphology.remove_small_objects(mask, max_size=int(self.options.speck_fraction * mask.size))
         return morphology.remove_small_holes(mask, max_size=int(self.options.colour.hole_fraction * mask.size) + 1)
 
@@ -149,15 +151,17 @@ def _stereo_view(image, frame: np.ndarray, size: int) -> StereoView:
     )
 
 
-def _colour_samples(frames: Dict[str, np.ndarray], evidence: Dict[str, ViewEvidence], options: GeometryMaskOptions):
-    """Lab colours and labels (1 plant) of stereo-confident pixels, ``samples_per_view`` per class per view."""
+def _colour_samples(names: Sequence[str], load: Callable[[str], np.ndarray], evidence: Dict[str, ViewEvidence], options: GeometryMaskOptions):
+    """Lab colours and labels (1 plant) of stereo-confident pixels, ``samples_per_view`` per class per view
+    (frames are read again one at a time: a long video's frames never sit in memory together)."""
     rng = np.random.default_rng(0)
     colours: List[np.ndarray] = []
     labels: List[np.ndarray] = []
-    for name, frame in frames.items():
-        view = evidence[name]
-        plant = view.hits & (view.score > options.plant_score)
-        background = ~view.hits | (view.score < options.background_score)
+    for name in names:
+        frame = _as_float(load(name))
+        score, hits = evidence[name].at(*frame.shape[:2])
+        plant = hits & (score > options.plant_score)
+        background = ~hits | (score < options.background_score)
         for where, label in ((plant, 1), (background, 0)):
             rows, cols = np.nonzero(where)
             pick = rng.choice(len(rows), size=min(options.samples_per_view, len(rows)), replace=False)
