@@ -32,7 +32,7 @@ from jaxtyping import Bool, Float
 from skimage import measure, morphology
 
 from tomato_nerf.capture.region_stereo import RegionStereoOptions, StereoView, grey_at, region_scores
-from tomato_nerf.capture.sfm_masks import ColourVote, SfmMaskOptions, rgb_to_lab
+from tomato_nerf.capture.sfm_masks import ColourVote, SfmMaskOptions, project_to_pixels, rgb_to_lab
 from tomato_nerf.capture.target_region import TargetRegion, TargetRegionOptions, find_target_region
 from tomato_nerf.progress import progress_bar
 
@@ -89,11 +89,17 @@ class GeometryMasker:
 
     @classmethod
     def fit(
-        cls, reconstruction, names: Sequence[str], load: Callable[[str], np.ndarray], options: Optional[GeometryMaskOptions] = None
+        cls,
+        reconstruction,
+        names: Sequence[str],
+        load: Callable[[str], np.ndarray],
+        options: Optional[GeometryMaskOptions] = None,
+        region: Optional[TargetRegion] = None,
     ) -> Optional["GeometryMasker"]:
-        """None when the capture is no orbit of a subject, or stereo labels too few samples of either class."""
+        """None when the capture is no orbit of a subject, or stereo labels too few samples of either class.
+        ``region``: the capture's :func:`~tomato_nerf.capture.target_region.find_target_region`, when already found."""
         options = options or GeometryMaskOptions()
-        region = find_target_region(reconstruction, options.region_options())
+        region = region or find_target_region(reconstruction, options.region_options())
         if region is None:
             return None
         images = {image.name: image for image in reconstruction.images.values() if image.has_pose}
@@ -197,7 +203,7 @@ def multiview_consistency(
     seen = np.zeros(len(world))
     pixels = {}
     for name, image in images.items():
-        rows, cols, visible = _project(image, world, masks[name].shape, scale)
+        rows, cols, visible = project_to_pixels(image, world, masks[name].shape, scale)
         pixels[name] = (rows, cols, visible)
         inside[visible] += masks[name][rows[visible], cols[visible]]
         seen += visible
@@ -212,13 +218,3 @@ def multiview_consistency(
         scores[name] = 1.0 if union == 0 else float((hull & mask).sum() / union)
     return scores
 
-
-def _project(image, points: np.ndarray, shape, scale: float = 1.0) -> tuple:
-    pose = image.cam_from_world()
-    in_camera = points @ pose.rotation.matrix().T + np.asarray(pose.translation)
-    front = in_camera[:, 2] > 1e-9
-    uv = np.full((len(points), 2), -1.0)
-    uv[front] = image.camera.img_from_cam(in_camera[front])
-    cols, rows = np.floor(uv[:, 0] / scale).astype(np.int64), np.floor(uv[:, 1] / scale).astype(np.int64)
-    visible = front & (cols >= 0) & (cols < shape[1]) & (rows >= 0) & (rows < shape[0])
-    return np.where(visible, rows, 0), np.where(visible, cols, 0), visible

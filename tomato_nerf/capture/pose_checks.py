@@ -171,6 +171,11 @@ class PoseCheckReport:
         """(name, "ok: message" / "FAILED: message") per check, for a summary table."""
         return [(f"pose check: {c.name}", f"{'ok' if c.passed else 'FAILED'}: {c.message}") for c in self.checks]
 
+    @classmethod
+    def from_record(cls, record: Dict[str, Any]) -> "PoseCheckReport":
+        """The report :meth:`record` wrote (process_data.json's ``summary.pose_checks``)."""
+        return cls(checks=[PoseCheck(**check) for check in record["checks"]], focus=record.get("focus"))
+
     def record(self) -> Dict[str, Any]:
         """JSON-able: {"passed", "focus", "checks": [{name, value, threshold, passed, message}]}."""
         return {

@@ -41,8 +41,9 @@ from tomato_nerf.capture.sfm import (
 from tomato_nerf.capture.sfm_masks import SfmMaskOptions, sfm_colour_classifier
 from tomato_nerf.capture.geometry_masks import GeometryMaskOptions, GeometryMasker, multiview_consistency
 from tomato_nerf.capture.sfm_masks import orbit_frame
-from tomato_nerf.capture.target_region import TargetRegion, find_target_region
+from tomato_nerf.capture.target_region import TargetRegion, camera_azimuths, find_target_region
 from tomato_nerf.capture.output_folder import RECORD_NAME
+from tomato_nerf.capture.pose_checks import PoseCheckReport
 from tomato_nerf.point_cloud_io import read_ply
 
 MaskMethod = Literal["geometry", "sfm-colour", "plant", "none"]
@@ -110,8 +111,7 @@ class ProcessSummary:
 
     @property
     def pose_check_rows(self) -> List[Tuple[str, str]]:
-        checks = (self.pose_checks or {}).get("checks", [])
-        return [(f"pose check: {c['name']}", f"{'ok' if c['passed'] else 'FAILED'}: {c['message']}") for c in checks]
+        return PoseCheckReport.from_record(self.pose_checks).rows() if self.pose_checks else []
 
     @property
     def units(self) -> str:
@@ -236,13 +236,14 @@ def _mask_makers(
     candidates: List[Tuple[str, MaskMaker]] = []
     notes: List[str] = []
     region = None
+    if reconstruction is not None:  # also for the consistency score of the other methods
+        region = find_target_region(reconstruction, options.geometry_mask_options.region_options())
     if options.mask_method == "geometry":
         masker = None
-        if reconstruction is not None:
-            masker = GeometryMasker.fit(reconstruction, names, load, options.geometry_mask_options)
+        if region is not None:
+            masker = GeometryMasker.fit(reconstruction, names, load, options.geometry_mask_options, region)
         if masker is not None:
             candidates.append(("geometry", masker.mask))
-            region = masker.region
             near = near_background_fraction(reconstruction)
             if near >= NEAR_BACKGROUND_FRACTION:  # a colour vote labelled by distance alone takes the floor
                 return candidates, f"near background ({100 * near:.0f} % of the SfM points 1.2-10 orbit radii out): geometry masks", region
@@ -262,8 +263,6 @@ def _mask_makers(
         if note:
             CONSOLE.log(f"[yellow]{note}; plant masks from colour indices (the last fallback) instead[/yellow]")
         candidates.append(("plant", lambda name, image: masks_lib.plant_mask(image, options.mask_options)))
-    if region is None and reconstruction is not None:
-        region = find_target_region(reconstruction, options.geometry_mask_options.region_options())
     return candidates, note, region
 
 
@@ -380,9 +379,7 @@ def _azimuths(reconstruction: Optional[Any], names: Sequence[str]) -> Optional[n
     centres = np.array([by_name[name].projection_center() for name in names])
     centroid, axis, _ = orbit_frame(centres)
     e1 = np.linalg.svd(centres - centroid, full_matrices=False)[2][0]
-    e2 = np.cross(axis, e1)
-    offsets = centres - centroid
-    return np.arctan2(offsets @ e2, offsets @ e1)
+    return camera_azimuths(centres, centroid, np.stack([e1, np.cross(axis, e1), axis]))
 
 
 def process_frames(

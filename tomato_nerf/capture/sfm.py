@@ -320,6 +320,11 @@ def near_background_fraction(reconstruction) -> float:
     return float(np.mean((rho > 1.2) & (rho < 10.0)))
 
 
+def _outcome(model, total: int, report: PoseCheckReport) -> str:
+    """One log line of an attempt's model: registered views, reprojection error, the checks."""
+    return f"{model.num_reg_images()}/{total} registered, {model.compute_mean_reprojection_error():.2f} px, {report.summary()}"
+
+
 def _refine_near_background(best, report, image_dir: Path, names: Sequence[str], work_dir: Path, is_video: bool, options: SfmOptions, attempts: List[str]):
     """Map the database's matches again with the :data:`STRICT_MAX_REPROJ_PX` point filter; keep that model when
     it registers as many views and passes the checks. Measured (40-view 256 px greenhouse orbits, plain SIFT,
@@ -332,7 +337,7 @@ def _refine_near_background(best, report, image_dir: Path, names: Sequence[str],
         return best, report
     refined = max(models.values(), key=lambda r: r.num_reg_images())
     refined_report = check_poses(refined, is_video, names)
-    outcome = f"{refined.num_reg_images()}/{len(names)} registered, {refined.compute_mean_reprojection_error():.2f} px, {refined_report.summary()}"
+    outcome = _outcome(refined, len(names), refined_report)
     keep = refined_report.passed and refined.num_reg_images() >= best.num_reg_images()
     entry = f"near background: mapped again with a {STRICT_MAX_REPROJ_PX:g} px point filter: {outcome}"
     if keep:
@@ -402,7 +407,7 @@ def run_sfm(
         best = max(models.values(), key=lambda r: r.num_reg_images())
         report = check_poses(best, is_video, names) if options.pose_checks else PoseCheckReport()
         first_report = first_report or report
-        outcome = f"{best.num_reg_images()}/{len(names)} registered, {best.compute_mean_reprojection_error():.2f} px, {report.summary()}"
+        outcome = _outcome(best, len(names), report)
         attempts.append(f"{strategy.name}: {outcome}")
         colour = "green" if report.passed else "yellow"
         CONSOLE.log(f"[{colour}]SfM attempt {index + 1} ({strategy.name}): {outcome}[/{colour}]")

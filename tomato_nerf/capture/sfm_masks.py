@@ -134,19 +134,28 @@ def sfm_samples(
     return rgb_to_lab(np.array(colours, dtype=np.uint8)), np.array(labels, dtype=np.int8)
 
 
-def far_from_points(image, points: Float[np.ndarray, "m 3"], shape: Tuple[int, int], margin: float) -> Bool[np.ndarray, "h w"]:
-    """Pixels farther than ``margin`` px from the projection of every point in front of the camera."""
-    height, width = shape
-    if len(points) == 0:
-        return np.zeros(shape, dtype=bool)
+def project_to_pixels(image, points: Float[np.ndarray, "m 3"], shape: Tuple[int, int], scale: float = 1.0) -> tuple:
+    """(rows, cols, visible) of world ``points`` in the pycolmap ``image``, on a pixel grid ``scale`` times coarser
+    than the frame (pixel (i, j) spans [j, j+1) x [i, i+1) of that grid); visible: in front of the camera and
+    inside ``shape``. Rows and columns of points that are not visible are 0."""
     cam_from_world = image.cam_from_world().matrix()
     in_camera = points @ cam_from_world[:, :3].T + cam_from_world[:, 3]
-    in_camera = in_camera[in_camera[:, 2] > 0]
+    front = in_camera[:, 2] > 0
+    uv = np.full((len(points), 2), -1.0)
+    if front.any():
+        uv[front] = image.camera.img_from_cam(in_camera[front])
+    cols, rows = np.floor(uv[:, 0] / scale).astype(np.int64), np.floor(uv[:, 1] / scale).astype(np.int64)
+    visible = front & (cols >= 0) & (cols < shape[1]) & (rows >= 0) & (rows < shape[0])
+    return np.where(visible, rows, 0), np.where(visible, cols, 0), visible
+
+
+def far_from_points(image, points: Float[np.ndarray, "m 3"], shape: Tuple[int, int], margin: float) -> Bool[np.ndarray, "h w"]:
+    """Pixels farther than ``margin`` px from the projection of every point in front of the camera."""
+    if len(points) == 0:
+        return np.zeros(shape, dtype=bool)
+    rows, cols, visible = project_to_pixels(image, points, shape)
     hits = np.zeros(shape, dtype=bool)
-    if len(in_camera):
-        uv = np.floor(image.camera.img_from_cam(in_camera)).astype(np.int64)
-        inside = (uv[:, 0] >= 0) & (uv[:, 0] < width) & (uv[:, 1] >= 0) & (uv[:, 1] < height)
-        hits[uv[inside, 1], uv[inside, 0]] = True
+    hits[rows[visible], cols[visible]] = True
     if not hits.any():
         return np.ones(shape, dtype=bool)
     return ndimage.distance_transform_edt(~hits) > margin

@@ -119,10 +119,15 @@ def camera_up(rotations: Float[np.ndarray, "n 3 3"]) -> np.ndarray:
     return up / max(np.linalg.norm(up), 1e-12)
 
 
+def camera_azimuths(centres: np.ndarray, origin: np.ndarray, frame: np.ndarray) -> np.ndarray:
+    """Azimuth (radians) of each camera centre about the axis frame[2] through ``origin``, from frame[0] towards frame[1]."""
+    local = (centres - origin) @ frame.T
+    return np.arctan2(local[:, 1], local[:, 0])
+
+
 def azimuth_span_deg(centres: np.ndarray, origin: np.ndarray, frame: np.ndarray) -> float:
     """Largest azimuth interval the camera centres cover around the axis (360 minus the widest empty gap)."""
-    local = (centres - origin) @ frame.T
-    angles = np.sort(np.degrees(np.arctan2(local[:, 1], local[:, 0])))
+    angles = np.sort(np.degrees(camera_azimuths(centres, origin, frame)))
     if len(angles) < 2:
         return 0.0
     gaps = np.diff(np.concatenate([angles, angles[:1] + 360.0]))
