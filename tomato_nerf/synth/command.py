@@ -58,6 +58,12 @@ class Synth:
     """Glossy fruit: view-dependent (Blinn-Phong) highlights."""
     exposure_drift: bool = False
     """Per-frame exposure and white-balance drift, like a phone's auto-exposure (gains in scene.json)."""
+    marker_size: float = 0.0
+    """A printed ArUco marker (DICT_4X4_50, white margin of one cell) flat on the ground beside the pot: the side
+    of its black square in metres (e.g. 0.10, as `process-data --marker-size 0.10`); 0 = no marker. Not plant
+    (masks and truth stay the plant's); its true corners are written to scene.json ('marker')."""
+    marker_id: int = 0
+    """Id of that marker in DICT_4X4_50 (0-49)."""
 
     def main(self) -> SceneInfo:
         from tomato_nerf.progress import progress_bar
@@ -82,10 +88,26 @@ class Synth:
                 background_texture=self.background_texture,
                 wobble=self.wobble,
                 video=self.video,
+                marker_size=self.marker_size,
+                marker_id=self.marker_id,
                 progress=lambda done, total: bar.update(task, completed=done),
             )
         print(summary(info))
+        if self.marker_size > 0:
+            print(marker_line(info))
         return info
+
+
+def marker_line(info: SceneInfo) -> str:
+    """Where the scene's printed marker lies (from scene.json)."""
+    import json
+
+    marker = json.loads(info.scene_json.read_text())["marker"]
+    x, y, _ = marker["centre"]
+    return (
+        f"Marker: {marker['dictionary']} id {marker['id']}, {marker['size']:g} m black square, at ({x:.3f}, {y:.3f}) m on the "
+        f"ground beside the pot, whole in {marker['views_seeing_whole_sheet']} of {info.views} views; true corners in scene.json."
+    )
 
 
 def summary(info: SceneInfo) -> str:

@@ -20,6 +20,7 @@ from jaxtyping import Bool, Float, UInt8
 from tomato_nerf.synth import appearance
 from tomato_nerf.synth.cameras import PinholeCamera
 from tomato_nerf.synth.materials import Materials
+from tomato_nerf.synth.marker import GroundMarker
 from tomato_nerf.synth.plant import Plant
 from tomato_nerf.synth.surroundings import Surroundings
 
@@ -315,6 +316,7 @@ class Renderer:
         shadow_size: int | None = None,
         surroundings: Surroundings | None = None,
         specular: bool = False,
+        marker: GroundMarker | None = None,
     ):
         if supersample < 1 or supersample % 2 == 0:
             raise ValueError("supersample must be odd so that a sub-pixel ray sits at the pixel centre")
@@ -328,6 +330,7 @@ class Renderer:
         # Neighbours are 1.5-3 m away, smaller in the image: a coarser shadow map does.
         around = surroundings.neighbours if surroundings else []
         self.neighbours = [PlantShading(n.plant, n.seed, max(shadow_size // 2, 128), specular) for n in around]
+        self.marker = marker  # a printed marker on the ground (--marker-size), see :mod:`tomato_nerf.synth.marker`
 
     def radiance(self, hits: Hits, grid: RayGrid) -> Float[np.ndarray, "n 3"]:
         """Linear RGB of every ray of ``grid``, flattened (target plant in front of the environment)."""
@@ -338,8 +341,9 @@ class Renderer:
         self.target.shade(out, hits, grid)
         return out
 
-    def _near(self, hits: Hits, grid: PinholeGrid) -> tuple[np.ndarray, np.ndarray]:
-        """Linear RGB with the surroundings, and the flat rays on which the target is the nearest hit."""
+    def _near(self, hits: Hits, grid: PinholeGrid) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Linear RGB with the surroundings, the flat rays on which the target is the nearest hit, and the
+        nearest plant hit (target or neighbour) of every flat ray."""
         sur = self.surroundings
         nearest = hits.t.reshape(-1).copy()
         owner = np.where(np.isfinite(nearest), 0, -1)  # 0 target, k + 1 neighbour k, -1 floor/wall/sky
@@ -373,7 +377,30 @@ class Renderer:
         for k, (local, h) in enumerate([(grid, hits)] + neighbour_hits):
             mine = Hits(h.t, np.where(owner.reshape(h.t.shape) == k, h.group, -1).astype(np.int8), h.index)
             (self.target if k == 0 else self.neighbours[k - 1]).shade(out, mine, local)
-        return out, owner == 0
+        return out, owner == 0, nearest
+
+    def _marker(self, linear: np.ndarray, target: np.ndarray, nearest: np.ndarray, grid: PinholeGrid) -> None:
+        """Paint the printed marker into ``linear`` (flat, linear RGB) where it is nearer than any plant
+        (``nearest``, flat ray parameters) and clear ``target`` there. Only the rays in the image rectangle
+        of the sheet's bounding sphere are tested. Light as on the floor: ``a + b + sun (n.l) vis`` with
+        ``n = +z`` and the target's shadow map (neighbours stand too far away to shade it)."""
+        marker = self.marker
+        r0, r1, c0, c1 = (int(v[0]) for v in grid.rects(marker.centre[None], np.array([marker.bounding_radius])))
+        if r1 <= r0 or c1 <= c0:
+            return
+        w = grid.shape[1]
+        rays = (np.arange(r0, r1)[:, None] * w + np.arange(c0, c1)[None, :]).reshape(-1)
+        origin, dirs = grid.rays_at(rays)
+        t = marker.intersect(origin, dirs)
+        on = t < nearest[rays]
+        rays, t, dirs = rays[on], t[on], dirs[on]
+        if len(rays) == 0:
+            return
+        p = origin + t[:, None] * dirs
+        sun = self.target.sun
+        light = SKY_BASE + SKY_UP + SUN_STRENGTH * max(float(sun[2]), 0.0) * self.target.shadow.visibility(p)
+        linear[rays] = srgb_to_linear(marker.albedo(p)) * light[:, None].astype(np.float32)
+        target.reshape(-1)[rays] = False
 
     def render(self, camera: PinholeCamera, gain: np.ndarray | None = None) -> Render:
         """One view; ``gain`` (3,) multiplies the linear colour (exposure / white balance drift)."""
@@ -383,9 +410,12 @@ class Renderer:
         if self.surroundings is None:
             linear = self.radiance(hits, grid)
             target = np.isfinite(hits.t)
+            nearest = hits.t.reshape(-1)
         else:
-            linear, target = self._near(hits, grid)
+            linear, target, nearest = self._near(hits, grid)
             target = target.reshape(hits.t.shape)
+        if self.marker is not None:
+            self._marker(linear, target, nearest, grid)
         linear = linear.reshape(h, s, w, s, 3).mean(axis=(1, 3))
         if gain is not None:
             linear = linear * np.asarray(gain, dtype=np.float32)

@@ -33,6 +33,7 @@ from tomato_nerf.scene_checks import check_written_scene
 from tomato_nerf.staging import staged_dir
 from tomato_nerf.synth.appearance import exposure_gains
 from tomato_nerf.synth.cameras import PinholeCamera, fit_orbit_radius, orbit_cameras
+from tomato_nerf.synth.marker import MARKER_DICTIONARY, MAX_MARKER_SIZE, dictionary_size, place_marker, views_seeing_marker
 from tomato_nerf.synth.plant import KINDS, PART_NAMES, Plant, build_plant
 from tomato_nerf.synth.render import Renderer, sun_direction
 from tomato_nerf.synth.surface_points import sample_surface, write_ply
@@ -137,8 +138,19 @@ def validate(
     background: str = "infinity",
     background_texture: str = "random",
     wobble: float = 0.0,
+    marker_size: float = 0.0,
+    marker_id: int = 0,
 ) -> None:
     """Raise :class:`InputError` for unusable settings or an output path we must not overwrite."""
+    if not 0.0 <= marker_size <= MAX_MARKER_SIZE:
+        raise InputError(
+            f"--marker-size must be between 0 and {MAX_MARKER_SIZE:g} m (got {marker_size})",
+            fix="give the side of the marker's black square in metres, e.g. --marker-size 0.10, or 0 for no marker",
+        )
+    if marker_size > 0 and not 0 <= marker_id < dictionary_size(MARKER_DICTIONARY):
+        raise InputError(
+            f"--marker-id must be between 0 and {dictionary_size(MARKER_DICTIONARY) - 1} ({MARKER_DICTIONARY}), got {marker_id}"
+        )
     if background not in BACKGROUNDS:
         raise InputError(f"unknown --background '{background}'", fix=f"use one of {', '.join(BACKGROUNDS)}")
     if background_texture not in TEXTURES:
@@ -201,6 +213,8 @@ def make_scene(
     background_texture: str = "random",
     wobble: float = 0.0,
     video: bool = False,
+    marker_size: float = 0.0,
+    marker_id: int = 0,
 ) -> SceneInfo:
     """Build the ``kind`` plant for ``seed``, render ``views`` orbit views of ``res x res`` and write the folder.
 
@@ -214,11 +228,15 @@ def make_scene(
     ``background_texture`` (near only): ``random`` or ``regular`` (periodic tiles / panes and copies of the
     target as neighbours, :func:`tomato_nerf.synth.surroundings.regular_surroundings`). ``wobble`` (m): smooth
     height / radius variation along the orbit (:func:`tomato_nerf.synth.cameras.wobble_offsets`). ``video``:
-    also write ``video.mp4``, frame k = view k.
+    also write ``video.mp4``, frame k = view k. ``marker_size`` (m, 0 = none) / ``marker_id``: a printed
+    DICT_4X4_50 ArUco marker flat on the ground beside the pot (:mod:`tomato_nerf.synth.marker`); not part
+    of the plant's masks or truth; its true corners go to ``scene.json`` ('marker').
     """
     start = time.perf_counter()
     output = Path(output).expanduser().absolute()
-    validate(output, kind, views, res, fov_deg, supersample, gt_points, height_jitter, background, background_texture, wobble)
+    validate(
+        output, kind, views, res, fov_deg, supersample, gt_points, height_jitter, background, background_texture, wobble, marker_size, marker_id
+    )
 
     plant = build_plant(kind, seed)
     lo, hi = plant.aabb()
@@ -227,11 +245,18 @@ def make_scene(
     fit_points = cloud.points[:: max(len(cloud.points) // 20000, 1)]
     radius = fit_orbit_radius(fit_points, center, fov_deg, elevation_deg, fill)
     camera_height = float(center[2] + radius * np.tan(np.radians(elevation_deg)))
+    marker = None
+    if marker_size > 0:  # placed for the plant's framing, then the orbit frames plant and marker sheet together
+        framing = orbit_cameras(center, radius, camera_height, views, res, fov_deg)
+        marker = place_marker(plant, framing, marker_size, marker_id)
+        radius = fit_orbit_radius(np.concatenate([fit_points, marker.sheet_corners()]), center, fov_deg, elevation_deg, fill)
+        camera_height = float(center[2] + radius * np.tan(np.radians(elevation_deg)))
     cameras = orbit_cameras(
         center, radius, camera_height, views, res, fov_deg, height_jitter, np.random.default_rng([seed, 5]), wobble=wobble
     )
     surroundings = build_surroundings(kind, seed, radius, plant, background_texture) if background == "near" else None
     renderer = Renderer(plant, seed, cameras, supersample, surroundings=surroundings, specular=specular)
+    renderer.marker = marker
     gains = exposure_gains(seed, views) if exposure_drift else None
 
     with contextlib.ExitStack() as stack:
@@ -293,7 +318,9 @@ def make_scene(
             video=bool(video),
         )
         info.seconds = time.perf_counter() - start
-        _write_scene_json(tmp / "scene.json", info, plant, cloud, supersample, height_jitter, surroundings, gains, cameras)
+        if marker is not None:
+            marker = dict(marker.describe(), views_seeing_whole_sheet=views_seeing_marker(marker, plant, cameras)[0])
+        _write_scene_json(tmp / "scene.json", info, plant, cloud, supersample, height_jitter, surroundings, gains, cameras, marker)
     return info
 
 
@@ -334,7 +361,16 @@ def _write_transforms(path: Path, cameras: list[PinholeCamera], train: list[int]
 
 
 def _write_scene_json(
-    path: Path, info: SceneInfo, plant: Plant, cloud, supersample: int, height_jitter: float, surroundings=None, gains=None, cameras=()
+    path: Path,
+    info: SceneInfo,
+    plant: Plant,
+    cloud,
+    supersample: int,
+    height_jitter: float,
+    surroundings=None,
+    gains=None,
+    cameras=(),
+    marker: Optional[dict] = None,
 ) -> None:
     lo, hi = plant.aabb(include_pot=False)
     meta = {"generator": GENERATOR, "format_version": 1}
@@ -371,6 +407,8 @@ def _write_scene_json(
         meta["video_file"] = {"file": VIDEO_FILE, "frames": info.views, "frame_to_view": "frame k (0-based) = view k = images/frame_{k:05d}.png"}
     if gains is not None:
         meta["exposure_gains"] = gains.tolist()  # per frame, linear RGB multipliers
+    if marker is not None:
+        meta["marker"] = marker  # the printed marker's true corners (metres, scene frame), see synth/marker.py
     path.write_text(json.dumps(meta, indent=2))
 
 
