@@ -12,7 +12,8 @@ of registered views:
 
 beside process-data's own relative uncertainty (transforms.json ``metric_scale.uncertainty``), the markers and
 corner observations it used, and how many views OpenCV finds the marker in (``detect_markers`` with the true
-cameras). One JSON row per run is appended to ``benchmarks/results/marker_scale.jsonl`` and printed.
+cameras), how far its corners lie from the true projections and the median ratio of detected to true side length
+in pixels (the detector's bias, which a scale error follows). One JSON row per run is appended to ``benchmarks/results/marker_scale.jsonl`` and printed.
 Seeds 201 and 202 are the benchmark's; the tests (tests/synth/test_synth_marker.py) use others.
 """
 
@@ -96,19 +97,24 @@ def detections(scene: Path) -> dict:
     marker = json.loads((scene / "scene.json").read_text())["marker"]
     corners = np.array(marker["corners"])
     detector = marker_detector(marker["dictionary"])
-    errors, found = [], 0
+    errors, ratios, found = [], [], 0
     cameras = frame_cameras(json.loads((scene / "transforms.json").read_text()))
     for name, camera in sorted(cameras.items()):
         seen = detect_markers(detector, np.asarray(Image.open(scene / "images" / name).convert("RGB")), camera)
         if marker["id"] in seen:
             found += 1
-            errors.append(np.linalg.norm(seen[marker["id"]] - camera.project(corners), axis=1))
+            detected, true = seen[marker["id"]], camera.project(corners)
+            errors.append(np.linalg.norm(detected - true, axis=1))
+            ratios.append(np.linalg.norm(detected - np.roll(detected, -1, 0), axis=1) / np.linalg.norm(true - np.roll(true, -1, 0), axis=1))
     errors = np.concatenate(errors) if errors else np.zeros(0)
+    ratios = np.concatenate(ratios) if ratios else np.zeros(0)
     return {
         "views_detected": found,
         "views_whole_sheet": marker["views_seeing_whole_sheet"],
         "corner_error_px_mean": round(float(errors.mean()), 3) if len(errors) else None,
         "corner_error_px_max": round(float(errors.max()), 3) if len(errors) else None,
+        # detected / true side length in the image (1 = unbiased; < 1: the corners are found inside the square)
+        "detected_side_ratio_median": round(float(np.median(ratios)), 4) if len(ratios) else None,
     }
 
 
