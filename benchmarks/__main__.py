@@ -59,6 +59,8 @@ def _command(spec: RunSpec, output: Path, threads: Optional[int], work: Path) ->
         command += ["--threads", str(threads)]
     if spec.tag:
         command += ["--tag", spec.tag]
+    if spec.export_points:
+        command += ["--export-points", str(spec.export_points)]
     command += spec.override_args()
     return command
 

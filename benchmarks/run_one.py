@@ -130,6 +130,8 @@ def cloud_accuracy(config_path: Path, scene, work: Path, num_points: int, method
     import numpy as np
     import open3d as o3d
 
+    if scene.cloud_to_truth is not None:  # a process-data scene: into the truth's frame (benchmarks.scenes._capture)
+        cloud = _transformed_cloud(cloud, np.asarray(scene.cloud_to_truth), work / "export" / "point_cloud_truth_frame.ply")
     points = np.asarray(o3d.io.read_point_cloud(str(cloud)).points)
     low, high = np.asarray(scene.crop[0]), np.asarray(scene.crop[1])
     inside = int(np.all((points >= low) & (points <= high), axis=1).sum())
@@ -145,6 +147,35 @@ def cloud_accuracy(config_path: Path, scene, work: Path, num_points: int, method
         "points_exported": int(len(points)),
         "points_in_crop": inside,
     }
+
+
+def _transformed_cloud(cloud: Path, matrix, output: Path) -> Path:
+    """``cloud`` mapped by the 4x4 similarity ``matrix`` (points, and normals by its rotation), written to ``output``."""
+    import numpy as np
+    import open3d as o3d
+
+    pcd = o3d.io.read_point_cloud(str(cloud))
+    pcd.transform(np.asarray(matrix, dtype=np.float64))  # open3d: normals by the rotation part, renormalised
+    o3d.io.write_point_cloud(str(output), pcd)
+    return output
+
+
+def traits_row(cloud: Path, scene, work: Path) -> Dict[str, object]:
+    """``tomato-nerf traits`` on the exported cloud, scored against the synth scene's traits_truth.json (fruit
+    precision / recall / F1, median diameter errors, height error), with its seconds; an error is recorded."""
+    from tomato_nerf.traits.scoring import traits_against_truth
+
+    start = time.perf_counter()
+    try:
+        result = traits_against_truth(cloud, scene.path, work / "traits", scene.name)
+    except Exception as error:  # the run's other numbers stand
+        result = {"error": f"{type(error).__name__}: {error}"}
+    if "measured" in result:
+        measured = result.pop("measured")
+        result["fruit_count"] = measured["fruit_count"]
+        result["height_m"] = measured["plant"]["height_m"]
+    result["seconds"] = time.perf_counter() - start
+    return result
 
 
 @dataclass
@@ -204,6 +235,7 @@ def run(args: RunOneCommand) -> None:
         "rays_per_batch": config.pipeline.datamanager.train_num_rays_per_batch,
         "multiscale": bool(getattr(config.pipeline.datamanager, "multiscale", False)),
         "plant_height_m": scene.plant_height,
+        "capture": scene.capture_score,
         "load_average_at_start": os.getloadavg()[0],
         "machine": machine_info(),
         "diverged": False,
@@ -250,6 +282,9 @@ def run(args: RunOneCommand) -> None:
                 except Exception as error:  # keep the image metrics of a run whose export fails
                     row["export_error"] = f"{type(error).__name__}: {error}"
                 row["export_seconds"] = time.perf_counter() - start
+            cloud = work / "export" / "point_cloud.ply"
+            if scene.traits_truth is not None and cloud.exists():
+                row["traits"] = traits_row(cloud, scene, work)
         row["work_dir"] = str(work)
     row["peak_rss_mib"] = workflow.peak_rss_mib()
     args.output.parent.mkdir(parents=True, exist_ok=True)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import functools
 import json
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Dict, Literal, Optional
@@ -23,9 +24,10 @@ SCENES_YAML = CONFIGS / "benchmarks" / "scenes.yaml"
 @dataclass
 class SceneSpec:
     """How one scene is made: ``synth`` (plant, views, resolution, background, specular, exposure_drift),
-    ``lego`` (resolution), ``lego-subset`` (resolution, train_images), ``fern`` (downscale: LLFF's images_N)."""
+    ``lego`` (resolution), ``lego-subset`` (resolution, train_images), ``fern`` (downscale: LLFF's images_N),
+    ``capture`` (capture, seed: a capture benchmark kind run through ``process-data``: its poses and masks)."""
 
-    kind: Literal["synth", "lego", "lego-subset", "fern"]
+    kind: Literal["synth", "lego", "lego-subset", "fern", "capture"]
     plant: str = "tomato"
     views: int = 100
     resolution: int = 128
@@ -37,6 +39,10 @@ class SceneSpec:
     """synth: view-dependent highlights on fruit."""
     exposure_drift: bool = False
     """synth: per-frame exposure and white-balance gains."""
+    seed: int = 0
+    """synth, capture: the plant's seed (``synth --seed``)."""
+    capture: str = "near-random-images"
+    """capture: the kind of benchmarks.capture_greenhouse (rendered, then ``process-data``)."""
 
 
 @dataclass
@@ -56,6 +62,9 @@ class Scene:
     truth: Optional[Path]  # true surface (metres, the poses' frame), when known
     crop: Optional[tuple] = None  # (min xyz, max xyz) the clouds are cropped to before comparison
     plant_height: Optional[float] = None  # metres, for the "C2C mean <= 1% of plant height" target
+    traits_truth: Optional[Path] = None  # synth's traits_truth.json (every fruit, the plant's height)
+    cloud_to_truth: Optional[list] = None  # 4x4: exported cloud -> the truth's frame (process-data scenes)
+    capture_score: Optional[dict] = None  # process-data's poses and masks against the truth (capture scenes)
 
 
 def _synth(spec: SceneSpec) -> Callable[[Path], Scene]:
@@ -66,12 +75,14 @@ def _synth(spec: SceneSpec) -> Callable[[Path], Scene]:
             info = SceneInfo.load(folder)
         else:
             info = make_scene(
-                folder, spec.plant, spec.views, spec.resolution, seed=0, background=spec.background,
+                folder, spec.plant, spec.views, spec.resolution, seed=spec.seed, background=spec.background,
                 specular=spec.specular, exposure_drift=spec.exposure_drift,
             )
         margin = 0.1 * info.plant_height
         crop = (tuple(v - margin for v in info.bbox_min), tuple(v + margin for v in info.bbox_max))
-        return Scene(folder.name, folder, folder / "gt_points.ply", crop, float(info.plant_height))
+        truth = folder / "traits_truth.json"
+        return Scene(folder.name, folder, folder / "gt_points.ply", crop, float(info.plant_height),
+                     truth if truth.exists() else None)
 
     return build
 
@@ -126,6 +137,39 @@ def _fern(downscale: int, hold: int) -> Callable[[Path], Scene]:
     return build
 
 
+def _capture(spec: SceneSpec) -> Callable[[Path], Scene]:
+    """A greenhouse-like synth capture (benchmarks.capture_greenhouse) after ``process-data``: training sees its
+    poses and masks, not the generator's; the true surface stays in the synth frame and the exported cloud is
+    mapped there by the camera-centre similarity (the gauge no reconstruction knows), so C2C is in metres."""
+
+    def build(folder: Path) -> Scene:
+        from benchmarks import capture_greenhouse as capture
+        from tomato_nerf.metrics.capture_scoring import export_to_truth, score_processed_scene
+        from tomato_nerf.synth import SceneInfo
+
+        kind = capture.KINDS[spec.capture]
+        synth_scene, _ = capture.cached_scene(spec.capture, kind, spec.seed)
+        if not (folder / "process_data.json").exists():
+            processed = capture.RUN_DIR / f"{spec.capture}-s{spec.seed}"
+            if not (processed / "process_data.json").exists():  # the capture benchmark has not run it yet
+                row = capture.run_one(spec.capture, spec.seed, capture.Benchmark())
+                with open(capture.Benchmark().output, "a") as out:
+                    out.write(json.dumps(row) + "\n")
+                if row["status"] != "ok":
+                    raise InputError(f"process-data on capture {spec.capture} seed {spec.seed}: {row['status']} ({row['error']})")
+            with staged_dir(folder) as staging:
+                shutil.copytree(processed, staging, dirs_exist_ok=True)
+        info = SceneInfo.load(synth_scene)
+        margin = 0.1 * info.plant_height
+        crop = (tuple(v - margin for v in info.bbox_min), tuple(v + margin for v in info.bbox_max))
+        score = score_processed_scene(folder, synth_scene, expected=kind.expected_frames).row()
+        return Scene(folder.name, folder, synth_scene / "gt_points.ply", crop, float(info.plant_height),
+                     cloud_to_truth=export_to_truth(folder, synth_scene).tolist(),
+                     capture_score=score | {"capture": spec.capture, "seed": spec.seed})
+
+    return build
+
+
 @functools.lru_cache(maxsize=None)
 def load_scenes(path: Path = SCENES_YAML) -> ScenesConfig:
     """The scenes YAML (read once per process and path)."""
@@ -140,6 +184,8 @@ def builder(spec: SceneSpec, config: ScenesConfig) -> Callable[[Path], Scene]:
         return _lego(spec.resolution, config)
     if spec.kind == "lego-subset":
         return _lego_subset(spec.resolution, spec.train_images)
+    if spec.kind == "capture":
+        return _capture(spec)
     return _fern(spec.downscale, config.llff_hold)
 
 

@@ -33,6 +33,8 @@ class RunSpec:
     overrides: Tuple[Tuple[str, object], ...] = ()
     tag: str = ""
     results: str = "suite.jsonl"
+    export_points: Optional[int] = None
+    """points ns-export keeps (None: run_one's default); not part of the run's identity"""
 
     @property
     def key(self) -> str:
@@ -94,6 +96,7 @@ class BlockConfig:
     runs: List[RunConfig] = field(default_factory=list)
     rays: int = 4096  # step blocks: rays per step
     steps: int = 5  # step blocks: timed steps per method
+    export_points: Optional[int] = None  # points each run's ns-export keeps (default: run_one's)
 
 
 @dataclass
@@ -131,14 +134,14 @@ def expand(block: BlockConfig, budget_s: Optional[float] = None) -> Block:
     for grid in block.grids:
         scenes = grid.scenes or ([block.scene] if block.scene else None) or _missing(block, "scene")
         budgets = grid.budgets_s or ([budget] if budget is not None else None) or _missing(block, "budget")
-        runs += [RunSpec(m, s, float(b), _frozen(grid.overrides), grid.tag, block.results) for b in budgets for s in scenes for m in grid.methods]
+        runs += [RunSpec(m, s, float(b), _frozen(grid.overrides), grid.tag, block.results, block.export_points) for b in budgets for s in scenes for m in grid.methods]
     for run in block.runs:
         method = run.method or block.method or _missing(block, "method")
         scene = run.scene or block.scene or _missing(block, "scene")
         seconds = run.budget_s if run.budget_s is not None else budget
         if seconds is None:
             _missing(block, "budget")
-        runs.append(RunSpec(method, scene, float(seconds), _frozen(run.overrides), run.tag, block.results))
+        runs.append(RunSpec(method, scene, float(seconds), _frozen(run.overrides), run.tag, block.results, block.export_points))
     described = block.description.format(budget_s=budget) if budget is not None else block.description
     return Block(block.name, described, runs, block.kind, block)
 

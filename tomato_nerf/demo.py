@@ -19,6 +19,7 @@ from rich.table import Table
 from tomato_nerf.errors import InputError
 from tomato_nerf.progress import CONSOLE, progress_bar
 from tomato_nerf.staging import retarget_paths, staged_dir
+from tomato_nerf.traits.scoring import traits_against_truth
 
 
 @dataclass
@@ -112,7 +113,7 @@ class Demo:
             progress.advance(task)
             stage("plant traits")
             say = lambda message: progress.update(task, description=f"demo: {message}")  # noqa: E731
-            traits = self._traits(cloud, scene.path, work / "traits", say)
+            traits = traits_against_truth(cloud, scene.path, work / "traits", "demo plant", say)
             progress.advance(task)
         ends = list(timings.values())[1:] + [time.perf_counter()]
         seconds = {name: round(end - start, 1) for (name, start), end in zip(timings.items(), ends)}
@@ -143,24 +144,6 @@ class Demo:
         (work / "report.json").write_text(json.dumps(report, indent=1))
         (work / "report.md").write_text(self._markdown(report))
         return report
-
-    @staticmethod
-    def _traits(cloud: Path, scene: Path, output_dir: Path, say) -> dict:
-        """traits.json / .csv / .png of the exported cloud, scored against the scene's traits_truth.json; a cloud
-        the traits cannot read (no fruit found) is reported, not fatal: the reconstruction itself is the demo."""
-        from tomato_nerf.traits.command import write_traits
-        from tomato_nerf.traits.frame import read_scene_frame
-        from tomato_nerf.traits.scoring import score_traits
-
-        output_dir.mkdir(parents=True, exist_ok=True)
-        try:
-            data = write_traits(cloud, read_scene_frame(scene / "transforms.json"), output_dir,
-                                {"input": str(cloud), "kind": "cloud", "cloud": str(cloud)}, str(cloud), "demo plant",
-                                progress=say)
-        except InputError as error:
-            return {"error": str(error)}
-        score = score_traits(data, json.loads((scene / "traits_truth.json").read_text()))
-        return {"measured": data, "against_truth": {k: v for k, v in score.items() if k != "pairs"}}
 
     @staticmethod
     def _markdown(report: dict) -> str:

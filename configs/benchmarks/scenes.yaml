@@ -7,6 +7,12 @@
 # synth-tomato-64     `tomato-nerf synth` tomato, 48 views, 64 px     every 8th view (6), true surface known
 # synth-tomato-near-128   as synth-tomato-128 with `--background near` (floor, walls, neighbour plants, parallax)
 # greenhouse-tomato-128   as synth-tomato-near-128 plus `--specular --exposure-drift` (the realistic scene)
+# synth-{tomato,cherry}-256-s21/-s22  `synth` at 256 px, 100 views, seeds 21 / 22 (no test uses them): the traits
+#                     block (fruit count, diameters, height against traits_truth.json)
+# capture-near-random-s101/-s102  the capture benchmark's near-random-images captures (40 views, 256 px, floor,
+#                     walls, look-alike neighbours; benchmarks/capture_greenhouse.py) after `process-data`: its
+#                     poses and masks; test views as process-data's split; the cloud is mapped into the truth's
+#                     frame by the camera-centre similarity before C2C (20k true surface points)
 # lego-100, lego-200  ../shared/data/lego400 resized to 100 / 200 px  official test split (lego_test_views of its
 #                                                                     200, evenly spaced, to keep CPU eval short)
 # lego-100-train25/50 lego-100 with the first 25 / 50 official train  as lego-100
@@ -27,6 +33,12 @@ scenes:
   synth-tomato-64: {kind: synth, plant: tomato, views: 48, resolution: 64}
   synth-tomato-near-128: {kind: synth, plant: tomato, views: 100, resolution: 128, background: near}
   greenhouse-tomato-128: {kind: synth, plant: tomato, views: 100, resolution: 128, background: near, specular: true, exposure_drift: true}
+  synth-tomato-256-s21: {kind: synth, plant: tomato, views: 100, resolution: 256, seed: 21}
+  synth-tomato-256-s22: {kind: synth, plant: tomato, views: 100, resolution: 256, seed: 22}
+  synth-cherry-256-s21: {kind: synth, plant: cherry, views: 100, resolution: 256, seed: 21}
+  synth-cherry-256-s22: {kind: synth, plant: cherry, views: 100, resolution: 256, seed: 22}
+  capture-near-random-s101: {kind: capture, capture: near-random-images, seed: 101}
+  capture-near-random-s102: {kind: capture, capture: near-random-images, seed: 102}
   lego-100: {kind: lego, resolution: 100}
   lego-200: {kind: lego, resolution: 200}
   lego-100-train25: {kind: lego-subset, resolution: 100, train_images: 25}

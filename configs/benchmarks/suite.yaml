@@ -115,3 +115,30 @@ blocks:
       - {scene: synth-tomato-128, tag: infinity-auto}
       - {scene: synth-tomato-near-128, method: nerfacto, tag: near-nerfacto}
       - {scene: synth-tomato-near-128, tag: near-direction, overrides: {background_model: direction}}
+
+  # issue 14: traits after the fast preset's 10 minutes on two plants of each kind (seeds no test uses), then the
+  # speed/accuracy trade at 2.5 and 5 minutes on the first of each; clouds of 100k plant points (ns-export)
+  - name: traits
+    description: "issue 14: tomato-nerf-fast's plant traits (fruit count, diameters, height) against the synth truth at 10, 5 and 2.5 minutes"
+    results: traits.jsonl
+    method: tomato-nerf-fast
+    export_points: 100000
+    runs:
+      - {scene: synth-tomato-256-s21, budget_s: 600, tag: traits}
+      - {scene: synth-cherry-256-s21, budget_s: 600, tag: traits}
+      - {scene: synth-tomato-256-s22, budget_s: 600, tag: traits}
+      - {scene: synth-cherry-256-s22, budget_s: 600, tag: traits}
+      - {scene: synth-tomato-256-s21, budget_s: 150, tag: traits}
+      - {scene: synth-cherry-256-s21, budget_s: 150, tag: traits}
+      - {scene: synth-tomato-256-s21, budget_s: 300, tag: traits}
+      - {scene: synth-cherry-256-s21, budget_s: 300, tag: traits}
+
+  # issue 12 item 4: the whole chain as a user runs it, on the capture benchmark's greenhouse captures
+  - name: chain
+    description: "issue 12: process-data's own poses and masks on greenhouse captures -> tomato-nerf-fast 10 minutes -> cloud vs the true surface"
+    results: chain.jsonl
+    method: tomato-nerf-fast
+    budget_s: 600
+    runs:
+      - {scene: capture-near-random-s102, tag: chain}
+      - {scene: capture-near-random-s101, tag: chain}

@@ -12,7 +12,7 @@ import yaml
 
 from benchmarks.__main__ import BenchmarksCommand, plan_blocks
 from benchmarks.scenes import SCENES_YAML, ScenesConfig, load_scenes
-from benchmarks.suite import SUITE_YAML, SuiteConfig, blocks, load_suite
+from benchmarks.suite import SUITE_YAML, SuiteConfig, blocks, load_suite, run_key
 from benchmarks.yaml_config import load
 from tomato_nerf.errors import InputError
 
@@ -23,7 +23,7 @@ def test_the_suite_file_gives_the_runs_in_order_with_typed_overrides():
     """A loader that kept YAML ints where a float is meant, or lost a block's default, would change the run keys
     (and so re-run finished runs): the ablation keys must hold float budgets and float/bool overrides."""
     by_name = {b.name: b for b in blocks()}
-    assert list(by_name) == ["step", "equal-10min", "ablation", "long", "coverage", "citrus", "multiscale", "background"]
+    assert list(by_name) == ["step", "equal-10min", "ablation", "long", "coverage", "citrus", "multiscale", "background", "traits", "chain"]
     background = by_name["background"].runs
     assert [(r.method, r.scene, r.tag) for r in background][:3] == [
         ("tomato-nerf-fast", "synth-tomato-near-128", "near-auto"),
@@ -41,6 +41,11 @@ def test_the_suite_file_gives_the_runs_in_order_with_typed_overrides():
     assert all(r.method == "nerfacto" for r in coverage[20:]) and "synth-tomato-128" not in {r.scene for r in coverage[20:]}
     assert by_name["coverage"].description == "every method on every scene at 150 s"
     assert set(load_scenes().scenes) >= {r.scene for b in by_name.values() for r in b.runs}
+    # a block's export size reaches run_one but is not part of a run's identity (finished runs stay finished)
+    traits = by_name["traits"].runs
+    assert all(r.export_points == 100_000 for r in traits) and all(r.export_points is None for r in ablation)
+    assert traits[0].key == run_key("tomato-nerf-fast", "synth-tomato-256-s21", 600.0, {}, "traits")
+    assert load_scenes().scenes[traits[2].scene].seed == 22
 
 
 @pytest.mark.parametrize(

@@ -83,3 +83,28 @@ def test_trusses_are_numbered_from_the_lowest():
     high = np.array([[-0.1, 0, 0.6], [-0.13, 0, 0.61]])
     trusses = assign_trusses(np.concatenate([high, low]), np.full(5, 0.03))
     assert trusses.tolist() == [1, 1, 0, 0, 0]
+
+
+def test_up_axis_follows_process_datas_applied_transform(tmp_path):
+    """process-data writes poses after an axis swap A (applied_transform); ns-export --save-world-frame writes the
+    cloud before it. The orbit axis, +z in the saved frame here, is A^-1 z = -y in the cloud's frame."""
+    import json
+
+    from tomato_nerf.traits.frame import read_scene_frame
+
+    angles = np.linspace(0, 2 * np.pi, 12, endpoint=False)
+    frames = []
+    for a in angles:  # an orbit about +z at height 0.5, cameras upright (OpenGL +y up ~ +z)
+        back = np.array([np.cos(a), np.sin(a), 0.0])  # camera +z points away from the plant
+        up = np.array([0.0, 0.0, 1.0])
+        right = np.cross(up, back)
+        c2w = np.eye(4)
+        c2w[:3, :3] = np.stack([right, up, back], axis=1)
+        c2w[:3, 3] = 1.2 * back + [0.0, 0.0, 0.5]
+        frames.append({"file_path": f"images/{len(frames)}.png", "transform_matrix": c2w.tolist()})
+    swap = [[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, -1.0, 0.0, 0.0]]  # what process-data writes
+    path = tmp_path / "transforms.json"
+    path.write_text(json.dumps({"frames": frames}))
+    assert np.allclose(read_scene_frame(path).up, [0.0, 0.0, 1.0], atol=1e-9)
+    path.write_text(json.dumps({"frames": frames, "applied_transform": swap}))
+    assert np.allclose(read_scene_frame(path).up, [0.0, -1.0, 0.0], atol=1e-9)

@@ -158,6 +158,37 @@ class CaptureScore:
         return out
 
 
+def matched_poses(output: Path, scene: Path) -> Tuple[Float[np.ndarray, "n 4 4"], Float[np.ndarray, "n 4 4"], List[str]]:
+    """(estimated, true) camera-to-world of the processed frames that are views of ``scene``, in view order, and
+    the sources that are not."""
+    truth = true_poses(scene)
+    recovered = recovered_poses(output)
+    keys = sorted(recovered, key=lambda source: view_name(source))
+    matched = [k for k in keys if view_name(k) in truth]
+    unmatched = [k for k in keys if view_name(k) not in truth]
+    if not matched:
+        return np.zeros((0, 4, 4)), np.zeros((0, 4, 4)), unmatched
+    return np.stack([recovered[k] for k in matched]), np.stack([truth[view_name(k)] for k in matched]), unmatched
+
+
+def export_to_truth(output: Path, scene: Path) -> Float[np.ndarray, "4 4"]:
+    """The similarity taking a cloud that ``ns-export --save-world-frame True`` wrote for a run on the processed
+    scene ``output`` into the synth ``scene``'s true frame: ``S A``, with A the processed transforms.json's
+    ``applied_transform`` (the exporter writes the frame before it) and S the Umeyama similarity from the
+    recovered camera centres to the true ones (the gauge a reconstruction cannot know: scale, rotation, offset)."""
+    from skimage.transform import SimilarityTransform
+
+    estimated, true, _ = matched_poses(output, scene)
+    if len(estimated) < 3:
+        raise ValueError(f"{output}: fewer than 3 registered views of {scene}: no alignment")
+    applied = np.eye(4)
+    meta = json.loads((Path(output) / "transforms.json").read_text())
+    if "applied_transform" in meta:
+        applied[:3, :] = np.asarray(meta["applied_transform"], dtype=np.float64)[:3, :]
+    similarity = SimilarityTransform.from_estimate(estimated[:, :3, 3], true[:, :3, 3])
+    return similarity.params @ applied
+
+
 def score_processed_scene(output: Path, scene: Path, expected: Optional[int] = None) -> CaptureScore:
     """Score ``output`` (a process-data scene) against ``scene`` (the synth scene its frames came from).
 
@@ -167,19 +198,10 @@ def score_processed_scene(output: Path, scene: Path, expected: Optional[int] = N
     """
     output, scene = Path(output), Path(scene)
     meta = json.loads((scene / "scene.json").read_text())
-    truth = true_poses(scene)
     expected = int(meta["views"]) if expected is None else int(expected)
     record = json.loads((output / "process_data.json").read_text())
-    recovered = recovered_poses(output)
-    keys = sorted(recovered, key=lambda source: view_name(source))
-    matched = [k for k in keys if view_name(k) in truth]
-    unmatched = [k for k in keys if view_name(k) not in truth]
-    result = score(
-        np.stack([recovered[k] for k in matched]) if matched else np.zeros((0, 4, 4)),
-        np.stack([truth[view_name(k)] for k in matched]) if matched else np.zeros((0, 4, 4)),
-        expected,
-        float(meta["orbit_radius"]),
-    )
+    estimated, true, unmatched = matched_poses(output, scene)
+    result = score(estimated, true, expected, float(meta["orbit_radius"]))
     ious: Dict[str, float] = {}
     for name, source in sorted(record.get("frames", {}).items()):
         predicted, true_mask = output / "masks" / name, scene / "masks" / view_name(source)

@@ -2,7 +2,9 @@
 
 - Up: the orbit's axis. With the cameras of the scene (``transforms.json``, OpenGL camera-to-world), it is
   the normal of the plane through the camera centres, turned to the side the cameras' up vectors point to;
-  a cloud without cameras is taken as z-up (synthetic scenes, ``ns-export --save-world-frame``).
+  a cloud without cameras is taken as z-up. Clouds are in the frame ``ns-export --save-world-frame True``
+  writes: transforms.json's frame before its ``applied_transform`` (process-data's axis swap), so the up axis
+  is mapped back through it; synth scenes have none.
 - Scale: ``transforms.json``'s ``metric_scale.metres_per_unit`` (written by ``synth``, and by ``process-data``
   from a marker or a known length). Without it, lengths stay in the cloud's own ("relative") units.
 """
@@ -74,7 +76,23 @@ def read_scene_frame(transforms: Optional[Path]) -> SceneFrame:
     c2w = [np.asarray(f["transform_matrix"], dtype=np.float64) for f in meta.get("frames", []) if "transform_matrix" in f]
     if len(c2w) < 3:
         return SceneFrame(np.array([0.0, 0.0, 1.0]), "assumed +z (fewer than 3 cameras)", units)
-    return SceneFrame(orbit_up(np.stack(c2w)), "normal of the plane through the camera centres (orbit axis)", units)
+    up = orbit_up(np.stack(c2w))
+    if "applied_transform" in meta:  # process-data: the cloud ns-export writes is in the frame before it
+        up = original_frame_direction(up, meta["applied_transform"], transforms)
+    return SceneFrame(up, "normal of the plane through the camera centres (orbit axis)", units)
+
+
+def original_frame_direction(direction: Float[np.ndarray, " 3"], applied_transform, transforms: Path) -> Float[np.ndarray, " 3"]:
+    """A direction of transforms.json's frame in the frame before its ``applied_transform`` A (nerfstudio's
+    "original data" frame, which ``ns-export --save-world-frame True`` writes): d_original = A^-1 d_saved."""
+    matrix = np.asarray(applied_transform, dtype=np.float64)
+    if matrix.shape not in ((3, 4), (4, 4)) or not np.all(np.isfinite(matrix)):
+        raise InputError(f"applied_transform must be a 3x4 or 4x4 matrix, got shape {matrix.shape}", path=transforms)
+    try:
+        mapped = np.linalg.solve(matrix[:3, :3], direction)
+    except np.linalg.LinAlgError:
+        raise InputError("applied_transform is singular", path=transforms) from None
+    return mapped / np.linalg.norm(mapped)
 
 
 def orbit_up(c2w: Float[np.ndarray, "n 4 4"]) -> Float[np.ndarray, " 3"]:

@@ -8,7 +8,9 @@ height error is relative too. The truth is in metres, so the traits must be metr
 
 from __future__ import annotations
 
-from typing import Any, Dict
+import json
+from pathlib import Path
+from typing import Any, Callable, Dict, Optional
 
 import numpy as np
 
@@ -51,3 +53,22 @@ def score_traits(traits: Dict[str, Any], truth: Dict[str, Any]) -> Dict[str, Any
         "height_error": abs(height - truth["plant_height"]) / truth["plant_height"],
         "pairs": [(int(i), int(j)) for i, j in pairs],
     }
+
+
+def traits_against_truth(cloud: Path, scene: Path, output_dir: Path, title: str,
+                         progress: Optional[Callable[[str], None]] = None) -> Dict[str, Any]:
+    """Measure ``cloud`` (in the scene's frame) into ``output_dir`` (traits.json / .csv / .png) and score it against
+    the synth scene's traits_truth.json: ``{"measured": traits, "against_truth": score}``. A cloud the traits cannot
+    read (no fruit-coloured points) gives ``{"error": line}``: a reconstruction without fruit is a result, not a crash.
+    """
+    from tomato_nerf.traits.command import write_traits
+    from tomato_nerf.traits.frame import read_scene_frame
+
+    output_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        data = write_traits(cloud, read_scene_frame(scene / "transforms.json"), output_dir,
+                            {"input": str(cloud), "kind": "cloud", "cloud": str(cloud)}, str(cloud), title, progress=progress)
+    except InputError as error:
+        return {"error": str(error)}
+    score = score_traits(data, json.loads((scene / "traits_truth.json").read_text()))
+    return {"measured": data, "against_truth": {k: v for k, v in score.items() if k != "pairs"}}
