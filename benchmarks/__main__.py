@@ -11,8 +11,8 @@
 
 Every run is ``python -m benchmarks.run_one`` in a fresh process (its peak RSS is its own); with
 ``--parallel 2`` two runs go side by side with one thread each, so the pair being compared sees the same
-load. The next pair starts when the current one has finished *training*: its evaluation and export (not
-timed, at low priority) overlap the next pair's training. Runs whose key is already in their results file are skipped (resume after a kill); failed runs
+load. The next run starts when the current one has finished (with ``--overlap-untimed``, once it has
+finished *training*: its evaluation and export, not timed, at low priority, overlap the next pair's training). Runs whose key is already in their results file are skipped (resume after a kill); failed runs
 (crash, timeout) get a row with ``"failed": true`` and are retried by the next invocation. Logs go to
 .cache/bench_logs/.
 """
@@ -212,6 +212,10 @@ class BenchmarksCommand:
     results_dir: Path = RESULTS
     keep_work: bool = False
     """keep each run's checkpoints and exported cloud"""
+    overlap_untimed: bool = False
+    """start the next runs while earlier ones evaluate / export (at low priority). Off by default: on 2 cores the
+    timed run's OpenMP threads stall whenever anything else runs, niced or not (measured: a 256 px
+    tomato-nerf-fast run went from 0.5 s to 3-4 s a step beside a nice-10 export: 264 steps in 10 minutes)"""
     timeout_factor: float = 2.0
     """a run is killed after factor x budget + 30 min"""
     skip_tags: List[str] = field(default_factory=list)
@@ -264,7 +268,7 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     total = sum(len(runs) if block.kind == "runs" else 1 for block, runs in plan)
-    scheduler = Scheduler(args.results_dir, threads, args.keep_work, args.timeout_factor)
+    scheduler = Scheduler(args.results_dir, threads, args.keep_work, args.timeout_factor, 3 if args.overlap_untimed else 0)
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn()) as progress:
         task = progress.add_task("benchmarks", total=total)
         for block, runs in plan:
