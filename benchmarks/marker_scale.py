@@ -13,7 +13,8 @@ of registered views:
 beside process-data's own relative uncertainty (transforms.json ``metric_scale.uncertainty``), the markers and
 corner observations it used, and how many views OpenCV finds the marker in (``detect_markers`` with the true
 cameras), how far its corners lie from the true projections and the median ratio of detected to true side length
-in pixels (the detector's bias, which a scale error follows). One JSON row per run is appended to ``benchmarks/results/marker_scale.jsonl`` and printed.
+in pixels (the detector's bias, which a scale error follows), and a diagnostic (:func:`linear_light_check`): the
+scale error had the corners been found in linear light. One JSON row per run is appended to ``benchmarks/results/marker_scale.jsonl`` and printed.
 Seeds 201 and 202 are the benchmark's; the tests (tests/synth/test_synth_marker.py) use others.
 """
 
@@ -137,6 +138,45 @@ def scale_error(output: Path, scene: Path) -> dict:
     }
 
 
+def linear_light_check(output: Path, marker_size: float, error: float) -> Optional[dict]:
+    """Diagnostic, not what process-data does: the scale measured again on the processed (metric) poses, with the
+    corners found in linear light (the frames' sRGB decoded, ``c_lin = ((c + 0.055) / 1.055)^2.4``, before
+    ``detect_markers``), and the scale error that would give: ``(1 + error) s_lin - 1``. ``srgb_metres_per_unit``:
+    the same re-measurement on the sRGB frames (process-data's way; 1.0 when it is reproduced)."""
+    from PIL import Image
+
+    from tomato_nerf.capture.markers import detect_markers, marker_detector
+    from tomato_nerf.capture.scale import ScaleOptions, marker_scale
+    from tomato_nerf.capture.triangulation import frame_cameras
+    from tomato_nerf.errors import InputError
+    from tomato_nerf.synth.render import srgb_to_linear
+
+    transforms = json.loads((output / "transforms.json").read_text())
+    cameras = frame_cameras(transforms)
+    options = ScaleOptions(marker_size=marker_size)
+    detector = marker_detector(options.marker_dictionary)
+    results = {}
+    for light in ("srgb", "linear"):
+        observations: Dict[int, Dict[str, np.ndarray]] = {}
+        for name, camera in sorted(cameras.items()):
+            with Image.open(output / "images" / name) as image:
+                rgb = np.asarray(image.convert("RGB"))
+            for marker_id, corners in detect_markers(detector, srgb_to_linear(rgb / 255.0) if light == "linear" else rgb, camera).items():
+                observations.setdefault(marker_id, {})[name] = corners
+        try:
+            results[light] = marker_scale(observations, cameras, options)
+        except InputError:
+            return None
+    linear = results["linear"]
+    return {
+        "srgb_metres_per_unit": round(results["srgb"].metres_per_unit, 5),
+        "linear_metres_per_unit": round(linear.metres_per_unit, 5),
+        "linear_frames": linear.details["frames"],
+        "linear_uncertainty": round(float(linear.uncertainty or 0.0), 5),
+        "scale_error_linear_light": round((1.0 + error) * linear.metres_per_unit - 1.0, 5),
+    }
+
+
 def run_one(seed: int, background: str, bench: Benchmark) -> dict:
     args = bench.scene_args(seed, background)
     scene, render_seconds = cached_scene(args)
@@ -181,6 +221,7 @@ def run_one(seed: int, background: str, bench: Benchmark) -> dict:
         row["reported_uncertainty"] = record.get("uncertainty")
         row["markers"], row["observations"] = record.get("markers"), record.get("observations")
         row.update(scale_error(dest, scene))
+        row["linear_light_check"] = linear_light_check(dest, bench.marker_size, row["scale_error"])
         row["status"] = "ok" if abs(row["scale_error"]) <= 0.01 else "off"
     else:
         row["status"] = "timeout" if exit_code is None else "refused" if (row["error"] or "").startswith("error:") else "crash"
@@ -200,6 +241,12 @@ def main(bench: Benchmark) -> None:
                 f"{bench.views} views (whole sheet in {row['views_whole_sheet']}), registered {row.get('registered', '-')}, "
                 + (f"scale error {error:+.2%}, reported uncertainty {row['reported_uncertainty'] or 0:.2%}, " if error is not None else "")
                 + f"markers {row.get('markers', '-')}, observations {row.get('observations', '-')}, process-data {row['seconds']:.0f} s"
+                + (
+                    f"; diagnostic: corners found in linear light -> scale error {row['linear_light_check']['scale_error_linear_light']:+.2%} "
+                    f"({row['linear_light_check']['linear_frames']} frames)"
+                    if row.get("linear_light_check")
+                    else ""
+                )
                 + (f" -- {row['error']}" if row.get("error") else ""),
                 flush=True,
             )

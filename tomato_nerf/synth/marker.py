@@ -165,6 +165,7 @@ def place_marker(
     marker_id: int = 0,
     dictionary: str = MARKER_DICTIONARY,
     coarse_res: int = 96,
+    margin_cells: float = 1.0,
 ) -> GroundMarker:
     """The marker beside the pot where most of ``cameras`` see all of it.
 
@@ -184,13 +185,13 @@ def place_marker(
     plant_t = [cast(groups, PinholeGrid(c, 1)).t for c in coarse]
     shadow = ShadowMap(plant, sun_direction(), 256)
     pot_radius = float(max(plant.pot.r_bottom[0], plant.pot.r_top[0]))
-    probe = GroundMarker(size, marker_id, np.zeros(3), 0.0, dictionary)
+    probe = GroundMarker(size, marker_id, np.zeros(3), 0.0, dictionary, margin_cells)
     best, best_key = None, None
     for gap in (0.04, 0.08):
         distance = pot_radius + probe.bounding_radius + gap
         for phi in np.radians(np.arange(16) * 22.5):
             centre = np.array([distance * np.cos(phi), distance * np.sin(phi), 0.0])
-            marker = GroundMarker(size, marker_id, centre, float(phi + np.radians(20.0)), dictionary)
+            marker = GroundMarker(size, marker_id, centre, float(phi + np.radians(20.0)), dictionary, margin_cells)
             s = np.linspace(-1.0, 1.0, 9) * marker.sheet_half
             su, sv = np.meshgrid(s, s)
             grid_points = marker.centre + su.reshape(-1, 1) * marker.e_u + sv.reshape(-1, 1) * marker.e_v
