@@ -20,7 +20,10 @@ from benchmarks.readme_section import background_section, readme_section
 from benchmarks.results_rows import write_atomic
 from benchmarks.rows import COMMANDS, budget_of, latest_per_key, read_rows
 from benchmarks.suite import RESULTS, blocks, row_key
-from benchmarks.tables import ablation_note, ablation_table, citrus_table, profile_section, ran_together, runs_table, scales_section, step_table, targets
+from benchmarks.tables import (
+    ablation_note, ablation_table, chain_table, citrus_table, profile_section, ran_together, runs_table, scales_section, step_table,
+    targets, traits_table,
+)
 from tomato_nerf.errors import InputError, exit_on_user_error
 
 REPO = Path(__file__).resolve().parents[1]
@@ -114,8 +117,18 @@ def build(results: Path, docs: Path, readme: Optional[Path]) -> str:
     if background:
         parts += ["## A background with parallax (issue 12)", ""] + background_section(background)
 
+    traits = by_file.get("traits.jsonl", [])
+    if traits:
+        parts += ["## Plant traits after training (issue 14): tomato-nerf-fast against the synth truth", "",
+                  f"Command: `{COMMANDS['traits.jsonl']}`. Fruit matched one to one within the true equatorial radius "
+                  "(tomato_nerf/traits/scoring.py); diameter errors over the matched fruit.", "", traits_table(traits), ""]
+    chain = by_file.get("chain.jsonl", [])
+    if chain:
+        parts += ["## The whole chain on greenhouse captures (issue 12): process-data -> train -> cloud", "",
+                  f"Command: `{COMMANDS['chain.jsonl']}`", "", chain_table(chain), ""]
+
     known = {"step_speed.jsonl", "equal_budget.jsonl", "ablation.jsonl", "long.jsonl", "coverage.jsonl", "citrus.jsonl", "quick.jsonl",
-             "multiscale.jsonl", "background.jsonl"}
+             "multiscale.jsonl", "background.jsonl", "traits.jsonl", "chain.jsonl"}
     for name in sorted(set(by_file) - known):
         parts += [f"## Other runs: `{name}`", "", "Rows written by `python -m benchmarks.run_one --output benchmarks/results/"
                   f"{name}` (flags in the variant column).", "", runs_table(by_file[name]), ""]

@@ -22,6 +22,8 @@ COMMANDS = {
     "citrus.jsonl": "python -m benchmarks --blocks citrus --parallel 2 --citrus-budget {budget}",
     "quick.jsonl": "python -m benchmarks --quick",
     "background.jsonl": "python -m benchmarks --blocks background",
+    "traits.jsonl": "python -m benchmarks --blocks traits",
+    "chain.jsonl": "python -m benchmarks --blocks chain",
     "multiscale.jsonl": "python -m benchmarks --blocks multiscale --parallel 2 --keep-work` (the three s^p runs: that command twice "
     "at once, with `--skip-tags multiscale/on-p2` and with `--skip-tags multiscale/loss-p0 multiscale/loss-p1`), then "
     "`python -m benchmarks.rescore_scales benchmarks/results/multiscale.jsonl",

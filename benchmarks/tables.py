@@ -267,3 +267,65 @@ def profile_section(results: Path) -> List[str]:
            f"- MLP matrix products: {mlp:.0f} %", "",
            table(["operator", "self CPU %"], [[k, f"{v:.1f}"] for k, v in shares[:10]]), ""]
     return out
+
+
+TRAITS_HEADER = [
+    "scene", "budget", "iters", "PSNR 1x full / plant", "C2C mean mm", "fruit true / found / matched", "precision",
+    "recall", "F1", "median diameter error eq. / polar", "height error", "load at start",
+]
+
+
+def traits_table(rows: Sequence[dict]) -> str:
+    """One line per traits-block run: the image and cloud numbers, then the traits against the synth truth."""
+
+    def line(row: dict) -> List[str]:
+        traits = row.get("traits") or {}
+        if "error" in traits or not traits:
+            scored = [traits.get("error", "no traits (export failed?)")[:80]] + ["–"] * 6
+        else:
+            def percent(key: str) -> str:
+                value = traits.get(key)
+                return "–" if value is None else f"{100 * value:.1f} %"
+
+            scored = [
+                f"{traits['true_count']} / {traits['found_count']} / {traits['matched']}",
+                fmt(traits["precision"], 2), fmt(traits["recall"], 2), fmt(traits["f1"], 2),
+                f"{percent('median_equatorial_diameter_error')} / {percent('median_polar_diameter_error')}",
+                percent("height_error"),
+            ]
+        return [
+            row["scene"], f"{row['budget_s'] / 60:g} min", fmt(row.get("iterations")),
+            f"{fmt(metric(row, 'psnr'))} / {fmt(metric(row, 'psnr_plant'))}", cloud_cell(row, "mean"), *scored,
+            fmt(row.get("load_average_at_start"), 2),
+        ]
+
+    rows = sorted(rows, key=lambda r: (r["scene"], r["budget_s"]))
+    return table(TRAITS_HEADER, [line(r) for r in rows])
+
+
+CHAIN_HEADER = [
+    "capture", "registered", "views within 1 deg / 1 %", "rotation err median", "mask IoU mean / min", "iters",
+    "PSNR 1x full / plant", "C2C mean mm", "C2C / plant height", "F-score",
+]
+
+
+def chain_table(rows: Sequence[dict]) -> str:
+    """One line per chain-block run: process-data's poses and masks against the truth, then what training on
+    them gave (the cloud mapped into the truth's frame by the camera-centre similarity)."""
+
+    def line(row: dict) -> List[str]:
+        capture = row.get("capture") or {}
+        mean = cloud(row, "mean")
+        height = row.get("plant_height_m")
+        share = "–" if mean is None or not height else f"{mean / (10 * height):.2f} %"
+        f, _ = fscore(row)
+        return [
+            row["scene"], f"{capture.get('registered', '–')} / {capture.get('expected', '–')}",
+            "–" if capture.get("fraction_ok") is None else f"{100 * capture['fraction_ok']:.0f} %",
+            "–" if capture.get("rotation_deg_median") is None else f"{capture['rotation_deg_median']:.2f} deg",
+            f"{fmt(capture.get('mask_iou_mean'), 3)} / {fmt(capture.get('mask_iou_min'), 3)}",
+            fmt(row.get("iterations")), f"{fmt(metric(row, 'psnr'))} / {fmt(metric(row, 'psnr_plant'))}",
+            cloud_cell(row, "mean"), share, fmt(f, 3),
+        ]
+
+    return table(CHAIN_HEADER, [line(r) for r in sorted(rows, key=lambda r: r["scene"])])
