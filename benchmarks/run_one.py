@@ -172,8 +172,7 @@ def traits_row(cloud: Path, scene, work: Path) -> Dict[str, object]:
         result = {"error": f"{type(error).__name__}: {error}"}
     if "measured" in result:
         measured = result.pop("measured")
-        result["fruit_count"] = measured["fruit_count"]
-        result["height_m"] = measured["plant"]["height_m"]
+        result = result.pop("against_truth") | {"fruit_count": measured["fruit_count"], "height_m": measured["plant"]["height_m"]}
     result["seconds"] = time.perf_counter() - start
     return result
 

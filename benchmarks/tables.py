@@ -280,6 +280,7 @@ def traits_table(rows: Sequence[dict]) -> str:
 
     def line(row: dict) -> List[str]:
         traits = row.get("traits") or {}
+        traits = traits.get("against_truth", traits)  # rows written before the scores were flattened
         if "error" in traits or not traits:
             scored = [traits.get("error", "no traits (export failed?)")[:80]] + ["–"] * 6
         else:

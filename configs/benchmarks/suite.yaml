@@ -116,10 +116,10 @@ blocks:
       - {scene: synth-tomato-near-128, method: nerfacto, tag: near-nerfacto}
       - {scene: synth-tomato-near-128, tag: near-direction, overrides: {background_model: direction}}
 
-  # issue 14: traits after the fast preset's 10 minutes on two plants of each kind (seeds no test uses), then the
-  # speed/accuracy trade at 2.5 and 5 minutes on the first of each; clouds of 100k plant points (ns-export)
+  # issue 14: traits after the fast preset's 10 minutes on two plants of each kind (seeds no test uses); the
+  # speed/accuracy trade at 2.5 and 5 minutes is the traits-budgets block; clouds of 100k plant points (ns-export)
   - name: traits
-    description: "issue 14: tomato-nerf-fast's plant traits (fruit count, diameters, height) against the synth truth at 10, 5 and 2.5 minutes"
+    description: "issue 14: tomato-nerf-fast's plant traits (fruit count, diameters, height) against the synth truth after 10 minutes"
     results: traits.jsonl
     method: tomato-nerf-fast
     export_points: 100000
@@ -128,10 +128,6 @@ blocks:
       - {scene: synth-cherry-256-s21, budget_s: 600, tag: traits}
       - {scene: synth-tomato-256-s22, budget_s: 600, tag: traits}
       - {scene: synth-cherry-256-s22, budget_s: 600, tag: traits}
-      - {scene: synth-tomato-256-s21, budget_s: 150, tag: traits}
-      - {scene: synth-cherry-256-s21, budget_s: 150, tag: traits}
-      - {scene: synth-tomato-256-s21, budget_s: 300, tag: traits}
-      - {scene: synth-cherry-256-s21, budget_s: 300, tag: traits}
 
   # issue 12 item 4: the whole chain as a user runs it, on the capture benchmark's greenhouse captures
   - name: chain
@@ -142,3 +138,15 @@ blocks:
     runs:
       - {scene: capture-near-random-s102, tag: chain}
       - {scene: capture-near-random-s101, tag: chain}
+
+  - name: traits-budgets
+    description: "issue 14: the same traits at 2.5 and 5 minutes on the first plant of each kind (the speed/accuracy trade)"
+    results: traits.jsonl
+    method: tomato-nerf-fast
+    export_points: 100000
+    runs:
+      - {scene: synth-tomato-256-s21, budget_s: 150, tag: traits}
+      - {scene: synth-cherry-256-s21, budget_s: 150, tag: traits}
+      - {scene: synth-tomato-256-s21, budget_s: 300, tag: traits}
+      - {scene: synth-cherry-256-s21, budget_s: 300, tag: traits}
+

@@ -62,6 +62,9 @@ def test_good_plant_finishes_broken_plant_recorded_with_reason(sequential_out: P
     assert not (sequential_out / "broken" / "done.json").exists()
     assert not [p.name for p in sequential_out.iterdir() if ".partial-" in p.name]
     assert "| good | done |" in (sequential_out / "summary.md").read_text()
+    # traits of every finished plant: its height and fruit, or the one line saying why the cloud gave none
+    record = json.loads((sequential_out / "good" / "done.json").read_text())
+    assert ("fruit_count" in record and float(rows["good"]["height"]) > 0) or "fruit-coloured" in record["traits_note"]
     # the moved run's config.yml names its final folder, so ns-viewer / ns-export --load-config work on it
     (config_path,) = (sequential_out / "good").rglob("config.yml")
     import yaml

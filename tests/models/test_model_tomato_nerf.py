@@ -158,3 +158,57 @@ def test_ns_export_poisson_meshes_the_plant_with_the_models_own_normals(trained_
     distance, _ = cKDTree(truth).query(np.asarray(mesh.vertices))
     height = scale * SceneInfo.load(tiny_plant_scene).plant_height
     assert np.median(distance) < MESH_MEDIAN_BOUND * height, np.median(distance) / height
+
+
+def test_eval_normals_on_opaque_rays_equal_the_full_autograd_pass_and_are_zero_elsewhere(warm_pipeline):
+    """The normals pass runs on rays with plant opacity >= normals_min_accumulation only: there it must equal
+    normalize(sum_i w_i n_i) from the field's normals on every sample (the reference), elsewhere the shader's 0."""
+    from nerfstudio.field_components.field_heads import FieldHeadNames
+
+    from tomato_nerf.model_components.rendering import render_weights
+
+    pipeline, _ = warm_pipeline
+    model = pipeline.model
+    model.eval()
+    try:
+        torch.manual_seed(3)
+        ray_bundle, _ = pipeline.datamanager.next_train(0)
+        ray_bundle = model.collider(ray_bundle)  # the near / far bounds model.forward sets
+        outputs = model.get_outputs(ray_bundle)
+        ray_samples, _, _ = model.proposal_sampler(ray_bundle, density_fns=model.density_fns)  # deterministic in eval
+        full = model.field(ray_samples, compute_normals=True)
+        weights = render_weights(full[FieldHeadNames.DENSITY], ray_samples.deltas).detach()
+        reference = model.normals_shader(model.renderer_normals(normals=full[FieldHeadNames.NORMALS], weights=weights))
+    finally:
+        model.train()
+    opaque = outputs["accumulation"][..., 0] >= model.config.normals_min_accumulation
+    assert 0 < int(opaque.sum()) < len(opaque)  # both kinds of rays in the batch
+    torch.testing.assert_close(outputs["normals"][opaque], reference[opaque], atol=1e-4, rtol=1e-4)
+    torch.testing.assert_close(outputs["normals"][~opaque], torch.full_like(outputs["normals"][~opaque], 0.5))
+
+
+def test_export_rays_all_cross_the_plant_box(tiny_plant_scene):
+    """ns-export draws training rays outside training (test mode): only full-resolution rays through the plant box
+    (the others cannot give a plant point), as many as asked; in training every pixel at every scale stays in the
+    draw (the background is trained too)."""
+    from nerfstudio.utils.math import intersect_aabb
+
+    from tomato_nerf.data.multiscale_datamanager import TomatoDataManagerConfig, store_scene_model
+
+    config = TomatoDataManagerConfig(data=tiny_plant_scene, train_num_rays_per_batch=512)
+    store_scene_model(config)
+    box = config.scene_model.plant_scene_box().aabb.flatten()
+
+    def crossing(rays) -> torch.Tensor:
+        t_min, _ = intersect_aabb(rays.origins.reshape(-1, 3), rays.directions.reshape(-1, 3), box)
+        return t_min < 1e10
+
+    torch.manual_seed(0)
+    exporting = config.setup(device="cpu", test_mode="test")  # ns-export loads the pipeline in test mode
+    rays, batch = exporting.next_train(0)
+    assert len(rays) == 512 and bool(crossing(rays).all()) and len(batch["indices"]) == 512
+    assert bool((batch["scale"] == 1).all())  # full-resolution pixels only: a coarse pixel's surface is blurred
+    training = config.setup(device="cpu", test_mode="val")
+    rays, batch = training.next_train(0)
+    # the training draw includes rays past the box (~9 % on this 32 px scene) and coarser scales
+    assert float(crossing(rays).float().mean()) < 0.97 and bool((batch["scale"] > 1).any())

@@ -44,8 +44,8 @@ def test_true_corners_are_a_square_on_the_ground_beside_the_pot(marker_scene):
     sides = np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1)
     assert np.allclose(sides, 0.10, atol=1e-9)
     assert np.linalg.norm(corners[0] - corners[2]) == pytest.approx(0.10 * np.sqrt(2), abs=1e-9)
-    sheet = np.array(marker["sheet_corners"])  # one cell (size / 6) of white margin around the black square
-    assert np.allclose(np.linalg.norm(sheet - np.roll(sheet, -1, axis=0), axis=1), 0.10 * 8 / 6, atol=1e-9)
+    sheet = np.array(marker["sheet_corners"])  # two cells (size / 6 each) of white margin around the black square
+    assert np.allclose(np.linalg.norm(sheet - np.roll(sheet, -1, axis=0), axis=1), 0.10 * 10 / 6, atol=1e-9)
     pot = meta["pot"]
     assert np.hypot(sheet[:, 0], sheet[:, 1]).min() > max(pot["radius_top"], pot["radius_bottom"])  # not under the pot
     assert marker["views_seeing_whole_sheet"] >= 0.6 * meta["views"]  # most views see all of it

@@ -108,3 +108,24 @@ def test_up_axis_follows_process_datas_applied_transform(tmp_path):
     assert np.allclose(read_scene_frame(path).up, [0.0, 0.0, 1.0], atol=1e-9)
     path.write_text(json.dumps({"frames": frames, "applied_transform": swap}))
     assert np.allclose(read_scene_frame(path).up, [0.0, -1.0, 0.0], atol=1e-9)
+
+
+def test_small_light_green_clusters_are_not_fruit_in_a_metric_scene():
+    """A 12 mm light-green ball (a sunlit leaf patch on a trained cloud) beside a 60 mm red fruit: in metres it is
+    under MIN_GREEN_FRUIT_DIAMETER_M and dropped; in relative units there is no size to judge, so it stays."""
+    from tomato_nerf.traits.frame import RELATIVE, SceneFrame, Units
+    from tomato_nerf.traits.measure import MIN_GREEN_FRUIT_DIAMETER_M, measure_traits
+
+    rng = np.random.default_rng(4)
+    stem = np.stack([rng.normal(0, 0.002, 4000), rng.normal(0, 0.002, 4000), rng.uniform(0, 0.8, 4000)], axis=1)
+    red = _spheroid_points([0.12, 0.0, 0.45], 0.03, 0.03, 3000, rng)
+    small = _spheroid_points([-0.12, 0.05, 0.55], 0.006, 0.006, 400, rng)
+    points = np.concatenate([stem, red, small])
+    colours = np.concatenate([np.tile([0.15, 0.35, 0.1], (len(stem), 1)), np.tile([0.8, 0.1, 0.05], (len(red), 1)),
+                              np.tile([0.55, 0.8, 0.35], (len(small), 1))])
+    assert 2 * 0.006 < MIN_GREEN_FRUIT_DIAMETER_M
+    up = np.array([0.0, 0.0, 1.0])
+    relative = measure_traits(points, colours, SceneFrame(up, "test", RELATIVE))
+    metric = measure_traits(points, colours, SceneFrame(up, "test", Units(1.0, 0.0, "test")))
+    assert sorted(f.colour_class for f in relative.fruit) == ["green", "ripening"]
+    assert [f.colour_class for f in metric.fruit] == ["ripening"]

@@ -126,7 +126,25 @@ def _chain(spec: PlantSpec, options: PlantOptions, work: Path) -> Dict[str, Any]
         accuracy = workflow.cloud_accuracy(cloud, spec.truth, work / "compare", sor_neighbors=20)
         c2c_mean_mm = float(accuracy["pred_to_ref"]["mean"])
     return {"steps": trained["steps"], "resumed_from_step": trained["resumed_from_step"], "psnr": metrics.get("psnr"),
-            "c2c_mean_mm": c2c_mean_mm, "method": method}
+            "c2c_mean_mm": c2c_mean_mm, "method": method} | _traits(cloud, scene, work / "traits")
+
+
+def _traits(cloud: Path, scene: Path, output_dir: Path) -> Dict[str, Any]:
+    """``tomato-nerf traits`` on the plant's cloud (PLANT/traits/): its height, in metres when the scene has a
+    metric scale ("rel" otherwise), and fruit count. A cloud without fruit-coloured points is the plant's result,
+    recorded with its one line, not a failure of the plant."""
+    from tomato_nerf.traits.command import write_traits
+    from tomato_nerf.traits.frame import read_scene_frame
+
+    output_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        data = write_traits(cloud, read_scene_frame(scene / "transforms.json"), output_dir,
+                            {"input": str(cloud), "kind": "cloud", "cloud": str(cloud)}, str(cloud), scene.name)
+    except InputError as error:
+        return {"traits_note": one_line_reason(error)}
+    metric = data["units"]["metric"]
+    height = next(value for key, value in data["plant"].items() if key.startswith("height_"))
+    return {"height": height, "height_unit": "m" if metric else "rel", "fruit_count": data["fruit_count"]}
 
 
 def _publish(work: Path, target: Path) -> None:

@@ -8,7 +8,8 @@ from typing import Any, Dict, List, Optional
 
 from tomato_nerf.staging import staged_file
 
-FIELDS = ("name", "status", "reason", "seconds", "steps", "resumed_from_step", "psnr", "c2c_mean_mm", "method")
+FIELDS = ("name", "status", "reason", "seconds", "steps", "resumed_from_step", "psnr", "c2c_mean_mm", "height",
+          "height_unit", "fruit_count", "method")
 
 
 def _cell(value: Any) -> str:
@@ -40,7 +41,7 @@ def write_summary(output_dir: Path, names: List[str], records: Dict[str, Dict[st
             writer.writeheader()
             writer.writerows(rows)
     header = ["plant", "status", "reason", "seconds", "steps", "resumed from step", "PSNR (dB)", "C2C mean (mm)",
-              "method"]
+              "height", "unit", "fruit", "method"]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for row in rows:
         lines.append("| " + " | ".join(row[field].replace("|", "\\|") for field in FIELDS) + " |")

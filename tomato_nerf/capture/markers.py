@@ -56,7 +56,7 @@ def detect_markers(
     if ids is None:
         return {}
     cells = detector.getDictionary().markerSize + 2 * detector.getDetectorParameters().markerBorderBits
-    intensity = grey.astype(np.float64) / 255.0
+    intensity = linear_luminance(image)
     found: Dict[int, np.ndarray] = {}
     repeated = set()
     for marker_id, marker_corners in zip(ids.ravel().tolist(), corners):
@@ -69,6 +69,16 @@ def detect_markers(
         found[marker_id] = points
     return {key: value for key, value in found.items() if key not in repeated}
 
+def linear_luminance(image: np.ndarray) -> Float[np.ndarray, "h w"]:
+    """Relative luminance Y = 0.2126 R + 0.7152 G + 0.0722 B of an sRGB uint8 image, in linear light (IEC 61966-2-1
+    decoding: c / 12.92 below 0.04045, ((c + 0.055) / 1.055)^2.4 above). Lens blur and pixel area mix light
+    linearly, so an edge's mid-level crossing is unbiased there; in sRGB values it lies towards the dark side
+    (measured on 256 px synth frames: marker sides found 2.2 % short in sRGB, ~1 % in linear light)."""
+    values = np.asarray(image, dtype=np.float64) / 255.0
+    linear = np.where(values <= 0.04045, values / 12.92, ((values + 0.055) / 1.055) ** 2.4)
+    return linear @ np.array([0.2126, 0.7152, 0.0722]) if linear.ndim == 3 else linear
+
+
 def refine_edges(
     grey: Float[np.ndarray, "h w"], corners: Float[np.ndarray, "4 2"], camera: FrameCamera, cells: int
 ) -> Optional[Float[np.ndarray, "4 2"]]:
@@ -77,14 +87,12 @@ def refine_edges(
     cornerSubPix is biased inwards on a blurred, perspective-distorted corner (-0.18 px on the test renders,
     0.8 % of a 45 px marker's side); the mid-level crossing of a straight edge is not, for any symmetric blur.
     Along each side (the middle 70 %, away from the corners) the intensity profile across it is read with
-    bilinear interpolation within 0.45 cell of the edge (inside lies the marker's black border, one cell wide;
-    outside its white margin), the crossing of (dark + bright) / 2 located, the points undistorted to
+    bilinear interpolation within 0.45 cell (measured across that side) of the edge, in linear light (inside
+    lies the marker's black border, one cell wide; outside its white margin), the crossing of (dark + bright) / 2 located, the points undistorted to
     normalised coordinates (where the side is straight), a line fitted (total least squares) and the lines
     intersected; the corners go back to pixels through the camera's distortion. None if a side has < 4 points.
     """
     side = float(np.mean(np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1)))
-    reach = float(np.clip(0.45 * side / cells, 1.0, 6.0))
-    offsets = np.linspace(-reach, reach, int(np.ceil(8 * reach)) + 1)
     centre = corners.mean(axis=0)
     lines = []
     for k in range(4):
@@ -93,6 +101,11 @@ def refine_edges(
         normal = np.array([-direction[1], direction[0]])
         if normal @ (start - centre) < 0:
             normal = -normal  # outwards
+        # a cell across this side (foreshortened sides have thin cells): the profile stays within the black
+        # border inside and the white margin outside
+        across = float(np.mean(np.abs((corners[[(k + 2) % 4, (k + 3) % 4]] - start) @ normal)))
+        reach = float(np.clip(0.45 * across / cells, 0.75, 6.0))
+        offsets = np.linspace(-reach, reach, int(np.ceil(8 * reach)) + 1)
         along = np.linspace(0.15, 0.85, max(8, int(side * 0.7)))
         base = start + along[:, None] * (end - start)
         samples = base[:, None, :] + offsets[None, :, None] * normal  # (points, offsets, 2), COLMAP pixels

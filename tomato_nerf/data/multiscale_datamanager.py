@@ -10,13 +10,13 @@ The scene model (plant box, footprint, masks, SfM depth; :mod:`.scene_model`) is
 run folder is written, and stored in this config (``scene_model``, saved in config.yml); this class only
 reads it, into both datasets' ``metadata["scene_model"]`` for the model. Outside training (``ns-eval`` /
 ``ns-export`` / ``ns-viewer``: test and inference modes) no training image is loaded: the training rays the
-exporter draws come from the pool's layout alone.
+exporter draws come from the pool's layout alone, and only those that cross the plant box.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Dict, Literal, Optional, Tuple, Type, Union
+from typing import Dict, List, Literal, Optional, Tuple, Type, Union
 
 import torch
 import tyro
@@ -28,6 +28,7 @@ from nerfstudio.data.datamanagers.base_datamanager import VanillaDataManager, Va
 from nerfstudio.data.dataparsers.nerfstudio_dataparser import NerfstudioDataParserConfig
 from nerfstudio.data.utils.dataloaders import FixedIndicesEvalDataloader, RandIndicesEvalDataloader
 from nerfstudio.model_components.ray_generators import RayGenerator
+from nerfstudio.utils.math import intersect_aabb
 from nerfstudio.utils.rich_utils import CONSOLE
 
 from tomato_nerf.data.multiscale import multiscale_cameras
@@ -36,6 +37,8 @@ from tomato_nerf.data.plant_dataset import PlantDataset
 from tomato_nerf.data.scene_model import PlantBoxSource, SceneModel, decide_scene_model, load_sfm_depth_sampler
 from tomato_nerf.data.sparse_depth import SparseDepthSampler
 from tomato_nerf.errors import InputError, nerfstudio_boundary
+
+_MISSED = 1e10  # intersect_aabb's t for a ray that misses the box
 
 
 @dataclass
@@ -183,7 +186,35 @@ class TomatoDataManager(VanillaDataManager[PlantDataset]):
 
     def _sample(self, pool: PixelPool, ray_generator: RayGenerator, num_rays: int) -> Tuple[RayBundle, Dict]:
         """Uniform pixels over the pool -> (rays, batch); see :meth:`next_train` for the batch keys."""
-        flat = pool.sample(num_rays)
+        return self._rays_of(pool, ray_generator, pool.sample(num_rays))
+
+    def _pixels_through_plant_box(self, pool: PixelPool, ray_generator: RayGenerator, num_rays: int) -> Tensor:
+        """``num_rays`` uniform full-resolution pixels whose rays cross the plant box (ns-export's training rays: a
+        coarser scale's wide footprint blurs the surface it gives a point of, and a ray that misses the box cannot
+        give a plant point while rendering it is most of an export's time), drawn in rounds of candidates; after 64
+        rounds (a box almost no camera sees) what was found, padded with plain draws."""
+        aabb = self._plant_aabb()
+        if aabb is None:
+            return pool.sample_finest(num_rays)
+        box = aabb.flatten().to(self.device)
+        found: List[Tensor] = []
+        count = 0
+        for _ in range(64):
+            flat = pool.sample_finest(num_rays)
+            block, y, x = pool.locate(flat)
+            rays = ray_generator(torch.stack([block, y, x], dim=-1).to(self.device))
+            t_min, _ = intersect_aabb(rays.origins.reshape(-1, 3), rays.directions.reshape(-1, 3), box, invalid_value=_MISSED)
+            hits = flat[(t_min < _MISSED).cpu()]
+            found.append(hits)
+            count += len(hits)
+            if count >= num_rays:
+                break
+        else:
+            found.append(pool.sample_finest(num_rays))
+        return torch.cat(found)[:num_rays]
+
+    def _rays_of(self, pool: PixelPool, ray_generator: RayGenerator, flat: Tensor) -> Tuple[RayBundle, Dict]:
+        """The rays and batch of the pool's pixels ``flat``."""
         block, y, x = pool.locate(flat)
         indices = torch.stack([block, y, x], dim=-1)
         ray_bundle = ray_generator(indices.to(self.device))
@@ -218,9 +249,12 @@ class TomatoDataManager(VanillaDataManager[PlantDataset]):
         """
         self.train_count += 1
         assert self.train_pool is not None and self.train_pixel_sampler is not None
-        ray_bundle, batch = self._sample(
-            self.train_pool, self.train_ray_generator, self.train_pixel_sampler.num_rays_per_batch
-        )
+        num_rays = self.train_pixel_sampler.num_rays_per_batch
+        if self.is_training:
+            ray_bundle, batch = self._sample(self.train_pool, self.train_ray_generator, num_rays)
+        else:  # ns-export (test mode): only rays that can land on the plant
+            flat = self._pixels_through_plant_box(self.train_pool, self.train_ray_generator, num_rays)
+            ray_bundle, batch = self._rays_of(self.train_pool, self.train_ray_generator, flat)
         if self.train_sparse_depth is not None:
             depth_rays, target = self.train_sparse_depth.sample(self.config.sfm_depth_rays_per_batch)
             batch["sfm_depth_rays"] = depth_rays.to(self.device)

@@ -64,6 +64,13 @@ class PixelPool:
         """Uniform flat indices over the whole pool (every pixel, plant or background, equally likely)."""
         return torch.randint(self.num_pixels, (num,), generator=generator)
 
+    def sample_finest(self, num: int, generator: Optional[torch.Generator] = None) -> Int[Tensor, "n"]:
+        """Uniform flat indices over the blocks of the finest scale only (the first blocks: scale-major layout)."""
+        finest = self.block_scales == self.block_scales.min()
+        end = int(self.offsets[1:][finest].max())
+        assert bool(finest[: int(finest.sum())].all()), "the finest scale's blocks come first"
+        return torch.randint(end, (num,), generator=generator)
+
     def locate(self, flat: Int[Tensor, "n"]) -> Tuple[Int[Tensor, "n"], Int[Tensor, "n"], Int[Tensor, "n"]]:
         """(block, y, x) of flat pixel indices."""
         block = torch.searchsorted(self.offsets[1:], flat, right=True)

@@ -30,10 +30,11 @@ from typing import Dict, List, Literal, Optional, Tuple, Type
 
 import numpy as np
 import torch
+from jaxtyping import Float
 from torch import Tensor
 from torch.nn import Parameter
 
-from nerfstudio.cameras.rays import RayBundle
+from nerfstudio.cameras.rays import RayBundle, RaySamples
 from nerfstudio.engine.callbacks import TrainingCallback, TrainingCallbackAttributes, TrainingCallbackLocation
 from nerfstudio.field_components.field_heads import FieldHeadNames
 from nerfstudio.field_components.spatial_distortions import SceneContraction
@@ -151,6 +152,9 @@ class TomatoNeRFModelConfig(ModelConfig):
     """Background behind the samples when there is no background field (RGBA scenes train with random)."""
     predict_normals: bool = True
     """Output normals (-grad sigma) when rendering for eval/export (never in training: it costs a backward)."""
+    normals_min_accumulation: float = 0.1
+    """Normals only on rays whose plant opacity reaches this (others get a zero normal, grey in the viewer): the
+    backward through the hash grid is the costliest part of a render, and ns-export keeps rays above 0.5 only."""
 
 
 class TomatoNeRFModel(Model):
@@ -312,7 +316,7 @@ class TomatoNeRFModel(Model):
         needs the plant's depth only, as the SfM-depth term's, then gets the direction-only background's rgb)."""
         ray_samples, weights_list, ray_samples_list = self.proposal_sampler(ray_bundle, density_fns=self.density_fns)
         compute_normals = self.config.predict_normals and not self.training
-        field_outputs = self.field(ray_samples, compute_normals=compute_normals)
+        field_outputs = self.field(ray_samples)
         density = field_outputs[FieldHeadNames.DENSITY]
         weights = render_weights(density, ray_samples.deltas)
         weights_list.append(weights)
@@ -337,8 +341,7 @@ class TomatoNeRFModel(Model):
             "expected_depth": self.renderer_expected_depth(weights=weights, ray_samples=ray_samples),
         }
         if compute_normals:
-            normals = self.renderer_normals(normals=field_outputs[FieldHeadNames.NORMALS], weights=weights.detach())
-            outputs["normals"] = self.normals_shader(normals).detach()
+            outputs["normals"] = self.normals_shader(self._normals_where_opaque(ray_samples, weights, accumulation)).detach()
         if self.training:
             outputs["weights_list"] = weights_list
             outputs["ray_samples_list"] = ray_samples_list
@@ -346,6 +349,19 @@ class TomatoNeRFModel(Model):
             outputs["sample_positions"] = ray_samples.frustums.get_positions().detach()
         outputs.update(background_outputs)
         return outputs
+
+    def _normals_where_opaque(
+        self, ray_samples: RaySamples, weights: Float[Tensor, "*bs n 1"], accumulation: Float[Tensor, "*bs 1"]
+    ) -> Float[Tensor, "*bs 3"]:
+        """Rendered normals n = normalize(sum_i w_i (-grad sigma_i)) on the rays with plant accumulation >=
+        ``normals_min_accumulation``, zero elsewhere: the autograd pass runs on those rays' samples only."""
+        normals = torch.zeros(*accumulation.shape[:-1], 3, dtype=weights.dtype, device=weights.device)
+        opaque = accumulation[..., 0] >= self.config.normals_min_accumulation
+        if bool(opaque.any()):
+            with torch.enable_grad():
+                gradients = self.field(ray_samples[opaque], compute_normals=True)[FieldHeadNames.NORMALS]
+            normals[opaque] = self.renderer_normals(normals=gradients, weights=weights[opaque].detach()).to(normals)
+        return normals
 
     def get_rgba_image(self, outputs: Dict[str, Tensor], output_name: str = "rgb") -> Tensor:
         """RGBA of the plant alone: alpha = plant accumulation, so ns-export keeps plant points only."""

@@ -59,7 +59,7 @@ class Synth:
     exposure_drift: bool = False
     """Per-frame exposure and white-balance drift, like a phone's auto-exposure (gains in scene.json)."""
     marker_size: float = 0.0
-    """A printed ArUco marker (DICT_4X4_50, white margin of one cell) flat on the ground beside the pot: the side
+    """A printed ArUco marker (DICT_4X4_50, white margin of two cells) flat on the ground beside the pot: the side
     of its black square in metres (e.g. 0.10, as `process-data --marker-size 0.10`); 0 = no marker. Not plant
     (masks and truth stay the plant's); its true corners are written to scene.json ('marker')."""
     marker_id: int = 0

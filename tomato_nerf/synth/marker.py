@@ -52,7 +52,7 @@ class GroundMarker:
     centre: Float[np.ndarray, "3"]
     angle: float
     dictionary: str = MARKER_DICTIONARY
-    margin_cells: float = 1.0
+    margin_cells: float = 2.0
     bits: np.ndarray = field(init=False, repr=False)  # (cells, cells) bool, True = paper
 
     def __post_init__(self):
@@ -165,7 +165,7 @@ def place_marker(
     marker_id: int = 0,
     dictionary: str = MARKER_DICTIONARY,
     coarse_res: int = 96,
-    margin_cells: float = 1.0,
+    margin_cells: float = 2.0,
 ) -> GroundMarker:
     """The marker beside the pot where most of ``cameras`` see all of it.
 

@@ -19,6 +19,10 @@ from tomato_nerf.traits.trusses import assign_trusses
 
 MIN_POINTS = 1000
 MIN_FRUIT_COLOURED = 30
+MIN_GREEN_FRUIT_DIAMETER_M = 0.015
+"""Green candidates narrower than this are dropped (metric scenes only): on trained clouds, sunlit light-green leaf
+patches form round 12-14 mm clusters (5 false fruit beside 6 true on a 10-minute tomato run, seed 22), and a
+green fruitlet under 1.5 cm is not yet counted as fruit; ripening colours are not leaf colours, so no limit there."""
 SOR_NEIGHBOURS, SOR_STD = 20, 2.0
 
 Progress = Callable[[str], None]
@@ -104,6 +108,8 @@ def measure_traits(
         say(f"clustering {len(indices)} {name}-fruit-coloured points")
         for fruit in find_fruit(plant[indices], spacing, shape.height,
                                 progress=lambda n, name=name: say(f"{name} fruit: {n} clusters judged")):
+            if name == "green" and scene.units.metric and 2 * fruit.spheroid.equatorial_radius < MIN_GREEN_FRUIT_DIAMETER_M:
+                continue
             found.append((name, fruit.spheroid, indices[fruit.indices]))
     found = _without_duplicates(found)
     centres = np.array([s.centre for _, s, _ in found]).reshape(-1, 3)

@@ -19,7 +19,8 @@ from tomato_nerf.traits.ripeness import chroma, hue_angle, lab_of
 
 SEGMENTATION_METHOD = (
     "colour segmentation in CIELAB (scikit-image): ripening fruit = hue 15-95 deg, chroma >= 40, L* >= 20; "
-    "green fruit = hue 100-131 deg, L* >= 55, chroma >= 35; clusters that are not round are dropped"
+    "green fruit = hue 100-131 deg, L* >= 55, chroma >= 35 and (metric scenes) >= 15 mm wide; clusters that are not "
+    "round are dropped"
 )
 
 
