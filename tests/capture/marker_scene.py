@@ -120,7 +120,10 @@ def render_marker_scene(
         directions = rays @ (c2w @ OPENGL_TO_OPENCV)[:3, :3].T
         hit = centre[:2] + directions[:, :2] * (-centre[2] / directions[:, 2:3])
         rgb = _shade(hit, texture, cell, markers, dictionary)
-        image = rgb.reshape(height, width, supersample * supersample, 3).mean(axis=2)
+        # a camera: the sub-pixel rays' light is averaged in linear light, then encoded to sRGB (as a phone does)
+        linear = np.where(rgb <= 0.04045, rgb / 12.92, ((rgb + 0.055) / 1.055) ** 2.4)
+        mean = linear.reshape(height, width, supersample * supersample, 3).mean(axis=2)
+        image = np.where(mean <= 0.0031308, 12.92 * mean, 1.055 * np.power(mean, 1 / 2.4) - 0.055)
         name = f"frame_{view + 1:05d}.png"
         Image.fromarray(np.round(image * 255).astype(np.uint8)).save(folder / name)
         frames.append({"file_path": f"images/{name}", "transform_matrix": c2w.tolist()})

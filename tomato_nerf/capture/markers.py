@@ -52,14 +52,19 @@ def detect_markers(
     if image.dtype != np.uint8:
         image = np.clip(np.round(np.asarray(image) * 255.0), 0, 255).astype(np.uint8)
     grey = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY) if image.ndim == 3 else image
-    corners, ids, _ = detector.detectMarkers(grey)
-    if ids is None:
+    intensity = linear_luminance(image)
+    # in sRGB values and in linear light (stretched to 0-255: a small or dim marker's cells stand out more there)
+    detections = {}
+    for view in (grey, np.clip(np.round(intensity / max(float(intensity.max()), 1e-6) * 255.0), 0, 255).astype(np.uint8)):
+        corners, ids, _ = detector.detectMarkers(view)
+        if ids is not None and len(ids) > len(detections.get("ids", ())):
+            detections = {"ids": ids.ravel().tolist(), "corners": corners}
+    if not detections:
         return {}
     cells = detector.getDictionary().markerSize + 2 * detector.getDetectorParameters().markerBorderBits
-    intensity = linear_luminance(image)
     found: Dict[int, np.ndarray] = {}
     repeated = set()
-    for marker_id, marker_corners in zip(ids.ravel().tolist(), corners):
+    for marker_id, marker_corners in zip(detections["ids"], detections["corners"]):
         if marker_id in found:
             repeated.add(marker_id)
         points = marker_corners.reshape(4, 2).astype(np.float64) + OPENCV_TO_COLMAP_PX
