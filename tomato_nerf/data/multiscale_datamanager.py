@@ -10,7 +10,7 @@ The scene model (plant box, footprint, masks, SfM depth; :mod:`.scene_model`) is
 run folder is written, and stored in this config (``scene_model``, saved in config.yml); this class only
 reads it, into both datasets' ``metadata["scene_model"]`` for the model. Outside training (``ns-eval`` /
 ``ns-export`` / ``ns-viewer``: test and inference modes) no training image is loaded: the training rays the
-exporter draws come from the pool's layout alone, and only those that cross the plant box.
+exporter draws come from the pool's layout alone: full-resolution pixels whose rays cross the plant box.
 """
 
 from __future__ import annotations
