@@ -112,24 +112,33 @@ def load_rows(path: Path) -> List[dict]:
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.exists() else []
 
 
-def cached_scene(name: str, kind: CaptureKind, seed: int, progress=None) -> tuple[Path, Optional[float]]:
-    """(scene folder, render seconds or None when it was cached): rendered once per kind's scene settings."""
+def render_once(path: Path, args: Dict[str, object], stamp_name: str, progress=None,
+                stamp_extra: Optional[Dict[str, object]] = None) -> Optional[float]:
+    """Render ``make_scene(path, **args)`` unless ``path`` already holds a complete scene made with the same ``args``
+    (and ``stamp_extra``: settings that are not make_scene arguments, e.g. a default that changed); the render
+    seconds, or None when the cached scene was kept. The settings are stamped in ``path / stamp_name``."""
     from tomato_nerf.synth.scene import SceneInfo, make_scene
 
-    args = kind.scene_args(seed)
-    scene_id = f"{args['background']}-{args['background_texture']}-v{kind.views}-r{kind.res}-s{seed}" + ("-video" if kind.video else "")
-    path = SCENE_CACHE / scene_id
-    marker = path / "capture_benchmark_args.json"
-    if marker.exists() and json.loads(marker.read_text()) == args:
+    settings = dict(args) | dict(stamp_extra or {})
+    stamp = path / stamp_name
+    if stamp.exists() and json.loads(stamp.read_text()) == settings:
         try:
             SceneInfo.load(path)
-            return path, None
+            return None
         except Exception:  # noqa: BLE001 -- a half-written cache entry: render again
             pass
     start = time.perf_counter()
     make_scene(path, progress=progress, **args)
-    marker.write_text(json.dumps(args, indent=1))
-    return path, time.perf_counter() - start
+    stamp.write_text(json.dumps(settings, indent=1))
+    return time.perf_counter() - start
+
+
+def cached_scene(name: str, kind: CaptureKind, seed: int, progress=None) -> tuple[Path, Optional[float]]:
+    """(scene folder, render seconds or None when it was cached): rendered once per kind's scene settings."""
+    args = kind.scene_args(seed)
+    scene_id = f"{args['background']}-{args['background_texture']}-v{kind.views}-r{kind.res}-s{seed}" + ("-video" if kind.video else "")
+    path = SCENE_CACHE / scene_id
+    return path, render_once(path, args, "capture_benchmark_args.json", progress)
 
 
 def error_line(stderr: str) -> Optional[str]:

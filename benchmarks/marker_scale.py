@@ -34,7 +34,7 @@ from typing import Dict, List, Optional
 import numpy as np
 import tyro
 
-from benchmarks.capture_greenhouse import cpu_name, error_line, git_commit
+from benchmarks.capture_greenhouse import cpu_name, error_line, git_commit, render_once
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENE_CACHE = ROOT / ".cache" / "marker_scenes"
@@ -70,22 +70,13 @@ class Benchmark:
 
 
 def cached_scene(args: Dict[str, object]) -> tuple[Path, Optional[float]]:
-    """(scene folder, render seconds or None when it was cached)."""
-    from tomato_nerf.synth.scene import SceneInfo, make_scene
+    """(scene folder, render seconds or None when it was cached); the print's margin is part of the stamp."""
+    from tomato_nerf.synth.marker import MARGIN_CELLS
 
     name = "{background}-v{views}-r{res}-ss{supersample}-e{elevation_deg:g}-m{marker_size:g}-s{seed}".format(**args)
     path = SCENE_CACHE / name
-    stamp = path / "marker_benchmark_args.json"
-    if stamp.exists() and json.loads(stamp.read_text()) == args:
-        try:
-            SceneInfo.load(path)
-            return path, None
-        except Exception:  # noqa: BLE001 -- a half-written cache entry: render again
-            pass
-    start = time.perf_counter()
-    make_scene(path, **args)
-    stamp.write_text(json.dumps(args, indent=1))
-    return path, time.perf_counter() - start
+    margin = {"marker_margin_cells": MARGIN_CELLS}
+    return path, render_once(path, args, "marker_benchmark_args.json", stamp_extra=margin)
 
 
 def detections(scene: Path) -> dict:

@@ -133,13 +133,10 @@ def _traits(cloud: Path, scene: Path, output_dir: Path) -> Dict[str, Any]:
     """``tomato-nerf traits`` on the plant's cloud (PLANT/traits/): its height, in metres when the scene has a
     metric scale ("rel" otherwise), and fruit count. A cloud without fruit-coloured points is the plant's result,
     recorded with its one line, not a failure of the plant."""
-    from tomato_nerf.traits.command import write_traits
-    from tomato_nerf.traits.frame import read_scene_frame
+    from tomato_nerf.traits.command import write_scene_traits
 
-    output_dir.mkdir(parents=True, exist_ok=True)
     try:
-        data = write_traits(cloud, read_scene_frame(scene / "transforms.json"), output_dir,
-                            {"input": str(cloud), "kind": "cloud", "cloud": str(cloud)}, str(cloud), scene.name)
+        data = write_scene_traits(cloud, scene, output_dir, scene.name)
     except InputError as error:
         return {"traits_note": one_line_reason(error)}
     metric = data["units"]["metric"]

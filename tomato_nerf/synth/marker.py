@@ -42,6 +42,11 @@ def dictionary_size(dictionary: str = MARKER_DICTIONARY) -> int:
     return int(cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, dictionary)).bytesList.shape[0])
 
 
+MARGIN_CELLS = 2.0
+"""White paper around the black square, in cells: a real print's margin (one cell leaves a small marker's edge
+without a bright plateau, and its sides are found short)."""
+
+
 @dataclass
 class GroundMarker:
     """One printed marker on ``z = 0``: black square of side ``size`` (m) centred at ``centre``, turned by
@@ -52,7 +57,7 @@ class GroundMarker:
     centre: Float[np.ndarray, "3"]
     angle: float
     dictionary: str = MARKER_DICTIONARY
-    margin_cells: float = 2.0
+    margin_cells: float = MARGIN_CELLS
     bits: np.ndarray = field(init=False, repr=False)  # (cells, cells) bool, True = paper
 
     def __post_init__(self):
@@ -165,7 +170,7 @@ def place_marker(
     marker_id: int = 0,
     dictionary: str = MARKER_DICTIONARY,
     coarse_res: int = 96,
-    margin_cells: float = 2.0,
+    margin_cells: float = MARGIN_CELLS,
 ) -> GroundMarker:
     """The marker beside the pot where most of ``cameras`` see all of it.
 

@@ -99,6 +99,18 @@ def write_traits(cloud_path: Path, scene_frame, output_dir: Path, source: dict, 
     return data
 
 
+def write_scene_traits(cloud: Path, scene: Path, output_dir: Path, title: str,
+                       progress: Optional[Callable[[str], None]] = None) -> dict:
+    """:func:`write_traits` of a cloud in ``scene``'s frame (ns-export --save-world-frame's), with the scene folder's
+    transforms.json for the up axis and the units: what the demo, the batch and the benchmarks measure."""
+    from tomato_nerf.traits.frame import read_scene_frame
+
+    output_dir.mkdir(parents=True, exist_ok=True)
+    source = {"input": str(cloud), "kind": "cloud", "cloud": str(cloud)}
+    return write_traits(cloud, read_scene_frame(scene / "transforms.json"), output_dir, source, str(cloud), title,
+                        progress=progress)
+
+
 def _read_cloud(path: Path):
     from tomato_nerf.point_cloud_io import read_ply
 

@@ -61,13 +61,10 @@ def traits_against_truth(cloud: Path, scene: Path, output_dir: Path, title: str,
     the synth scene's traits_truth.json: ``{"measured": traits, "against_truth": score}``. A cloud the traits cannot
     read (no fruit-coloured points) gives ``{"error": line}``: a reconstruction without fruit is a result, not a crash.
     """
-    from tomato_nerf.traits.command import write_traits
-    from tomato_nerf.traits.frame import read_scene_frame
+    from tomato_nerf.traits.command import write_scene_traits
 
-    output_dir.mkdir(parents=True, exist_ok=True)
     try:
-        data = write_traits(cloud, read_scene_frame(scene / "transforms.json"), output_dir,
-                            {"input": str(cloud), "kind": "cloud", "cloud": str(cloud)}, str(cloud), title, progress=progress)
+        data = write_scene_traits(cloud, scene, output_dir, title, progress)
     except InputError as error:
         return {"error": str(error)}
     score = score_traits(data, json.loads((scene / "traits_truth.json").read_text()))
