@@ -2,8 +2,10 @@
 
 The pose-check tests' 28-view, 224 px orbit (tests/capture/conftest.py: seed 7, supersample 1) before a textured
 floor, walls and five neighbours of the same kind, processed once per session by the CLI. Measured: geometry
-masks IoU 0.882 mean, 0.795 worst frame against the true target masks (seed 3: 0.879 / 0.801); sfm-colour masks
-of such a capture score 0.18 (they take the neighbours and the floor).
+masks IoU 0.892 mean, 0.816 worst frame against the true target masks; 0.830 / 0.673 with one fit of the colour
+vote (its plant samples hold stereo's halo of wall around the leaves), and with it the score moved between 0.83
+and 0.88 from run to run while RANSAC's ground plane did; sfm-colour masks of such a capture score 0.18 (they
+take the neighbours and the floor).
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ def test_geometry_masks_find_the_target_among_its_neighbours(greenhouse: Path, p
     print(scored.row())
     assert scored.fraction_ok >= 0.9, scored.row()
     assert scored.mask_method == "geometry"
-    assert scored.mask_iou_mean >= 0.8 and scored.mask_iou_min >= 0.7, scored.row()
+    assert scored.mask_iou_mean >= 0.85 and scored.mask_iou_min >= 0.75, scored.row()
 
 
 def test_summary_reports_the_checks_the_choice_and_per_frame_masks(processed: Path):

@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from tomato_nerf.capture.region_stereo import RegionStereoOptions, StereoView, _window_cost, region_scores
-from tomato_nerf.capture.target_region import TargetRegion, _ground_plane, azimuth_span_deg, TargetRegionOptions
+from tomato_nerf.capture.target_region import TargetRegion, TargetRegionOptions, _ground_plane, azimuth_span_deg, refine_plane
 
 SIZE, FOCAL = 64, 70.0
 
@@ -68,6 +68,27 @@ def test_ground_plane_is_the_floor_not_the_soil_in_the_pot():
     assert normal @ up > 0.99 and abs(offset) < 0.03
     no_floor = np.concatenate([plant, soil])
     assert _ground_plane(no_floor, np.linalg.norm(no_floor[:, :2], axis=1) / 2.0, up, centres, 2.0, options) is None
+
+
+def test_refined_ground_plane_does_not_depend_on_the_ransac_sample():
+    """Two RANSAC planes a fraction of the tolerance apart (two samples of one floor) refit to one plane: the
+    least-squares plane of the points within the tolerance (np.polyfit of z on x, y as the reference)."""
+    rng = np.random.default_rng(3)
+    floor = np.c_[rng.uniform(-3, 3, (800, 2)), rng.normal(0, 0.004, 800)]
+    clutter = rng.uniform([-3, -3, 0.05], [3, 3, 1.5], (300, 3))
+    points = np.concatenate([floor, clutter])
+    fits = []
+    for tilt, lift in [(0.0, 0.0), (0.003, 0.004), (-0.002, -0.005)]:
+        normal = np.array([tilt, 0.0, 1.0]) / np.hypot(tilt, 1.0)
+        fits.append(refine_plane(points, normal, lift, tolerance=0.02))
+    for normal, offset, inliers in fits[1:]:
+        assert np.allclose(normal, fits[0][0], atol=1e-12) and offset == pytest.approx(fits[0][1], abs=1e-12)
+        assert np.array_equal(inliers, fits[0][2])
+    normal, offset, inliers = fits[0]
+    slope_x, slope_y, height = np.linalg.lstsq(np.c_[points[inliers, :2], np.ones(len(inliers))], points[inliers, 2], rcond=None)[0]
+    reference = np.array([-slope_x, -slope_y, 1.0]) / np.linalg.norm([slope_x, slope_y, 1.0])
+    assert normal @ reference > 1 - 1e-6 and abs(offset + height * reference[2]) < 1e-3
+    assert len(inliers) >= 780 and inliers.max() < 800 + 300
 
 
 def test_window_cost_is_one_minus_zncc_of_each_window():

@@ -6,7 +6,9 @@
 3. Colour, trained by geometry: pixels with score > ``plant_score`` are plant samples, pixels with score <
    ``background_score`` or off the box are background samples (``samples_per_view`` of each per view, CIE Lab);
    a k-NN vote (:class:`tomato_nerf.capture.sfm_masks.ColourVote`) labels every pixel inside the box's
-   image. Neighbour plants of the same colours never enter the plant samples: stereo puts them behind the box.
+   image. The vote is fitted twice: stereo's plant samples hold a halo of wall and floor around leaves and
+   fruit (its windows straddle their edges), so the second fit keeps only the plant samples the first vote
+   agrees with (``plant_sample_agreement``). Neighbour plants of the same colours never enter the plant samples: stereo puts them behind the box.
 4. Parts: connected parts of the mask whose mean stereo score is below ``min_component_score`` are dropped
    (stereo puts them behind the box: a neighbour's pot of the target's colours) -- except the part holding the
    most stereo-sure plant pixels, which is the plant even when floor joins it --, and so are specks under
@@ -54,6 +56,10 @@ class GeometryMaskOptions:
     speck_fraction: float = 0.0005
     """Connected parts smaller than this fraction of the image are dropped (glass panes' glints of leaf colour)."""
     samples_per_view: int = 1000
+    plant_sample_agreement: float = 0.8
+    """The vote is fitted twice: the second time a plant sample is kept only where the first vote's plant fraction
+    is at least this (0: one fit). Stereo's plant samples include a halo of wall and floor around leaves and fruit
+    (measured: 40 % of them outside the true masks on a 224 px capture), which makes wall colours a coin toss."""
     region: tyro.conf.Suppress[TargetRegionOptions] = field(default_factory=TargetRegionOptions)
     stereo: tyro.conf.Suppress[RegionStereoOptions] = field(default_factory=RegionStereoOptions)
     colour: tyro.conf.Suppress[SfmMaskOptions] = field(default_factory=SfmMaskOptions)
@@ -110,8 +116,9 @@ class GeometryMasker:
             for index in progress.track(range(len(views)), description="Stereo: plant in front of its surroundings"):
                 score, hits = region_scores(views, region, index, options.stereo)
                 evidence[names[index]] = ViewEvidence(score=np.nan_to_num(score, nan=0.0).astype(np.float32), hits=hits)
-        lab, labels = _colour_samples(names, load, evidence, options)
-        vote = ColourVote.fit(lab, labels, options.colour)
+        vote = ColourVote.fit(*_colour_samples(names, load, evidence, options), options.colour)
+        if vote is not None and options.plant_sample_agreement > 0:
+            vote = ColourVote.fit(*_colour_samples(names, load, evidence, options, vote), options.colour)
         return None if vote is None else cls(region, evidence, vote, options)
 
     def mask(self, name: str, image: np.ndarray) -> Bool[np.ndarray, "h w"]:
@@ -157,9 +164,16 @@ def _stereo_view(image, frame: np.ndarray, size: int) -> StereoView:
     )
 
 
-def _colour_samples(names: Sequence[str], load: Callable[[str], np.ndarray], evidence: Dict[str, ViewEvidence], options: GeometryMaskOptions):
+def _colour_samples(
+    names: Sequence[str],
+    load: Callable[[str], np.ndarray],
+    evidence: Dict[str, ViewEvidence],
+    options: GeometryMaskOptions,
+    first_vote: Optional[ColourVote] = None,
+):
     """Lab colours and labels (1 plant) of stereo-confident pixels, ``samples_per_view`` per class per view
-    (frames are read again one at a time: a long video's frames never sit in memory together)."""
+    (frames are read again one at a time: a long video's frames never sit in memory together); with
+    ``first_vote``, plant samples only where it agrees (``options.plant_sample_agreement``)."""
     rng = np.random.default_rng(0)
     colours: List[np.ndarray] = []
     labels: List[np.ndarray] = []
@@ -167,6 +181,8 @@ def _colour_samples(names: Sequence[str], load: Callable[[str], np.ndarray], evi
         frame = _as_float(load(name))
         score, hits = evidence[name].at(*frame.shape[:2])
         plant = hits & (score > options.plant_score)
+        if first_vote is not None:
+            plant &= first_vote.plant_fraction(frame) >= options.plant_sample_agreement
         background = ~hits | (score < options.background_score)
         for where, label in ((plant, 1), (background, 0)):
             rows, cols = np.nonzero(where)

@@ -6,7 +6,7 @@ radius r = mean |c_i - c|, axis n = normal of their best-fit plane, see
 (-y of the OpenCV camera in world coordinates: a phone is held upright), and n is oriented along it.
 
 1. The ground: the dominant plane of the SfM points within ``ground_search`` r of the axis
-   (RANSAC, open3d's ``segment_plane``), accepted when its normal is within ``max_ground_tilt`` of up,
+   (RANSAC, open3d's ``segment_plane``, refitted by least squares over its inliers), accepted when its normal is within ``max_ground_tilt`` of up,
    the cameras stand above it, it holds at least ``min_ground_fraction`` of those points, they reach
    ``min_ground_spread`` r from the axis and 90 % of the other points near the axis lie above it (the soil
    surface in the pot is a plane too, with the pot's sides below it).
@@ -134,6 +134,30 @@ def azimuth_span_deg(centres: np.ndarray, origin: np.ndarray, frame: np.ndarray)
     return float(360.0 - gaps.max())
 
 
+def refine_plane(
+    points: Float[np.ndarray, "n 3"], normal: Float[np.ndarray, "3"], offset: float, tolerance: float, rounds: int = 5
+) -> Tuple[np.ndarray, float, np.ndarray]:
+    """(normal, offset, inlier indices) of the total-least-squares plane through the points within ``tolerance``
+    of n . x + d = 0, refitted ``rounds`` times (normal: the centred inliers' smallest singular vector).
+
+    RANSAC's plane is the one through its luckiest three points: another sample moves it by a fraction of the
+    tolerance, and the masks with it (measured: worst-frame IoU 0.79 -> 0.63 on one capture between runs); the
+    fit over all its inliers is the same whichever sample found them."""
+    inliers = np.flatnonzero(np.abs(points @ normal + offset) < tolerance)
+    for _ in range(rounds):
+        if len(inliers) < 3:
+            break
+        centre = points[inliers].mean(axis=0)
+        fitted = np.linalg.svd(points[inliers] - centre, full_matrices=False)[2][-1]
+        fitted = fitted if fitted @ normal >= 0 else -fitted
+        normal, offset = fitted, float(-fitted @ centre)
+        refitted = np.flatnonzero(np.abs(points @ normal + offset) < tolerance)
+        if np.array_equal(refitted, inliers):
+            break
+        inliers = refitted
+    return normal, offset, inliers
+
+
 def _ground_plane(
     points: np.ndarray, rho: np.ndarray, up: np.ndarray, centres: np.ndarray, radius: float, options: TargetRegionOptions
 ):
@@ -142,10 +166,11 @@ def _ground_plane(
     import open3d as o3d
 
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points.astype(np.float64)))
-    plane, inliers = cloud.segment_plane(options.ground_tolerance * radius, 3, 1000)
+    o3d.utility.random.seed(0)
+    plane, _ = cloud.segment_plane(options.ground_tolerance * radius, 3, 1000)
     normal, offset = np.asarray(plane[:3], dtype=float), float(plane[3])
     scale = np.linalg.norm(normal)
-    normal, offset = normal / scale, offset / scale
+    normal, offset, inliers = refine_plane(points, normal / scale, offset / scale, options.ground_tolerance * radius)
     if normal @ up < 0:
         normal, offset = -normal, -offset
     tilt = np.degrees(np.arccos(np.clip(normal @ up, -1.0, 1.0)))
