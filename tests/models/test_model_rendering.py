@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 import torch
 
 from tomato_nerf.model_components.rendering import TAU_MAX, render_weights, render_weights_and_transmittance
@@ -65,3 +66,35 @@ def test_optical_depth_is_clamped():
     weights, transmittance = render_weights_and_transmittance(torch.full((1, 3, 1), 1e30), torch.full((1, 3, 1), 1e6))
     assert float(transmittance[0, 1]) == 0.0 and float(weights[0, 0]) == 1.0
     assert TAU_MAX >= 100
+
+
+def test_depth_at_fraction_matches_a_loop_and_nerfstudio_median_at_one_half():
+    from nerfstudio.cameras.rays import Frustums, RaySamples
+    from nerfstudio.model_components.renderers import DepthRenderer
+
+    from tomato_nerf.model_components.rendering import depth_at_fraction
+
+    generator = torch.Generator().manual_seed(4)
+    starts = torch.sort(torch.rand(64, 24, 1, generator=generator) * 4.0, dim=-2).values
+    ends = torch.cat([starts[:, 1:], starts[:, -1:] + 0.1], dim=-2)
+    weights = render_weights(torch.rand(64, 24, 1, generator=generator) * 3.0, ends - starts)
+    weights[:4] = 0.0  # rays that never reach any fraction: the last sample
+    steps = 0.5 * (starts + ends)
+    for fraction in (0.1, 0.25, 0.5, 0.9):
+        depth = depth_at_fraction(weights, steps, fraction)
+        for ray in range(64):
+            total, pick = 0.0, steps.shape[1] - 1
+            for i in range(steps.shape[1]):
+                total += float(weights[ray, i, 0])
+                if total >= fraction:
+                    pick = i
+                    break
+            assert float(depth[ray, 0]) == pytest.approx(float(steps[ray, pick, 0]), abs=1e-6)
+    samples = RaySamples(
+        frustums=Frustums(origins=torch.zeros(64, 24, 3), directions=torch.ones(64, 24, 3), starts=starts, ends=ends,
+                          pixel_area=torch.ones(64, 24, 1))
+    )
+    median = DepthRenderer(method="median")(weights, samples)
+    assert torch.allclose(depth_at_fraction(weights, steps, 0.5), median)
+    front, back = depth_at_fraction(weights, steps, 0.2), depth_at_fraction(weights, steps, 0.8)
+    assert torch.all(front <= median) and torch.all(median <= back)

@@ -59,7 +59,12 @@ class GeometryMaskOptions:
     plant_sample_agreement: float = 0.8
     """The vote is fitted twice: the second time a plant sample is kept only where the first vote's plant fraction
     is at least this (0: one fit). Stereo's plant samples include a halo of wall and floor around leaves and fruit
-    (measured: 40 % of them outside the true masks on a 224 px capture), which makes wall colours a coin toss."""
+    (measured: 40 % of them outside the true masks on a 224 px capture), which makes wall colours a coin toss.
+    IoU mean / worst frame, one fit -> two, on the tuning captures (seeds 3, 5, 7; the benchmark's are others):
+    regular 3 0.813 / 0.739 -> 0.895 / 0.829, regular 5 0.823 / 0.715 -> 0.891 / 0.825, random 7 0.830 / 0.673
+    -> 0.892 / 0.816, video 3 0.806 / 0.706 -> 0.884 / 0.788, video 5 0.711 / 0.538 -> 0.729 / 0.616; random 5
+    0.866 / 0.804 -> 0.860 / 0.754 (lit top leaves the first vote doubts are lost). 0.5 helps less (0.848 / 0.702
+    on regular 5); a pure stereo x colour vote, stereo deciding the doubtful colours: worse."""
     region: tyro.conf.Suppress[TargetRegionOptions] = field(default_factory=TargetRegionOptions)
     stereo: tyro.conf.Suppress[RegionStereoOptions] = field(default_factory=RegionStereoOptions)
     colour: tyro.conf.Suppress[SfmMaskOptions] = field(default_factory=SfmMaskOptions)

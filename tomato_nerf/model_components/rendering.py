@@ -86,3 +86,17 @@ def composite_plant_in_background(
     rgb = torch.sum(weights * background_rgb, dim=-2) + plant_transmittance * plant_rgb
     residual = torch.exp(-(torch.sum(tau, dim=-2) + plant_tau))
     return rgb, weights, plant_transmittance, residual
+
+
+def depth_at_fraction(
+    weights: Float[Tensor, "*bs num_samples 1"], steps: Float[Tensor, "*bs num_samples 1"], fraction: float
+) -> Float[Tensor, "*bs 1"]:
+    """Distance at which a ray's accumulated weight first reaches ``fraction``: t_i with
+    i = min{i : sum_{j<=i} w_j >= fraction} (the last sample when the ray never gets there).
+
+    ``steps``: the samples' distances (their midpoints). fraction = 0.5 is nerfstudio's median depth; a smaller
+    fraction puts the point nearer the front of a soft surface, where light first meets it."""
+    cumulative = torch.cumsum(weights[..., 0], dim=-1)
+    target = torch.full_like(cumulative[..., :1], fraction)
+    index = torch.searchsorted(cumulative.contiguous(), target, side="left").clamp(0, steps.shape[-2] - 1)
+    return torch.gather(steps[..., 0], -1, index)

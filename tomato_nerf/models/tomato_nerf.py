@@ -57,7 +57,7 @@ from tomato_nerf.model_components.losses import (
     weighted_mse,
 )
 from tomato_nerf.model_components.background_volume import BackgroundVolume, BackgroundVolumeConfig
-from tomato_nerf.model_components.rendering import optical_depth, render_weights
+from tomato_nerf.model_components.rendering import depth_at_fraction, optical_depth, render_weights
 from tomato_nerf.models.active_parts import describe_active_parts
 from tomato_nerf.models.evaluation import rgb_eval_metrics_and_images
 
@@ -152,6 +152,13 @@ class TomatoNeRFModelConfig(ModelConfig):
     """Background behind the samples when there is no background field (RGBA scenes train with random)."""
     predict_normals: bool = True
     """Output normals (-grad sigma) when rendering for eval/export (never in training: it costs a backward)."""
+    surface_depth_fraction: float = 0.25
+    """The ``depth`` output (ns-export's points, the viewer's depth) is the distance at which a ray's accumulated
+    weight reaches this (:func:`~tomato_nerf.model_components.rendering.depth_at_fraction`; nerfstudio's median
+    depth is 0.5). A trained surface is a soft ramp of density: at 0.5 the points sat 2-3 mm inside the fruit, all
+    diameters too small. Chosen on the tuning plant (``python -m benchmarks.depth_fraction``, tomato seed 31):
+    0.5 / 0.35 / 0.25 gave fruit diameter errors 13.9 / 9.8 / 6.2 % (equatorial), height 2.0 / 1.0 / 0.9 %,
+    cloud -> truth 6.26 / 5.69 / 5.76 mm; 0.15, tried on a traits-block plant, added 3 false fruit."""
     normals_min_accumulation: float = 0.1
     """Normals only on rays whose plant opacity reaches this (others get a zero normal, grey in the viewer): the
     backward through the hash grid is the costliest part of a render, and ns-export keeps rays above 0.5 only."""
@@ -242,7 +249,6 @@ class TomatoNeRFModel(Model):
             )
         self.renderer_rgb = RGBRenderer(background_color=self._background_color())
         self.renderer_accumulation = AccumulationRenderer()
-        self.renderer_depth = DepthRenderer(method="median")
         self.renderer_expected_depth = DepthRenderer(method="expected")
         self.renderer_normals = NormalsRenderer()
         self.normals_shader = NormalsShader()
@@ -324,6 +330,7 @@ class TomatoNeRFModel(Model):
 
         plant_rgb = torch.sum(weights * field_outputs[FieldHeadNames.RGB], dim=-2)
         accumulation = self.renderer_accumulation(weights)
+        midpoints = 0.5 * (ray_samples.frustums.starts + ray_samples.frustums.ends)
         plant_tau = optical_depth(density, ray_samples.deltas).sum(dim=-2)
         background_outputs: Dict[str, Tensor] = {}
         if with_background_volume and self.background_volume is not None and self.background_field is not None:
@@ -337,7 +344,7 @@ class TomatoNeRFModel(Model):
             "plant_rgb": plant_rgb,
             "accumulation": accumulation,
             "total_optical_depth": plant_tau,
-            "depth": self.renderer_depth(weights=weights, ray_samples=ray_samples),
+            "depth": depth_at_fraction(weights, midpoints, self.config.surface_depth_fraction),
             "expected_depth": self.renderer_expected_depth(weights=weights, ray_samples=ray_samples),
         }
         if compute_normals:
