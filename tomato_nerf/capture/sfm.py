@@ -62,6 +62,11 @@ class SfmOptions:
     refine_near_background: bool = True
     """When the model shows a near background (floor, walls, neighbours: see :func:`near_background_fraction`),
     map the same matches again with the 2 px point filter and keep that model if it passes the checks."""
+    strict_remap_tries: int = 2
+    """Mapper seeds the 2 px re-map tries (the first whose model passes the checks is kept). With several threads
+    COLMAP's incremental mapper is not deterministic: one try of a regular-texture capture (seed 102) put a
+    jump in the camera path, and the 4 px model kept instead had 0.85 deg median rotation error (0.22 deg when
+    the re-map passes)."""
     min_registered_fraction: float = 0.5
     """Fail when fewer than this fraction of the frames get a pose."""
     num_threads: int = -1
@@ -330,23 +335,28 @@ def _refine_near_background(best, report, image_dir: Path, names: Sequence[str],
     it registers as many views and passes the checks. Measured (40-view 256 px greenhouse orbits, plain SIFT,
     exhaustive): median rotation error 0.63 -> 0.34 deg on a regular texture (92.5 -> 100 % of the views within
     1 deg / 1 %), 0.068 -> 0.065 deg on a random one; before a background at infinity the same filter made
-    it worse (0.18 -> 0.71 deg), hence only with a near background."""
-    with _colmap_log(options.verbose):
-        models = _map(work_dir / "database.db", image_dir, work_dir, len(names), options, strict=True)
-    if not models:
-        return best, report
-    refined = max(models.values(), key=lambda r: r.num_reg_images())
-    refined_report = check_poses(refined, is_video, names)
-    outcome = _outcome(refined, len(names), refined_report)
-    keep = refined_report.passed and refined.num_reg_images() >= best.num_reg_images()
-    entry = f"near background: mapped again with a {STRICT_MAX_REPROJ_PX:g} px point filter: {outcome}"
-    if keep:
-        attempts.append(entry)  # the model kept is the last entry
-    else:
-        attempts.insert(len(attempts) - 1, entry + " (not kept)")
-    CONSOLE.log(f"SfM near background: re-mapped with a {STRICT_MAX_REPROJ_PX:g} px point filter: {outcome}" + ("" if keep else " -- kept the first model"))
-    if keep:
-        return refined, refined_report
+    it worse (0.18 -> 0.71 deg), hence only with a near background. Up to ``strict_remap_tries`` mapper seeds."""
+    import pycolmap
+
+    for attempt in range(max(1, options.strict_remap_tries)):
+        seed = options.seed + attempt
+        pycolmap.set_random_seed(seed)
+        with _colmap_log(options.verbose):
+            models = _map(work_dir / "database.db", image_dir, work_dir, len(names), replace(options, seed=seed), strict=True)
+        if not models:
+            continue
+        refined = max(models.values(), key=lambda r: r.num_reg_images())
+        refined_report = check_poses(refined, is_video, names)
+        outcome = _outcome(refined, len(names), refined_report)
+        keep = refined_report.passed and refined.num_reg_images() >= best.num_reg_images()
+        entry = f"near background: mapped again with a {STRICT_MAX_REPROJ_PX:g} px point filter (mapper seed {seed}): {outcome}"
+        if keep:
+            attempts.append(entry)  # the model kept is the last entry
+        else:
+            attempts.insert(len(attempts) - 1, entry + " (not kept)")
+        CONSOLE.log(f"SfM near background: re-mapped with a {STRICT_MAX_REPROJ_PX:g} px point filter (seed {seed}): {outcome}" + ("" if keep else " -- not kept"))
+        if keep:
+            return refined, refined_report
     return best, report
 
 
