@@ -23,7 +23,7 @@ def test_the_suite_file_gives_the_runs_in_order_with_typed_overrides():
     """A loader that kept YAML ints where a float is meant, or lost a block's default, would change the run keys
     (and so re-run finished runs): the ablation keys must hold float budgets and float/bool overrides."""
     by_name = {b.name: b for b in blocks()}
-    assert list(by_name) == ["step", "equal-10min", "ablation", "long", "coverage", "citrus", "multiscale", "background", "traits", "chain", "traits-budgets"]
+    assert list(by_name) == ["step", "equal-10min", "ablation", "long", "coverage", "citrus", "multiscale", "background", "traits", "chain", "traits-tuning", "traits-budgets"]
     background = by_name["background"].runs
     assert [(r.method, r.scene, r.tag) for r in background][:3] == [
         ("tomato-nerf-fast", "synth-tomato-near-128", "near-auto"),
