@@ -127,8 +127,14 @@ def build(results: Path, docs: Path, readme: Optional[Path]) -> str:
         parts += ["## The whole chain on greenhouse captures (issue 12): process-data -> train -> cloud", "",
                   f"Command: `{COMMANDS['chain.jsonl']}`", "", chain_table(chain), ""]
 
+    if (results / "depth_fraction.jsonl").exists():  # one row per kept run x fraction: every row, not the latest per run
+        from benchmarks.depth_fraction import table as depth_fraction_table
+
+        parts += ["## The exported cloud's depth: fraction of a ray's accumulated weight (issue 14, tuning plants)", "",
+                  "Command: `python -m benchmarks.depth_fraction` on the kept runs of the traits-tuning block.", "",
+                  depth_fraction_table(read_rows(results / "depth_fraction.jsonl")), ""]
     known = {"step_speed.jsonl", "equal_budget.jsonl", "ablation.jsonl", "long.jsonl", "coverage.jsonl", "citrus.jsonl", "quick.jsonl",
-             "multiscale.jsonl", "background.jsonl", "traits.jsonl", "chain.jsonl"}
+             "multiscale.jsonl", "background.jsonl", "traits.jsonl", "chain.jsonl", "depth_fraction.jsonl"}
     for name in sorted(set(by_file) - known):
         parts += [f"## Other runs: `{name}`", "", "Rows written by `python -m benchmarks.run_one --output benchmarks/results/"
                   f"{name}` (flags in the variant column).", "", runs_table(by_file[name]), ""]
