@@ -8,7 +8,8 @@
    a k-NN vote (:class:`tomato_nerf.capture.sfm_masks.ColourVote`) labels every pixel inside the box's
    image. The vote is fitted twice: stereo's plant samples hold a halo of wall and floor around leaves and
    fruit (its windows straddle their edges), so the second fit keeps only the plant samples the first vote
-   agrees with (``plant_sample_agreement``). Neighbour plants of the same colours never enter the plant samples: stereo puts them behind the box.
+   agrees with (``plant_sample_agreement``). Neighbour plants of the same colours never enter the plant
+   samples: stereo puts them behind the box.
 4. Parts: connected parts of the mask whose mean stereo score is below ``min_component_score`` are dropped
    (stereo puts them behind the box: a neighbour's pot of the target's colours) -- except the part holding the
    most stereo-sure plant pixels, which is the plant even when floor joins it --, and so are specks under
