@@ -224,3 +224,46 @@ def test_greenhouse_capture_gets_right_poses_or_one_error_line(texture: str, gre
         print(greenhouse.path.name, lines[0])
     if texture == "random":
         assert result.returncode == 0, result.stderr[-2000:]  # a good capture must not be refused
+
+
+def test_strict_remap_tries_another_mapper_seed_before_keeping_the_first_model(monkeypatch, tmp_path):
+    """The 2 px re-map of a near-background capture: a model that fails its checks with mapper seed 0 is followed
+    by a try with seed 1, whose passing model is kept and logged last; with one try the first model stays."""
+    from tomato_nerf.capture import sfm
+    from tomato_nerf.capture.pose_checks import PoseCheck, PoseCheckReport
+
+    class FakeModel:
+        def __init__(self, seed: int):
+            self.seed = seed
+
+        def num_reg_images(self) -> int:
+            return 40
+
+        def compute_mean_reprojection_error(self) -> float:
+            return 0.4
+
+    seeds_mapped = []
+
+    def fake_map(database, image_dir, work_dir, num_images, options, strict=False):
+        assert strict
+        seeds_mapped.append(options.seed)
+        return {0: FakeModel(options.seed)}
+
+    def fake_checks(model, is_video, names):
+        passed = getattr(model, "seed", None) != 0  # seed 0's re-map has a jump in its camera path
+        return PoseCheckReport(checks=[PoseCheck("smooth_motion", 0.0 if passed else 1.0, 0.15, passed, "a jump at frame 4")])
+
+    monkeypatch.setattr(sfm, "_map", fake_map)
+    monkeypatch.setattr(sfm, "check_poses", fake_checks)
+    first_report = PoseCheckReport()
+    names = [f"frame_{k:05d}.png" for k in range(40)]
+    best = FakeModel(-1)  # the 4 px model that passed its checks
+    attempts = ["default exhaustive: 40/40 registered"]
+    kept, report = sfm._refine_near_background(best, first_report, tmp_path, names, tmp_path, False, sfm.SfmOptions(), attempts)
+    assert seeds_mapped == [0, 1] and kept.seed == 1 and report.passed
+    assert "mapper seed 1" in attempts[-1] and "(not kept)" in attempts[0] and "mapper seed 0" in attempts[0]
+
+    seeds_mapped.clear()
+    attempts = ["default exhaustive: 40/40 registered"]
+    kept, _ = sfm._refine_near_background(best, first_report, tmp_path, names, tmp_path, False, sfm.SfmOptions(strict_remap_tries=1), attempts)
+    assert seeds_mapped == [0] and kept is best and attempts[-1] == "default exhaustive: 40/40 registered"
