@@ -14,12 +14,13 @@ table is printed. The plants are the tuning block's (seed 31): the traits block'
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import tempfile
 import time
 from pathlib import Path
-from typing import List
+from typing import Iterator, List
 
 from benchmarks.results_rows import kept_config, load_rows
 from benchmarks.run_one import cloud_accuracy, traits_row
@@ -29,24 +30,37 @@ REPO = Path(__file__).resolve().parents[1]
 OUTPUT = REPO / "benchmarks" / "results" / "depth_fraction.jsonl"
 
 
+@contextlib.contextmanager
+def surface_depth_fraction(fraction: float) -> Iterator[None]:
+    """Every TomatoNeRFModel set up inside renders its depth at ``fraction``, whatever its config.yml holds (runs
+    trained before the field existed have none; later ones store their own): set on the model's config as it is
+    built, inside ns-export's own loading."""
+    from tomato_nerf.models.tomato_nerf import TomatoNeRFModel
+
+    populate = TomatoNeRFModel.populate_modules
+
+    def populate_at_fraction(model, *args, **kwargs):
+        model.config.surface_depth_fraction = fraction
+        return populate(model, *args, **kwargs)
+
+    TomatoNeRFModel.populate_modules = populate_at_fraction
+    try:
+        yield
+    finally:
+        TomatoNeRFModel.populate_modules = populate
+
+
 def measure(row: dict, fraction: float, points: int) -> dict:
     """Export ``row``'s kept model with ``surface_depth_fraction = fraction``; its cloud and traits numbers."""
-    from tomato_nerf.models.tomato_nerf import TomatoNeRFModelConfig
-
     config = kept_config(row)
     scene = get_scene(row["scene"])
     if config is None or scene.traits_truth is None:
         raise FileNotFoundError(f"{row['scene']}: no kept model in {row.get('work_dir')} or no traits truth")
-    default = TomatoNeRFModelConfig.surface_depth_fraction
-    TomatoNeRFModelConfig.surface_depth_fraction = fraction  # the kept config.yml predates the field: class default
     load = os.getloadavg()[0]
     start = time.perf_counter()
-    try:
-        with tempfile.TemporaryDirectory(prefix="depth_fraction_") as work:
-            cloud = cloud_accuracy(config, scene, Path(work), points, row["method"])
-            traits = traits_row(Path(work) / "export" / "point_cloud.ply", scene, Path(work))
-    finally:
-        TomatoNeRFModelConfig.surface_depth_fraction = default
+    with surface_depth_fraction(fraction), tempfile.TemporaryDirectory(prefix="depth_fraction_") as work:
+        cloud = cloud_accuracy(config, scene, Path(work), points, row["method"])
+        traits = traits_row(Path(work) / "export" / "point_cloud.ply", scene, Path(work))
     return {
         "scene": row["scene"], "method": row["method"], "budget_s": row["budget_s"], "iterations": row.get("iterations"),
         "surface_depth_fraction": fraction, "points": points, "cloud_metrics": cloud, "traits": traits,

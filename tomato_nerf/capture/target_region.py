@@ -6,8 +6,8 @@ radius r = mean |c_i - c|, axis n = normal of their best-fit plane, see
 (-y of the OpenCV camera in world coordinates: a phone is held upright), and n is oriented along it.
 
 1. The ground: the dominant plane of the SfM points within ``ground_search`` r of the axis
-   (RANSAC, open3d's ``segment_plane``, refitted by least squares over its inliers), accepted when its normal is within ``max_ground_tilt`` of up,
-   the cameras stand above it, it holds at least ``min_ground_fraction`` of those points, they reach
+   (RANSAC, open3d's ``segment_plane``, refitted by least squares over its inliers), accepted when its normal
+   is within ``max_ground_tilt`` of up, the cameras stand above it, it holds at least ``min_ground_fraction`` of those points, they reach
    ``min_ground_spread`` r from the axis and 90 % of the other points near the axis lie above it (the soil
    surface in the pot is a plane too, with the pot's sides below it).
 2. The target's points: reliable SfM points (track >= 3, error <= 3 x median) with radial distance
@@ -175,7 +175,6 @@ def _ground_plane(
         normal, offset = -normal, -offset
     tilt = np.degrees(np.arccos(np.clip(normal @ up, -1.0, 1.0)))
     cameras_above = np.mean(centres @ normal + offset > 0) > 0.9
-    inliers = np.asarray(inliers, dtype=np.int64)
     spread = np.percentile(rho[inliers], 90) if len(inliers) else 0.0
     others = np.ones(len(points), dtype=bool)
     others[inliers] = False
