@@ -80,6 +80,47 @@ def test_detected_corners_lie_on_the_true_projections(marker_scene):
     assert errors.mean() < 0.06 and errors.max() < 0.3
 
 
+def _outward_side_offsets(found: np.ndarray, true: np.ndarray) -> np.ndarray:
+    """Signed distance (px) of the found corners from the true sides' lines, outwards positive: (4 sides, 2 ends)."""
+    centre = true.mean(axis=0)
+    offsets = []
+    for k in range(4):
+        start, end = true[k], true[(k + 1) % 4]
+        normal = np.array([start[1] - end[1], end[0] - start[0]]) / np.linalg.norm(end - start)
+        normal = normal if normal @ (start - centre) > 0 else -normal
+        offsets.append([(found[k] - start) @ normal, (found[(k + 1) % 4] - start) @ normal])
+    return np.array(offsets)
+
+
+def test_small_markers_sides_are_not_pulled_towards_opencvs_corners(tmp_path: Path):
+    """Markers ~15 px wide (cells of 2.5 px: the edge profile's dark and bright ends lie in the blur): one edge
+    reading from OpenCV's corners keeps part of their inward error (measured: 0.12 px inside, the square 1.6 %
+    small), the reading repeated until settled does not (0.007 px)."""
+    from PIL import Image
+
+    from tomato_nerf.capture.markers import edge_corners, linear_luminance
+
+    scene = render_marker_scene(tmp_path / "images", size=(160, 120), focal=110.0)
+    detector = marker_detector("DICT_4X4_50")
+    settled, once = [], []
+    for name, camera in frame_cameras(scene.transforms).items():
+        image = np.asarray(Image.open(scene.image_dir / name))
+        refined, plain = detect_markers(detector, image, camera), detect_markers(detector, image)
+        for marker in scene.markers:
+            if marker.marker_id not in refined or marker.marker_id not in plain:
+                continue
+            projected = camera.project(_true_corners(marker))
+            first = min(range(4), key=lambda k: np.linalg.norm(refined[marker.marker_id] - np.roll(projected, k, 0), axis=1).sum())
+            true = np.roll(projected, first, 0)  # in OpenCV's corner order
+            assert np.linalg.norm(true[0] - true[1]) < 20.0
+            settled.append(_outward_side_offsets(refined[marker.marker_id], true))
+            one = edge_corners(linear_luminance(image), plain[marker.marker_id], camera, 6)
+            once.append(_outward_side_offsets(one, true))
+    assert len(settled) >= 12
+    assert np.mean(once) < -0.05  # the case this guards: a single reading is biased here
+    assert abs(np.mean(settled)) < 0.02
+
+
 @pytest.mark.parametrize("sfm_scale", [0.21, 3.7])
 def test_markers_give_metres_per_unit_within_1_percent(marker_scene, sfm_scale: float):
     transforms = as_if_from_sfm(marker_scene.transforms, sfm_scale, seed=int(sfm_scale * 10))

@@ -84,7 +84,32 @@ def linear_luminance(image: np.ndarray) -> Float[np.ndarray, "h w"]:
     return linear @ np.array([0.2126, 0.7152, 0.0722]) if linear.ndim == 3 else linear
 
 
+EDGE_PASSES = 4
+EDGE_SETTLED_PX = 0.01
+
+
 def refine_edges(
+    grey: Float[np.ndarray, "h w"], corners: Float[np.ndarray, "4 2"], camera: FrameCamera, cells: int
+) -> Optional[Float[np.ndarray, "4 2"]]:
+    """Corners from the sides' edges (:func:`edge_corners`), re-read around the corners found until they move less
+    than ``EDGE_SETTLED_PX`` (at most ``EDGE_PASSES`` readings). One reading keeps part of its starting corners'
+    error: a profile window off the edge by d reads its dark level deeper in the border and its bright level inside
+    the blur, so the mid level, and the crossing, move towards d. Measured on the marker benchmark's seed 201 (true
+    cameras, 25 views of a 15 px marker): sides found 0.068 px inside after one reading (the square 1.1 % small),
+    0.012 px after two, 0.006 px outside after three. None when a reading fails before any succeeded."""
+    refined = None
+    for _ in range(EDGE_PASSES):
+        reading = edge_corners(grey, corners if refined is None else refined, camera, cells)
+        if reading is None:
+            break
+        moved = np.inf if refined is None else float(np.abs(reading - refined).max())
+        refined = reading
+        if moved < EDGE_SETTLED_PX:
+            break
+    return refined
+
+
+def edge_corners(
     grey: Float[np.ndarray, "h w"], corners: Float[np.ndarray, "4 2"], camera: FrameCamera, cells: int
 ) -> Optional[Float[np.ndarray, "4 2"]]:
     """Corners as the intersections of the 4 sides' lines, each fitted through sub-pixel edge points.
