@@ -87,10 +87,11 @@ def write_traits(cloud_path: Path, scene_frame, output_dir: Path, source: dict, 
     from tomato_nerf.traits.measure import measure_traits
 
     say = progress or (lambda message: None)
-    points, colours = _read_cloud(cloud_path)
+    points, colours, normals = _read_cloud(cloud_path)
     if to_scene is not None:
         points = to_scene(points)
-    result = measure_traits(points, colours, scene_frame, source=named, progress=say)
+        normals = None  # a frame change would have to turn them too; the traits do without
+    result = measure_traits(points, colours, scene_frame, source=named, progress=say, normals=normals)
     say("writing traits.json, traits.csv, traits.png")
     data = outputs.traits_dict(result, source)
     outputs.write_json(output_dir / "traits.json", data)
@@ -118,7 +119,7 @@ def _read_cloud(path: Path):
         cloud = read_ply(path)
     except (ValueError, RuntimeError, OSError):
         raise InputError("not a readable PLY point cloud", path=path, fix="give a PLY file with x, y, z and colours") from None
-    return cloud.points, cloud.colors
+    return cloud.points, cloud.colors, cloud.attributes.get("normals")
 
 
 def _export(run_dir: Path, output_dir: Path, num_points: int) -> Path:

@@ -36,6 +36,7 @@ MAX_PARTS = 8
 MIN_POINTS = 30
 MIN_SUPPORT = 0.1
 MAX_CROWDING = 0.5
+CAP_REACH = 1.5
 
 CLUSTER_METHOD = (
     "open3d DBSCAN (eps 1.25, then 2 and 3 x the median 8th-neighbour distance on the points left over; a cluster "
@@ -71,34 +72,50 @@ def _dbscan(points: np.ndarray, eps: float) -> np.ndarray:
     return np.asarray(cloud.cluster_dbscan(eps=float(eps), min_points=8, print_progress=False))
 
 
-def _judge(points: np.ndarray, spacing: float, max_radius: float, context=None) -> Optional[tuple[Spheroid, np.ndarray]]:
-    """The fruit spheroid of ``points`` and the mask of its inliers, or None when they are not one round fruit."""
+def _judge(points: np.ndarray, spacing: float, max_radius: float, context=None, caps: Optional[list] = None) -> Optional[tuple[Spheroid, np.ndarray]]:
+    """The fruit spheroid of ``points`` and the mask of its inliers, or None when they are not one round fruit.
+    A cluster that passes every test but the sectors' (one side of a fruit) has its spheroid appended to ``caps``."""
+    verdict, reason = judge_cluster(points, spacing, max_radius, context)
+    if caps is not None and isinstance(reason, Spheroid):
+        caps.append(reason)
+    return verdict
+
+
+def judge_cluster(points: np.ndarray, spacing: float, max_radius: float, context=None) -> tuple[Optional[tuple[Spheroid, np.ndarray]], object]:
+    """:func:`_judge`'s verdict and, when it is None, the first test the cluster failed (a line, for tuning), or the
+    cluster's spheroid when only the sectors' test failed."""
     fit = fit_spheroid(points, robust=False)  # screening: algebraic fit only
-    if fit is None or not _plausible(fit, spacing, max_radius, slack=2.0):
-        return None
+    if fit is None:
+        return None, "no spheroid fit"
+    if not _plausible(fit, spacing, max_radius, slack=2.0):
+        return None, f"first fit implausible (radius {fit.equatorial_radius:.4f}, aspect {fit.polar_radius / fit.equatorial_radius:.2f})"
     band = _band(fit, spacing)
     inliers = np.abs(_radial(fit, points)) <= band
     if inliers.sum() < 10 or inliers.mean() < 0.5 * MIN_INLIER_SHARE:
-        return None
+        return None, f"first fit: {inliers.mean():.2f} inliers"
     refit = fit_spheroid(points[inliers])  # robust, on the points on its surface
     if refit is None:
-        return None
+        return None, "no robust refit"
     fit = refit
     inliers = np.abs(_radial(fit, points)) <= _band(fit, spacing)
     if not _plausible(fit, spacing, max_radius):
-        return None
+        return None, f"implausible (radius {fit.equatorial_radius:.4f}, aspect {fit.polar_radius / fit.equatorial_radius:.2f})"
     if inliers.mean() < MIN_INLIER_SHARE:
-        return None
+        return None, f"{inliers.mean():.2f} inliers"
     on = points[inliers] - fit.centre
     sectors = np.floor((np.arctan2(on[:, 1], on[:, 0]) + np.pi) / (2 * np.pi) * 8).astype(int).clip(0, 7)
     counts = np.bincount(sectors, minlength=8)
-    if (counts >= max(2, 0.02 * len(on))).sum() < MIN_AZIMUTH_BINS:
-        return None
-    if inliers.sum() < MIN_SUPPORT * _expected_points(fit, spacing):
-        return None  # a few points on a big sphere: a curved leaf or a stem, not a fruit
-    if context is not None and _crowded(fit, spacing, context) > MAX_CROWDING * inliers.sum():
-        return None  # a piece of a bigger fruit: the rest of it lies just outside
-    return fit, inliers
+    covered = int((counts >= max(2, 0.02 * len(on))).sum())
+    if covered < MIN_AZIMUTH_BINS:
+        return None, fit  # one side of a spheroid: a cap (see find_fruit)
+    expected = _expected_points(fit, spacing)
+    if inliers.sum() < MIN_SUPPORT * expected:
+        return None, f"support {inliers.sum() / expected:.3f}"  # a few points on a big sphere: a curved leaf or a stem
+    if context is not None:
+        crowding = _crowded(fit, spacing, context)
+        if crowding > MAX_CROWDING * inliers.sum():
+            return None, f"crowded {crowding / inliers.sum():.2f}"  # a piece of a bigger fruit: the rest lies just outside
+    return (fit, inliers), "fruit"
 
 
 def _expected_points(fit: Spheroid, spacing: float) -> float:
@@ -134,7 +151,7 @@ def _radial(fit: Spheroid, points: np.ndarray) -> np.ndarray:
     return fit.equatorial_radius * (rho - 1.0)
 
 
-def _partition(points: np.ndarray, spacing: float, max_radius: float, context) -> list[tuple[np.ndarray, Optional[tuple]]]:
+def _partition(points: np.ndarray, spacing: float, max_radius: float, context, caps: list) -> list[tuple[np.ndarray, Optional[tuple]]]:
     """Split a cluster of touching fruit: k-means (scipy, seeded) for k = 2 .. ``MAX_PARTS``, keeping the k whose
     parts are judged fruit most often (the smaller k on a tie). Returns each part's indices and its verdict."""
     from scipy.cluster.vq import kmeans2
@@ -145,7 +162,7 @@ def _partition(points: np.ndarray, spacing: float, max_radius: float, context) -
         _, labels = kmeans2(points, k, seed=np.random.default_rng(k), minit="++")
         parts = [np.flatnonzero(labels == side) for side in range(k)]
         parts = [part for part in parts if len(part)]
-        verdicts = [_judge(points[part], spacing, max_radius, context) if len(part) >= MIN_POINTS else None
+        verdicts = [_judge(points[part], spacing, max_radius, context, caps) if len(part) >= MIN_POINTS else None
                     for part in parts]
         score = sum(v is not None for v in verdicts)
         if score > best_score:
@@ -171,6 +188,7 @@ def find_fruit(
     judged = 0
     context = (points, cKDTree(points)) if len(points) else None
     free = np.ones(len(points), dtype=bool)  # not yet part of a fruit
+    caps: list[Spheroid] = []  # clusters that are one side of a spheroid
     for factor in EPS_PASSES:
         eps = factor * spacing
         left = np.flatnonzero(free)
@@ -185,13 +203,13 @@ def find_fruit(
             judged += 1
             if progress is not None:
                 progress(judged)
-            verdict = _judge(points[member], spacing, max_radius, context)
+            verdict = _judge(points[member], spacing, max_radius, context, caps)
             if verdict is not None:
                 fit, inliers = verdict
                 found.append(FoundFruit(fit, member[inliers]))
                 free[member[inliers]] = False
             elif splits < MAX_SPLITS and len(member) >= 2 * MIN_POINTS:
-                for part, part_verdict in _partition(points[member], spacing, max_radius, context):
+                for part, part_verdict in _partition(points[member], spacing, max_radius, context, caps):
                     if part_verdict is not None:
                         fit, inliers = part_verdict
                         found.append(FoundFruit(fit, member[part][inliers]))
@@ -199,4 +217,24 @@ def find_fruit(
                     else:  # a part that is still not one fruit: cluster it again (it may have fallen apart)
                         sub = _dbscan(points[member[part]], eps) if len(part) >= MIN_POINTS else np.zeros(0, dtype=int)
                         queue.extend((member[part][sub == k], splits + 1) for k in range(sub.max() + 1 if len(sub) else 0))
+    for cap in caps:
+        if any(np.linalg.norm(cap.centre - fruit.spheroid.centre) < fruit.spheroid.equatorial_radius for fruit in found):
+            continue
+        grown = _grow_cap(cap, points, free, spacing, max_radius, context)
+        if grown is not None:
+            found.append(grown)
+            free[grown.indices] = False
     return found
+
+
+def _grow_cap(cap: Spheroid, points: np.ndarray, free: np.ndarray, spacing: float, max_radius: float, context) -> Optional[FoundFruit]:
+    """A fruit seen lit on one side, or in patches, comes as caps: clusters on one side of a spheroid. Judged: the
+    free points within ``CAP_REACH`` radii of the cap's centre (a cap's radius can be off by half when it is a small
+    part of a big fruit; the tuning tomato's 77 mm green fruit came in caps fitted at 0.5-1.4 of its radius).
+    Keeping only the points on the cap's spheroid instead found no more fruit on the tuning plants and one false."""
+    around = np.asarray(context[1].query_ball_point(cap.centre, CAP_REACH * max(cap.equatorial_radius, cap.polar_radius)), dtype=int)
+    around = around[free[around]]
+    if len(around) < MIN_POINTS:
+        return None
+    verdict = _judge(points[around], spacing, max_radius, context)
+    return None if verdict is None else FoundFruit(verdict[0], around[verdict[1]])

@@ -10,10 +10,11 @@ from jaxtyping import Float
 
 from tomato_nerf.errors import InputError
 from tomato_nerf.traits.frame import PlantFrame, SceneFrame, plant_frame
-from tomato_nerf.traits.fruit import find_fruit, neighbour_spacing
+from tomato_nerf.traits.curvature import principal_curvatures
+from tomato_nerf.traits.fruit import MAX_RADIUS_OF_HEIGHT, MIN_RADIUS_SPACINGS, find_fruit, neighbour_spacing
 from tomato_nerf.traits.plant_shape import PlantShape, plant_shape
 from tomato_nerf.traits.ripeness import median_hue, usda_stage
-from tomato_nerf.traits.segmentation import fruit_colour_masks
+from tomato_nerf.traits.segmentation import fruit_colour_masks, round_surface_mask
 from tomato_nerf.traits.spheroid import Spheroid
 from tomato_nerf.traits.trusses import assign_trusses
 
@@ -23,6 +24,17 @@ MIN_GREEN_FRUIT_DIAMETER_M = 0.015
 """Green candidates narrower than this are dropped (metric scenes only): on trained clouds, sunlit light-green leaf
 patches form round 12-14 mm clusters (5 false fruit beside 6 true on a 10-minute tomato run, seed 22), and a
 green fruitlet under 1.5 cm is not yet counted as fruit; ripening colours are not leaf colours, so no limit there."""
+GREEN_OF_RIPE = 0.78
+"""With at least ``MIN_RIPE_FOR_SIZE`` ripening fruit found, green candidates narrower than this share of their
+median diameter are dropped too: the fruit of one plant are of one cultivar, and a green fruit is counted once it
+is near its ripe size (mature green; fruitlets are not yield yet). Tuning plants (seed 31): the false green fruit
+are round light-green leaf bits of 16-20 mm beside ripe fruit of 63-78 mm (tomato) and of 16-17.5 mm beside ripe
+cherries of ~24 mm; the green cherries found are 19-31 mm. On the cherry, 0.75 and 0.8 give the same (34 of 40 found,
+none false), 0.7 lets 5 leaf bits through, 0.85 loses 2 green fruit. Holds in relative units as well."""
+MIN_RIPE_FOR_SIZE = 2
+CURVATURE_NEIGHBOURS = 32
+"""Neighbours each point's shape operator is fitted over (16 left the tuning cherry's curvatures too noisy: 49 %
+of its green fruit's points round, against 69 % with 32)."""
 SOR_NEIGHBOURS, SOR_STD = 20, 2.0
 
 Progress = Callable[[str], None]
@@ -70,8 +82,10 @@ def measure_traits(
     scene: SceneFrame,
     source: str = "point cloud",
     progress: Optional[Progress] = None,
+    normals: Optional[Float[np.ndarray, "n 3"]] = None,
 ) -> TraitsResult:
-    """Traits of the plant in ``points`` (cloud coordinates) with ``colours`` (uint8, or float in [0, 1]).
+    """Traits of the plant in ``points`` (cloud coordinates) with ``colours`` (uint8, or float in [0, 1]) and, when
+    the cloud has them, its ``normals`` (they let green fruit be found by shape, :func:`fruit_colour_masks`).
 
     Raises :class:`InputError` for a cloud with too few points, without colours, or without fruit-coloured points.
     """
@@ -84,6 +98,7 @@ def measure_traits(
                          fix="export a coloured cloud (ns-export pointcloud writes RGB)")
     finite = np.isfinite(points).all(axis=1)
     points, colours = points[finite], _colours01(colours)[finite]
+    normals = None if normals is None else np.asarray(normals, dtype=np.float64).reshape(-1, 3)[finite]
     if len(points) < MIN_POINTS:
         raise InputError(f"the cloud has {len(points)} usable points; traits need at least {MIN_POINTS}", path=source,
                          fix="export more points (ns-export pointcloud --num-points 200000)")
@@ -95,7 +110,12 @@ def measure_traits(
     say("measuring the plant")
     shape = plant_shape(plant)
     spacing = neighbour_spacing(plant)
-    masks = fruit_colour_masks(colours)
+    round_surface = None
+    if normals is not None:
+        say("curvature from the normals")
+        k1, k2 = principal_curvatures(plant, normals[keep] @ frame.rotation.T, CURVATURE_NEIGHBOURS)
+        round_surface = round_surface_mask(k1, k2, MIN_RADIUS_SPACINGS * spacing, MAX_RADIUS_OF_HEIGHT * shape.height)
+    masks = fruit_colour_masks(colours, round_surface)
     coloured = int(masks.any.sum())
     if coloured < MIN_FRUIT_COLOURED:
         raise InputError(
@@ -106,9 +126,10 @@ def measure_traits(
     for name, mask in (("ripening", masks.ripening), ("green", masks.green)):
         indices = np.flatnonzero(mask)
         say(f"clustering {len(indices)} {name}-fruit-coloured points")
+        floor = green_fruit_floor([s for n, s, _ in found], scene.units.metric) if name == "green" else 0.0
         for fruit in find_fruit(plant[indices], spacing, shape.height,
                                 progress=lambda n, name=name: say(f"{name} fruit: {n} clusters judged")):
-            if name == "green" and scene.units.metric and 2 * fruit.spheroid.equatorial_radius < MIN_GREEN_FRUIT_DIAMETER_M:
+            if 2 * fruit.spheroid.equatorial_radius < floor:
                 continue
             found.append((name, fruit.spheroid, indices[fruit.indices]))
     found = _without_duplicates(found)
@@ -127,6 +148,15 @@ def measure_traits(
     if not fruit:
         result.notes.append(f"{coloured} fruit-coloured points, but no round cluster among them: no fruit found")
     return result
+
+
+def green_fruit_floor(ripening: list[Spheroid], metric: bool) -> float:
+    """Smallest green fruit diameter kept: ``MIN_GREEN_FRUIT_DIAMETER_M`` (metric scenes; 0 otherwise), raised to
+    ``GREEN_OF_RIPE`` x the median diameter of the ripening fruit when at least ``MIN_RIPE_FOR_SIZE`` were found."""
+    floor = MIN_GREEN_FRUIT_DIAMETER_M if metric else 0.0
+    if len(ripening) >= MIN_RIPE_FOR_SIZE:
+        floor = max(floor, GREEN_OF_RIPE * float(np.median([2 * s.equatorial_radius for s in ripening])))
+    return floor
 
 
 def _without_duplicates(found: list[tuple[str, Spheroid, np.ndarray]]) -> list[tuple[str, Spheroid, np.ndarray]]:

@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 from jaxtyping import Bool, Float
@@ -37,8 +38,13 @@ class FruitColourMasks:
         return self.ripening | self.green
 
 
-def fruit_colour_masks(rgb: Float[np.ndarray, "n 3"]) -> FruitColourMasks:
-    """Masks of the points whose colour (sRGB in [0, 1]) may be ripening or green fruit."""
+def fruit_colour_masks(rgb: Float[np.ndarray, "n 3"], round_surface: Optional[Bool[np.ndarray, " n"]] = None) -> FruitColourMasks:
+    """Masks of the points whose colour (sRGB in [0, 1]) may be ripening or green fruit.
+
+    ``round_surface``: points whose surface curves like a fruit's (:func:`round_surface_mask`); with it, a green
+    point may be green fruit by its shape too -- any plant green (hue 100-140 deg, chroma >= 20) on a round
+    surface -- since most of a green fruit is no lighter than the leaves around it (tuning cherry, seed 31: 30 %
+    of its green fruit's points pass the lighter-green test, 69 % are round; 14 % of the other greens are round)."""
     lab = lab_of(rgb)
     hue, sat, lightness = hue_angle(lab), chroma(lab), lab[:, 0]
     ripening = (hue >= 15.0) & (hue < 95.0) & (sat >= 40.0) & (lightness >= 20.0)
@@ -46,4 +52,18 @@ def fruit_colour_masks(rgb: Float[np.ndarray, "n 3"]) -> FruitColourMasks:
     # lighter than the plant's typical green (its leaves), under this cloud's light
     typical = float(np.median(lightness[greenish])) if greenish.any() else 45.0
     green = greenish & (hue < 131.0) & (sat >= 35.0) & (lightness >= np.clip(typical + GREEN_LIGHTER_BY, 35.0, 55.0))
+    if round_surface is not None:
+        green |= greenish & round_surface
     return FruitColourMasks(ripening=ripening, green=green)
+
+
+ROUND_MIN_RATIO = 0.3
+
+
+def round_surface_mask(k1: Float[np.ndarray, " n"], k2: Float[np.ndarray, " n"], smallest_radius: float,
+                       largest_radius: float) -> Bool[np.ndarray, " n"]:
+    """Points on a convex surface curved alike both ways, like a fruit's: principal curvatures
+    (:func:`tomato_nerf.traits.curvature.principal_curvatures`) with ``k2 >= ROUND_MIN_RATIO k1 > 0`` and radii
+    ``1 / k`` between the smallest and the largest fruit radius (a leaf is flat, a stem curved one way only)."""
+    with np.errstate(invalid="ignore"):
+        return (k1 > 0) & (k2 >= ROUND_MIN_RATIO * k1) & (k2 >= 1.0 / largest_radius) & (k1 <= 1.0 / smallest_radius)

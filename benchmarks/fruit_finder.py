@@ -1,0 +1,153 @@
+"""Tune the fruit finder on the tuning plants: score each kept run's cloud and say why each fruit was missed or false.
+
+    python -m benchmarks --blocks traits-tuning --keep-work                    # train the tuning plants (seed 31), once
+    python -m benchmarks.fruit_finder [--set fruit.MIN_INLIER_SHARE=0.75 ...] [--save]
+
+For every row of the tuning block (``benchmarks/results/traits_tuning.jsonl``) whose kept work folder holds its
+exported cloud, ``measure_traits`` runs on that cloud (with the constants given by ``--set MODULE.NAME=VALUE``,
+modules of ``tomato_nerf.traits``) and is scored against ``traits_truth.json`` (:func:`score_traits`). Printed per
+plant: count, F1, diameter and height errors; every false fruit (colour class, diameters, points, distance to the
+nearest true fruit in its radii) and every missed true fruit (diameter, stage, how many fruit-coloured points lie
+within its radius, and of those how many a found fruit took). ``--save`` appends one row per plant to
+``benchmarks/results/fruit_finder.jsonl``. The traits block's plants (seeds 21 / 22) are never read here.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import importlib
+import json
+from pathlib import Path
+from typing import Dict, List
+
+import numpy as np
+
+from benchmarks.results_rows import load_rows
+from benchmarks.scenes import get_scene
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def apply_settings(settings: List[str]) -> Dict[str, float]:
+    """``MODULE.NAME=VALUE`` -> set ``tomato_nerf.traits.MODULE.NAME`` (a number, or a tuple of numbers 'a,b')."""
+    applied = {}
+    for setting in settings:
+        name, value = setting.split("=", 1)
+        module_name, constant = name.rsplit(".", 1)
+        module = importlib.import_module(f"tomato_nerf.traits.{module_name}")
+        if not hasattr(module, constant):
+            raise SystemExit(f"--set {setting}: tomato_nerf.traits.{module_name} has no {constant}")
+        parsed = tuple(float(v) for v in value.split(",")) if "," in value else float(value)
+        setattr(module, constant, type(getattr(module, constant))(parsed) if not isinstance(parsed, tuple) else parsed)
+        applied[name] = parsed
+    return applied
+
+
+def diagnose(cloud: Path, scene_dir: Path) -> dict:
+    """Score the traits of ``cloud`` against the scene's truth, with every false and every missed fruit described;
+    a missed fruit's fruit-coloured points (within 1.2 true radii) are judged as if they were one cluster."""
+    from scipy.spatial import cKDTree
+
+    from tomato_nerf.point_cloud_io import read_ply
+    from tomato_nerf.traits import fruit as fruit_module
+    from tomato_nerf.traits.frame import read_scene_frame
+    from tomato_nerf.traits.measure import measure_traits
+    from tomato_nerf.traits.outputs import traits_dict
+    from tomato_nerf.traits.scoring import score_traits
+    from tomato_nerf.traits.segmentation import fruit_colour_masks
+
+    truth = json.loads((scene_dir / "traits_truth.json").read_text())
+    cloud_data = read_ply(cloud)
+    colours = np.asarray(cloud_data.colors)
+    result = measure_traits(np.asarray(cloud_data.points), colours, read_scene_frame(scene_dir / "transforms.json"),
+                            normals=cloud_data.attributes.get("normals"))
+    data = traits_dict(result, {"input": str(cloud), "kind": "cloud", "cloud": str(cloud)})
+    score = score_traits(data, truth)
+    metres = float(data["units"]["metric_scale"]["metres_per_unit"])
+    found = np.array([f["centre_in_cloud"] for f in data["fruit"]]).reshape(-1, 3) * metres
+    true = np.array([f["centre"] for f in truth["fruit"]]).reshape(-1, 3)
+    true_radius = np.array([f["equatorial_diameter"] / 2 for f in truth["fruit"]])
+    matched_true = {i for i, _ in score["pairs"]}
+    matched_found = {j for _, j in score["pairs"]}
+    false = []
+    for j, fruit in enumerate(data["fruit"]):
+        if j in matched_found:
+            continue
+        gaps = np.linalg.norm(true - found[j], axis=1) / true_radius
+        false.append({"diameter_mm": fruit["equatorial_diameter_mm"], "polar_mm": fruit["polar_diameter_mm"],
+                      "points": fruit["points"], "stage": fruit["usda_stage"], "height_m": fruit["height_m"],
+                      "fit_rms_mm": fruit.get("fit_rms_mm"),
+                      "nearest_true_in_radii": round(float(gaps.min()), 2) if len(gaps) else None})
+    masks = fruit_colour_masks(result.colours)
+    taken = np.zeros(len(result.points), dtype=bool)
+    tree = cKDTree(result.points)
+    for fruit in result.fruit:  # the points of the found fruit: those within its band of its surface
+        near = tree.query_ball_point(fruit.spheroid.centre, 1.15 * max(fruit.spheroid.equatorial_radius, fruit.spheroid.polar_radius))
+        taken[near] = True
+    missed = []
+    for i, fruit in enumerate(truth["fruit"]):
+        if i in matched_true:
+            continue
+        centre = result.frame.apply((true[i] / metres)[None])[0]
+        near = np.zeros(len(result.points), dtype=bool)
+        near[tree.query_ball_point(centre, 1.2 * true_radius[i] / metres)] = True
+        colour = masks.green if fruit["usda_stage"] == "green" else masks.ripening
+        own = near & colour
+        verdict = "too few points"
+        if own.sum() >= fruit_module.MIN_POINTS:
+            members = np.flatnonzero(colour)
+            context = (result.points[members], cKDTree(result.points[members]))
+            _, verdict = fruit_module.judge_cluster(result.points[own], result.spacing,
+                                                    fruit_module.MAX_RADIUS_OF_HEIGHT * result.shape.height, context)
+        missed.append({"diameter_mm": round(1000 * fruit["equatorial_diameter"], 1), "stage": fruit["usda_stage"],
+                       "points_near": int(near.sum()), "its_colour_near": int(own.sum()),
+                       "any_fruit_colour_near": int((near & masks.any).sum()), "taken_by_found": int((near & taken).sum()),
+                       "height_m": round(float(true[i][2]), 3), "judged_alone": verdict})
+    matched = [{"diameter_mm": data["fruit"][j]["equatorial_diameter_mm"], "true_mm": round(1000 * truth["fruit"][i]["equatorial_diameter"], 1),
+                "points": data["fruit"][j]["points"], "stage": data["fruit"][j]["usda_stage"], "true_stage": truth["fruit"][i]["usda_stage"]}
+               for i, j in score["pairs"]]
+    summary = {k: v for k, v in score.items() if k != "pairs"}
+    summary["signed_equatorial_errors"] = sorted(
+        round(data["fruit"][j]["equatorial_diameter_mm"] / (1000 * truth["fruit"][i]["equatorial_diameter"]) - 1, 3)
+        for i, j in score["pairs"])
+    return {"score": summary, "matched": matched, "false": false, "missed": missed, "spacing": result.spacing}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--results", type=Path, default=REPO / "benchmarks" / "results" / "traits_tuning.jsonl")
+    parser.add_argument("--set", dest="settings", action="append", default=[], metavar="MODULE.NAME=VALUE")
+    parser.add_argument("--budget", type=float, default=600.0, help="only tuning rows of this budget (s)")
+    parser.add_argument("--matched", action="store_true", help="list the matched fruit too")
+    parser.add_argument("--save", action="store_true", help="append the rows to benchmarks/results/fruit_finder.jsonl")
+    args = parser.parse_args()
+    applied = apply_settings(args.settings)
+    rows = [r for r in load_rows(args.results) if r.get("budget_s") == args.budget and r.get("work_dir")]
+    for row in rows:
+        cloud = Path(row["work_dir"]) / "export" / "point_cloud.ply"
+        if not cloud.is_file():
+            print(f"{row['scene']}: no kept cloud at {cloud}")
+            continue
+        result = diagnose(cloud, get_scene(row["scene"]).path)
+        s = result["score"]
+        print(f"{row['scene']}: true {s['true_count']} found {s['found_count']} matched {s['matched']} "
+              f"F1 {s['f1']:.2f}  diameter eq {s['median_equatorial_diameter_error']} polar "
+              f"{s['median_polar_diameter_error']}  height {s['height_error']:.4f}\n  signed equatorial errors "
+              f"{s['signed_equatorial_errors']}")
+        if args.matched:
+            for item in result["matched"]:
+                print("  found ", item)
+        for item in result["false"]:
+            print("  false ", item)
+        for item in result["missed"]:
+            print("  missed", item)
+        if args.save:
+            out = {"time": datetime.datetime.now().isoformat(timespec="seconds"), "scene": row["scene"],
+                   "budget_s": row["budget_s"], "work_dir": row["work_dir"], "settings": applied, **result}
+            with (REPO / "benchmarks" / "results" / "fruit_finder.jsonl").open("a") as handle:
+                handle.write(json.dumps(out) + "\n")
+
+
+if __name__ == "__main__":
+    main()
