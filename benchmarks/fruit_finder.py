@@ -55,7 +55,6 @@ def diagnose(cloud: Path, scene_dir: Path) -> dict:
     from tomato_nerf.traits.measure import measure_traits
     from tomato_nerf.traits.outputs import traits_dict
     from tomato_nerf.traits.scoring import score_traits
-    from tomato_nerf.traits.segmentation import fruit_colour_masks
 
     truth = json.loads((scene_dir / "traits_truth.json").read_text())
     cloud_data = read_ply(cloud)
@@ -79,7 +78,7 @@ def diagnose(cloud: Path, scene_dir: Path) -> dict:
                       "points": fruit["points"], "stage": fruit["usda_stage"], "height_m": fruit["height_m"],
                       "fit_rms_mm": fruit.get("fit_rms_mm"),
                       "nearest_true_in_radii": round(float(gaps.min()), 2) if len(gaps) else None})
-    masks = fruit_colour_masks(result.colours)
+    masks = result.candidates
     taken = np.zeros(len(result.points), dtype=bool)
     tree = cKDTree(result.points)
     for fruit in result.fruit:  # the points of the found fruit: those within its band of its surface
@@ -98,8 +97,9 @@ def diagnose(cloud: Path, scene_dir: Path) -> dict:
         if own.sum() >= fruit_module.MIN_POINTS:
             members = np.flatnonzero(colour)
             context = (result.points[members], cKDTree(result.points[members]))
+            sectors = fruit_module.MIN_AZIMUTH_BINS if fruit["usda_stage"] == "green" else fruit_module.MIN_AZIMUTH_BINS_RIPENING
             _, verdict = fruit_module.judge_cluster(result.points[own], result.spacing,
-                                                    fruit_module.MAX_RADIUS_OF_HEIGHT * result.shape.height, context)
+                                                    fruit_module.MAX_RADIUS_OF_HEIGHT * result.shape.height, context, sectors)
         missed.append({"diameter_mm": round(1000 * fruit["equatorial_diameter"], 1), "stage": fruit["usda_stage"],
                        "points_near": int(near.sum()), "its_colour_near": int(own.sum()),
                        "any_fruit_colour_near": int((near & masks.any).sum()), "taken_by_found": int((near & taken).sum()),

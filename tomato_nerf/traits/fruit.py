@@ -6,9 +6,11 @@ azimuth sectors), its aspect (polar / equatorial) is fruit-like and its size is 
 ``MAX_RADIUS_OF_HEIGHT`` of the plant's height, and not the piece of a bigger one (few points just outside it).
 Fruit that touch merge in one cluster: a cluster that fails is split by k-means (scipy) into the number of parts,
 2 to ``MAX_PARTS``, that gives the most fruit, and the parts that fail are clustered and split again, down to
-``MAX_SPLITS`` rounds. A fruit seen from
-few views (half hidden by leaves) is sparse and falls apart at the first radius: the points left over are
-clustered again with the larger radii of ``EPS_PASSES``.
+``MAX_SPLITS`` rounds. A fruit seen from few views (half hidden by leaves) is sparse and falls apart at the first
+radius: the points left over are clustered again with the larger radii of ``EPS_PASSES``. A fruit whose colour
+class holds only its lit side, or separate lit patches of it (a green fruit in the shade of its leaves), gives
+caps: clusters that pass every test but the sectors'. Last, the free points around each cap are judged as one
+(:func:`_grow_cap`).
 
 Lengths are in units of the cloud's ``spacing``: the median distance from a point to its 8th nearest neighbour
 (:func:`neighbour_spacing`), the radius DBSCAN needs to find ``min_points = 8`` neighbours on a surface.
@@ -27,6 +29,8 @@ from tomato_nerf.traits.spheroid import Spheroid, fit_spheroid
 INLIER_BAND = 0.15  # |radial residual| <= 15 % of the equatorial radius
 MIN_INLIER_SHARE = 0.8
 MIN_AZIMUTH_BINS = 6
+MIN_AZIMUTH_BINS_RIPENING = 4
+"""Ripening colours are never a leaf's: half a fruit (one seen from outside its truss only) is enough there."""
 ASPECT_RANGE = (0.6, 1.35)  # oblate to round, and plum-shaped up to 1.35; a stem piece is longer
 MAX_RADIUS_OF_HEIGHT = 0.1
 MIN_RADIUS_SPACINGS = 1.5
@@ -40,7 +44,8 @@ CAP_REACH = 1.5
 
 CLUSTER_METHOD = (
     "open3d DBSCAN (eps 1.25, then 2 and 3 x the median 8th-neighbour distance on the points left over; a cluster "
-    "that is not one round fruit is split by k-means into the 2-8 parts that give the most fruit, up to 3 rounds), "
+    "that is not one round fruit is split by k-means into the 2-8 parts that give the most fruit, up to 3 rounds; "
+    "clusters that are one side of a spheroid are judged again with the points within 1.5 of its radii), "
     "spheroid fit (vertical polar axis; scipy least_squares, soft-L1) per cluster; kept when >= 80% of its points lie within max(15% of the radius, half a "
     "spacing) of the surface, they surround the axis (6 of 8 sectors) and cover >= 10% of its area at the cloud's "
     "density, fewer points just outside it than half its own, aspect 0.6-1.35, radius 1.5 spacings to 10% of the "
@@ -72,16 +77,18 @@ def _dbscan(points: np.ndarray, eps: float) -> np.ndarray:
     return np.asarray(cloud.cluster_dbscan(eps=float(eps), min_points=8, print_progress=False))
 
 
-def _judge(points: np.ndarray, spacing: float, max_radius: float, context=None, caps: Optional[list] = None) -> Optional[tuple[Spheroid, np.ndarray]]:
+def _judge(points: np.ndarray, spacing: float, max_radius: float, context=None, caps: Optional[list] = None,
+           min_sectors: int = MIN_AZIMUTH_BINS) -> Optional[tuple[Spheroid, np.ndarray]]:
     """The fruit spheroid of ``points`` and the mask of its inliers, or None when they are not one round fruit.
     A cluster that passes every test but the sectors' (one side of a fruit) has its spheroid appended to ``caps``."""
-    verdict, reason = judge_cluster(points, spacing, max_radius, context)
+    verdict, reason = judge_cluster(points, spacing, max_radius, context, min_sectors)
     if caps is not None and isinstance(reason, Spheroid):
         caps.append(reason)
     return verdict
 
 
-def judge_cluster(points: np.ndarray, spacing: float, max_radius: float, context=None) -> tuple[Optional[tuple[Spheroid, np.ndarray]], object]:
+def judge_cluster(points: np.ndarray, spacing: float, max_radius: float, context=None,
+                  min_sectors: int = MIN_AZIMUTH_BINS) -> tuple[Optional[tuple[Spheroid, np.ndarray]], object]:
     """:func:`_judge`'s verdict and, when it is None, the first test the cluster failed (a line, for tuning), or the
     cluster's spheroid when only the sectors' test failed."""
     fit = fit_spheroid(points, robust=False)  # screening: algebraic fit only
@@ -106,7 +113,7 @@ def judge_cluster(points: np.ndarray, spacing: float, max_radius: float, context
     sectors = np.floor((np.arctan2(on[:, 1], on[:, 0]) + np.pi) / (2 * np.pi) * 8).astype(int).clip(0, 7)
     counts = np.bincount(sectors, minlength=8)
     covered = int((counts >= max(2, 0.02 * len(on))).sum())
-    if covered < MIN_AZIMUTH_BINS:
+    if covered < min_sectors:
         return None, fit  # one side of a spheroid: a cap (see find_fruit)
     expected = _expected_points(fit, spacing)
     if inliers.sum() < MIN_SUPPORT * expected:
@@ -151,7 +158,8 @@ def _radial(fit: Spheroid, points: np.ndarray) -> np.ndarray:
     return fit.equatorial_radius * (rho - 1.0)
 
 
-def _partition(points: np.ndarray, spacing: float, max_radius: float, context, caps: list) -> list[tuple[np.ndarray, Optional[tuple]]]:
+def _partition(points: np.ndarray, spacing: float, max_radius: float, context, caps: list,
+               min_sectors: int) -> list[tuple[np.ndarray, Optional[tuple]]]:
     """Split a cluster of touching fruit: k-means (scipy, seeded) for k = 2 .. ``MAX_PARTS``, keeping the k whose
     parts are judged fruit most often (the smaller k on a tie). Returns each part's indices and its verdict."""
     from scipy.cluster.vq import kmeans2
@@ -162,7 +170,7 @@ def _partition(points: np.ndarray, spacing: float, max_radius: float, context, c
         _, labels = kmeans2(points, k, seed=np.random.default_rng(k), minit="++")
         parts = [np.flatnonzero(labels == side) for side in range(k)]
         parts = [part for part in parts if len(part)]
-        verdicts = [_judge(points[part], spacing, max_radius, context, caps) if len(part) >= MIN_POINTS else None
+        verdicts = [_judge(points[part], spacing, max_radius, context, caps, min_sectors) if len(part) >= MIN_POINTS else None
                     for part in parts]
         score = sum(v is not None for v in verdicts)
         if score > best_score:
@@ -175,11 +183,14 @@ def find_fruit(
     spacing: float,
     plant_height: float,
     progress: Optional[Callable[[int], None]] = None,
+    min_sectors: int = MIN_AZIMUTH_BINS,
 ) -> list[FoundFruit]:
     """Fruit among ``points`` (fruit-coloured points of one colour class, plant frame: z up).
 
     ``spacing``: the cloud's typical distance between neighbouring points (sets DBSCAN's eps and the smallest
-    fruit); ``progress(count)`` is called with the number of clusters judged so far.
+    fruit); ``progress(count)`` is called with the number of clusters judged so far; ``min_sectors``: of the 8
+    azimuth sectors around a fruit's axis, how many its points must reach (``MIN_AZIMUTH_BINS_RIPENING`` for a
+    colour no leaf has).
     """
     found: list[FoundFruit] = []
     max_radius = MAX_RADIUS_OF_HEIGHT * plant_height
@@ -203,13 +214,13 @@ def find_fruit(
             judged += 1
             if progress is not None:
                 progress(judged)
-            verdict = _judge(points[member], spacing, max_radius, context, caps)
+            verdict = _judge(points[member], spacing, max_radius, context, caps, min_sectors)
             if verdict is not None:
                 fit, inliers = verdict
                 found.append(FoundFruit(fit, member[inliers]))
                 free[member[inliers]] = False
             elif splits < MAX_SPLITS and len(member) >= 2 * MIN_POINTS:
-                for part, part_verdict in _partition(points[member], spacing, max_radius, context, caps):
+                for part, part_verdict in _partition(points[member], spacing, max_radius, context, caps, min_sectors):
                     if part_verdict is not None:
                         fit, inliers = part_verdict
                         found.append(FoundFruit(fit, member[part][inliers]))
@@ -220,14 +231,15 @@ def find_fruit(
     for cap in caps:
         if any(np.linalg.norm(cap.centre - fruit.spheroid.centre) < fruit.spheroid.equatorial_radius for fruit in found):
             continue
-        grown = _grow_cap(cap, points, free, spacing, max_radius, context)
+        grown = _grow_cap(cap, points, free, spacing, max_radius, context, min_sectors)
         if grown is not None:
             found.append(grown)
             free[grown.indices] = False
     return found
 
 
-def _grow_cap(cap: Spheroid, points: np.ndarray, free: np.ndarray, spacing: float, max_radius: float, context) -> Optional[FoundFruit]:
+def _grow_cap(cap: Spheroid, points: np.ndarray, free: np.ndarray, spacing: float, max_radius: float, context,
+              min_sectors: int) -> Optional[FoundFruit]:
     """A fruit seen lit on one side, or in patches, comes as caps: clusters on one side of a spheroid. Judged: the
     free points within ``CAP_REACH`` radii of the cap's centre (a cap's radius can be off by half when it is a small
     part of a big fruit; the tuning tomato's 77 mm green fruit came in caps fitted at 0.5-1.4 of its radius).
@@ -236,5 +248,5 @@ def _grow_cap(cap: Spheroid, points: np.ndarray, free: np.ndarray, spacing: floa
     around = around[free[around]]
     if len(around) < MIN_POINTS:
         return None
-    verdict = _judge(points[around], spacing, max_radius, context)
+    verdict = _judge(points[around], spacing, max_radius, context, min_sectors=min_sectors)
     return None if verdict is None else FoundFruit(verdict[0], around[verdict[1]])

@@ -11,10 +11,11 @@ from jaxtyping import Float
 from tomato_nerf.errors import InputError
 from tomato_nerf.traits.frame import PlantFrame, SceneFrame, plant_frame
 from tomato_nerf.traits.curvature import principal_curvatures
-from tomato_nerf.traits.fruit import MAX_RADIUS_OF_HEIGHT, MIN_RADIUS_SPACINGS, find_fruit, neighbour_spacing
+from tomato_nerf.traits import fruit as fruit_rules
+from tomato_nerf.traits.fruit import find_fruit, neighbour_spacing
 from tomato_nerf.traits.plant_shape import PlantShape, plant_shape
 from tomato_nerf.traits.ripeness import median_hue, usda_stage
-from tomato_nerf.traits.segmentation import fruit_colour_masks, round_surface_mask
+from tomato_nerf.traits.segmentation import FruitColourMasks, fruit_colour_masks, round_surface_mask
 from tomato_nerf.traits.spheroid import Spheroid
 from tomato_nerf.traits.trusses import assign_trusses
 
@@ -69,6 +70,8 @@ class TraitsResult:
     spacing: float = 0.0
     fruit_coloured_points: int = 0
     notes: list[str] = field(default_factory=list)
+    candidates: Optional[FruitColourMasks] = None
+    """Which points could be ripening / green fruit (colour, and shape when the cloud had normals)."""
 
 
 def _colours01(colours: np.ndarray) -> np.ndarray:
@@ -114,7 +117,8 @@ def measure_traits(
     if normals is not None:
         say("curvature from the normals")
         k1, k2 = principal_curvatures(plant, normals[keep] @ frame.rotation.T, CURVATURE_NEIGHBOURS)
-        round_surface = round_surface_mask(k1, k2, MIN_RADIUS_SPACINGS * spacing, MAX_RADIUS_OF_HEIGHT * shape.height)
+        round_surface = round_surface_mask(k1, k2, fruit_rules.MIN_RADIUS_SPACINGS * spacing,
+                                           fruit_rules.MAX_RADIUS_OF_HEIGHT * shape.height)
     masks = fruit_colour_masks(colours, round_surface)
     coloured = int(masks.any.sum())
     if coloured < MIN_FRUIT_COLOURED:
@@ -128,7 +132,8 @@ def measure_traits(
         say(f"clustering {len(indices)} {name}-fruit-coloured points")
         floor = green_fruit_floor([s for n, s, _ in found], scene.units.metric) if name == "green" else 0.0
         for fruit in find_fruit(plant[indices], spacing, shape.height,
-                                progress=lambda n, name=name: say(f"{name} fruit: {n} clusters judged")):
+                                progress=lambda n, name=name: say(f"{name} fruit: {n} clusters judged"),
+                                min_sectors=fruit_rules.MIN_AZIMUTH_BINS_RIPENING if name == "ripening" else fruit_rules.MIN_AZIMUTH_BINS):
             if 2 * fruit.spheroid.equatorial_radius < floor:
                 continue
             found.append((name, fruit.spheroid, indices[fruit.indices]))
@@ -144,7 +149,10 @@ def measure_traits(
             spheroid=spheroid, centre_cloud=frame.to_cloud(spheroid.centre[None])[0], hue_deg=hue, stage=usda_stage(hue),
             colour_rgb=np.median(colours[members], axis=0), truss=int(trusses[k]), points=len(members), colour_class=name,
         ))
-    result = TraitsResult(shape, fruit, frame, scene, plant, colours, len(points), spacing, coloured)
+    result = TraitsResult(shape, fruit, frame, scene, plant, colours, len(points), spacing, coloured, candidates=masks)
+    if normals is None:
+        result.notes.append("the cloud has no normals: green fruit were found by colour only, and most of a green "
+                            "fruit is no lighter than its leaves (ns-export pointcloud writes the model's normals)")
     if not fruit:
         result.notes.append(f"{coloured} fruit-coloured points, but no round cluster among them: no fruit found")
     return result
