@@ -18,6 +18,7 @@ import argparse
 import datetime
 import importlib
 import json
+import subprocess
 from pathlib import Path
 from typing import Dict, List
 
@@ -27,6 +28,12 @@ from benchmarks.results_rows import load_rows
 from benchmarks.scenes import get_scene
 
 REPO = Path(__file__).resolve().parents[1]
+
+
+def _commit() -> str:
+    done = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True, text=True)
+    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO, capture_output=True, text=True)
+    return done.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
 
 
 def apply_settings(settings: List[str]) -> Dict[str, float]:
@@ -97,9 +104,8 @@ def diagnose(cloud: Path, scene_dir: Path) -> dict:
         if own.sum() >= fruit_module.MIN_POINTS:
             members = np.flatnonzero(colour)
             context = (result.points[members], cKDTree(result.points[members]))
-            sectors = fruit_module.MIN_AZIMUTH_BINS if fruit["usda_stage"] == "green" else fruit_module.MIN_AZIMUTH_BINS_RIPENING
             _, verdict = fruit_module.judge_cluster(result.points[own], result.spacing,
-                                                    fruit_module.MAX_RADIUS_OF_HEIGHT * result.shape.height, context, sectors)
+                                                    fruit_module.MAX_RADIUS_OF_HEIGHT * result.shape.height, context)
         missed.append({"diameter_mm": round(1000 * fruit["equatorial_diameter"], 1), "stage": fruit["usda_stage"],
                        "points_near": int(near.sum()), "its_colour_near": int(own.sum()),
                        "any_fruit_colour_near": int((near & masks.any).sum()), "taken_by_found": int((near & taken).sum()),
@@ -143,7 +149,7 @@ def main() -> None:
         for item in result["missed"]:
             print("  missed", item)
         if args.save:
-            out = {"time": datetime.datetime.now().isoformat(timespec="seconds"), "scene": row["scene"],
+            out = {"time": datetime.datetime.now().isoformat(timespec="seconds"), "commit": _commit(), "scene": row["scene"],
                    "budget_s": row["budget_s"], "work_dir": row["work_dir"], "settings": applied, **result}
             with (REPO / "benchmarks" / "results" / "fruit_finder.jsonl").open("a") as handle:
                 handle.write(json.dumps(out) + "\n")

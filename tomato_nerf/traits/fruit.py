@@ -30,7 +30,8 @@ INLIER_BAND = 0.15  # |radial residual| <= 15 % of the equatorial radius
 MIN_INLIER_SHARE = 0.8
 MIN_AZIMUTH_BINS = 6
 MIN_AZIMUTH_BINS_RIPENING = 4
-"""Ripening colours are never a leaf's: half a fruit (one seen from outside its truss only) is enough there."""
+"""Ripening colours are never a leaf's: half a fruit (one seen from outside its truss only) is enough there, in the
+caps' pass (:func:`_grow_cap`)."""
 ASPECT_RANGE = (0.6, 1.35)  # oblate to round, and plum-shaped up to 1.35; a stem piece is longer
 MAX_RADIUS_OF_HEIGHT = 0.1
 MIN_RADIUS_SPACINGS = 1.5
@@ -158,8 +159,7 @@ def _radial(fit: Spheroid, points: np.ndarray) -> np.ndarray:
     return fit.equatorial_radius * (rho - 1.0)
 
 
-def _partition(points: np.ndarray, spacing: float, max_radius: float, context, caps: list,
-               min_sectors: int) -> list[tuple[np.ndarray, Optional[tuple]]]:
+def _partition(points: np.ndarray, spacing: float, max_radius: float, context, caps: list) -> list[tuple[np.ndarray, Optional[tuple]]]:
     """Split a cluster of touching fruit: k-means (scipy, seeded) for k = 2 .. ``MAX_PARTS``, keeping the k whose
     parts are judged fruit most often (the smaller k on a tie). Returns each part's indices and its verdict."""
     from scipy.cluster.vq import kmeans2
@@ -170,7 +170,7 @@ def _partition(points: np.ndarray, spacing: float, max_radius: float, context, c
         _, labels = kmeans2(points, k, seed=np.random.default_rng(k), minit="++")
         parts = [np.flatnonzero(labels == side) for side in range(k)]
         parts = [part for part in parts if len(part)]
-        verdicts = [_judge(points[part], spacing, max_radius, context, caps, min_sectors) if len(part) >= MIN_POINTS else None
+        verdicts = [_judge(points[part], spacing, max_radius, context, caps) if len(part) >= MIN_POINTS else None
                     for part in parts]
         score = sum(v is not None for v in verdicts)
         if score > best_score:
@@ -183,14 +183,14 @@ def find_fruit(
     spacing: float,
     plant_height: float,
     progress: Optional[Callable[[int], None]] = None,
-    min_sectors: int = MIN_AZIMUTH_BINS,
+    half_sectors: Optional[int] = None,
 ) -> list[FoundFruit]:
     """Fruit among ``points`` (fruit-coloured points of one colour class, plant frame: z up).
 
     ``spacing``: the cloud's typical distance between neighbouring points (sets DBSCAN's eps and the smallest
-    fruit); ``progress(count)`` is called with the number of clusters judged so far; ``min_sectors``: of the 8
-    azimuth sectors around a fruit's axis, how many its points must reach (``MIN_AZIMUTH_BINS_RIPENING`` for a
-    colour no leaf has).
+    fruit); ``progress(count)`` is called with the number of clusters judged so far; ``half_sectors``: a cap that
+    does not grow into a whole fruit is one when its own surface reaches this many of the 8 sectors
+    (``MIN_AZIMUTH_BINS_RIPENING`` for a colour no leaf has; None: never).
     """
     found: list[FoundFruit] = []
     max_radius = MAX_RADIUS_OF_HEIGHT * plant_height
@@ -214,13 +214,13 @@ def find_fruit(
             judged += 1
             if progress is not None:
                 progress(judged)
-            verdict = _judge(points[member], spacing, max_radius, context, caps, min_sectors)
+            verdict = _judge(points[member], spacing, max_radius, context, caps)
             if verdict is not None:
                 fit, inliers = verdict
                 found.append(FoundFruit(fit, member[inliers]))
                 free[member[inliers]] = False
             elif splits < MAX_SPLITS and len(member) >= 2 * MIN_POINTS:
-                for part, part_verdict in _partition(points[member], spacing, max_radius, context, caps, min_sectors):
+                for part, part_verdict in _partition(points[member], spacing, max_radius, context, caps):
                     if part_verdict is not None:
                         fit, inliers = part_verdict
                         found.append(FoundFruit(fit, member[part][inliers]))
@@ -231,7 +231,7 @@ def find_fruit(
     for cap in caps:
         if any(np.linalg.norm(cap.centre - fruit.spheroid.centre) < fruit.spheroid.equatorial_radius for fruit in found):
             continue
-        grown = _grow_cap(cap, points, free, spacing, max_radius, context, min_sectors)
+        grown = _grow_cap(cap, points, free, spacing, max_radius, context, half_sectors)
         if grown is not None:
             found.append(grown)
             free[grown.indices] = False
@@ -239,14 +239,22 @@ def find_fruit(
 
 
 def _grow_cap(cap: Spheroid, points: np.ndarray, free: np.ndarray, spacing: float, max_radius: float, context,
-              min_sectors: int) -> Optional[FoundFruit]:
+              half_sectors: Optional[int]) -> Optional[FoundFruit]:
     """A fruit seen lit on one side, or in patches, comes as caps: clusters on one side of a spheroid. Judged: the
     free points within ``CAP_REACH`` radii of the cap's centre (a cap's radius can be off by half when it is a small
-    part of a big fruit; the tuning tomato's 77 mm green fruit came in caps fitted at 0.5-1.4 of its radius).
-    Keeping only the points on the cap's spheroid instead found no more fruit on the tuning plants and one false."""
+    part of a big fruit; the tuning tomato's 77 mm green fruit came in caps fitted at 0.5-1.4 of its radius), then,
+    with ``half_sectors``, those of them on the cap's spheroid (within 2 inlier bands) as a fruit seen from one
+    side. Half fruit are taken only here, after every cluster had its chance to be whole: taken in the first
+    passes, a fruit's half is fitted before the rest of it is clustered (a 75 x 63 mm tomato came out 76 x 59)."""
     around = np.asarray(context[1].query_ball_point(cap.centre, CAP_REACH * max(cap.equatorial_radius, cap.polar_radius)), dtype=int)
     around = around[free[around]]
-    if len(around) < MIN_POINTS:
-        return None
-    verdict = _judge(points[around], spacing, max_radius, context, min_sectors=min_sectors)
-    return None if verdict is None else FoundFruit(verdict[0], around[verdict[1]])
+    tries = [(around, MIN_AZIMUTH_BINS)]
+    if half_sectors is not None:
+        tries.append((around[np.abs(_radial(cap, points[around])) <= 2.0 * _band(cap, spacing)], half_sectors))
+    for candidates, sectors in tries:
+        if len(candidates) < MIN_POINTS:
+            continue
+        verdict = _judge(points[candidates], spacing, max_radius, context, min_sectors=sectors)
+        if verdict is not None:
+            return FoundFruit(verdict[0], candidates[verdict[1]])
+    return None
