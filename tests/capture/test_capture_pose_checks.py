@@ -264,6 +264,63 @@ def test_strict_remap_tries_another_mapper_seed_before_keeping_the_first_model(m
     assert "mapper seed 1" in attempts[-1] and "(not kept)" in attempts[0] and "mapper seed 0" in attempts[0]
 
     seeds_mapped.clear()
+    repeat_checked = []
+    monkeypatch.setattr(sfm, "_check_repeatable", lambda model, *args: repeat_checked.append(model))
     attempts = ["default exhaustive: 40/40 registered"]
     kept, _ = sfm._refine_near_background(best, first_report, tmp_path, names, tmp_path, False, sfm.SfmOptions(strict_remap_tries=1), attempts)
     assert seeds_mapped == [0] and kept is best and attempts[-1] == "default exhaustive: 40/40 registered"
+    assert repeat_checked == [best]  # the first model is kept only once it proved repeatable
+
+
+def _drifted(c2w: np.ndarray, degrees: float, views: slice) -> np.ndarray:
+    """``c2w`` with the views of ``views`` turned by ``degrees`` about their own vertical axis, moved 2 % out."""
+    out = c2w.copy()
+    turned = _rotate(c2w[views], np.array([0.0, 0.0, 1.0]), degrees)
+    out[views, :3, :3] = turned[:, :3, :3]
+    out[views, :3, 3] *= 1.02
+    return out
+
+
+def test_pose_agreement_ignores_a_similarity_and_counts_drifted_views():
+    from tomato_nerf.capture.pose_checks import pose_agreement
+
+    rng = np.random.default_rng(0)
+    c2w = _orbit()
+    moved = _rotate(c2w, np.array([0.3, 0.5, 0.8]) / np.linalg.norm([0.3, 0.5, 0.8]), 37.0)
+    moved[:, :3, 3] = 2.5 * moved[:, :3, 3] + np.array([4.0, -1.0, 0.5])  # another SfM frame: scale, offset
+    order = np.arange(40)
+    share, views = pose_agreement(_cameras(moved, rng, order=order), _cameras(c2w, rng, order=order))
+    assert share == 1.0 and views == 40
+    share, _ = pose_agreement(_cameras(_drifted(c2w, 3.0, slice(0, 12)), rng, order=order), _cameras(c2w, rng, order=order))
+    assert 0.6 <= share <= 0.75  # 12 of 40 drifted (and the alignment spreads a little of it)
+    # views registered by one model only do not count
+    share, views = pose_agreement(_cameras(c2w[:30], rng, order=order[:30]), _cameras(c2w[10:], rng, order=order[10:]))
+    assert share == 1.0 and views == 20
+
+
+def test_a_kept_first_model_must_be_repeatable(monkeypatch, tmp_path):
+    """Mapped again with another seed: the same poses -> kept, the check logged; poses that drift on a third of the
+    views -> one InputError line saying the poses are not repeatable."""
+    from tomato_nerf.capture import sfm
+    from tomato_nerf.errors import InputError
+
+    rng = np.random.default_rng(1)
+    names = [f"frame_{k:05d}.png" for k in range(40)]
+    true = _orbit()
+
+    class OrbitModel:
+        def __init__(self, c2w):
+            self.c2w = c2w
+
+        def num_reg_images(self) -> int:
+            return len(self.c2w)
+
+    again = {"model": OrbitModel(true)}
+    monkeypatch.setattr(sfm, "_map", lambda *args, **kwargs: {0: again["model"]})
+    monkeypatch.setattr(sfm.CameraSet, "from_reconstruction", classmethod(lambda cls, model, names=None: _cameras(model.c2w, rng, order=np.arange(len(model.c2w)))))
+    attempts = ["plain SIFT: 40/40 registered", "kept"]
+    sfm._check_repeatable(OrbitModel(true), tmp_path, names, tmp_path, sfm.SfmOptions(), True, attempts, None)
+    assert "100% of 40 common views agree" in attempts[-2] and attempts[-1] == "kept"
+    again["model"] = OrbitModel(_drifted(true, 2.0, slice(5, 19)))
+    with pytest.raises(InputError, match="not repeatable"):
+        sfm._check_repeatable(OrbitModel(true), tmp_path, names, tmp_path, sfm.SfmOptions(), True, attempts, tmp_path)

@@ -370,3 +370,32 @@ def check_poses(cameras: Union[CameraSet, Any], is_video: bool, names: Optional[
     if central is not None:
         checks.append(central)
     return PoseCheckReport(checks=checks, focus=[float(v) for v in focus])
+
+
+AGREE_ROTATION_DEG = 1.0
+AGREE_POSITION_FRACTION = 0.01
+MIN_AGREEMENT = 0.9
+"""Two mappings of one capture's matches are the same poses when this share of their common views agree within
+``AGREE_ROTATION_DEG`` and ``AGREE_POSITION_FRACTION`` of the orbit radius (issue 13's accuracy, ~90 % of views)."""
+
+
+def pose_agreement(first: CameraSet, second: CameraSet) -> Tuple[float, int]:
+    """(share of the views both registered whose poses agree, number of such views), after a similarity alignment
+    of ``first``'s centres onto ``second``'s (:func:`tomato_nerf.metrics.capture_scoring.aligned_pose_errors`);
+    the radius is ``second``'s median distance from its cameras to their common point. Both need ``order``."""
+    from tomato_nerf.metrics.capture_scoring import aligned_pose_errors
+
+    common, in_first, in_second = np.intersect1d(first.order, second.order, return_indices=True)
+    if len(common) < 3:
+        return 0.0, len(common)
+
+    def c2w(cameras: CameraSet, index: np.ndarray) -> np.ndarray:
+        matrices = np.tile(np.eye(4), (len(index), 1, 1))
+        matrices[:, :3, :3], matrices[:, :3, 3] = cameras.rotations[index], cameras.centres[index]
+        return matrices
+
+    rotation_deg, distance = aligned_pose_errors(c2w(first, in_first), c2w(second, in_second))
+    radius = float(np.median(np.linalg.norm(second.centres - common_point(second), axis=1)))
+    agree = (rotation_deg < AGREE_ROTATION_DEG) & (distance < AGREE_POSITION_FRACTION * max(radius, 1e-12))
+    return float(agree.mean()), len(common)
+

@@ -22,7 +22,9 @@ from typing import Dict, Iterator, List, Literal, Optional, Sequence
 
 import numpy as np
 
-from tomato_nerf.capture.pose_checks import PoseCheckReport, check_poses
+from tomato_nerf.capture.pose_checks import (
+    AGREE_POSITION_FRACTION, AGREE_ROTATION_DEG, MIN_AGREEMENT, CameraSet, PoseCheckReport, check_poses, pose_agreement,
+)
 from tomato_nerf.progress import CONSOLE, progress_bar, step
 from tomato_nerf.errors import InputError
 
@@ -330,12 +332,15 @@ def _outcome(model, total: int, report: PoseCheckReport) -> str:
     return f"{model.num_reg_images()}/{total} registered, {model.compute_mean_reprojection_error():.2f} px, {report.summary()}"
 
 
-def _refine_near_background(best, report, image_dir: Path, names: Sequence[str], work_dir: Path, is_video: bool, options: SfmOptions, attempts: List[str]):
+def _refine_near_background(best, report, image_dir: Path, names: Sequence[str], work_dir: Path, is_video: bool,
+                            options: SfmOptions, attempts: List[str], strict: bool = False, source: Optional[Path] = None):
     """Map the database's matches again with the :data:`STRICT_MAX_REPROJ_PX` point filter; keep that model when
     it registers as many views and passes the checks. Measured (40-view 256 px greenhouse orbits, plain SIFT,
     exhaustive): median rotation error 0.63 -> 0.34 deg on a regular texture (92.5 -> 100 % of the views within
     1 deg / 1 %), 0.068 -> 0.065 deg on a random one; before a background at infinity the same filter made
-    it worse (0.18 -> 0.71 deg), hence only with a near background. Up to ``strict_remap_tries`` mapper seeds."""
+    it worse (0.18 -> 0.71 deg), hence only with a near background. Up to ``strict_remap_tries`` mapper seeds; when
+    none passes, the first model is kept only if it is repeatable (:func:`_check_repeatable`; ``strict``: its
+    attempt's point filter)."""
     import pycolmap
 
     for attempt in range(max(1, options.strict_remap_tries)):
@@ -357,7 +362,37 @@ def _refine_near_background(best, report, image_dir: Path, names: Sequence[str],
         CONSOLE.log(f"SfM near background: re-mapped with a {STRICT_MAX_REPROJ_PX:g} px point filter (seed {seed}): {outcome}" + ("" if keep else " -- not kept"))
         if keep:
             return refined, refined_report
+    _check_repeatable(best, image_dir, names, work_dir, options, strict, attempts, source)
     return best, report
+
+
+def _check_repeatable(best, image_dir: Path, names: Sequence[str], work_dir: Path, options: SfmOptions, strict: bool,
+                      attempts: List[str], source: Optional[Path]) -> None:
+    """The first model, kept when no strict re-map passed, must be what its matches determine: mapped again with
+    another mapper seed (same matches and filter), at least :data:`MIN_AGREEMENT` of the views must agree
+    (:func:`pose_agreement`), else InputError. The case it guards: a regular-texture capture (seed 102) whose
+    strict re-map jumped and whose kept model had drifted 0.85 deg (38 % of the views within 1 deg / 1 %)."""
+    import pycolmap
+
+    seed = options.seed + max(1, options.strict_remap_tries)
+    pycolmap.set_random_seed(seed)
+    with _colmap_log(options.verbose):
+        models = _map(work_dir / "database.db", image_dir, work_dir, len(names), replace(options, seed=seed), strict=strict)
+    again = max(models.values(), key=lambda r: r.num_reg_images()) if models else None
+    share, views = (0.0, 0) if again is None else pose_agreement(
+        CameraSet.from_reconstruction(best, names), CameraSet.from_reconstruction(again, names))
+    line = f"repeat: mapped again (mapper seed {seed}): {share:.0%} of {views} common views agree within {AGREE_ROTATION_DEG:g} deg and {AGREE_POSITION_FRACTION:.0%}"
+    attempts.insert(len(attempts) - 1, line)
+    CONSOLE.log(f"SfM {line}")
+    if share < MIN_AGREEMENT:
+        raise InputError(
+            f"SfM poses are not repeatable: two mappings of the same matches disagree ({share:.0%} of {views} views "
+            f"within {AGREE_ROTATION_DEG:g} deg and {AGREE_POSITION_FRACTION:.0%} of the orbit radius, "
+            f"{MIN_AGREEMENT:.0%} needed)",
+            path=source or image_dir,
+            fix="the capture constrains the cameras too weakly: film closer with more overlap, or put non-repeating "
+            "texture (a patterned cloth, newspaper) around the pot; --no-pose-checks keeps these poses anyway",
+        )
 
 
 def _registration_problem(models: Dict[int, object], total: int, need: int) -> Optional[str]:
@@ -423,7 +458,8 @@ def run_sfm(
         CONSOLE.log(f"[{colour}]SfM attempt {index + 1} ({strategy.name}): {outcome}[/{colour}]")
         if report.passed:
             if options.pose_checks and options.refine_near_background and near_background_fraction(best) >= NEAR_BACKGROUND_FRACTION:
-                best, report = _refine_near_background(best, report, image_dir, names, work_dir, is_video, options, attempts)
+                best, report = _refine_near_background(best, report, image_dir, names, work_dir, is_video, options, attempts,
+                                                       strategy.strict, source)
             return SfmResult(reconstruction=best, num_images=len(names), num_models=len(models), checks=report, attempts=attempts)
     failure = first_report.first_failure if first_report is not None else None
     if failure is None:  # no attempt registered enough images
