@@ -120,6 +120,20 @@ def diagnose(cloud: Path, scene_dir: Path) -> dict:
     return {"score": summary, "matched": matched, "false": false, "missed": missed, "spacing": result.spacing}
 
 
+def table(rows: List[dict]) -> str:
+    """Markdown: one line per saved row (plant, code state, settings, counts, errors)."""
+    lines = ["| time | commit | plant | settings | fruit true / found / matched | F1 | false | missed | diameter err eq / polar | height err |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        s = r["score"]
+        diameters = "–" if s["median_equatorial_diameter_error"] is None else (
+            f"{100 * s['median_equatorial_diameter_error']:.1f} / {100 * s['median_polar_diameter_error']:.1f} %")
+        lines.append(f"| {r['time']} | {r.get('commit') or '–'} | {r['scene']} | {r.get('settings') or 'defaults'} | "
+                     f"{s['true_count']} / {s['found_count']} / {s['matched']} | {s['f1']:.2f} | {len(r['false'])} | "
+                     f"{len(r['missed'])} | {diameters} | {100 * s['height_error']:.2f} % |")
+    return "\n".join(lines)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--results", type=Path, default=REPO / "benchmarks" / "results" / "traits_tuning.jsonl")

@@ -133,8 +133,14 @@ def build(results: Path, docs: Path, readme: Optional[Path]) -> str:
         parts += ["## The exported cloud's depth: fraction of a ray's accumulated weight (issue 14, tuning plants)", "",
                   "Command: `python -m benchmarks.depth_fraction` on the kept runs of the traits-tuning block.", "",
                   depth_fraction_table(read_rows(results / "depth_fraction.jsonl")), ""]
+    if (results / "fruit_finder.jsonl").exists():
+        from benchmarks.fruit_finder import table as fruit_finder_table
+
+        parts += ["## Tuning the fruit finder (issue 14, tuning plants)", "",
+                  "Command: `python -m benchmarks.fruit_finder --save` on the kept runs of the traits-tuning block, one row "
+                  "per plant and code state.", "", fruit_finder_table(read_rows(results / "fruit_finder.jsonl")), ""]
     known = {"step_speed.jsonl", "equal_budget.jsonl", "ablation.jsonl", "long.jsonl", "coverage.jsonl", "citrus.jsonl", "quick.jsonl",
-             "multiscale.jsonl", "background.jsonl", "traits.jsonl", "chain.jsonl", "depth_fraction.jsonl"}
+             "multiscale.jsonl", "background.jsonl", "traits.jsonl", "chain.jsonl", "depth_fraction.jsonl", "fruit_finder.jsonl"}
     for name in sorted(set(by_file) - known):
         parts += [f"## Other runs: `{name}`", "", "Rows written by `python -m benchmarks.run_one --output benchmarks/results/"
                   f"{name}` (flags in the variant column).", "", runs_table(by_file[name]), ""]
