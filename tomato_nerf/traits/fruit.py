@@ -46,7 +46,8 @@ CAP_REACH = 1.5
 CLUSTER_METHOD = (
     "open3d DBSCAN (eps 1.25, then 2 and 3 x the median 8th-neighbour distance on the points left over; a cluster "
     "that is not one round fruit is split by k-means into the 2-8 parts that give the most fruit, up to 3 rounds; "
-    "clusters that are one side of a spheroid are judged again with the points within 1.5 of its radii), "
+    "clusters that are one side of a spheroid are judged again with the points within 1.5 of its radii, and a "
+    "ripening-coloured one as half a fruit, 4 of 8 sectors, on its own surface), "
     "spheroid fit (vertical polar axis; scipy least_squares, soft-L1) per cluster; kept when >= 80% of its points lie within max(15% of the radius, half a "
     "spacing) of the surface, they surround the axis (6 of 8 sectors) and cover >= 10% of its area at the cloud's "
     "density, fewer points just outside it than half its own, aspect 0.6-1.35, radius 1.5 spacings to 10% of the "
