@@ -63,6 +63,8 @@ def test_principal_curvatures_of_known_shapes_and_against_a_loop():
     k1, k2 = principal_curvatures(points, normals, neighbours=12)
     reference = _curvatures_by_loop(points, normals, 12)
     assert np.allclose(k1, reference[:, 0], rtol=1e-6, atol=1e-6) and np.allclose(k2, reference[:, 1], rtol=1e-6, atol=1e-6)
+    in_chunks = principal_curvatures(points, normals, neighbours=12, chunk=37)  # memory-bounded: same numbers
+    assert np.array_equal(in_chunks[0], k1) and np.array_equal(in_chunks[1], k2)
 
 
 def test_only_surfaces_curved_alike_both_ways_within_fruit_sizes_are_round():
