@@ -18,22 +18,16 @@ import argparse
 import datetime
 import importlib
 import json
-import subprocess
 from pathlib import Path
 from typing import Dict, List
 
 import numpy as np
 
+from benchmarks.capture_greenhouse import git_commit
 from benchmarks.results_rows import load_rows
 from benchmarks.scenes import get_scene
 
 REPO = Path(__file__).resolve().parents[1]
-
-
-def _commit() -> str:
-    done = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True, text=True)
-    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO, capture_output=True, text=True)
-    return done.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
 
 
 def apply_settings(settings: List[str]) -> Dict[str, float]:
@@ -163,7 +157,7 @@ def main() -> None:
         for item in result["missed"]:
             print("  missed", item)
         if args.save:
-            out = {"time": datetime.datetime.now().isoformat(timespec="seconds"), "commit": _commit(), "scene": row["scene"],
+            out = {"time": datetime.datetime.now().isoformat(timespec="seconds"), "commit": git_commit(), "scene": row["scene"],
                    "budget_s": row["budget_s"], "work_dir": row["work_dir"], "settings": applied, **result}
             with (REPO / "benchmarks" / "results" / "fruit_finder.jsonl").open("a") as handle:
                 handle.write(json.dumps(out) + "\n")

@@ -3,9 +3,9 @@
 - ripening (breakers to red): hue angle 15-95 degrees (red, orange, tannish-yellow), chroma >= 40, L* >= 20:
   saturated warm colours; leaves and stems are never this warm, a terracotta pot partly is (the shape tests
   in :mod:`.fruit` reject it);
-- green fruit: hue 100-131 degrees, chroma >= 35, 10 L* lighter than the plant's median green (leaves and stems;
-  their hue, ~127-133, overlaps a green fruit's), so leaf veins and sunlit stems pass too: only round clusters
-  are kept as fruit (:mod:`.fruit`). With the cloud's normals, any plant green on a round surface as well
+- green fruit: hue 100-131 degrees, chroma >= 35, L* >= the plant's median green + 10, clipped to 35-55 (leaves
+  and stems; their hue, ~127-133, overlaps a green fruit's), so leaf veins and sunlit stems pass too: only round
+  clusters are kept as fruit (:mod:`.fruit`). With the cloud's normals, any plant green on a round surface as well
   (:func:`round_surface_mask`): the shaded side of a green fruit is as dark as a leaf.
 """
 
@@ -21,7 +21,7 @@ from tomato_nerf.traits.ripeness import chroma, hue_angle, lab_of
 
 SEGMENTATION_METHOD = (
     "colour segmentation in CIELAB (scikit-image): ripening fruit = hue 15-95 deg, chroma >= 40, L* >= 20; "
-    "green fruit = hue 100-131 deg, chroma >= 35, 10 L* lighter than the plant's median green, or (with the cloud's "
+    "green fruit = hue 100-131 deg, chroma >= 35, L* >= the plant's median green + 10 (35-55), or (with the cloud's "
     "normals) any plant green (hue 100-140, chroma >= 20) on a round surface (principal curvatures of one sign, "
     "k2 >= 0.3 k1, radii within fruit sizes); green fruit kept from 15 mm (metric) and from 0.78 of the median "
     "ripening fruit's diameter (two or more found); clusters that are not round are dropped"
