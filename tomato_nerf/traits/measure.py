@@ -30,8 +30,9 @@ GREEN_OF_RIPE = 0.78
 median diameter are dropped too: the fruit of one plant are of one cultivar, and a green fruit is counted once it
 is near its ripe size (mature green; fruitlets are not yield yet). Tuning plants (seed 31): the false green fruit
 are round light-green leaf bits of 16-20 mm beside ripe fruit of 63-78 mm (tomato) and of 16-17.5 mm beside ripe
-cherries of ~24 mm; the green cherries found are 19-31 mm. On the cherry, 0.75 and 0.8 give the same (34 of 40 found,
-none false), 0.7 lets 5 leaf bits through, 0.85 loses 2 green fruit. Holds in relative units as well."""
+cherries of ~24 mm; the green cherries found are 19-31 mm. On the cherry, 0.75 and 0.8 gave the same (34 of 40
+found, none false, before half fruit were allowed in the caps' pass), 0.7 let 5 leaf bits through, 0.85 lost 2 green
+fruit. Holds in relative units as well."""
 MIN_RIPE_FOR_SIZE = 2
 CURVATURE_NEIGHBOURS = 32
 """Neighbours each point's shape operator is fitted over (16 left the tuning cherry's curvatures too noisy: 49 %
