@@ -16,7 +16,12 @@ system-deps:
 	  echo "warning: could not install libusb-1.0-0; open3d-based commands will fail"; \
 	fi
 
+# The venv holds 8.4 GiB (torch's x86_64 build with its CUDA libraries, nerfstudio's dependencies): a disk with less
+# than 10 GiB free gets one line saying so before pip's own OSError (one CI run met a full disk there).
 $(STAMP): pyproject.toml constraints.txt
+	@free_kb=$$(df -Pk . | awk 'NR==2 {print $$4}'); if [ "$${free_kb:-0}" -lt 10485760 ]; then \
+	  echo "warning: $$((free_kb / 1048576)) GiB free on $$(df -P . | awk 'NR==2 {print $$6}'); the install needs about 9 GiB (torch with its CUDA libraries)" >&2; \
+	fi
 	test -x $(PY) || python3 -m venv $(VENV)
 	$(PIP) install -q --upgrade pip
 	$(PIP) install -q -c constraints.txt torch==2.14.1 torchvision==0.29.1

@@ -60,7 +60,7 @@ def measure(row: dict, fraction: float, points: int) -> dict:
     start = time.perf_counter()
     with surface_depth_fraction(fraction), tempfile.TemporaryDirectory(prefix="depth_fraction_") as work:
         cloud = cloud_accuracy(config, scene, Path(work), points, row["method"])
-        traits = traits_row(Path(work) / "export" / "point_cloud.ply", scene, Path(work))
+        traits = traits_row(Path(work) / "export" / "point_cloud.ply", scene, Path(work), config.parent)
     return {
         "scene": row["scene"], "method": row["method"], "budget_s": row["budget_s"], "iterations": row.get("iterations"),
         "surface_depth_fraction": fraction, "points": points, "cloud_metrics": cloud, "traits": traits,

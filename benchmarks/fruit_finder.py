@@ -1,14 +1,16 @@
 """Tune the fruit finder on the tuning plants: score each kept run's cloud and say why each fruit was missed or false.
 
     python -m benchmarks --blocks traits-tuning --keep-work                    # train the tuning plants (seed 31), once
-    python -m benchmarks.fruit_finder [--set fruit.MIN_INLIER_SHARE=0.75 ...] [--save]
+    python -m benchmarks.fruit_finder [--set fruit.MIN_INLIER_SHARE=0.75 ...] [--cloud-sizes] [--save]
 
 For every row of the tuning block (``benchmarks/results/traits_tuning.jsonl``) whose kept work folder holds its
 exported cloud, ``measure_traits`` runs on that cloud (with the constants given by ``--set MODULE.NAME=VALUE``,
-modules of ``tomato_nerf.traits``) and is scored against ``traits_truth.json`` (:func:`score_traits`). Printed per
-plant: count, F1, diameter and height errors; every false fruit (colour class, diameters, points, distance to the
-nearest true fruit in its radii) and every missed true fruit (diameter, stage, how many fruit-coloured points lie
-within its radius, and of those how many a found fruit took). ``--save`` appends one row per plant to
+modules of ``tomato_nerf.traits``), with the fruit sized on the kept model's field unless ``--cloud-sizes``
+(``tomato_nerf.traits.field_probe``; ``--set field_probe.SURFACE_FRACTION=0.15`` tries another skin level), and
+is scored against ``traits_truth.json`` (:func:`score_traits`). Printed per plant: count, F1, diameter and height
+errors; every false fruit (colour class, diameters, points, distance to the nearest true fruit in its radii) and
+every missed true fruit (diameter, stage, how many fruit-coloured points lie within its radius, and of those how
+many a found fruit took). ``--save`` appends one row per plant to
 ``benchmarks/results/fruit_finder.jsonl``. The traits block's plants (seeds 21 / 22) are never read here.
 """
 
@@ -19,12 +21,12 @@ import datetime
 import importlib
 import json
 from pathlib import Path
-from typing import Dict, List
+from typing import Dict, List, Optional
 
 import numpy as np
 
 from benchmarks.capture_greenhouse import git_commit
-from benchmarks.results_rows import load_rows
+from benchmarks.results_rows import kept_config, load_rows
 from benchmarks.scenes import get_scene
 
 REPO = Path(__file__).resolve().parents[1]
@@ -45,13 +47,15 @@ def apply_settings(settings: List[str]) -> Dict[str, float]:
     return applied
 
 
-def diagnose(cloud: Path, scene_dir: Path) -> dict:
+def diagnose(cloud: Path, scene_dir: Path, run_dir: Optional[Path] = None) -> dict:
     """Score the traits of ``cloud`` against the scene's truth, with every false and every missed fruit described;
-    a missed fruit's fruit-coloured points (within 1.2 true radii) are judged as if they were one cluster."""
+    a missed fruit's fruit-coloured points (within 1.2 true radii) are judged as if they were one cluster. With
+    ``run_dir`` the fruit are sized on its field, as ``tomato-nerf traits RUN`` does."""
     from scipy.spatial import cKDTree
 
     from tomato_nerf.point_cloud_io import read_ply
     from tomato_nerf.traits import fruit as fruit_module
+    from tomato_nerf.traits.field_density import scene_density
     from tomato_nerf.traits.frame import read_scene_frame
     from tomato_nerf.traits.measure import measure_traits
     from tomato_nerf.traits.outputs import traits_dict
@@ -61,7 +65,8 @@ def diagnose(cloud: Path, scene_dir: Path) -> dict:
     cloud_data = read_ply(cloud)
     colours = np.asarray(cloud_data.colors)
     result = measure_traits(np.asarray(cloud_data.points), colours, read_scene_frame(scene_dir / "transforms.json"),
-                            normals=cloud_data.attributes.get("normals"))
+                            normals=cloud_data.attributes.get("normals"),
+                            density=None if run_dir is None else scene_density(run_dir))
     data = traits_dict(result, {"input": str(cloud), "kind": "cloud", "cloud": str(cloud)})
     score = score_traits(data, truth)
     metres = float(data["units"]["metric_scale"]["metres_per_unit"])
@@ -77,7 +82,7 @@ def diagnose(cloud: Path, scene_dir: Path) -> dict:
         gaps = np.linalg.norm(true - found[j], axis=1) / true_radius
         false.append({"diameter_mm": fruit["equatorial_diameter_mm"], "polar_mm": fruit["polar_diameter_mm"],
                       "points": fruit["points"], "stage": fruit["usda_stage"], "height_m": fruit["height_m"],
-                      "fit_rms_mm": fruit.get("fit_rms_mm"),
+                      "fit_rms_mm": fruit.get("fit_rms_mm"), "size_from": fruit.get("size_from"),
                       "nearest_true_in_radii": round(float(gaps.min()), 2) if len(gaps) else None})
     masks = result.candidates
     taken = np.zeros(len(result.points), dtype=bool)
@@ -105,7 +110,8 @@ def diagnose(cloud: Path, scene_dir: Path) -> dict:
                        "any_fruit_colour_near": int((near & masks.any).sum()), "taken_by_found": int((near & taken).sum()),
                        "height_m": round(float(true[i][2]), 3), "judged_alone": verdict})
     matched = [{"diameter_mm": data["fruit"][j]["equatorial_diameter_mm"], "true_mm": round(1000 * truth["fruit"][i]["equatorial_diameter"], 1),
-                "points": data["fruit"][j]["points"], "stage": data["fruit"][j]["usda_stage"], "true_stage": truth["fruit"][i]["usda_stage"]}
+                "points": data["fruit"][j]["points"], "stage": data["fruit"][j]["usda_stage"], "true_stage": truth["fruit"][i]["usda_stage"],
+                "size_from": data["fruit"][j].get("size_from")}
                for i, j in score["pairs"]]
     summary = {k: v for k, v in score.items() if k != "pairs"}
     summary["signed_equatorial_errors"] = sorted(
@@ -134,6 +140,7 @@ def main() -> None:
     parser.add_argument("--set", dest="settings", action="append", default=[], metavar="MODULE.NAME=VALUE")
     parser.add_argument("--budget", type=float, default=600.0, help="only tuning rows of this budget (s)")
     parser.add_argument("--matched", action="store_true", help="list the matched fruit too")
+    parser.add_argument("--cloud-sizes", action="store_true", help="size the fruit on the cloud, not on the kept field")
     parser.add_argument("--save", action="store_true", help="append the rows to benchmarks/results/fruit_finder.jsonl")
     args = parser.parse_args()
     applied = apply_settings(args.settings)
@@ -143,7 +150,9 @@ def main() -> None:
         if not cloud.is_file():
             print(f"{row['scene']}: no kept cloud at {cloud}")
             continue
-        result = diagnose(cloud, get_scene(row["scene"]).path)
+        config = kept_config(row)
+        run_dir = None if args.cloud_sizes or config is None else config.parent
+        result = diagnose(cloud, get_scene(row["scene"]).path, run_dir)
         s = result["score"]
         print(f"{row['scene']}: true {s['true_count']} found {s['found_count']} matched {s['matched']} "
               f"F1 {s['f1']:.2f}  diameter eq {s['median_equatorial_diameter_error']} polar "
@@ -158,7 +167,8 @@ def main() -> None:
             print("  missed", item)
         if args.save:
             out = {"time": datetime.datetime.now().isoformat(timespec="seconds"), "commit": git_commit(), "scene": row["scene"],
-                   "budget_s": row["budget_s"], "work_dir": row["work_dir"], "settings": applied, **result}
+                   "budget_s": row["budget_s"], "work_dir": row["work_dir"], "settings": applied,
+                   "sizes_from": "cloud" if run_dir is None else "field", **result}
             with (REPO / "benchmarks" / "results" / "fruit_finder.jsonl").open("a") as handle:
                 handle.write(json.dumps(out) + "\n")
 

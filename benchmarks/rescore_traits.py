@@ -43,7 +43,7 @@ def rescore(row: dict, reexport: bool, points: int) -> dict:
         row["cloud_metrics"] = cloud_accuracy(config, scene, work, points, row["method"])
         row["export_seconds_rescore"] = time.perf_counter() - start
     row.setdefault("first_traits", row.get("traits"))
-    row["traits"] = traits_row(work / "export" / "point_cloud.ply", scene, work)
+    row["traits"] = traits_row(work / "export" / "point_cloud.ply", scene, work, config.parent)
     row["rescored"] = {"time": time.strftime("%Y-%m-%dT%H:%M:%S"), "commit": _commit(), "reexported": reexport,
                        "load_average_at_start": os.getloadavg()[0]}
     return row

@@ -160,14 +160,15 @@ def _transformed_cloud(cloud: Path, matrix, output: Path) -> Path:
     return output
 
 
-def traits_row(cloud: Path, scene, work: Path) -> Dict[str, object]:
-    """``tomato-nerf traits`` on the exported cloud, scored against the synth scene's traits_truth.json (fruit
-    precision / recall / F1, median diameter errors, height error), with its seconds; an error is recorded."""
+def traits_row(cloud: Path, scene, work: Path, run_dir: Optional[Path] = None) -> Dict[str, object]:
+    """``tomato-nerf traits`` on the exported cloud (fruit sized on ``run_dir``'s field when given, as the command
+    does for a run), scored against the synth scene's traits_truth.json (fruit precision / recall / F1, median
+    diameter errors, height error), with its seconds; an error is recorded."""
     from tomato_nerf.traits.scoring import traits_against_truth
 
     start = time.perf_counter()
     try:
-        result = traits_against_truth(cloud, scene.path, work / "traits", scene.name)
+        result = traits_against_truth(cloud, scene.path, work / "traits", scene.name, run_dir=run_dir)
     except Exception as error:  # the run's other numbers stand
         result = {"error": f"{type(error).__name__}: {error}"}
     if "measured" in result:
@@ -283,7 +284,7 @@ def run(args: RunOneCommand) -> None:
                 row["export_seconds"] = time.perf_counter() - start
             cloud = work / "export" / "point_cloud.ply"
             if scene.traits_truth is not None and cloud.exists():
-                row["traits"] = traits_row(cloud, scene, work)
+                row["traits"] = traits_row(cloud, scene, work, trained.config_path.parent)
         row["work_dir"] = str(work)
     row["peak_rss_mib"] = workflow.peak_rss_mib()
     args.output.parent.mkdir(parents=True, exist_ok=True)

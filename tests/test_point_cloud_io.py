@@ -29,6 +29,11 @@ def test_ply_round_trip_keeps_every_attribute_and_its_type(tmp_path):
     np.testing.assert_array_equal(cloud.attributes["instance"], instance)
     assert cloud.attributes["instance"].dtype == np.int32
     np.testing.assert_allclose(read_xyz(path), points.astype(np.float32))
+    # numpy's own memory, not views of open3d's tensors: those outliving the cloud made `tomato-nerf traits RUN`
+    # exit with status 1 (open3d's leak report at exit) once a nerfstudio pipeline was loaded beside them
+    for array in (cloud.points, cloud.colors, *cloud.attributes.values()):
+        owner = array if array.base is None else array.base
+        assert isinstance(owner, np.ndarray) and owner.flags.owndata
 
 
 def test_reads_nerfstudio_ascii_sparse_pc(tmp_path):

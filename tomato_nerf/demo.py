@@ -113,7 +113,7 @@ class Demo:
             progress.advance(task)
             stage("plant traits")
             say = lambda message: progress.update(task, description=f"demo: {message}")  # noqa: E731
-            traits = traits_against_truth(cloud, scene.path, work / "traits", "demo plant", say)
+            traits = traits_against_truth(cloud, scene.path, work / "traits", "demo plant", say, trained.config_path.parent)
             progress.advance(task)
         ends = list(timings.values())[1:] + [time.perf_counter()]
         seconds = {name: round(end - start, 1) for (name, start), end in zip(timings.items(), ends)}

@@ -84,7 +84,10 @@ def read_ply(path: PathLike) -> PointCloud:
     cloud = o3d.t.io.read_point_cloud(str(path))
     if "positions" not in cloud.point:
         raise ValueError(f"{path}: not a readable PLY point cloud")
-    arrays = {name: cloud.point[name].numpy() for name in cloud.point}
+    # copies, not views: a view keeps open3d's allocator's memory alive past the cloud, and open3d reports that
+    # memory as leaked at exit and exits with status 1 (seen after loading a nerfstudio pipeline in the process)
+    arrays = {name: np.array(cloud.point[name].numpy(), copy=True) for name in cloud.point}
+    del cloud
     points = arrays.pop("positions").astype(np.float64)
     colors = arrays.pop("colors", None)
     if colors is not None and colors.dtype != np.uint8:

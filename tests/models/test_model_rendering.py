@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 import torch
 
@@ -68,33 +70,54 @@ def test_optical_depth_is_clamped():
     assert TAU_MAX >= 100
 
 
-def test_depth_at_fraction_matches_a_loop_and_nerfstudio_median_at_one_half():
+def test_depth_at_fraction_is_exact_within_a_sample_and_brackets_nerfstudios_median():
+    """Against a reference that cuts every sample into 2000 equal parts of the same density (the midpoint search on
+    them converges to the exact crossing), on random rays; a ray that never gets there ends at its last sample."""
     from nerfstudio.cameras.rays import Frustums, RaySamples
     from nerfstudio.model_components.renderers import DepthRenderer
 
-    from tomato_nerf.model_components.rendering import depth_at_fraction
+    from tomato_nerf.model_components.rendering import depth_at_fraction, optical_depth
 
     generator = torch.Generator().manual_seed(4)
-    starts = torch.sort(torch.rand(64, 24, 1, generator=generator) * 4.0, dim=-2).values
+    starts = torch.sort(torch.rand(32, 12, 1, generator=generator, dtype=torch.float64) * 4.0, dim=-2).values
     ends = torch.cat([starts[:, 1:], starts[:, -1:] + 0.1], dim=-2)
-    weights = render_weights(torch.rand(64, 24, 1, generator=generator) * 3.0, ends - starts)
-    weights[:4] = 0.0  # rays that never reach any fraction: the last sample
-    steps = 0.5 * (starts + ends)
+    densities = torch.rand(32, 12, 1, generator=generator, dtype=torch.float64) * 3.0
+    densities[:4] = 0.0  # rays that never reach any fraction
+    tau = optical_depth(densities, ends - starts)
+    parts = 2000
+    fine_tau = (tau / parts).repeat_interleave(parts, dim=-2)
+    offsets = (torch.arange(parts, dtype=torch.float64) + 1.0) / parts
+    fine_ends = (starts + (ends - starts) * offsets.view(1, 1, parts)).reshape(32, -1, 1)
     for fraction in (0.1, 0.25, 0.5, 0.9):
-        depth = depth_at_fraction(weights, steps, fraction)
-        for ray in range(64):
-            total, pick = 0.0, steps.shape[1] - 1
-            for i in range(steps.shape[1]):
-                total += float(weights[ray, i, 0])
-                if total >= fraction:
-                    pick = i
-                    break
-            assert float(depth[ray, 0]) == pytest.approx(float(steps[ray, pick, 0]), abs=1e-6)
-    samples = RaySamples(
-        frustums=Frustums(origins=torch.zeros(64, 24, 3), directions=torch.ones(64, 24, 3), starts=starts, ends=ends,
-                          pixel_area=torch.ones(64, 24, 1))
-    )
+        depth = depth_at_fraction(tau, starts, ends, fraction)
+        crossing = torch.searchsorted(torch.cumsum(fine_tau[..., 0], -1), torch.full((32, 1), -math.log1p(-fraction), dtype=torch.float64))
+        reference = torch.gather(fine_ends[..., 0], -1, crossing.clamp(max=fine_ends.shape[1] - 1))
+        reached = crossing[:, 0] < fine_ends.shape[1]
+        assert torch.allclose(depth[reached], reference[reached], atol=4.0 / parts)
+        assert torch.all(depth[:4] == ends[:4, -1])
+    weights = render_weights(densities, ends - starts)
+    samples = RaySamples(frustums=Frustums(origins=torch.zeros(32, 12, 3), directions=torch.ones(32, 12, 3), starts=starts,
+                                           ends=ends, pixel_area=torch.ones(32, 12, 1)))
     median = DepthRenderer(method="median")(weights, samples)
-    assert torch.allclose(depth_at_fraction(weights, steps, 0.5), median)
-    front, back = depth_at_fraction(weights, steps, 0.2), depth_at_fraction(weights, steps, 0.8)
-    assert torch.all(front <= median) and torch.all(median <= back)
+    index = torch.searchsorted(starts[..., 0].contiguous(), median, side="right") - 1  # the median's sample
+    exact = depth_at_fraction(tau, starts, ends, 0.5)
+    opaque = weights.sum(dim=-2)[:, 0] > 0.5
+    sample_start, sample_end = torch.gather(starts[..., 0], -1, index), torch.gather(ends[..., 0], -1, index)
+    assert torch.all((exact >= sample_start - 1e-9)[opaque] & (exact <= sample_end + 1e-9)[opaque])
+
+
+def test_depth_at_fraction_in_a_uniform_medium_and_at_the_extremes():
+    """Constant density sigma from s0: C(t) = sigma (t - s0), so t = s0 - log1p(-f) / sigma; an infinitely dense
+    sample puts the surface at its front; fraction 0 / 1 are clamped (no log(0))."""
+    from tomato_nerf.model_components.rendering import depth_at_fraction, optical_depth
+
+    starts = torch.linspace(1.0, 3.0, 41, dtype=torch.float64)[:-1].view(1, 40, 1)
+    ends = starts + 0.05
+    sigma = 2.0
+    tau = optical_depth(torch.full_like(starts, sigma), ends - starts)
+    for fraction in (0.05, 0.25, 0.5, 0.95):
+        assert float(depth_at_fraction(tau, starts, ends, fraction)) == pytest.approx(1.0 - math.log1p(-fraction) / sigma, abs=1e-9)
+    wall = optical_depth(torch.where(starts >= 2.0, torch.full_like(starts, float("inf")), torch.zeros_like(starts)), ends - starts)
+    assert float(depth_at_fraction(wall, starts, ends, 0.25)) == pytest.approx(2.0, abs=1e-5)  # tau clamped at TAU_MAX
+    for fraction in (0.0, 1.0):
+        assert torch.isfinite(depth_at_fraction(tau, starts, ends, fraction)).all()

@@ -126,17 +126,17 @@ def _chain(spec: PlantSpec, options: PlantOptions, work: Path) -> Dict[str, Any]
         accuracy = workflow.cloud_accuracy(cloud, spec.truth, work / "compare", sor_neighbors=20)
         c2c_mean_mm = float(accuracy["pred_to_ref"]["mean"])
     return {"steps": trained["steps"], "resumed_from_step": trained["resumed_from_step"], "psnr": metrics.get("psnr"),
-            "c2c_mean_mm": c2c_mean_mm, "method": method} | _traits(cloud, scene, work / "traits")
+            "c2c_mean_mm": c2c_mean_mm, "method": method} | _traits(cloud, scene, work / "traits", config_path.parent)
 
 
-def _traits(cloud: Path, scene: Path, output_dir: Path) -> Dict[str, Any]:
+def _traits(cloud: Path, scene: Path, output_dir: Path, run_dir: Path) -> Dict[str, Any]:
     """``tomato-nerf traits`` on the plant's cloud (PLANT/traits/): its height, in metres when the scene has a
     metric scale ("rel" otherwise), and fruit count. A cloud without fruit-coloured points is the plant's result,
     recorded with its one line, not a failure of the plant."""
     from tomato_nerf.traits.command import write_scene_traits
 
     try:
-        data = write_scene_traits(cloud, scene, output_dir, scene.name)
+        data = write_scene_traits(cloud, scene, output_dir, scene.name, run_dir=run_dir)
     except InputError as error:
         return {"traits_note": one_line_reason(error)}
     metric = data["units"]["metric"]

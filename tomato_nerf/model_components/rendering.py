@@ -12,6 +12,7 @@ divides by ``1 - alpha`` (inf at alpha = 1), and ``inf * 0`` (infinite density, 
 
 from __future__ import annotations
 
+import math
 from typing import Tuple
 
 import torch
@@ -89,14 +90,28 @@ def composite_plant_in_background(
 
 
 def depth_at_fraction(
-    weights: Float[Tensor, "*bs num_samples 1"], steps: Float[Tensor, "*bs num_samples 1"], fraction: float
+    tau: Float[Tensor, "*bs num_samples 1"],
+    starts: Float[Tensor, "*bs num_samples 1"],
+    ends: Float[Tensor, "*bs num_samples 1"],
+    fraction: float,
 ) -> Float[Tensor, "*bs 1"]:
-    """Distance at which a ray's accumulated weight first reaches ``fraction``: t_i with
-    i = min{i : sum_{j<=i} w_j >= fraction} (the last sample when the ray never gets there).
+    """Distance at which a ray's accumulated weight ``1 - exp(-C(t))`` reaches ``fraction``, C(t) the optical depth
+    from the ray's start: C reaches ``c* = -log1p(-fraction)`` in the first sample i with C_i >= c*, and within it
+    (density constant over [s_i, e_i], volume rendering's own assumption) at
 
-    ``steps``: the samples' distances (their midpoints). fraction = 0.5 is nerfstudio's median depth; a smaller
-    fraction puts the point nearer the front of a soft surface, where light first meets it."""
-    cumulative = torch.cumsum(weights[..., 0], dim=-1)
-    target = torch.full_like(cumulative[..., :1], fraction)
-    index = torch.searchsorted(cumulative.contiguous(), target, side="left").clamp(0, steps.shape[-2] - 1)
-    return torch.gather(steps[..., 0], -1, index)
+        t = s_i + (c* - C_{i-1}) / tau_i * (e_i - s_i)                 C_i = sum_{j<=i} tau_j
+
+    exact, where the sample's midpoint (nerfstudio's median depth picks it) is off by up to half a sample: inside an
+    opaque surface sample the weight is all near its front. A ray that never gets there: its last sample's end.
+    ``fraction = 0.5`` is the median depth; a smaller one is nearer the front of a soft surface."""
+    target = -math.log1p(-min(max(fraction, 1e-6), 1.0 - 1e-6))
+    tau = tau[..., 0]
+    cumulative = torch.cumsum(tau, dim=-1)
+    index = torch.searchsorted(cumulative.contiguous(), torch.full_like(cumulative[..., :1], target), side="left")
+    reached = index < tau.shape[-1]
+    index = index.clamp(max=tau.shape[-1] - 1)
+    tau_i = torch.gather(tau, -1, index)
+    before = torch.gather(cumulative, -1, index) - tau_i
+    share = ((target - before) / tau_i.clamp_min(1e-12)).clamp(0.0, 1.0)
+    start_i, end_i = torch.gather(starts[..., 0], -1, index), torch.gather(ends[..., 0], -1, index)
+    return torch.where(reached, start_i + share * (end_i - start_i), ends[..., -1, :])

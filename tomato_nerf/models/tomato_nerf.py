@@ -158,7 +158,9 @@ class TomatoNeRFModelConfig(ModelConfig):
     depth is 0.5). A trained surface is a soft ramp of density: at 0.5 the points sat 2-3 mm inside the fruit, all
     diameters too small. Chosen on the tuning plant (``python -m benchmarks.depth_fraction``, tomato seed 31):
     0.5 / 0.35 / 0.25 gave fruit diameter errors 13.9 / 9.8 / 6.2 % (equatorial), height 2.0 / 1.0 / 0.9 %,
-    cloud -> truth 6.26 / 5.69 / 5.76 mm; 0.15, tried on a traits-block plant, added 3 false fruit."""
+    cloud -> truth 6.26 / 5.69 / 5.76 mm; 0.15, tried on a traits-block plant, added 3 false fruit. (Those were
+    sample midpoints; the depth is now exact within the sample, which moved the tuning cherry's fruit points by
+    0.03 mm in the median at 16 field samples a ray. Fruit sizes come from the field, traits.field_probe.)"""
     normals_min_accumulation: float = 0.1
     """Normals only on rays whose plant opacity reaches this (others get a zero normal, grey in the viewer): the
     backward through the hash grid is the costliest part of a render, and ns-export keeps rays above 0.5 only."""
@@ -330,8 +332,8 @@ class TomatoNeRFModel(Model):
 
         plant_rgb = torch.sum(weights * field_outputs[FieldHeadNames.RGB], dim=-2)
         accumulation = self.renderer_accumulation(weights)
-        midpoints = 0.5 * (ray_samples.frustums.starts + ray_samples.frustums.ends)
-        plant_tau = optical_depth(density, ray_samples.deltas).sum(dim=-2)
+        tau = optical_depth(density, ray_samples.deltas)
+        plant_tau = tau.sum(dim=-2)
         background_outputs: Dict[str, Tensor] = {}
         if with_background_volume and self.background_volume is not None and self.background_field is not None:
             rgb, background_outputs = self.background_volume.composite(ray_bundle, plant_tau, plant_rgb, self.background_field)
@@ -344,7 +346,8 @@ class TomatoNeRFModel(Model):
             "plant_rgb": plant_rgb,
             "accumulation": accumulation,
             "total_optical_depth": plant_tau,
-            "depth": depth_at_fraction(weights, midpoints, self.config.surface_depth_fraction),
+            "depth": depth_at_fraction(tau, ray_samples.frustums.starts, ray_samples.frustums.ends,
+                                       self.config.surface_depth_fraction),
             "expected_depth": self.renderer_expected_depth(weights=weights, ray_samples=ray_samples),
         }
         if compute_normals:

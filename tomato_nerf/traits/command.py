@@ -38,6 +38,9 @@ class Traits:
     dataparser: ns-export without --save-world-frame (needs a run: the input or --scene)."""
     num_points: int = 200_000
     """Points to export when a run folder has no exported cloud."""
+    field_sizes: bool = True
+    """When the run is known (a run or plant folder, or --scene RUN), size each fruit on its trained density, not on
+    the cloud's points (whose depth depends on the angle the camera saw them at)."""
 
     def _check_output(self) -> Path:
         from tomato_nerf.validation import check_output_dir
@@ -74,15 +77,17 @@ class Traits:
                       "run": None if given.run_dir is None else str(given.run_dir), "cloud_frame": self.cloud_frame}
             to_scene = (lambda points: dataparser_to_scene(points, given.run_dir)) if self.cloud_frame == "dataparser" else None
             data = write_traits(cloud_path, scene_frame, staging, source, named, self.source,
-                                progress=lambda message: bar.update(task, description=message), to_scene=to_scene)
+                                progress=lambda message: bar.update(task, description=message), to_scene=to_scene,
+                                run_dir=given.run_dir if self.field_sizes else None)
         print_traits(data, target, CONSOLE)
         return data
 
 
 def write_traits(cloud_path: Path, scene_frame, output_dir: Path, source: dict, named: str, title_source,
-                 progress: Optional[Callable[[str], None]] = None, to_scene=None) -> dict:
+                 progress: Optional[Callable[[str], None]] = None, to_scene=None, run_dir: Optional[Path] = None) -> dict:
     """Measure the cloud at ``cloud_path`` and write traits.json / traits.csv / traits.png into ``output_dir``
-    (a staging folder: the caller renames it); ``to_scene`` maps its points into the scene's frame if needed."""
+    (a staging folder: the caller renames it); ``to_scene`` maps its points into the scene's frame if needed;
+    with ``run_dir`` (the run the cloud came from) the fruit are sized on its trained field."""
     from tomato_nerf.traits import figure, outputs
     from tomato_nerf.traits.measure import measure_traits
 
@@ -91,7 +96,13 @@ def write_traits(cloud_path: Path, scene_frame, output_dir: Path, source: dict, 
     if to_scene is not None:
         points = to_scene(points)
         normals = None  # a frame change would have to turn them too; the traits do without
-    result = measure_traits(points, colours, scene_frame, source=named, progress=say, normals=normals)
+    density = None
+    if run_dir is not None:
+        from tomato_nerf.traits.field_density import scene_density
+
+        say("loading the trained field")
+        density = scene_density(run_dir)
+    result = measure_traits(points, colours, scene_frame, source=named, progress=say, normals=normals, density=density)
     say("writing traits.json, traits.csv, traits.png")
     data = outputs.traits_dict(result, source)
     outputs.write_json(output_dir / "traits.json", data)
@@ -101,7 +112,7 @@ def write_traits(cloud_path: Path, scene_frame, output_dir: Path, source: dict, 
 
 
 def write_scene_traits(cloud: Path, scene: Path, output_dir: Path, title: str,
-                       progress: Optional[Callable[[str], None]] = None) -> dict:
+                       progress: Optional[Callable[[str], None]] = None, run_dir: Optional[Path] = None) -> dict:
     """:func:`write_traits` of a cloud in ``scene``'s frame (ns-export --save-world-frame's), with the scene folder's
     transforms.json for the up axis and the units: what the demo, the batch and the benchmarks measure."""
     from tomato_nerf.traits.frame import read_scene_frame
@@ -109,7 +120,7 @@ def write_scene_traits(cloud: Path, scene: Path, output_dir: Path, title: str,
     output_dir.mkdir(parents=True, exist_ok=True)
     source = {"input": str(cloud), "kind": "cloud", "cloud": str(cloud)}
     return write_traits(cloud, read_scene_frame(scene / "transforms.json"), output_dir, source, str(cloud), title,
-                        progress=progress)
+                        progress=progress, run_dir=run_dir)
 
 
 def _read_cloud(path: Path):

@@ -12,6 +12,7 @@ from tomato_nerf.errors import InputError
 from tomato_nerf.traits.frame import PlantFrame, SceneFrame, plant_frame
 from tomato_nerf.traits.curvature import principal_curvatures
 from tomato_nerf.traits import fruit as fruit_rules
+from tomato_nerf.traits.field_probe import Density, refine_spheroid
 from tomato_nerf.traits.fruit import find_fruit, neighbour_spacing
 from tomato_nerf.traits.plant_shape import PlantShape, plant_shape
 from tomato_nerf.traits.ripeness import median_hue, usda_stage
@@ -56,6 +57,10 @@ class MeasuredFruit:
     points: int
     colour_class: str
     """'ripening' or 'green': the colour segment it was found in."""
+    size_source: str = "cloud"
+    """'field': the spheroid refitted on the trained density (:mod:`~tomato_nerf.traits.field_probe`); 'cloud':
+    fitted to the cloud's points (no run given), 'cloud (hidden / no fit / moved in the field)' when the field gave
+    no fruit there (:func:`~tomato_nerf.traits.field_probe.refine_spheroid` says why)."""
 
 
 @dataclass
@@ -87,9 +92,11 @@ def measure_traits(
     source: str = "point cloud",
     progress: Optional[Progress] = None,
     normals: Optional[Float[np.ndarray, "n 3"]] = None,
+    density: Optional[Density] = None,
 ) -> TraitsResult:
     """Traits of the plant in ``points`` (cloud coordinates) with ``colours`` (uint8, or float in [0, 1]) and, when
-    the cloud has them, its ``normals`` (they let green fruit be found by shape, :func:`fruit_colour_masks`).
+    the cloud has them, its ``normals`` (they let green fruit be found by shape, :func:`fruit_colour_masks`). With
+    the trained run's ``density`` (sigma per cloud unit at cloud points) every fruit's size is refitted on the field.
 
     Raises :class:`InputError` for a cloud with too few points, without colours, or without fruit-coloured points.
     """
@@ -139,6 +146,10 @@ def measure_traits(
                 continue
             found.append((name, fruit.spheroid, indices[fruit.indices]))
     found = _without_duplicates(found)
+    sources = ["cloud"] * len(found)
+    if density is not None and found:
+        say(f"sizing {len(found)} fruit on the trained field")
+        found, sources = _refined_on_field(found, _plant_density(density, frame))
     centres = np.array([s.centre for _, s, _ in found]).reshape(-1, 3)
     trusses = assign_trusses(centres, np.array([2 * s.equatorial_radius for _, s, _ in found]))
     order = np.lexsort((centres[:, 0], centres[:, 2], trusses)) if len(found) else np.zeros(0, dtype=int)
@@ -149,11 +160,20 @@ def measure_traits(
         fruit.append(MeasuredFruit(
             spheroid=spheroid, centre_cloud=frame.to_cloud(spheroid.centre[None])[0], hue_deg=hue, stage=usda_stage(hue),
             colour_rgb=np.median(colours[members], axis=0), truss=int(trusses[k]), points=len(members), colour_class=name,
+            size_source=sources[k],
         ))
     result = TraitsResult(shape, fruit, frame, scene, plant, colours, len(points), spacing, coloured, candidates=masks)
     if normals is None:
         result.notes.append("the cloud has no normals: green fruit were found by colour only, and most of a green "
                             "fruit is no lighter than its leaves (ns-export pointcloud writes the model's normals)")
+    if density is None:
+        result.notes.append("fruit sizes fitted to the cloud's points (no trained run given: a run's field sizes "
+                            "them where the cloud's depth depends on the viewing angle)")
+    elif fruit:
+        on_field = sum(f.size_source == "field" for f in fruit)
+        others = sorted({f.size_source for f in fruit} - {"field"})
+        why = "; ".join(f"{sum(f.size_source == o for f in fruit)} {o}" for o in others)
+        result.notes.append(f"{on_field} of {len(fruit)} fruit sized on the trained field" + (f", {why}" if why else ""))
     if not fruit:
         result.notes.append(f"{coloured} fruit-coloured points, but no round cluster among them: no fruit found")
     return result
@@ -166,6 +186,23 @@ def green_fruit_floor(ripening: list[Spheroid], metric: bool) -> float:
     if len(ripening) >= MIN_RIPE_FOR_SIZE:
         floor = max(floor, GREEN_OF_RIPE * float(np.median([2 * s.equatorial_radius for s in ripening])))
     return floor
+
+
+def _plant_density(density: Density, frame: PlantFrame) -> Density:
+    """``density`` (cloud frame, per cloud unit) at plant-frame points, per plant-frame unit (``frame.scale``
+    plant units per cloud unit)."""
+    return lambda points: np.asarray(density(frame.to_cloud(points))) / frame.scale
+
+
+def _refined_on_field(found: list[tuple[str, Spheroid, np.ndarray]], density: Density
+                      ) -> tuple[list[tuple[str, Spheroid, np.ndarray]], list[str]]:
+    """Every fruit's spheroid refitted on the field where :func:`refine_spheroid` gives one."""
+    refined, sources = [], []
+    for name, spheroid, members in found:
+        on_field, outcome = refine_spheroid(density, spheroid)
+        refined.append((name, on_field or spheroid, members))
+        sources.append(outcome if on_field is not None else f"cloud ({outcome} in the field)")
+    return refined, sources
 
 
 def _without_duplicates(found: list[tuple[str, Spheroid, np.ndarray]]) -> list[tuple[str, Spheroid, np.ndarray]]:

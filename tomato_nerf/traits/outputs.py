@@ -12,6 +12,7 @@ import json
 from pathlib import Path
 from typing import Any, Dict
 
+from tomato_nerf.traits import field_probe
 from tomato_nerf.traits.fruit import CLUSTER_METHOD
 from tomato_nerf.traits.measure import TraitsResult
 from tomato_nerf.traits.plant_shape import HEIGHT_METHOD, HULL_METHOD, WIDTH_METHOD
@@ -21,7 +22,9 @@ from tomato_nerf.traits.trusses import TRUSS_METHOD
 
 SPHEROID_METHOD = (
     "spheroid (vertical polar axis) fitted to the fruit's points: equatorial diameter 2a, polar diameter 2c, "
-    "volume 4/3 pi a^2 c"
+    "volume 4/3 pi a^2 c; with a trained run, refitted to the skin the field gives along "
+    f"{field_probe.DIRECTIONS} radial lines (where a head-on ray has lost {field_probe.SURFACE_FRACTION:.0%} of its "
+    "light; size_from 'field')"
 )
 
 
@@ -55,6 +58,7 @@ def fruit_rows(result: TraitsResult) -> list[Dict[str, Any]]:
             "green": round(float(fruit.colour_rgb[1]), 3),
             "blue": round(float(fruit.colour_rgb[2]), 3),
             "points": fruit.points,
+            "size_from": fruit.size_source,
             "fit_rms_" + u["size"]: round(s.rms * size, 3 if metric else 6),
             "centre_in_cloud": [round(float(v), 6) for v in fruit.centre_cloud],
         })

@@ -1,0 +1,67 @@
+"""A trained run's density at points of its scene's frame (the frame of ns-export --save-world-frame's clouds).
+
+nerfstudio's dataparser maps scene points to the model's frame by ``p = s (R p_scene + t)``
+(``dataparser_transforms.json``); a length ``ds`` in the scene is ``s ds`` there, so the optical depth per scene
+unit is ``s sigma(p)``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Callable, Optional
+
+import numpy as np
+from jaxtyping import Float
+
+from tomato_nerf.errors import InputError
+
+SceneDensity = Callable[[Float[np.ndarray, "n 3"]], Float[np.ndarray, " n"]]
+CHUNK = 65536
+
+
+def run_config(run_dir: Path) -> Optional[Path]:
+    """The run's config.yml (the folder holds it, or a single run below it)."""
+    run_dir = Path(run_dir)
+    if (run_dir / "config.yml").is_file():
+        return run_dir / "config.yml"
+    found = sorted(run_dir.rglob("config.yml"))
+    return found[0] if len(found) == 1 else None
+
+
+def scene_density(run_dir: Path) -> Optional[SceneDensity]:
+    """sigma per scene unit from the run's plant field, or None when its model has no ``density_at`` (tiny-nerf,
+    nerfacto: their fields take rays, not bare points)."""
+    import torch
+    from nerfstudio.utils.eval_utils import eval_setup
+
+    config = run_config(run_dir)
+    if config is None:
+        raise InputError("holds no single config.yml", path=run_dir, fix="give the run folder of one training")
+    try:
+        meta = json.loads((config.parent / "dataparser_transforms.json").read_text())
+        transform, scale = np.asarray(meta["transform"], dtype=np.float64), float(meta["scale"])
+    except (OSError, ValueError, KeyError) as error:
+        raise InputError(f"cannot read the run's dataparser transform ({type(error).__name__})",
+                         path=config.parent / "dataparser_transforms.json") from None
+    try:
+        _, pipeline, _, _ = eval_setup(config, test_mode="inference")
+    except (Exception, SystemExit) as error:  # a moved class, a missing checkpoint: said in one line
+        raise InputError(f"cannot load the trained model ({type(error).__name__}: {str(error)[:120]})", path=config,
+                         fix="give the run's exported cloud instead, or --no-field-sizes") from None
+    field = getattr(pipeline.model, "field", None)
+    if not hasattr(field, "density_at"):
+        return None
+    device = next(pipeline.model.parameters()).device
+    rotation, offset = transform[:3, :3], transform[:3, 3]
+
+    def density(points: Float[np.ndarray, "n 3"]) -> Float[np.ndarray, " n"]:
+        model_points = scale * (np.asarray(points, dtype=np.float64) @ rotation.T + offset)
+        out = np.empty(len(model_points))
+        with torch.no_grad():
+            for start in range(0, len(model_points), CHUNK):
+                chunk = torch.as_tensor(model_points[start:start + CHUNK], dtype=torch.float32, device=device)
+                out[start:start + CHUNK] = field.density_at(chunk)[..., 0].double().cpu().numpy()
+        return scale * out
+
+    return density
