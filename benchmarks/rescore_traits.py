@@ -14,20 +14,15 @@ from __future__ import annotations
 
 import argparse
 import os
-import subprocess
 import time
 from pathlib import Path
 
+from benchmarks.capture_greenhouse import git_commit
 from benchmarks.results_rows import kept_config, load_rows, replace_row
 from benchmarks.run_one import cloud_accuracy, traits_row
 from benchmarks.scenes import get_scene
 
 REPO = Path(__file__).resolve().parents[1]
-
-
-def _commit() -> str:
-    done = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True, text=True)
-    return done.stdout.strip() or "unknown"
 
 
 def rescore(row: dict, reexport: bool, points: int) -> dict:
@@ -44,7 +39,7 @@ def rescore(row: dict, reexport: bool, points: int) -> dict:
         row["export_seconds_rescore"] = time.perf_counter() - start
     row.setdefault("first_traits", row.get("traits"))
     row["traits"] = traits_row(work / "export" / "point_cloud.ply", scene, work, config.parent)
-    row["rescored"] = {"time": time.strftime("%Y-%m-%dT%H:%M:%S"), "commit": _commit(), "reexported": reexport,
+    row["rescored"] = {"time": time.strftime("%Y-%m-%dT%H:%M:%S"), "commit": git_commit(), "reexported": reexport,
                        "load_average_at_start": os.getloadavg()[0]}
     return row
 
