@@ -105,6 +105,8 @@ def diagnose(cloud: Path, scene_dir: Path, run_dir: Optional[Path] = None) -> di
             context = (result.points[members], cKDTree(result.points[members]))
             _, verdict = fruit_module.judge_cluster(result.points[own], result.spacing,
                                                     fruit_module.MAX_RADIUS_OF_HEIGHT * result.shape.height, context)
+            if not isinstance(verdict, str):  # a spheroid: only the sectors' test failed (a cap); rows are JSON
+                verdict = f"a cap (only the sectors' test failed), {2000 * verdict.equatorial_radius:.1f} mm"
         missed.append({"diameter_mm": round(1000 * fruit["equatorial_diameter"], 1), "stage": fruit["usda_stage"],
                        "points_near": int(near.sum()), "its_colour_near": int(own.sum()),
                        "any_fruit_colour_near": int((near & masks.any).sum()), "taken_by_found": int((near & taken).sum()),
@@ -128,7 +130,7 @@ def table(rows: List[dict]) -> str:
         s = r["score"]
         diameters = "–" if s["median_equatorial_diameter_error"] is None else (
             f"{100 * s['median_equatorial_diameter_error']:.1f} / {100 * s['median_polar_diameter_error']:.1f} %")
-        lines.append(f"| {r['time']} | {r.get('commit') or '–'} | {r['scene']} | {r.get('settings') or 'defaults'} | "
+        lines.append(f"| {r['time']} | {r.get('commit') or '–'} | {r['scene']} | {r.get('settings') or 'defaults'}{' (sized on the cloud)' if r.get('sizes_from') == 'cloud' else ''} | "
                      f"{s['true_count']} / {s['found_count']} / {s['matched']} | {s['f1']:.2f} | {len(r['false'])} | "
                      f"{len(r['missed'])} | {diameters} | {100 * s['height_error']:.2f} % |")
     return "\n".join(lines)

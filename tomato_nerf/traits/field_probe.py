@@ -29,10 +29,11 @@ Density = Callable[[Float[np.ndarray, "n 3"]], Float[np.ndarray, " n"]]
 """sigma at points of the plant frame, per unit length of that frame."""
 
 SURFACE_FRACTION = 0.12
-"""Share of a head-on ray's light lost at the skin. Tuning plants (seed 31, 10-minute runs), median |error| of the
-equatorial / polar diameter: cherry 0.18: 5.9 / 7.4 %, 0.15: 4.6 / 4.9 %, 0.13: 3.8 / 3.9 %, 0.12: 3.2 / 3.7 %,
-0.10: 6.0 / 5.9 % (all too large); tomato 0.15: 3.3 / 4.9 %, 0.12: 2.0 / 3.1 %, 0.10: 1.4 / 2.0 %; their clouds'
-fits: cherry 7.0 / 6.6 %, tomato 4.7 / 1.8 %."""
+"""Share of a head-on ray's light lost at the skin. Chosen on the tuning plants (seed 31, 10-minute runs; the tomato's
+had 445 steps), median |error| of the equatorial / polar diameter (``python -m benchmarks.fruit_finder --set
+field_probe.SURFACE_FRACTION=F``): cherry 0.18: 5.9 / 7.6 %, 0.15: 4.6 / 4.9 %, 0.13: 3.6 / 3.9 %, 0.12: 3.1 / 3.6 %,
+0.10: 5.5 / 5.5 % (sizes too large); tomato 0.18: 4.6 / 6.1 %, 0.15: 3.3 / 4.9 %, 0.13: 2.3 / 3.7 %, 0.12: 2.0 /
+3.1 %, 0.10: 1.4 / 2.0 %; sized on their clouds (``--cloud-sizes``): cherry 7.1 / 6.8 %, tomato 4.7 / 1.8 %."""
 DIRECTIONS = 256
 STEPS = 97
 START, END = 1.6, 0.4
@@ -52,11 +53,11 @@ def fibonacci_directions(count: int) -> Float[np.ndarray, "count 3"]:
     return np.stack([np.cos(azimuth) * np.sin(polar), np.sin(azimuth) * np.sin(polar), np.cos(polar)], axis=1)
 
 
-def skin_points(
-    density: Density, spheroid: Spheroid, fraction: float = SURFACE_FRACTION, directions: int = DIRECTIONS
-) -> tuple[Float[np.ndarray, "m 3"], float]:
-    """The skin point along every free radial line around ``spheroid``, and the share of lines that were free."""
-    target = -math.log1p(-fraction)
+def skin_points(density: Density, spheroid: Spheroid) -> tuple[Float[np.ndarray, "m 3"], float]:
+    """The skin point along every free radial line around ``spheroid``, and the share of lines that were free
+    (the module's constants are read at each call, so a benchmark can set them)."""
+    target = -math.log1p(-SURFACE_FRACTION)
+    directions = DIRECTIONS
     units = fibonacci_directions(directions)
     a, c = spheroid.equatorial_radius, spheroid.polar_radius
     radius = 1.0 / np.sqrt((units[:, 0] ** 2 + units[:, 1] ** 2) / a**2 + units[:, 2] ** 2 / c**2)
