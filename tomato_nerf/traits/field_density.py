@@ -7,7 +7,6 @@ unit is ``s sigma(p)``.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Callable, Optional
 
@@ -15,35 +14,22 @@ import numpy as np
 from jaxtyping import Float
 
 from tomato_nerf.errors import InputError
+from tomato_nerf.traits.sources import dataparser_transform
 
 SceneDensity = Callable[[Float[np.ndarray, "n 3"]], Float[np.ndarray, " n"]]
 CHUNK = 65536
 
 
-def run_config(run_dir: Path) -> Optional[Path]:
-    """The run's config.yml (the folder holds it, or a single run below it)."""
-    run_dir = Path(run_dir)
-    if (run_dir / "config.yml").is_file():
-        return run_dir / "config.yml"
-    found = sorted(run_dir.rglob("config.yml"))
-    return found[0] if len(found) == 1 else None
-
-
 def scene_density(run_dir: Path) -> Optional[SceneDensity]:
-    """sigma per scene unit from the run's plant field, or None when its model has no ``density_at`` (tiny-nerf,
-    nerfacto: their fields take rays, not bare points)."""
+    """sigma per scene unit from the plant field of the run in ``run_dir`` (the folder of its config.yml), or None
+    when its model has no ``density_at`` (tiny-nerf, nerfacto: their fields take rays, not bare points)."""
     import torch
     from nerfstudio.utils.eval_utils import eval_setup
 
-    config = run_config(run_dir)
-    if config is None:
-        raise InputError("holds no single config.yml", path=run_dir, fix="give the run folder of one training")
-    try:
-        meta = json.loads((config.parent / "dataparser_transforms.json").read_text())
-        transform, scale = np.asarray(meta["transform"], dtype=np.float64), float(meta["scale"])
-    except (OSError, ValueError, KeyError) as error:
-        raise InputError(f"cannot read the run's dataparser transform ({type(error).__name__})",
-                         path=config.parent / "dataparser_transforms.json") from None
+    config = Path(run_dir) / "config.yml"
+    if not config.is_file():
+        raise InputError("holds no config.yml", path=run_dir, fix="give the run folder (the folder of its config.yml)")
+    rotation, offset, scale = dataparser_transform(run_dir)
     try:
         _, pipeline, _, _ = eval_setup(config, test_mode="inference")
     except (Exception, SystemExit) as error:  # a moved class, a missing checkpoint: said in one line
@@ -53,7 +39,6 @@ def scene_density(run_dir: Path) -> Optional[SceneDensity]:
     if not hasattr(field, "density_at"):
         return None
     device = next(pipeline.model.parameters()).device
-    rotation, offset = transform[:3, :3], transform[:3, 3]
 
     def density(points: Float[np.ndarray, "n 3"]) -> Float[np.ndarray, " n"]:
         model_points = scale * (np.asarray(points, dtype=np.float64) @ rotation.T + offset)

@@ -136,8 +136,8 @@ def _exported_cloud_of_run(run_dir: Path) -> Optional[Path]:
     return None
 
 
-def dataparser_to_scene(points: np.ndarray, run_dir: Path) -> np.ndarray:
-    """Map points from a run's dataparser frame to its scene's frame (``dataparser_transforms.json``)."""
+def dataparser_transform(run_dir: Path) -> tuple[np.ndarray, np.ndarray, float]:
+    """(R, t, s) of a run's ``dataparser_transforms.json``: ``p = s (R p_scene + t)``."""
     path = Path(run_dir) / "dataparser_transforms.json"
     try:
         meta = json.loads(path.read_text())
@@ -145,5 +145,10 @@ def dataparser_to_scene(points: np.ndarray, run_dir: Path) -> np.ndarray:
         scale = float(meta["scale"])
     except (OSError, ValueError, KeyError) as error:
         raise InputError(f"cannot read the run's dataparser transform ({type(error).__name__})", path=path) from None
-    rotation, offset = transform[:3, :3], transform[:3, 3]
+    return transform[:3, :3], transform[:3, 3], scale
+
+
+def dataparser_to_scene(points: np.ndarray, run_dir: Path) -> np.ndarray:
+    """Map points from a run's dataparser frame to its scene's frame (``dataparser_transforms.json``)."""
+    rotation, offset, scale = dataparser_transform(run_dir)
     return (points / scale - offset) @ rotation
