@@ -1,8 +1,11 @@
 """Score a traits.json against a synthetic scene's traits_truth.json (for tests and benchmarks).
 
-Fruit are matched one to one (Hungarian assignment on centre distance, scipy); a pair counts when the estimated
-centre lies within the true fruit's equatorial radius of the true centre. Precision = matched / found, recall =
-matched / true; diameter errors are relative, |estimate - truth| / truth, over the matched pairs; the plant
+Fruit are matched one to one (Hungarian assignment, scipy) on a gated centre distance: a pair counts when the
+estimated centre lies within the true fruit's equatorial radius of the true centre, and a pair beyond it costs more
+than any set of valid pairs together, so the assignment first matches as many fruit as it can, then the closest.
+(On the raw distance a far false fruit can buy a smaller total by taking a true fruit's partner: true A at 0 and B
+at 3, radius 1, found x at 0.5 and y at -10 -> raw picks B-x, A-y and matches nothing.) Precision = matched / found,
+recall = matched / true; diameter errors are relative, |estimate - truth| / truth, over the matched pairs; the plant
 height error is relative too. The truth is in metres, so the traits must be metric.
 """
 
@@ -17,9 +20,18 @@ import numpy as np
 from tomato_nerf.errors import InputError
 
 
-def score_traits(traits: Dict[str, Any], truth: Dict[str, Any]) -> Dict[str, Any]:
+def _matched_pairs(true: np.ndarray, radius: np.ndarray, found: np.ndarray) -> list:
+    """Most (true, found) pairs with |centre - true centre| <= true radius, the closest of such sets."""
     from scipy.optimize import linear_sum_assignment
 
+    distance = np.linalg.norm(true[:, None, :] - found[None, :, :], axis=-1)
+    valid = distance <= radius[:, None]
+    beyond = 1.0 + float(np.sum(radius))  # more than any sum of valid distances
+    rows, cols = linear_sum_assignment(np.where(valid, distance, beyond))
+    return [(int(i), int(j)) for i, j in zip(rows, cols) if valid[i, j]]
+
+
+def score_traits(traits: Dict[str, Any], truth: Dict[str, Any]) -> Dict[str, Any]:
     if not traits["units"]["metric"]:
         raise InputError("traits are in relative units: a score against the truth (metres) needs a metric scale")
     metres = float(traits["units"]["metric_scale"]["metres_per_unit"])
@@ -28,9 +40,7 @@ def score_traits(traits: Dict[str, Any], truth: Dict[str, Any]) -> Dict[str, Any
     radius = np.array([f["equatorial_diameter"] / 2 for f in truth["fruit"]])
     pairs = []
     if len(found) and len(true):
-        distance = np.linalg.norm(true[:, None, :] - found[None, :, :], axis=-1)
-        rows, cols = linear_sum_assignment(distance)
-        pairs = [(i, j) for i, j in zip(rows, cols) if distance[i, j] <= radius[i]]
+        pairs = _matched_pairs(true, radius, found)
     eq = [abs(traits["fruit"][j]["equatorial_diameter_mm"] / 1000 - truth["fruit"][i]["equatorial_diameter"])
           / truth["fruit"][i]["equatorial_diameter"] for i, j in pairs]
     polar = [abs(traits["fruit"][j]["polar_diameter_mm"] / 1000 - truth["fruit"][i]["polar_diameter"])
