@@ -129,3 +129,43 @@ def test_small_light_green_clusters_are_not_fruit_in_a_metric_scene():
     metric = measure_traits(points, colours, SceneFrame(up, "test", Units(1.0, 0.0, "test")))
     assert sorted(f.colour_class for f in relative.fruit) == ["green", "ripening"]
     assert [f.colour_class for f in metric.fruit] == ["ripening"]
+
+
+def _equatorial_band(centre, radius, half_height, n, noise, rng):
+    """A fruit seen only around its middle (its top and bottom hidden by leaves): |z| <= half_height radii."""
+    z = rng.uniform(-half_height, half_height, n)
+    azimuth = rng.uniform(0, 2 * np.pi, n)
+    unit = np.stack([np.sqrt(1 - z * z) * np.cos(azimuth), np.sqrt(1 - z * z) * np.sin(azimuth), z], axis=1)
+    return np.asarray(centre) + radius * unit + rng.normal(scale=noise, size=(n, 3))
+
+
+def test_sphere_fit_holds_where_a_thin_band_leaves_the_spheroid_aspect_free():
+    from tomato_nerf.traits.spheroid import fit_sphere
+
+    runaway = 0
+    for seed in range(10):
+        band = _equatorial_band([0.1, 0.2, 0.3], 0.012, 0.1, 300, 0.0006, np.random.default_rng(seed))
+        spheroid = fit_spheroid(band)
+        runaway += spheroid is None or not 0.6 <= spheroid.polar_radius / spheroid.equatorial_radius <= 1.35
+        sphere = fit_sphere(band)
+        assert abs(sphere.equatorial_radius - 0.012) < 3e-4 and sphere.polar_radius == sphere.equatorial_radius
+        assert np.linalg.norm(sphere.centre[:2] - [0.1, 0.2]) < 5e-4  # a 2.4 mm high band fixes its height less
+        assert abs(sphere.centre[2] - 0.3) < 2e-3
+        in_mm = fit_sphere(band * 1000.0)  # the same in any unit
+        assert abs(in_mm.equatorial_radius - 1000 * sphere.equatorial_radius) < 1e-3 * in_mm.equatorial_radius
+    assert runaway >= 5  # the case the sphere is for: the spheroid's aspect runs off on most of them
+    assert fit_sphere(band[:5]) is None
+
+
+def test_a_ripening_band_is_a_fruit_and_a_green_one_needs_its_spheroid():
+    """The sphere is the last resort of ripening colours only: a leaf-green band may be a rolled leaf."""
+    from tomato_nerf.traits.fruit import find_fruit
+
+    ripe = green = 0
+    for seed in range(10):
+        band = _equatorial_band([0.1, 0.2, 0.3], 0.012, 0.1, 300, 0.0006, np.random.default_rng(seed))
+        found = find_fruit(band, 0.0015, plant_height=0.8, ripening=True)
+        assert len(found) == 1 and abs(found[0].spheroid.equatorial_radius - 0.012) < 3e-4
+        ripe += 1
+        green += len(find_fruit(band, 0.0015, plant_height=0.8))
+    assert ripe == 10 and green <= 5

@@ -1,6 +1,7 @@
 """Fruit from the fruit-coloured points: open3d DBSCAN clusters, each fitted with a spheroid and kept when round.
 
-A cluster is a fruit when, after one refit on the points within ``INLIER_BAND`` of its surface, at least
+A cluster is a fruit when, after one refit on the points within ``INLIER_BAND`` of its surface (for a ripening
+colour, a sphere where the spheroid's aspect runs out of range: a small cap fixes a sphere, not an aspect), at least
 ``MIN_INLIER_SHARE`` of its points lie on it, the points surround its vertical axis (``MIN_AZIMUTH_BINS`` of 8
 azimuth sectors), its aspect (polar / equatorial) is fruit-like and its size is between a few point spacings and
 ``MAX_RADIUS_OF_HEIGHT`` of the plant's height, and not the piece of a bigger one (few points just outside it).
@@ -24,7 +25,7 @@ from typing import Callable, Optional
 import numpy as np
 from jaxtyping import Float
 
-from tomato_nerf.traits.spheroid import Spheroid, fit_spheroid
+from tomato_nerf.traits.spheroid import Spheroid, fit_sphere, fit_spheroid
 
 INLIER_BAND = 0.15  # |radial residual| <= 15 % of the equatorial radius
 MIN_INLIER_SHARE = 0.8
@@ -80,19 +81,21 @@ def _dbscan(points: np.ndarray, eps: float) -> np.ndarray:
 
 
 def _judge(points: np.ndarray, spacing: float, max_radius: float, context=None, caps: Optional[list] = None,
-           min_sectors: int = MIN_AZIMUTH_BINS) -> Optional[tuple[Spheroid, np.ndarray]]:
+           min_sectors: int = MIN_AZIMUTH_BINS, sphere: bool = False) -> Optional[tuple[Spheroid, np.ndarray]]:
     """The fruit spheroid of ``points`` and the mask of its inliers, or None when they are not one round fruit.
     A cluster that passes every test but the sectors' (one side of a fruit) has its spheroid appended to ``caps``."""
-    verdict, reason = judge_cluster(points, spacing, max_radius, context, min_sectors)
+    verdict, reason = judge_cluster(points, spacing, max_radius, context, min_sectors, sphere)
     if caps is not None and isinstance(reason, Spheroid):
         caps.append(reason)
     return verdict
 
 
 def judge_cluster(points: np.ndarray, spacing: float, max_radius: float, context=None,
-                  min_sectors: int = MIN_AZIMUTH_BINS) -> tuple[Optional[tuple[Spheroid, np.ndarray]], object]:
+                  min_sectors: int = MIN_AZIMUTH_BINS,
+                  sphere: bool = False) -> tuple[Optional[tuple[Spheroid, np.ndarray]], object]:
     """:func:`_judge`'s verdict and, when it is None, the first test the cluster failed (a line, for tuning), or the
-    cluster's spheroid when only the sectors' test failed."""
+    cluster's spheroid when only the sectors' test failed. ``sphere``: when the robust spheroid is no fruit's
+    shape, a sphere is tried (for ripening colours only: on leaf green it turns curved leaf patches into fruit)."""
     fit = fit_spheroid(points, robust=False)  # screening: algebraic fit only
     if fit is None:
         return None, "no spheroid fit"
@@ -103,6 +106,9 @@ def judge_cluster(points: np.ndarray, spacing: float, max_radius: float, context
     if inliers.sum() < 10 or inliers.mean() < 0.5 * MIN_INLIER_SHARE:
         return None, f"first fit: {inliers.mean():.2f} inliers"
     refit = fit_spheroid(points[inliers])  # robust, on the points on its surface
+    if sphere and (refit is None or not _plausible(refit, spacing, max_radius)):  # a cap's aspect is ill-determined
+        round_fit = fit_sphere(points[inliers])
+        refit = round_fit if round_fit is not None and _plausible(round_fit, spacing, max_radius) else refit
     if refit is None:
         return None, "no robust refit"
     fit = refit
@@ -185,13 +191,15 @@ def find_fruit(
     plant_height: float,
     progress: Optional[Callable[[int], None]] = None,
     half_sectors: Optional[int] = None,
+    ripening: bool = False,
 ) -> list[FoundFruit]:
     """Fruit among ``points`` (fruit-coloured points of one colour class, plant frame: z up).
 
     ``spacing``: the cloud's typical distance between neighbouring points (sets DBSCAN's eps and the smallest
     fruit); ``progress(count)`` is called with the number of clusters judged so far; ``half_sectors``: a cap that
     does not grow into a whole fruit is one when its own surface reaches this many of the 8 sectors
-    (``MIN_AZIMUTH_BINS_RIPENING`` for a colour no leaf has; None: never).
+    (``MIN_AZIMUTH_BINS_RIPENING`` for a colour no leaf has; None: never); ``ripening``: the points are of a
+    colour no leaf has, so a cluster whose spheroid is no fruit's shape may be judged as a sphere.
     """
     found: list[FoundFruit] = []
     max_radius = MAX_RADIUS_OF_HEIGHT * plant_height
@@ -216,11 +224,14 @@ def find_fruit(
             if progress is not None:
                 progress(judged)
             verdict = _judge(points[member], spacing, max_radius, context, caps)
+            unsplittable = splits >= MAX_SPLITS or len(member) < 2 * MIN_POINTS
+            if verdict is None and ripening and unsplittable:  # the last resort: a small cap fixes a sphere
+                verdict = _judge(points[member], spacing, max_radius, context, sphere=True)
             if verdict is not None:
                 fit, inliers = verdict
                 found.append(FoundFruit(fit, member[inliers]))
                 free[member[inliers]] = False
-            elif splits < MAX_SPLITS and len(member) >= 2 * MIN_POINTS:
+            elif not unsplittable:
                 for part, part_verdict in _partition(points[member], spacing, max_radius, context, caps):
                     if part_verdict is not None:
                         fit, inliers = part_verdict
@@ -232,7 +243,7 @@ def find_fruit(
     for cap in caps:
         if any(np.linalg.norm(cap.centre - fruit.spheroid.centre) < fruit.spheroid.equatorial_radius for fruit in found):
             continue
-        grown = _grow_cap(cap, points, free, spacing, max_radius, context, half_sectors)
+        grown = _grow_cap(cap, points, free, spacing, max_radius, context, half_sectors, ripening)
         if grown is not None:
             found.append(grown)
             free[grown.indices] = False
@@ -240,7 +251,7 @@ def find_fruit(
 
 
 def _grow_cap(cap: Spheroid, points: np.ndarray, free: np.ndarray, spacing: float, max_radius: float, context,
-              half_sectors: Optional[int]) -> Optional[FoundFruit]:
+              half_sectors: Optional[int], sphere: bool = False) -> Optional[FoundFruit]:
     """A fruit seen lit on one side, or in patches, comes as caps: clusters on one side of a spheroid. Judged: the
     free points within ``CAP_REACH`` radii of the cap's centre (a cap's radius can be off by half when it is a small
     part of a big fruit; the tuning tomato's 77 mm green fruit came in caps fitted at 0.5-1.4 of its radius), then,
@@ -255,7 +266,7 @@ def _grow_cap(cap: Spheroid, points: np.ndarray, free: np.ndarray, spacing: floa
     for candidates, sectors in tries:
         if len(candidates) < MIN_POINTS:
             continue
-        verdict = _judge(points[candidates], spacing, max_radius, context, min_sectors=sectors)
+        verdict = _judge(points[candidates], spacing, max_radius, context, min_sectors=sectors, sphere=sphere)
         if verdict is not None:
             return FoundFruit(verdict[0], candidates[verdict[1]])
     return None

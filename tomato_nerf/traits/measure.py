@@ -141,7 +141,8 @@ def measure_traits(
         floor = green_fruit_floor([s for n, s, _ in found], scene.units.metric) if name == "green" else 0.0
         for fruit in find_fruit(plant[indices], spacing, shape.height,
                                 progress=lambda n, name=name: say(f"{name} fruit: {n} clusters judged"),
-                                half_sectors=fruit_rules.MIN_AZIMUTH_BINS_RIPENING if name == "ripening" else None):
+                                half_sectors=fruit_rules.MIN_AZIMUTH_BINS_RIPENING if name == "ripening" else None,
+                                ripening=name == "ripening"):
             if 2 * fruit.spheroid.equatorial_radius < floor:
                 continue
             found.append((name, fruit.spheroid, indices[fruit.indices]))

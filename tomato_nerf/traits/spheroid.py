@@ -4,7 +4,9 @@ Model: ``((x - cx)^2 + (y - cy)^2) / a^2 + (z - cz)^2 / c^2 = 1`` (equatorial ra
 Linear start: ``A (x^2 + y^2) + B z^2 + C x + D y + E z = 1`` by least squares (exact for noise-free points,
 and it needs no full coverage: the calyx cap of a fruit is missing from its colour segment); then
 scipy's ``least_squares`` with a soft-L1 loss on the radial residual ``a (rho - 1)``, ``rho`` the point's
-normalised radius, so a few stray points do not pull the fit.
+normalised radius, so a few stray points do not pull the fit. :func:`fit_sphere` is the same with ``c = a``: on a
+small cap of a fruit (one seen through its leaves) the aspect is ill-determined and the spheroid can run off to a
+needle, while the sphere's four parameters stay fixed by the cap's curvature.
 """
 
 from __future__ import annotations
@@ -96,3 +98,48 @@ def fit_spheroid(points: Float[np.ndarray, "n 3"], robust: bool = True, max_poin
     a, c = np.exp(params[3:])
     rms = float(np.sqrt(np.mean(_residual(params, local) ** 2)))
     return Spheroid(origin + scale * params[:3], float(a * scale), float(c * scale), rms * scale)
+
+
+def _tied(params: np.ndarray) -> np.ndarray:
+    """(cx, cy, cz, log r) -> the spheroid's (cx, cy, cz, log a, log c) with a = c = r."""
+    return np.concatenate([params, params[3:]])
+
+
+def _sphere_residual(params: np.ndarray, points: np.ndarray) -> np.ndarray:
+    return _residual(_tied(params), points)
+
+
+def _sphere_jacobian(params: np.ndarray, points: np.ndarray) -> np.ndarray:
+    jac = _jacobian(_tied(params), points)
+    return np.concatenate([jac[:, :3], jac[:, 3:4] + jac[:, 4:5]], axis=1)
+
+
+def fit_sphere(points: Float[np.ndarray, "n 3"], max_points: int = 2000) -> Spheroid | None:
+    """Best sphere through ``points`` (at least 10) as a :class:`Spheroid` with ``c = a``, or None.
+
+    Linear start ``A |x|^2 + C x + D y + E z = 1``; then soft-L1 least squares on the radial residual ``|x - c| - r``
+    (:func:`_residual` with both log radii tied)."""
+    from scipy.optimize import least_squares
+
+    points = np.asarray(points, dtype=np.float64)
+    if len(points) < 10:
+        return None
+    origin = points.mean(axis=0)
+    scale = float(np.linalg.norm(points - origin, axis=1).max()) or 1.0
+    local = (points - origin) / scale
+    design = np.concatenate([np.sum(local * local, axis=1, keepdims=True), local], axis=1)
+    coef, *_ = np.linalg.lstsq(design, np.ones(len(local)), rcond=None)
+    if coef[0] <= 0:
+        return None
+    centre = -coef[1:] / (2 * coef[0])
+    squared = (1.0 + coef[0] * float(centre @ centre)) / coef[0]
+    if squared <= 0 or squared > 400:
+        return None
+    sample = local[:: max(1, len(local) // max_points)]
+    params = least_squares(
+        _sphere_residual, np.concatenate([centre, [0.5 * math.log(squared)]]), jac=_sphere_jacobian,
+        args=(sample,), loss="soft_l1", f_scale=0.02, max_nfev=50,
+    ).x
+    radius = float(np.exp(params[3]))
+    rms = float(np.sqrt(np.mean(_sphere_residual(params, local) ** 2)))
+    return Spheroid(origin + scale * params[:3], radius * scale, radius * scale, rms * scale)
