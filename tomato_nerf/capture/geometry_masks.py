@@ -10,11 +10,16 @@
    fruit (its windows straddle their edges), so the second fit keeps only the plant samples the first vote
    agrees with (``plant_sample_agreement``). Neighbour plants of the same colours never enter the plant
    samples: stereo puts them behind the box.
-4. Parts: connected parts of the mask whose mean stereo score is below ``min_component_score`` are dropped
-   (stereo puts them behind the box: a neighbour's pot of the target's colours) -- except the part holding the
-   most stereo-sure plant pixels, which is the plant even when floor joins it --, and so are specks under
-   ``speck_fraction`` of the image. Chosen on two tuning captures (seeds 3 and 5) and the benchmark's
-   regular-texture seed 101: IoU 0.916 / 0.877 / 0.862 mean with them, 0.875 / 0.877 / 0.771 without. The vote's own edge
+4. Hull: a voxel of the box (``hull_resolution`` per side) is occupied when it projects inside the vote's masks
+   (step 3, before step 5) of at least ``hull_agreement`` of the views that see it; each frame's mask keeps only
+   what lies within ``hull_dilation`` px of the occupied voxels' silhouette. The floor, the walls and the
+   neighbours seen behind the box are the target's colours in one view but a different place in the next, so the
+   space they would fill is carved; the plant is where every view puts it.
+5. Parts: specks under ``speck_fraction`` of the image are dropped. Without the hull, so are connected parts of
+   the mask whose mean stereo score is below ``min_component_score`` (stereo puts them behind the box: a
+   neighbour's pot of the target's colours) -- except the part holding the most stereo-sure plant pixels, which
+   is the plant even when floor joins it (chosen, before the hull, on two tuning captures, seeds 3 and 5, and the
+   benchmark's regular-texture seed 101: IoU 0.916 / 0.877 / 0.862 mean with it, 0.875 / 0.877 / 0.771 without). The vote's own edge
    refinement (:func:`tomato_nerf.capture.masks.refine_edges`) places the edges. GrabCut (OpenCV) after the
    vote was measured worse on a greenhouse capture (IoU 0.82 / 0.63 worst frame vs 0.875 / 0.80): its
    per-frame colour models drop whole leaves seen against the wall, so it is not used.
@@ -52,11 +57,25 @@ class GeometryMaskOptions:
     background_score: float = -0.05
     """Stereo score below which a pixel is a background sample."""
     min_component_score: float = 0.05
-    """Connected parts of a mask whose mean stereo score is below this are dropped (a neighbour's pot of the
-    target's colours, seen beside it)."""
+    """Without the hull (``hull_agreement`` 0), connected parts of a mask whose mean stereo score is below this are
+    dropped (a neighbour's pot of the target's colours, seen beside it). With the hull they are not: it removes what
+    lies behind the box, and the parts' mean score also dropped the plant's upper leaves seen against a compressed
+    wall (tuning videos 3 / 5 with the hull: 0.895 / 0.854 and 0.825 / 0.662 with the parts' test, 0.899 / 0.862 and
+    0.842 / 0.805 without)."""
     speck_fraction: float = 0.0005
     """Connected parts smaller than this fraction of the image are dropped (glass panes' glints of leaf colour)."""
     samples_per_view: int = 1000
+    hull_agreement: float = 0.8
+    """A voxel of the box is the target's when this share of the views that see it have it inside their colour
+    vote's mask (0: no hull). Tuning videos (H.264, seeds 3 and 5; the benchmark's are others), IoU mean / worst
+    frame without -> with the hull (agreement 0.8, 128 voxels, 3 px; box margin 0.3): 0.879 / 0.808 -> 0.894 /
+    0.854 and 0.805 / 0.661 -> 0.836 / 0.797; agreement 0.7: 0.889 / 0.846, 0.830 / 0.788; 0.9 carves thin
+    leaves (seed 5, box margin 0.08: 0.757 / 0.702 against 0.763 / 0.710 with 0.8)."""
+    hull_resolution: int = 128
+    """Voxels per side of the box."""
+    hull_dilation: int = 3
+    """The hull's silhouette is closed by 3 px and grown by this many px (at a grid of at most
+    ``HULL_GRID`` px on the long side) before it cuts the mask: voxels are coarser than leaf edges."""
     plant_sample_agreement: float = 0.8
     """The vote is fitted twice: the second time a plant sample is kept only where the first vote's plant fraction
     is at least this (0: one fit). Stereo's plant samples include a halo of wall and floor around leaves and fruit
@@ -93,11 +112,13 @@ class ViewEvidence:
 class GeometryMasker:
     """Masks of one capture; build with :meth:`fit`."""
 
-    def __init__(self, region: TargetRegion, evidence: Dict[str, ViewEvidence], vote: ColourVote, options: GeometryMaskOptions):
+    def __init__(self, region: TargetRegion, evidence: Dict[str, ViewEvidence], vote: ColourVote, options: GeometryMaskOptions,
+                 hull: Optional["TargetHull"] = None):
         self.region = region
         self.evidence = evidence
         self.vote = vote
         self.options = options
+        self.hull = hull
 
     @classmethod
     def fit(
@@ -125,16 +146,81 @@ class GeometryMasker:
         vote = ColourVote.fit(*_colour_samples(names, load, evidence, options), options.colour)
         if vote is not None and options.plant_sample_agreement > 0:
             vote = ColourVote.fit(*_colour_samples(names, load, evidence, options, vote), options.colour)
-        return None if vote is None else cls(region, evidence, vote, options)
+        if vote is None:
+            return None
+        masker = cls(region, evidence, vote, options)
+        if options.hull_agreement > 0:
+            masker.hull = TargetHull.carve(region, [images[name] for name in names],
+                                           (masker.voted(name, load(name)) for name in names), options)
+        return masker
+
+    def voted(self, name: str, image: np.ndarray) -> Bool[np.ndarray, "h w"]:
+        """Step 3: the colour vote's mask of the frame, inside the box's image."""
+        image = _as_float(image)
+        return self.vote.mask(image) & self.evidence[name].at(*image.shape[:2])[1]
 
     def mask(self, name: str, image: np.ndarray) -> Bool[np.ndarray, "h w"]:
-        """The target's mask of the frame ``name`` (see the module docstring, steps 3-4)."""
+        """The target's mask of the frame ``name`` (see the module docstring, steps 3-5)."""
         image = _as_float(image)
-        score, hits = self.evidence[name].at(*image.shape[:2])
-        mask = self.vote.mask(image) & hits
-        mask = drop_components_behind(mask, score, self.options.min_component_score, self.options.plant_score)
+        score, _ = self.evidence[name].at(*image.shape[:2])
+        mask = self.voted(name, image)
+        if self.hull is not None:
+            mask &= self.hull.silhouette(name, mask.shape)
+        else:
+            mask = drop_components_behind(mask, score, self.options.min_component_score, self.options.plant_score)
         mask = morphology.remove_small_objects(mask, max_size=int(self.options.speck_fraction * mask.size))
         return morphology.remove_small_holes(mask, max_size=int(self.options.colour.hole_fraction * mask.size) + 1)
+
+
+HULL_GRID = 256
+"""Long side (px) of the grid the hull is carved and drawn on (frames larger than this are read every k-th pixel)."""
+
+
+@dataclass
+class TargetHull:
+    """The occupied voxels of the target box (:meth:`carve`, step 4 of the module docstring)."""
+
+    voxels: Float[np.ndarray, "m 3"]
+    """World centres of the occupied voxels."""
+    images: Dict[str, object]
+    """The pycolmap images, by frame name."""
+    dilation: int
+
+    @classmethod
+    def carve(cls, region: TargetRegion, images: Sequence, masks, options: GeometryMaskOptions) -> "TargetHull":
+        """Keep a voxel seen by >= 3 views when >= ``hull_agreement`` of them have it inside their mask (``masks``:
+        one per image, in order; read one at a time)."""
+        n = options.hull_resolution
+        axes = [region.box_min[k] + (region.box_max[k] - region.box_min[k]) * (np.arange(n) + 0.5) / n for k in range(3)]
+        world = region.origin + np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3) @ region.frame
+        inside = np.zeros(len(world), dtype=np.int32)
+        seen = np.zeros(len(world), dtype=np.int32)
+        with progress_bar() as progress:
+            for image, mask in progress.track(list(zip(images, masks)), description="Carving the target's hull"):
+                grid, step = _hull_grid(mask)
+                rows, cols, visible = project_to_pixels(image, world, grid.shape, step)
+                inside[visible] += grid[rows[visible], cols[visible]]
+                seen += visible
+        kept = (seen >= 3) & (inside >= options.hull_agreement * seen)
+        return cls(world[kept].astype(np.float32), {image.name: image for image in images}, options.hull_dilation)
+
+    def silhouette(self, name: str, shape: tuple) -> Bool[np.ndarray, "h w"]:
+        """The occupied voxels seen from frame ``name`` (``shape``: its size), closed by 3 px and grown by
+        ``dilation`` px on the hull grid."""
+        grid, step = _hull_grid(np.zeros(shape, dtype=bool))
+        rows, cols, visible = project_to_pixels(self.images[name], self.voxels.astype(np.float64), grid.shape, step)
+        drawn = np.zeros(grid.shape, dtype=np.uint8)
+        drawn[rows[visible], cols[visible]] = 1
+        drawn = cv2.morphologyEx(drawn, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
+        if self.dilation:
+            drawn = cv2.dilate(drawn, np.ones((2 * self.dilation + 1,) * 2, np.uint8))
+        return cv2.resize(drawn, (shape[1], shape[0]), interpolation=cv2.INTER_NEAREST) > 0
+
+
+def _hull_grid(mask: Bool[np.ndarray, "h w"]) -> tuple:
+    """(``mask`` read every ``step``-th pixel so its long side is <= ``HULL_GRID``, ``step``)."""
+    step = max(1, int(np.ceil(max(mask.shape) / HULL_GRID)))
+    return mask[::step, ::step], step
 
 
 def drop_components_behind(

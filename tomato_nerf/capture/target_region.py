@@ -49,8 +49,12 @@ class TargetRegionOptions:
     min_ground_spread: float = 0.3
     """The ground's points must reach this far from the axis (90th percentile), and (nearly) every other point
     near the axis must lie above it: a floor around the plant, not the soil surface in its pot."""
-    box_margin: float = 0.08
-    """Grow the target box by this fraction of its size on every side (thin leaf tips have no SfM points)."""
+    box_margin: float = 0.3
+    """Grow the target box by this fraction of its size on every side: thin leaves have few SfM points, fewest in a
+    compressed video (tuning video seed 5: 276 target points, a box 0.39 x 0.47 x 0.70 orbit radii, and 5 % of the
+    true mask's pixels, 14 % on the worst frame, on rays missing the box with 0.08). The geometry masks' hull carves
+    what a wider box lets in (IoU, tuning videos 3 / 5, with the hull: margin 0.08 0.889 / 0.763, 0.2 0.893 / 0.828,
+    0.3 0.894 / 0.836)."""
     min_points: int = 30
     """Fewer target points than this: no region (the caller falls back to colour)."""
     min_turn_deg: float = 120.0
