@@ -1,0 +1,94 @@
+"""The geometry masks' hull (`TargetHull`): what every view puts in the box stays, what one view adds is carved."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from tomato_nerf.capture.geometry_masks import GeometryMaskOptions, TargetHull
+from tomato_nerf.capture.target_region import TargetRegion
+
+SIZE = (96, 128)  # rows, cols
+FOCAL = 110.0
+
+
+@dataclass
+class _Pose:
+    matrix_3x4: np.ndarray
+
+    def matrix(self) -> np.ndarray:
+        return self.matrix_3x4
+
+
+class _Pinhole:
+    def img_from_cam(self, points: np.ndarray) -> np.ndarray:
+        return FOCAL * points[:, :2] / points[:, 2:3] + np.array([SIZE[1] / 2, SIZE[0] / 2])
+
+
+@dataclass
+class _View:
+    """The two things `project_to_pixels` reads of a pycolmap image."""
+
+    name: str
+    pose: _Pose
+    camera: _Pinhole
+
+    def cam_from_world(self) -> _Pose:
+        return self.pose
+
+
+def _orbit(count: int = 16, radius: float = 3.0) -> list:
+    views = []
+    for k, angle in enumerate(np.linspace(0, 2 * np.pi, count, endpoint=False)):
+        centre = np.array([radius * np.cos(angle), radius * np.sin(angle), 0.6])
+        forward = -centre / np.linalg.norm(centre)
+        right = np.cross(forward, [0.0, 0.0, 1.0])
+        right /= np.linalg.norm(right)
+        down = np.cross(forward, right)
+        rotation = np.stack([right, down, forward])  # rows: camera x, y, z in the world
+        views.append(_View(f"view_{k:02d}.png", _Pose(np.concatenate([rotation, (-rotation @ centre)[:, None]], 1)), _Pinhole()))
+    return views
+
+
+def _sphere_mask(view: _View, centre: np.ndarray, radius: float) -> np.ndarray:
+    """Pixels whose ray meets the sphere (exact silhouette)."""
+    rows, cols = np.mgrid[: SIZE[0], : SIZE[1]]
+    rays_cam = np.stack([(cols + 0.5 - SIZE[1] / 2) / FOCAL, (rows + 0.5 - SIZE[0] / 2) / FOCAL, np.ones(SIZE)], -1)
+    rotation, translation = view.pose.matrix_3x4[:, :3], view.pose.matrix_3x4[:, 3]
+    origin = -rotation.T @ translation
+    rays = rays_cam @ rotation
+    rays /= np.linalg.norm(rays, axis=-1, keepdims=True)
+    to_centre = centre - origin
+    along = rays @ to_centre
+    return (along > 0) & (np.linalg.norm(to_centre) ** 2 - along**2 <= radius**2)
+
+
+def test_the_hull_keeps_the_object_every_view_sees_and_carves_each_views_own_blobs():
+    region = TargetRegion(origin=np.zeros(3), frame=np.eye(3), box_min=np.array([-0.6, -0.6, 0.0]),
+                          box_max=np.array([0.6, 0.6, 1.2]), ground=None, orbit_radius=3.0, num_points=100)
+    target = np.array([0.0, 0.0, 0.6])
+    views = _orbit()
+    generator = np.random.default_rng(3)
+    masks, truths, blobs = [], [], []
+    for view in views:
+        truth = _sphere_mask(view, target, 0.3)
+        # each view also labels a patch of 'floor' or 'neighbour' behind the box as plant, a different one each time
+        row, col = generator.integers(10, SIZE[0] - 10), generator.integers(10, SIZE[1] - 10)
+        rows, cols = np.mgrid[: SIZE[0], : SIZE[1]]
+        blob = ((rows - row) ** 2 + (cols - col) ** 2 <= 64) & ~truth
+        truths.append(truth)
+        blobs.append(blob)
+        masks.append(truth | blob)
+    hull = TargetHull.carve(region, views, iter(masks), GeometryMaskOptions(hull_resolution=48, hull_dilation=1))
+    kept_target, kept_blob = [], []
+    for view, truth, blob in zip(views, truths, blobs):
+        silhouette = hull.silhouette(view.name, SIZE)
+        kept_target.append(silhouette[truth].mean())
+        if blob.sum() > 20:
+            kept_blob.append(silhouette[blob].mean())
+    assert min(kept_target) >= 0.97  # the target is never carved
+    assert np.mean(kept_blob) <= 0.25  # what one view alone puts there is (blobs overlapping the target stay)
+    # with every view's blob in the agreement the answer stays the same: agreement 0.8 tolerates few mistakes
+    loose = TargetHull.carve(region, views, iter(masks), GeometryMaskOptions(hull_resolution=48, hull_agreement=0.05))
+    assert np.mean([loose.silhouette(v.name, SIZE)[b].mean() for v, b in zip(views, blobs) if b.sum() > 20]) > np.mean(kept_blob)
