@@ -68,9 +68,12 @@ class GeometryMaskOptions:
     hull_agreement: float = 0.8
     """A voxel of the box is the target's when this share of the views that see it have it inside their colour
     vote's mask (0: no hull). Tuning videos (H.264, seeds 3 and 5; the benchmark's are others), IoU mean / worst
-    frame without -> with the hull (agreement 0.8, 128 voxels, 3 px; box margin 0.3): 0.879 / 0.808 -> 0.894 /
-    0.854 and 0.805 / 0.661 -> 0.836 / 0.797; agreement 0.7: 0.889 / 0.846, 0.830 / 0.788; 0.9 carves thin
-    leaves (seed 5, box margin 0.08: 0.757 / 0.702 against 0.763 / 0.710 with 0.8)."""
+    frame without -> with the hull (agreement 0.8, 128 voxels, 3 px; box margin 0.3; no parts' test): 0.879 / 0.808
+    -> 0.899 / 0.862 and 0.805 / 0.661 -> 0.842 / 0.805. Other settings, by an exploratory script on the same SfM
+    models (mask and hull only): agreement 0.7 0.889 / 0.846 and 0.830 / 0.788 against 0.894 / 0.854 and 0.836 /
+    0.797 with 0.8; 0.9 carves thin leaves (seed 5, box margin 0.08: 0.757 / 0.702 against 0.763 / 0.710); 5 px of
+    growth 0.885 / 0.841, 0.825 / 0.786. Cost: the vote is run once more per frame and 128^3 voxels are projected
+    into every view (the benchmark's 40-frame 256 px captures: process-data 9-29 s longer, 74-106 s in all)."""
     hull_resolution: int = 128
     """Voxels per side of the box."""
     hull_dilation: int = 3

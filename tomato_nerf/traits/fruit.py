@@ -1,15 +1,16 @@
 """Fruit from the fruit-coloured points: open3d DBSCAN clusters, each fitted with a spheroid and kept when round.
 
-A cluster is a fruit when, after one refit on the points within ``INLIER_BAND`` of its surface (for a ripening
-colour, a sphere where the spheroid's aspect runs out of range: a small cap fixes a sphere, not an aspect), at least
+A cluster is a fruit when, after one refit on the points within ``INLIER_BAND`` of its surface, at least
 ``MIN_INLIER_SHARE`` of its points lie on it, the points surround its vertical axis (``MIN_AZIMUTH_BINS`` of 8
 azimuth sectors), its aspect (polar / equatorial) is fruit-like and its size is between a few point spacings and
 ``MAX_RADIUS_OF_HEIGHT`` of the plant's height, and not the piece of a bigger one (few points just outside it).
 Fruit that touch merge in one cluster: a cluster that fails is split by k-means (scipy) into the number of parts,
 2 to ``MAX_PARTS``, that gives the most fruit, and the parts that fail are clustered and split again, down to
-``MAX_SPLITS`` rounds. A fruit seen from few views (half hidden by leaves) is sparse and falls apart at the first
-radius: the points left over are clustered again with the larger radii of ``EPS_PASSES``. A fruit whose colour
-class holds only its lit side, or separate lit patches of it (a green fruit in the shade of its leaves), gives
+``MAX_SPLITS`` rounds; a ripening-coloured cluster that is still no fruit and cannot be split further is judged
+once more as a sphere (:func:`~tomato_nerf.traits.spheroid.fit_sphere`: a fruit seen only around its middle leaves
+the spheroid's aspect free; tried at every judgement instead, it let a truss of touching cherries pass as one).
+A fruit seen from few views (half hidden by leaves) is sparse and falls apart at the first radius: the points
+left over are clustered again with the larger radii of ``EPS_PASSES``. A fruit whose colour class holds only its lit side, or separate lit patches of it (a green fruit in the shade of its leaves), gives
 caps: clusters that pass every test but the sectors'. Last, the free points around each cap are judged as one
 (:func:`_grow_cap`).
 

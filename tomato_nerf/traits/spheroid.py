@@ -5,8 +5,8 @@ Linear start: ``A (x^2 + y^2) + B z^2 + C x + D y + E z = 1`` by least squares (
 and it needs no full coverage: the calyx cap of a fruit is missing from its colour segment); then
 scipy's ``least_squares`` with a soft-L1 loss on the radial residual ``a (rho - 1)``, ``rho`` the point's
 normalised radius, so a few stray points do not pull the fit. :func:`fit_sphere` is the same with ``c = a``: on a
-small cap of a fruit (one seen through its leaves) the aspect is ill-determined and the spheroid can run off to a
-needle, while the sphere's four parameters stay fixed by the cap's curvature.
+fruit seen only in part (its middle between leaves) the aspect is ill-determined and the spheroid can run off to a
+needle, while the sphere's four parameters stay fixed by the part's curvature.
 """
 
 from __future__ import annotations
