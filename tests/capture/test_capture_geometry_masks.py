@@ -1,8 +1,9 @@
 """process-data's default masks on a greenhouse-like capture: the target, not the floor, walls or look-alike neighbours.
 
 The pose-check tests' 28-view, 224 px orbit (tests/capture/conftest.py: seed 7, supersample 1) before a textured
-floor, walls and five neighbours of the same kind, processed once per session by the CLI. Measured before the
-target's hull (2026-12-15): geometry masks IoU 0.892 mean, 0.816 worst frame against the true target masks; 0.830 / 0.673 with one fit of the colour
+floor, walls and five neighbours of the same kind, processed once per session by the CLI. Measured: geometry
+masks IoU 0.929 mean, 0.887 worst frame against the true target masks with the target's hull (2026-12-18);
+before it 0.892 / 0.816; 0.830 / 0.673 with one fit of the colour
 vote (its plant samples hold stereo's halo of wall around the leaves), and with it the score moved between 0.83
 and 0.88 from run to run while RANSAC's ground plane did; sfm-colour masks of such a capture score 0.18 (they
 take the neighbours and the floor).
