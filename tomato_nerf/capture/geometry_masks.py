@@ -165,11 +165,11 @@ class GeometryMasker:
     def mask(self, name: str, image: np.ndarray) -> Bool[np.ndarray, "h w"]:
         """The target's mask of the frame ``name`` (see the module docstring, steps 3-5)."""
         image = _as_float(image)
-        score, _ = self.evidence[name].at(*image.shape[:2])
         mask = self.voted(name, image)
         if self.hull is not None:
             mask &= self.hull.silhouette(name, mask.shape)
         else:
+            score, _ = self.evidence[name].at(*image.shape[:2])
             mask = drop_components_behind(mask, score, self.options.min_component_score, self.options.plant_score)
         mask = morphology.remove_small_objects(mask, max_size=int(self.options.speck_fraction * mask.size))
         return morphology.remove_small_holes(mask, max_size=int(self.options.colour.hole_fraction * mask.size) + 1)

@@ -35,6 +35,14 @@ class Spheroid:
         return (self.equatorial_radius**2 * self.polar_radius) ** (1.0 / 3.0)
 
 
+def _conditioned(points: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
+    """(origin, scale, (points - origin) / scale): centred on their mean, the farthest at distance 1, so a fit is the
+    same in any unit."""
+    origin = points.mean(axis=0)
+    scale = float(np.linalg.norm(points - origin, axis=1).max()) or 1.0
+    return origin, scale, (points - origin) / scale
+
+
 def _linear_start(points: np.ndarray) -> np.ndarray | None:
     """(cx, cy, cz, a, c) from the algebraic fit, or None when it is not an ellipsoid."""
     x, y, z = points.T
@@ -83,9 +91,7 @@ def fit_spheroid(points: Float[np.ndarray, "n 3"], robust: bool = True, max_poin
     points = np.asarray(points, dtype=np.float64)
     if len(points) < 10:
         return None
-    origin = points.mean(axis=0)
-    scale = float(np.linalg.norm(points - origin, axis=1).max()) or 1.0
-    local = (points - origin) / scale  # conditioned: the fit is the same in any unit
+    origin, scale, local = _conditioned(points)
     start = _linear_start(local)
     if start is None or not np.all(np.isfinite(start)) or max(start[3], start[4]) > 20:
         return None  # no ellipsoid through them (a flat patch, a line)
@@ -124,9 +130,7 @@ def fit_sphere(points: Float[np.ndarray, "n 3"], max_points: int = 2000) -> Sphe
     points = np.asarray(points, dtype=np.float64)
     if len(points) < 10:
         return None
-    origin = points.mean(axis=0)
-    scale = float(np.linalg.norm(points - origin, axis=1).max()) or 1.0
-    local = (points - origin) / scale
+    origin, scale, local = _conditioned(points)
     design = np.concatenate([np.sum(local * local, axis=1, keepdims=True), local], axis=1)
     coef, *_ = np.linalg.lstsq(design, np.ones(len(local)), rcond=None)
     if coef[0] <= 0:
