@@ -45,6 +45,14 @@ from tomato_nerf.capture.target_region import TargetRegion, TargetRegionOptions,
 from tomato_nerf.progress import progress_bar
 
 
+MASK_HOLE_FRACTION = 0.0001
+"""Holes of the geometry masks smaller than this fraction of the frame are filled (6 px at 256 x 256: specular
+spots); the sfm-colour masks fill up to 0.0005. Larger fills close the true gaps between leaflets, where the
+wall or a neighbour shows through (84 % of the tuning video 5's false plant pixels lie within 2 px of the true
+edge, with 3 px of hull growth): 0.0005 -> 0.0001, on top of the 1 px hull growth, IoU mean 0.853 -> 0.856 (video 5); 0 -> 0.860, kept at
+0.0001 so a glint on a leaf does not punch a hole through it."""
+
+
 @dataclass
 class GeometryMaskOptions:
     """Settings of the geometry-first masks (see the module docstring)."""
@@ -76,9 +84,13 @@ class GeometryMaskOptions:
     into every view (the benchmark's 40-frame 256 px captures: process-data 9-29 s longer, 74-106 s in all)."""
     hull_resolution: int = 128
     """Voxels per side of the box."""
-    hull_dilation: int = 3
+    hull_dilation: int = 1
     """The hull's silhouette is closed by 3 px and grown by this many px (at a grid of at most
-    ``HULL_GRID`` px on the long side) before it cuts the mask: voxels are coarser than leaf edges."""
+    ``HULL_GRID`` px on the long side) before it cuts the mask: voxels are coarser than leaf edges. Grown more, it
+    keeps what is seen through the gaps between the target's leaves (a neighbour straight behind, the wall): with
+    ``MASK_HOLE_FRACTION``, 3 px -> 1 px took the tuning captures (video 5, video 3, random images 5, regular images
+    3; the benchmark's are others) from 0.842 / 0.808, 0.899 / 0.862, 0.910 / 0.884, 0.919 / 0.897 IoU mean / worst
+    frame to 0.856 / 0.824, 0.906 / 0.879, 0.919 / 0.905, 0.921 / 0.907 (2 px: 0.847 on video 5, hull alone)."""
     plant_sample_agreement: float = 0.8
     """The vote is fitted twice: the second time a plant sample is kept only where the first vote's plant fraction
     is at least this (0: one fit). Stereo's plant samples include a halo of wall and floor around leaves and fruit
@@ -90,7 +102,7 @@ class GeometryMaskOptions:
     on regular 5); a pure stereo x colour vote, stereo deciding the doubtful colours: worse."""
     region: tyro.conf.Suppress[TargetRegionOptions] = field(default_factory=TargetRegionOptions)
     stereo: tyro.conf.Suppress[RegionStereoOptions] = field(default_factory=RegionStereoOptions)
-    colour: tyro.conf.Suppress[SfmMaskOptions] = field(default_factory=SfmMaskOptions)
+    colour: tyro.conf.Suppress[SfmMaskOptions] = field(default_factory=lambda: SfmMaskOptions(hole_fraction=MASK_HOLE_FRACTION))
     """k of the colour vote, edge refinement and hole filling."""
 
     def region_options(self) -> TargetRegionOptions:
