@@ -39,6 +39,7 @@ scenes:
   synth-cherry-256-s22: {kind: synth, plant: cherry, views: 100, resolution: 256, seed: 22}
   synth-tomato-256-s31: {kind: synth, plant: tomato, views: 100, resolution: 256, seed: 31}
   synth-cherry-256-s31: {kind: synth, plant: cherry, views: 100, resolution: 256, seed: 31}
+  synth-cherry-256-s32: {kind: synth, plant: cherry, views: 100, resolution: 256, seed: 32}
   capture-near-random-s101: {kind: capture, capture: near-random-images, seed: 101}
   capture-near-random-s102: {kind: capture, capture: near-random-images, seed: 102}
   lego-100: {kind: lego, resolution: 100}

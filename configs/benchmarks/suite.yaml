@@ -139,8 +139,8 @@ blocks:
       - {scene: capture-near-random-s102, tag: chain}
       - {scene: capture-near-random-s101, tag: chain}
 
-  # issue 14: the plants the export settings and the fruit finder are tuned on (seed 31), trained as the traits block
-  # trains (10 minutes), kept apart from the plants it reports
+  # issue 14: the plants the export settings and the fruit finder are tuned on (seed 31; a second cherry, 32, for its
+  # crowded trusses), trained as the traits block trains (10 minutes), kept apart from the plants it reports
   - name: traits-tuning
     description: "issue 14: tomato-nerf-fast runs kept to choose the exporter's settings on (python -m benchmarks.depth_fraction)"
     results: traits_tuning.jsonl
@@ -149,6 +149,7 @@ blocks:
     runs:
       - {scene: synth-tomato-256-s31, budget_s: 600, tag: tuning}
       - {scene: synth-cherry-256-s31, budget_s: 600, tag: tuning}
+      - {scene: synth-cherry-256-s32, budget_s: 600, tag: tuning}
 
   - name: traits-budgets
     description: "issue 14: the same traits at 2.5 and 5 minutes on the first plant of each kind (the speed/accuracy trade)"
