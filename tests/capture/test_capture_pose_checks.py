@@ -184,8 +184,53 @@ def test_photo_set_breaking_off_passes_but_a_video_does_not():
     the same poses as a video are a jump."""
     rng = np.random.default_rng(12)
     c2w = np.concatenate([_orbit(36), np.stack([look_at(np.array([0.3, 0.3 + 0.1 * k, 0.5]), np.zeros(3)) for k in range(3)])])
-    assert check_poses(_cameras(c2w, rng), is_video=False).passed
+    report = check_poses(_cameras(c2w, rng), is_video=False)
+    assert report.passed and report.off_path == [36, 37, 38]  # the close-ups are left out, the orbit kept
     assert _failed(check_poses(_cameras(c2w, rng), is_video=True)) == ["smooth_motion"]
+
+
+def test_photos_registered_onto_a_look_alike_at_the_ends_are_left_out():
+    """Measured on the benchmark's regular-texture seed 101 (8 copies of the target every 45 deg): photos 0 and 37-39
+    of an orbit in 9 deg steps were registered 90 deg further round; every check passed. Their breaks lie within the
+    ends a photo path may break off in, so the model passes, without them."""
+    rng = np.random.default_rng(14)
+    azimuth = np.radians(9.0 * np.arange(40) + np.where((np.arange(40) == 0) | (np.arange(40) >= 37), 90.0, 0.0))
+    c2w = np.stack([look_at(np.array([np.cos(a), np.sin(a), 0.2]), np.zeros(3)) for a in azimuth])
+    report = check_poses(_cameras(c2w, rng), is_video=False)
+    assert report.passed and report.off_path == [0, 37, 38, 39], report.rows()
+    assert "4 photos at the ends break off the path (frames 0, 37, 38, 39)" in report.checks[2].message
+    assert check_poses(_cameras(_orbit(), rng), is_video=False).off_path == []  # an unbroken orbit keeps every photo
+
+
+def test_off_path_photos_are_deregistered_and_too_few_left_is_one_error(tmp_path):
+    """run_sfm's last step: the photos the checks leave out lose their pose (the summary's kept model says so); when
+    fewer than the registered share needed are left, one InputError line."""
+    from tomato_nerf.capture import sfm
+    from tomato_nerf.capture.pose_checks import PoseCheck, PoseCheckReport
+    from tomato_nerf.errors import InputError
+
+    class Image:
+        def __init__(self, name, frame_id):
+            self.name, self.frame_id, self.has_pose = name, frame_id, True
+
+    class Model:
+        def __init__(self, count):
+            self.images = {k: Image(f"frame_{k:05d}.png", 100 + k) for k in range(count)}
+
+        def deregister_frame(self, frame_id):
+            self.images[frame_id - 100].has_pose = False
+
+        def num_reg_images(self):
+            return sum(image.has_pose for image in self.images.values())
+
+    names = [f"frame_{k:05d}.png" for k in range(40)]
+    report = PoseCheckReport(checks=[PoseCheck("smooth_motion", 0.0, 0.15, True, "", off_path=[0, 37, 38, 39])])
+    model, attempts = Model(40), ["default exhaustive: 40/40 registered"]
+    sfm._leave_out_off_path(model, report, names, 32, attempts, tmp_path)
+    assert model.num_reg_images() == 36 and not model.images[0].has_pose and model.images[1].has_pose
+    assert attempts[-1].startswith("default exhaustive") and "left out 4 photos" in attempts[-1] and "36/40" in attempts[-1]
+    with pytest.raises(InputError, match="leaving 36 of 40 .37 needed"):
+        sfm._leave_out_off_path(Model(40), report, names, 37, ["kept"], tmp_path)
 
 
 def test_photo_set_folded_onto_itself_fails():

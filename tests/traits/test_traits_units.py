@@ -169,3 +169,23 @@ def test_a_ripening_band_is_a_fruit_and_a_green_one_needs_its_spheroid():
         ripe += 1
         green += len(find_fruit(band, 0.0015, plant_height=0.8))
     assert ripe == 10 and green <= 5
+
+
+def test_two_touching_ripening_bands_split_into_two_spheres():
+    """Two fruit of one truss seen only around their middles, touching: k-means splits them, and each part is judged
+    as a sphere when its spheroid runs off (ripening colours); without the sphere most parts are no fruit."""
+    from scipy.spatial import cKDTree
+
+    from tomato_nerf.traits.fruit import _partition
+
+    whole = {False: 0, True: 0}
+    for seed in range(10):
+        rng = np.random.default_rng(seed)
+        points = np.concatenate([_equatorial_band([0.1, 0.2, 0.3], 0.012, 0.1, 300, 0.0006, rng),
+                                 _equatorial_band([0.1245, 0.2, 0.3], 0.012, 0.1, 300, 0.0006, rng)])
+        for sphere in (False, True):
+            parts = _partition(points, 0.0015, 0.08, (points, cKDTree(points)), [], sphere=sphere)
+            fruit = [verdict[0] for _, verdict in parts if verdict is not None]
+            assert all(abs(f.equatorial_radius - 0.012) < 5e-4 for f in fruit)
+            whole[sphere] += len(fruit)
+    assert whole[True] >= 17 and whole[False] <= 8

@@ -19,7 +19,7 @@ measurements (see the constants):
     more than :data:`TURN_NEEDS_SPAN_DEG` cannot have collinear centres (cameras on a line looking at one
     region see it from within a half-plane); a linear sweep with little turning passes.
 ``smooth_motion`` (video, or an image set whose file order follows the path: then breaks near its ends are
-    allowed) consecutive frames move smoothly: no change of velocity or
+    allowed, and the photos beyond them are left out of the model) consecutive frames move smoothly: no change of velocity or
     angular velocity (per frame of index gap) beyond :data:`JUMP_FACTOR` times the 75th percentile speed, and
     the path does not fold back (successive steps turning by more than 120 deg) at more than
     :data:`MAX_FOLD_FRACTION` of the frames.
@@ -149,6 +149,9 @@ class PoseCheck:
     passed: bool
     message: str
     """One line: what was measured and, on failure, what it means."""
+    off_path: List[int] = field(default_factory=list)
+    """Capture-order indices of the frames this check leaves out of a passing model (``smooth_motion``: the
+    photos beyond a break at the ends of the path)."""
 
 
 @dataclass
@@ -164,6 +167,11 @@ class PoseCheckReport:
         return all(check.passed for check in self.checks)
 
     @property
+    def off_path(self) -> List[int]:
+        """Capture-order indices of the frames the checks leave out (see :attr:`PoseCheck.off_path`)."""
+        return sorted({index for check in self.checks for index in check.off_path})
+
+    @property
     def first_failure(self) -> Optional[PoseCheck]:
         return next((check for check in self.checks if not check.passed), None)
 
@@ -177,7 +185,7 @@ class PoseCheckReport:
         return cls(checks=[PoseCheck(**check) for check in record["checks"]], focus=record.get("focus"))
 
     def record(self) -> Dict[str, Any]:
-        """JSON-able: {"passed", "focus", "checks": [{name, value, threshold, passed, message}]}."""
+        """JSON-able: {"passed", "focus", "checks": [{name, value, threshold, passed, message, off_path}]}."""
         return {
             "passed": self.passed,
             "focus": self.focus,
@@ -278,7 +286,12 @@ def check_smooth_motion(cameras: CameraSet, photos: bool = False) -> PoseCheck:
     spike, a frame off a path that its neighbours continue (``|c_{j+2} - c_j|`` and the rotation
     ``R_j -> R_{j+2}`` per frame within 1.5x the usual step): a wrongly registered view. No fold-back test.
     Measured on a regular-texture orbit (40 views, plain SIFT, 1 thread): a model folded onto itself by the
-    scene's 4-fold symmetry (rotation errors 45 deg) breaks at frames 8 and 28 of 40 and passes every other check."""
+    scene's 4-fold symmetry (rotation errors 45 deg) breaks at frames 8 and 28 of 40 and passes every other check.
+    The photos beyond an allowed break are not trusted: they are the check's ``off_path`` frames (those outside the
+    longest unbroken run), which :func:`tomato_nerf.capture.sfm.run_sfm` leaves out. Measured on the benchmark's
+    regular-texture seed 101 (8 copies of the target every 45 deg): frames 1 and 38-40 of 40 were registered onto a
+    look-alike, 90 deg round the orbit (83 deg rotation error, every check passed); the other 36 held 97 % of their
+    views within 1 deg and 1 %."""
     from scipy.spatial.transform import Rotation
 
     order = np.arange(len(cameras.centres)) if cameras.order is None else np.asarray(cameras.order)
@@ -297,6 +310,7 @@ def check_smooth_motion(cameras: CameraSet, photos: bool = False) -> PoseCheck:
         rotation_change / max(JUMP_FACTOR * np.percentile(turn, 75), JUMP_MIN_ROTATION_DEG),
     )
     jumps = badness > 1.0
+    off_path: List[int] = []
     if photos:
         skip_gap = (gap[:-1] + gap[1:])[:, 0]
         skip_move = np.linalg.norm(cameras.centres[2:] - cameras.centres[:-2], axis=1) / skip_gap
@@ -305,6 +319,7 @@ def check_smooth_motion(cameras: CameraSet, photos: bool = False) -> PoseCheck:
         continues = (skip_move <= 1.5 * np.percentile(speed, 75)) & (skip_turn <= 1.5 * np.percentile(turn, 75) + JUMP_MIN_ROTATION_DEG)
         position = np.arange(1, len(order) - 1) / (len(order) - 1)
         counts = continues | ((position > PHOTO_BREAK_ENDS) & (position < 1 - PHOTO_BREAK_ENDS))
+        off_path = _beyond_breaks(order, jumps & ~counts, speed, turn)
         jumps &= counts
         badness = np.where(counts, badness, 0.0)
     moving = speed > 0.25 * np.median(speed)
@@ -321,7 +336,22 @@ def check_smooth_motion(cameras: CameraSet, photos: bool = False) -> PoseCheck:
         message += f"; the camera path jumps at frame {int(order[worst + 1])}"
     elif not passed:
         message += "; the path folds back on itself"
-    return PoseCheck("smooth_motion", float(jumps.sum() + fold_fraction), MAX_FOLD_FRACTION, passed, message)
+    if off_path:
+        message += f"; {len(off_path)} photos at the ends break off the path (frames {', '.join(str(k) for k in off_path)}): left out"
+    return PoseCheck("smooth_motion", float(jumps.sum() + fold_fraction), MAX_FOLD_FRACTION, passed, message, off_path)
+
+
+def _beyond_breaks(order: np.ndarray, excused: np.ndarray, speed: np.ndarray, turn: np.ndarray) -> List[int]:
+    """Capture-order indices of the frames outside the longest run of the path unbroken by ``excused`` jumps
+    (``excused[j]``: the velocity change between steps j and j + 1; the break is the faster of the two steps,
+    speed and turn against their 75th percentiles)."""
+    if not excused.any():
+        return []
+    size = speed / max(np.percentile(speed, 75), 1e-12) + turn / max(np.percentile(turn, 75), 1e-12)
+    cuts = sorted({int(j if size[j] >= size[j + 1] else j + 1) for j in np.nonzero(excused)[0]})
+    bounds = [0] + [k + 1 for k in cuts] + [len(order)]
+    start, stop = max(zip(bounds[:-1], bounds[1:]), key=lambda run: run[1] - run[0])
+    return [int(order[k]) for k in range(len(order)) if not start <= k < stop]
 
 
 def check_central_points(cameras: CameraSet, focus: np.ndarray) -> Optional[PoseCheck]:

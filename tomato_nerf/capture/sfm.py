@@ -395,6 +395,29 @@ def _check_repeatable(best, image_dir: Path, names: Sequence[str], work_dir: Pat
         )
 
 
+def _leave_out_off_path(model, report: PoseCheckReport, names: Sequence[str], need: int, attempts: List[str], source: Path) -> None:
+    """Deregister the frames the checks do not trust (:attr:`PoseCheckReport.off_path`: photos beyond a break at the
+    ends of the path, e.g. views registered onto a look-alike plant); InputError when fewer than ``need`` are left."""
+    dropped = {names[index] for index in report.off_path}
+    if not dropped:
+        return
+    for image in model.images.values():
+        if image.name in dropped and image.has_pose:
+            model.deregister_frame(image.frame_id)
+    line = (f"left out {len(dropped)} photos whose poses break off the path at its ends ({', '.join(sorted(dropped))}; "
+            f"a repetitive scene can register a view onto a look-alike): {model.num_reg_images()}/{len(names)} registered")
+    attempts[-1] += f"; {line}"  # the model kept is the last entry
+    CONSOLE.log(f"[yellow]SfM: {line}[/yellow]")
+    if model.num_reg_images() < need:
+        raise InputError(
+            f"SfM poses are not the capture: {len(dropped)} photos at the ends of the path break off the orbit the "
+            f"others follow, leaving {model.num_reg_images()} of {len(names)} ({need} needed)",
+            path=source,
+            fix="name the photos in the order they were taken, film closer with more overlap, or put non-repeating "
+            "texture (a patterned cloth, newspaper) around the pot",
+        )
+
+
 def _registration_problem(models: Dict[int, object], total: int, need: int) -> Optional[str]:
     """None when the largest model has ``need`` images, else what went wrong."""
     best = max(models.values(), key=lambda r: r.num_reg_images()) if models else None
@@ -460,6 +483,7 @@ def run_sfm(
             if options.pose_checks and options.refine_near_background and near_background_fraction(best) >= NEAR_BACKGROUND_FRACTION:
                 best, report = _refine_near_background(best, report, image_dir, names, work_dir, is_video, options, attempts,
                                                        strategy.strict, source)
+            _leave_out_off_path(best, report, names, need, attempts, source or image_dir)
             return SfmResult(reconstruction=best, num_images=len(names), num_models=len(models), checks=report, attempts=attempts)
     failure = first_report.first_failure if first_report is not None else None
     if failure is None:  # no attempt registered enough images

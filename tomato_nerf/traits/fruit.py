@@ -6,8 +6,8 @@ azimuth sectors), its aspect (polar / equatorial) is fruit-like and its size is 
 ``MAX_RADIUS_OF_HEIGHT`` of the plant's height, and not the piece of a bigger one (few points just outside it).
 Fruit that touch merge in one cluster: a cluster that fails is split by k-means (scipy) into the number of parts,
 2 to ``MAX_PARTS``, that gives the most fruit, and the parts that fail are clustered and split again, down to
-``MAX_SPLITS`` rounds; a ripening-coloured cluster that is still no fruit and cannot be split further is judged
-once more as a sphere (:func:`~tomato_nerf.traits.spheroid.fit_sphere`: a fruit seen only around its middle leaves
+``MAX_SPLITS`` rounds; a ripening-coloured part of a split, or cluster that is still no fruit and cannot be split
+further, is judged once more as a sphere (:func:`~tomato_nerf.traits.spheroid.fit_sphere`: a fruit seen only around its middle leaves
 the spheroid's aspect free; tried at every judgement instead, it let a truss of touching cherries pass as one).
 A fruit seen from few views (half hidden by leaves) is sparse and falls apart at the first radius: the points
 left over are clustered again with the larger radii of ``EPS_PASSES``. A fruit whose colour class holds only its lit side, or separate lit patches of it (a green fruit in the shade of its leaves), gives
@@ -167,9 +167,13 @@ def _radial(fit: Spheroid, points: np.ndarray) -> np.ndarray:
     return fit.equatorial_radius * (rho - 1.0)
 
 
-def _partition(points: np.ndarray, spacing: float, max_radius: float, context, caps: list) -> list[tuple[np.ndarray, Optional[tuple]]]:
+def _partition(points: np.ndarray, spacing: float, max_radius: float, context, caps: list,
+               sphere: bool = False) -> list[tuple[np.ndarray, Optional[tuple]]]:
     """Split a cluster of touching fruit: k-means (scipy, seeded) for k = 2 .. ``MAX_PARTS``, keeping the k whose
-    parts are judged fruit most often (the smaller k on a tie). Returns each part's indices and its verdict."""
+    parts are judged fruit most often (the smaller k on a tie). Returns each part's indices and its verdict.
+    ``sphere`` (ripening colours): a part whose spheroid is no fruit's shape is judged as a sphere, as an
+    unsplittable cluster is (a part is one fruit's worth of points, split already: on the second tuning cherry,
+    seed 32, 35 -> 36 of 45 fruit matched, the other tuning plants and the traits block's plants unchanged)."""
     from scipy.cluster.vq import kmeans2
 
     best: list[tuple[np.ndarray, Optional[tuple]]] = []
@@ -178,7 +182,7 @@ def _partition(points: np.ndarray, spacing: float, max_radius: float, context, c
         _, labels = kmeans2(points, k, seed=np.random.default_rng(k), minit="++")
         parts = [np.flatnonzero(labels == side) for side in range(k)]
         parts = [part for part in parts if len(part)]
-        verdicts = [_judge(points[part], spacing, max_radius, context, caps) if len(part) >= MIN_POINTS else None
+        verdicts = [_judge(points[part], spacing, max_radius, context, caps, sphere=sphere) if len(part) >= MIN_POINTS else None
                     for part in parts]
         score = sum(v is not None for v in verdicts)
         if score > best_score:
@@ -233,7 +237,7 @@ def find_fruit(
                 found.append(FoundFruit(fit, member[inliers]))
                 free[member[inliers]] = False
             elif not unsplittable:
-                for part, part_verdict in _partition(points[member], spacing, max_radius, context, caps):
+                for part, part_verdict in _partition(points[member], spacing, max_radius, context, caps, ripening):
                     if part_verdict is not None:
                         fit, inliers = part_verdict
                         found.append(FoundFruit(fit, member[part][inliers]))
