@@ -336,6 +336,7 @@ def check_smooth_motion(cameras: CameraSet, photos: bool = False) -> PoseCheck:
         message += f"; the camera path jumps at frame {int(order[worst + 1])}"
     elif not passed:
         message += "; the path folds back on itself"
+    off_path = off_path if passed else []  # a failed model is not kept: nothing to leave out of it
     if off_path:
         message += f"; {len(off_path)} photos at the ends break off the path (frames {', '.join(str(k) for k in off_path)}): left out"
     return PoseCheck("smooth_motion", float(jumps.sum() + fold_fraction), MAX_FOLD_FRACTION, passed, message, off_path)
