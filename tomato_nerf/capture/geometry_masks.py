@@ -49,8 +49,8 @@ MASK_HOLE_FRACTION = 0.0001
 """Holes of the geometry masks smaller than this fraction of the frame are filled (6 px at 256 x 256: specular
 spots); the sfm-colour masks fill up to 0.0005. Larger fills close the true gaps between leaflets, where the
 wall or a neighbour shows through (84 % of the tuning video 5's false plant pixels lie within 2 px of the true
-edge, with 3 px of hull growth): 0.0005 -> 0.0001, on top of the 1 px hull growth, IoU mean 0.853 -> 0.856 (video 5); 0 -> 0.860, kept at
-0.0001 so a glint on a leaf does not punch a hole through it."""
+edge, with 3 px of hull growth). 0.0005 -> 0.0001 on top of the 1 px hull growth: IoU mean 0.853 -> 0.856 on
+video 5 (0: 0.860; kept at 0.0001 so a glint on a leaf does not punch a hole through it)."""
 
 
 @dataclass

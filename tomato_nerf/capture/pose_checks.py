@@ -19,8 +19,8 @@ measurements (see the constants):
     more than :data:`TURN_NEEDS_SPAN_DEG` cannot have collinear centres (cameras on a line looking at one
     region see it from within a half-plane); a linear sweep with little turning passes.
 ``smooth_motion`` (video, or an image set whose file order follows the path: then breaks near its ends are
-    allowed, and the photos beyond them are left out of the model) consecutive frames move smoothly: no change of velocity or
-    angular velocity (per frame of index gap) beyond :data:`JUMP_FACTOR` times the 75th percentile speed, and
+    allowed, and the photos beyond them are left out of the model) consecutive frames move smoothly: no change of
+    velocity or angular velocity (per frame of index gap) beyond :data:`JUMP_FACTOR` times the 75th percentile speed, and
     the path does not fold back (successive steps turning by more than 120 deg) at more than
     :data:`MAX_FOLD_FRACTION` of the frames.
 ``central_points`` the SfM points around ``p`` are a shared multi-view structure: at least
@@ -289,8 +289,8 @@ def check_smooth_motion(cameras: CameraSet, photos: bool = False) -> PoseCheck:
     scene's 4-fold symmetry (rotation errors 45 deg) breaks at frames 8 and 28 of 40 and passes every other check.
     The photos beyond an allowed break are not trusted: they are the check's ``off_path`` frames (those outside the
     longest unbroken run), which :func:`tomato_nerf.capture.sfm.run_sfm` leaves out. Measured on the benchmark's
-    regular-texture seed 101 (8 copies of the target every 45 deg): frames 1 and 38-40 of 40 were registered onto a
-    look-alike, 90 deg round the orbit (83 deg rotation error, every check passed); the other 36 held 97 % of their
+    regular-texture seed 101 (8 copies of the target every 45 deg): the first photo and the last three of 40 were
+    registered onto a look-alike, 90 deg round the orbit (83 deg rotation error, every check passed); the other 36 held 97 % of their
     views within 1 deg and 1 %."""
     from scipy.spatial.transform import Rotation
 

@@ -7,8 +7,9 @@ azimuth sectors), its aspect (polar / equatorial) is fruit-like and its size is 
 Fruit that touch merge in one cluster: a cluster that fails is split by k-means (scipy) into the number of parts,
 2 to ``MAX_PARTS``, that gives the most fruit, and the parts that fail are clustered and split again, down to
 ``MAX_SPLITS`` rounds; a ripening-coloured part of a split, or cluster that is still no fruit and cannot be split
-further, is judged once more as a sphere (:func:`~tomato_nerf.traits.spheroid.fit_sphere`: a fruit seen only around its middle leaves
-the spheroid's aspect free; tried at every judgement instead, it let a truss of touching cherries pass as one).
+further, is judged once more as a sphere (:func:`~tomato_nerf.traits.spheroid.fit_sphere`: a fruit seen only around
+its middle leaves the spheroid's aspect free; tried at every judgement instead, it let a truss of touching cherries
+pass as one).
 A fruit seen from few views (half hidden by leaves) is sparse and falls apart at the first radius: the points
 left over are clustered again with the larger radii of ``EPS_PASSES``. A fruit whose colour class holds only its lit side, or separate lit patches of it (a green fruit in the shade of its leaves), gives
 caps: clusters that pass every test but the sectors'. Last, the free points around each cap are judged as one
