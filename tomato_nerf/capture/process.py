@@ -44,6 +44,7 @@ from tomato_nerf.capture.sfm_masks import orbit_frame
 from tomato_nerf.capture.target_region import TargetRegion, camera_azimuths, find_target_region
 from tomato_nerf.capture.output_folder import RECORD_NAME
 from tomato_nerf.capture.pose_checks import PoseCheckReport
+from tomato_nerf.capture.view_graph import LOOKALIKE_SHARE
 from tomato_nerf.point_cloud_io import read_ply
 
 MaskMethod = Literal["geometry", "sfm-colour", "plant", "none"]
@@ -108,6 +109,9 @@ class ProcessSummary:
     """The SfM pose checks (:meth:`tomato_nerf.capture.pose_checks.PoseCheckReport.record`)."""
     sfm_attempts: List[str] = field(default_factory=list)
     """The SfM strategies tried, in order, with why each earlier one was rejected."""
+    view_graph: Optional[Dict[str, Any]] = None
+    """Matched pairs the first passing SfM model contradicted (:class:`tomato_nerf.capture.view_graph.ViewGraphReport`:
+    look-alike views, dropped before mapping again); None with --no-pose-checks."""
 
     @property
     def pose_check_rows(self) -> List[Tuple[str, str]]:
@@ -153,6 +157,14 @@ class ProcessSummary:
             table.add_row("SfM model kept", self.sfm_attempts[-1])
         for name, text in self.pose_check_rows:
             table.add_row(name, text)
+        if self.view_graph is not None:
+            graph = self.view_graph
+            table.add_row(
+                "matched pairs consistent with the poses",
+                f"{graph['pairs_checked'] - len(graph['contradicted'])} of {graph['pairs_checked']} "
+                f"({100 * graph['inlier_share']:.1f} % of the matches in look-alike pairs"
+                + (", dropped and mapped again)" if graph["inlier_share"] >= LOOKALIKE_SHARE else ")"),
+            )
         if self.mask_coverage is not None:
             text = f"{100 * self.mask_coverage:.1f} % of pixels ({self.mask_method})"
             if self.mask_coverage_range is not None:
@@ -471,6 +483,7 @@ def process_frames(
         mask_note=masks.note,
         pose_checks=result.checks.record() if result.checks.checks else None,
         sfm_attempts=list(result.attempts),
+        view_graph=asdict(result.view_graph) if result.view_graph is not None else None,
     )
     record.update(
         summary=asdict(summary), frames={name: sources[name] for name in registered}, masks_per_frame=masks.per_frame

@@ -5,7 +5,9 @@ with one shared camera, feature matching (sequential for video frames, exhaustiv
 sets), incremental mapping; the model with the most registered images is kept. Its poses then go through
 the sanity checks of :mod:`tomato_nerf.capture.pose_checks` (repetitive texture can give a wrong model with a
 good reprojection error); when they fail, SfM is retried with the strategies of :func:`strategies`, and when
-every attempt fails the run stops with an InputError naming the problem. The result is
+every attempt fails the run stops with an InputError naming the problem. A model that passes is held against
+the matched pairs (:mod:`tomato_nerf.capture.view_graph`): when look-alike views of a repetitive scene were
+matched, those pairs are dropped and the rest mapped twice; the two mappings must agree. The result is
 written as nerfstudio's ``transforms.json`` with ``nerfstudio.process_data.colmap_utils.colmap_to_json``
 (OPENCV intrinsics and distortion kept, OpenGL camera axes, ``applied_transform``), its sparse
 points as ``sparse_pc.ply`` and, optionally, per-image sparse depth (:func:`write_sparse_depth`).
@@ -25,6 +27,7 @@ import numpy as np
 from tomato_nerf.capture.pose_checks import (
     AGREE_POSITION_FRACTION, AGREE_ROTATION_DEG, MIN_AGREEMENT, CameraSet, PoseCheckReport, check_poses, pose_agreement,
 )
+from tomato_nerf.capture.view_graph import ViewGraphReport, contradicted_pairs, drop_pairs
 from tomato_nerf.progress import CONSOLE, progress_bar, step
 from tomato_nerf.errors import InputError
 
@@ -117,6 +120,8 @@ class SfmResult:
     """The pose checks of the chosen model (empty with --no-pose-checks)."""
     attempts: List[str] = field(default_factory=list)
     """The strategies that ran, in order, each with its outcome (the last one is the chosen model's)."""
+    view_graph: Optional[ViewGraphReport] = None
+    """The matched pairs the first passing model contradicted (look-alike views; None with --no-pose-checks)."""
 
     @property
     def num_registered(self) -> int:
@@ -395,6 +400,54 @@ def _check_repeatable(best, image_dir: Path, names: Sequence[str], work_dir: Pat
         )
 
 
+LOOKALIKE_MAPPINGS = (("4 px point filter", False, 0), (f"{STRICT_MAX_REPROJ_PX:g} px point filter", True, 1))
+"""The two mappings of a look-alike capture's remaining pairs: (label, strict point filter, mapper seed offset)."""
+
+
+def _remap_without_lookalikes(graph: ViewGraphReport, image_dir: Path, names: Sequence[str], work_dir: Path, is_video: bool,
+                              options: SfmOptions, attempts: List[str], need: int, source: Path):
+    """Drop the pairs the model contradicts (:mod:`tomato_nerf.capture.view_graph`) and map the rest twice, with the
+    4 px and the 2 px point filter and different mapper seeds. Both must register ``need`` views and pass the
+    checks (else None: the next strategy runs) and agree (:func:`pose_agreement`), else InputError: with look-alike
+    views the matches that are left may not pin the poses down (measured on a regular-texture orbit, seed 102:
+    the 4 px and 2 px mappings held 27.5 % and 67.5 % of the views within 1 deg / 1 %, focal +9.7 / +5.7 %).
+    The 2 px model is kept (the more accurate one where both agree)."""
+    import pycolmap
+
+    drop_pairs(work_dir / "database.db", graph.contradicted)
+    kept = []
+    for label, strict, seed_offset in LOOKALIKE_MAPPINGS:
+        seed = options.seed + seed_offset
+        pycolmap.set_random_seed(seed)
+        with _colmap_log(options.verbose):
+            models = _map(work_dir / "database.db", image_dir, work_dir, len(names), replace(options, seed=seed), strict=strict)
+        problem = _registration_problem(models, len(names), need)
+        model = max(models.values(), key=lambda r: r.num_reg_images()) if problem is None else None
+        report = check_poses(model, is_video, names) if model is not None else None
+        outcome = problem or _outcome(model, len(names), report)
+        line = f"look-alike views: {len(graph.contradicted)} contradicted pairs dropped, mapped again ({label}, mapper seed {seed}): {outcome}"
+        attempts.append(line)
+        CONSOLE.log(f"SfM {line}")
+        if model is None or not report.passed:
+            return None
+        kept.append((model, report))
+    (first, _), (second, second_report) = kept
+    share, views = pose_agreement(CameraSet.from_reconstruction(first, names), CameraSet.from_reconstruction(second, names))
+    line = f"look-alike views: the two mappings agree on {share:.0%} of {views} views (within {AGREE_ROTATION_DEG:g} deg and {AGREE_POSITION_FRACTION:.0%})"
+    attempts.insert(len(attempts) - 1, line)
+    CONSOLE.log(f"SfM {line}")
+    if share < MIN_AGREEMENT:
+        raise InputError(
+            f"SfM poses are not determined: {graph.summary()} (look-alike views of repetitive structure), and without "
+            f"them two mappings disagree ({share:.0%} of {views} views within {AGREE_ROTATION_DEG:g} deg and "
+            f"{AGREE_POSITION_FRACTION:.0%} of the orbit radius, {MIN_AGREEMENT:.0%} needed)",
+            path=source,
+            fix="film closer so the plant fills most of the frame, with more overlap, or put non-repeating texture "
+            "(a patterned cloth, newspaper) around the pot; --no-pose-checks keeps the first poses anyway",
+        )
+    return second, second_report
+
+
 def _leave_out_off_path(model, report: PoseCheckReport, names: Sequence[str], need: int, attempts: List[str], source: Path) -> None:
     """Deregister the frames the checks do not trust (:attr:`PoseCheckReport.off_path`: photos beyond a break at the
     ends of the path, e.g. views registered onto a look-alike plant); InputError when fewer than ``need`` are left."""
@@ -452,7 +505,9 @@ def run_sfm(
     """Solve the poses of ``image_dir/<names>``: the attempts of :func:`strategies` in turn until one registers
     ``min_registered_fraction`` of the images with poses that pass :mod:`tomato_nerf.capture.pose_checks`
     (each attempt logged); InputError (naming ``source``) when none does: the failed check of the first
-    attempt that registered enough images, else the first attempt's registration problem."""
+    attempt that registered enough images, else the first attempt's registration problem. The passing model's
+    contradicted pairs decide what follows: look-alike views (:func:`_remap_without_lookalikes`), else with a near
+    background the strict re-map (:func:`_refine_near_background`)."""
     import pycolmap
 
     options = options or SfmOptions()
@@ -479,12 +534,24 @@ def run_sfm(
         attempts.append(f"{strategy.name}: {outcome}")
         colour = "green" if report.passed else "yellow"
         CONSOLE.log(f"[{colour}]SfM attempt {index + 1} ({strategy.name}): {outcome}[/{colour}]")
-        if report.passed:
-            if options.pose_checks and options.refine_near_background and near_background_fraction(best) >= NEAR_BACKGROUND_FRACTION:
+        if not report.passed:
+            continue
+        graph = None
+        if options.pose_checks:
+            graph = contradicted_pairs(work_dir / "database.db", best)
+            attempts[-1] += f"; view graph: {graph.summary()}"
+            if graph.lookalike:
+                remapped = _remap_without_lookalikes(graph, image_dir, names, work_dir, is_video, options, attempts, need,
+                                                     source or image_dir)
+                if remapped is None:
+                    continue
+                best, report = remapped
+            elif options.refine_near_background and near_background_fraction(best) >= NEAR_BACKGROUND_FRACTION:
                 best, report = _refine_near_background(best, report, image_dir, names, work_dir, is_video, options, attempts,
                                                        strategy.strict, source)
-            _leave_out_off_path(best, report, names, need, attempts, source or image_dir)
-            return SfmResult(reconstruction=best, num_images=len(names), num_models=len(models), checks=report, attempts=attempts)
+        _leave_out_off_path(best, report, names, need, attempts, source or image_dir)
+        return SfmResult(reconstruction=best, num_images=len(names), num_models=len(models), checks=report, attempts=attempts,
+                         view_graph=graph)
     failure = first_report.first_failure if first_report is not None else None
     if failure is None:  # no attempt registered enough images
         raise InputError(
