@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from tomato_nerf.capture.view_graph import (
-    LOOKALIKE_SHARE, MAX_EPIPOLAR_PX, contradicted_pairs, drop_pairs, epipolar_distances,
+    MAX_EPIPOLAR_PX, contradicted_pairs, drop_pairs, epipolar_distances,
 )
 
 FOCAL, SIZE = 200.0, 256
@@ -134,7 +134,7 @@ def test_a_pair_matched_as_if_the_views_were_one_is_contradicted_and_can_be_drop
     assert report.pairs_checked == 3
     assert report.contradicted == [(ids["a.png"], ids["c.png"])]
     assert report.inlier_share == pytest.approx(1 / 3)
-    assert report.lookalike and report.inlier_share >= LOOKALIKE_SHARE
+    assert report.lookalike
 
     drop_pairs(tmp_path / "database.db", report.contradicted)
     again = contradicted_pairs(tmp_path / "database.db", model)
@@ -152,4 +152,48 @@ def test_a_few_wrong_matches_do_not_contradict_a_true_pair(tmp_path: Path):
     camera, _ = _database(tmp_path / "database.db", pixels, [("a.png", "b.png")])
     model = _Model(camera, {name: pycolmap.Rigid3d(pycolmap.Rotation3d(r), t) for name, (r, t) in poses.items()})
     report = contradicted_pairs(tmp_path / "database.db", model)
-    assert report.pairs_checked == 1 and report.contradicted == []
+    assert report.pairs_checked == 1 and report.contradicted == [] and not report.lookalike
+
+
+def test_lookalike_remaps_must_agree_within_half_the_accuracy(monkeypatch, tmp_path: Path):
+    """The contradicted pairs are dropped and the rest mapped twice: the same poses -> the 2 px model is kept; poses
+    0.7 deg apart on every view (within 1 deg, not within 0.5) -> a problem line, so the next strategy runs."""
+    from tests.capture.test_capture_pose_checks import _cameras, _orbit
+    from tomato_nerf.capture import sfm
+    from tomato_nerf.capture.pose_checks import PoseCheck, PoseCheckReport
+    from tomato_nerf.capture.view_graph import ViewGraphReport
+
+    rng = np.random.default_rng(4)
+    names = [f"frame_{k:05d}.png" for k in range(40)]
+    true = _orbit()
+    tilted = true.copy()
+    tilted[:, :3, :3] = _rotation([1, 0, 0], 0.7) @ true[:, :3, :3]  # each camera turned on its own: no similarity undoes it
+
+    class OrbitModel:
+        def __init__(self, c2w, strict):
+            self.c2w, self.strict = c2w, strict
+
+        def num_reg_images(self) -> int:
+            return len(self.c2w)
+
+        def compute_mean_reprojection_error(self) -> float:
+            return 0.4
+
+    second = {"c2w": true}
+    dropped = []
+    monkeypatch.setattr(sfm, "drop_pairs", lambda database, pairs: dropped.extend(pairs))
+    monkeypatch.setattr(sfm, "_map", lambda database, image_dir, work_dir, n, options, strict=False:
+                        {0: OrbitModel(second["c2w"] if strict else true, strict)})
+    monkeypatch.setattr(sfm, "check_poses", lambda model, is_video, names: PoseCheckReport(checks=[PoseCheck("common_region", 1.0, 0.9, True, "ok")]))
+    monkeypatch.setattr(sfm.CameraSet, "from_reconstruction",
+                        classmethod(lambda cls, model, names=None: _cameras(model.c2w, rng, order=np.arange(len(model.c2w)))))
+    graph = ViewGraphReport(contradicted=[(1, 11), (2, 12)], pairs_checked=200, inlier_share=0.1)
+    attempts = ["default exhaustive: 40/40 registered"]
+    kept, report = sfm._remap_without_lookalikes(graph, tmp_path, names, tmp_path, False, sfm.SfmOptions(), attempts, 20, tmp_path)
+    assert kept.strict and report.passed and dropped == [(1, 11), (2, 12)]
+    assert "2 px point filter" in attempts[-1] and "agree on 100% of 40 views within 0.5 deg" in attempts[-2]
+
+    second["c2w"] = tilted
+    problem = sfm._remap_without_lookalikes(graph, tmp_path, names, tmp_path, False, sfm.SfmOptions(), attempts, 20, tmp_path)
+    assert isinstance(problem, str) and "look-alike views" in problem and "0% of 40 views within 0.5 deg" in problem
+    assert "100% within 1 deg" in attempts[-2]

@@ -410,10 +410,12 @@ MIN_AGREEMENT = 0.9
 ``AGREE_ROTATION_DEG`` and ``AGREE_POSITION_FRACTION`` of the orbit radius (issue 13's accuracy, ~90 % of views)."""
 
 
-def pose_agreement(first: CameraSet, second: CameraSet) -> Tuple[float, int]:
-    """(share of the views both registered whose poses agree, number of such views), after a similarity alignment
-    of ``first``'s centres onto ``second``'s (:func:`tomato_nerf.metrics.capture_scoring.aligned_pose_errors`);
-    the radius is ``second``'s median distance from its cameras to their common point. Both need ``order``."""
+def pose_agreement(first: CameraSet, second: CameraSet, rotation_deg: float = AGREE_ROTATION_DEG,
+                   position_fraction: float = AGREE_POSITION_FRACTION) -> Tuple[float, int]:
+    """(share of the views both registered whose poses agree within ``rotation_deg`` and ``position_fraction`` of
+    the radius, number of such views), after a similarity alignment of ``first``'s centres onto ``second``'s
+    (:func:`tomato_nerf.metrics.capture_scoring.aligned_pose_errors`); the radius is ``second``'s median distance
+    from its cameras to their common point. Both need ``order``."""
     from tomato_nerf.metrics.capture_scoring import aligned_pose_errors
 
     common, in_first, in_second = np.intersect1d(first.order, second.order, return_indices=True)
@@ -425,8 +427,9 @@ def pose_agreement(first: CameraSet, second: CameraSet) -> Tuple[float, int]:
         matrices[:, :3, :3], matrices[:, :3, 3] = cameras.rotations[index], cameras.centres[index]
         return matrices
 
+    rotation_deg_max = rotation_deg
     rotation_deg, distance = aligned_pose_errors(c2w(first, in_first), c2w(second, in_second))
     radius = float(np.median(np.linalg.norm(second.centres - common_point(second), axis=1)))
-    agree = (rotation_deg < AGREE_ROTATION_DEG) & (distance < AGREE_POSITION_FRACTION * max(radius, 1e-12))
+    agree = (rotation_deg < rotation_deg_max) & (distance < position_fraction * max(radius, 1e-12))
     return float(agree.mean()), len(common)
 

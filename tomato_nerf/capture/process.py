@@ -44,7 +44,6 @@ from tomato_nerf.capture.sfm_masks import orbit_frame
 from tomato_nerf.capture.target_region import TargetRegion, camera_azimuths, find_target_region
 from tomato_nerf.capture.output_folder import RECORD_NAME
 from tomato_nerf.capture.pose_checks import PoseCheckReport
-from tomato_nerf.capture.view_graph import LOOKALIKE_SHARE
 from tomato_nerf.point_cloud_io import read_ply
 
 MaskMethod = Literal["geometry", "sfm-colour", "plant", "none"]
@@ -163,7 +162,7 @@ class ProcessSummary:
                 "matched pairs consistent with the poses",
                 f"{graph['pairs_checked'] - len(graph['contradicted'])} of {graph['pairs_checked']} "
                 f"({100 * graph['inlier_share']:.1f} % of the matches in look-alike pairs"
-                + (", dropped and mapped again)" if graph["inlier_share"] >= LOOKALIKE_SHARE else ")"),
+                + (", dropped and mapped again)" if graph["contradicted"] else ")"),
             )
         if self.mask_coverage is not None:
             text = f"{100 * self.mask_coverage:.1f} % of pixels ({self.mask_method})"

@@ -400,6 +400,11 @@ def _check_repeatable(best, image_dir: Path, names: Sequence[str], work_dir: Pat
         )
 
 
+LOOKALIKE_AGREE_ROTATION_DEG = 0.5
+LOOKALIKE_AGREE_POSITION_FRACTION = 0.005
+"""With look-alike views the two mappings must agree within half the accuracy asked of the poses (1 deg, 1 %): they
+share the matches, so they can share an error too (regular-texture seed 102: agreeing on 100 % of the views within
+1 deg / 1 %, the kept model held 87.5 % of them within 1 deg / 1 % of the truth)."""
 LOOKALIKE_MAPPINGS = (("4 px point filter", False, 0), (f"{STRICT_MAX_REPROJ_PX:g} px point filter", True, 1))
 """The two mappings of a look-alike capture's remaining pairs: (label, strict point filter, mapper seed offset)."""
 
@@ -407,8 +412,9 @@ LOOKALIKE_MAPPINGS = (("4 px point filter", False, 0), (f"{STRICT_MAX_REPROJ_PX:
 def _remap_without_lookalikes(graph: ViewGraphReport, image_dir: Path, names: Sequence[str], work_dir: Path, is_video: bool,
                               options: SfmOptions, attempts: List[str], need: int, source: Path):
     """Drop the pairs the model contradicts (:mod:`tomato_nerf.capture.view_graph`) and map the rest twice, with the
-    4 px and the 2 px point filter and different mapper seeds. Both must register ``need`` views and pass the
-    checks (else None: the next strategy runs) and agree (:func:`pose_agreement`), else InputError: with look-alike
+    4 px and the 2 px point filter and different mapper seeds. Both must register ``need`` views, pass the
+    checks and agree (:func:`pose_agreement`) within :data:`LOOKALIKE_AGREE_ROTATION_DEG` and
+    :data:`LOOKALIKE_AGREE_POSITION_FRACTION`, else the problem (a line; the next strategy runs): with look-alike
     views the matches that are left may not pin the poses down (measured on a regular-texture orbit, seed 102:
     the 4 px and 2 px mappings held 27.5 % and 67.5 % of the views within 1 deg / 1 %, focal +9.7 / +5.7 %).
     The 2 px model is kept (the more accurate one where both agree)."""
@@ -429,22 +435,21 @@ def _remap_without_lookalikes(graph: ViewGraphReport, image_dir: Path, names: Se
         attempts.append(line)
         CONSOLE.log(f"SfM {line}")
         if model is None or not report.passed:
-            return None
+            return (f"{graph.summary()} (look-alike views of repetitive structure), and without them the model "
+                    f"{'registers too few views' if model is None else 'fails the check ' + report.summary()}")
         kept.append((model, report))
     (first, _), (second, second_report) = kept
-    share, views = pose_agreement(CameraSet.from_reconstruction(first, names), CameraSet.from_reconstruction(second, names))
-    line = f"look-alike views: the two mappings agree on {share:.0%} of {views} views (within {AGREE_ROTATION_DEG:g} deg and {AGREE_POSITION_FRACTION:.0%})"
+    cameras = CameraSet.from_reconstruction(first, names), CameraSet.from_reconstruction(second, names)
+    loose, _ = pose_agreement(*cameras)
+    share, views = pose_agreement(*cameras, LOOKALIKE_AGREE_ROTATION_DEG, LOOKALIKE_AGREE_POSITION_FRACTION)
+    line = (f"look-alike views: the two mappings agree on {share:.0%} of {views} views within {LOOKALIKE_AGREE_ROTATION_DEG:g} deg "
+            f"and {LOOKALIKE_AGREE_POSITION_FRACTION:.1%} ({loose:.0%} within {AGREE_ROTATION_DEG:g} deg and {AGREE_POSITION_FRACTION:.0%})")
     attempts.insert(len(attempts) - 1, line)
     CONSOLE.log(f"SfM {line}")
     if share < MIN_AGREEMENT:
-        raise InputError(
-            f"SfM poses are not determined: {graph.summary()} (look-alike views of repetitive structure), and without "
-            f"them two mappings disagree ({share:.0%} of {views} views within {AGREE_ROTATION_DEG:g} deg and "
-            f"{AGREE_POSITION_FRACTION:.0%} of the orbit radius, {MIN_AGREEMENT:.0%} needed)",
-            path=source,
-            fix="film closer so the plant fills most of the frame, with more overlap, or put non-repeating texture "
-            "(a patterned cloth, newspaper) around the pot; --no-pose-checks keeps the first poses anyway",
-        )
+        return (f"{graph.summary()} (look-alike views of repetitive structure), and without them two mappings disagree "
+                f"({share:.0%} of {views} views within {LOOKALIKE_AGREE_ROTATION_DEG:g} deg and "
+                f"{LOOKALIKE_AGREE_POSITION_FRACTION:.1%} of the orbit radius, {MIN_AGREEMENT:.0%} needed)")
     return second, second_report
 
 
@@ -517,6 +522,7 @@ def run_sfm(
     attempts: List[str] = []
     first_report: Optional[PoseCheckReport] = None
     first_problem: Optional[str] = None
+    lookalike_problem: Optional[str] = None
     for index, strategy in enumerate(plan):
         pycolmap.set_random_seed(options.seed)
         with _colmap_log(options.verbose):
@@ -543,7 +549,8 @@ def run_sfm(
             if graph.lookalike:
                 remapped = _remap_without_lookalikes(graph, image_dir, names, work_dir, is_video, options, attempts, need,
                                                      source or image_dir)
-                if remapped is None:
+                if isinstance(remapped, str):
+                    lookalike_problem = lookalike_problem or remapped
                     continue
                 best, report = remapped
             elif options.refine_near_background and near_background_fraction(best) >= NEAR_BACKGROUND_FRACTION:
@@ -552,6 +559,12 @@ def run_sfm(
         _leave_out_off_path(best, report, names, need, attempts, source or image_dir)
         return SfmResult(reconstruction=best, num_images=len(names), num_models=len(models), checks=report, attempts=attempts,
                          view_graph=graph)
+    if lookalike_problem is not None:
+        raise InputError(
+            f"SfM poses are not determined: {lookalike_problem}, also after {len(plan) - 1} retries", path=source or image_dir,
+            fix="film closer so the plant fills most of the frame, with more overlap, or put non-repeating texture "
+            "(a patterned cloth, newspaper) around the pot; --no-pose-checks keeps the first poses anyway",
+        )
     failure = first_report.first_failure if first_report is not None else None
     if failure is None:  # no attempt registered enough images
         raise InputError(

@@ -16,9 +16,8 @@ epipolar distance
     d = f / 2 * |x2^T E x1| * (1 / |(E x1)_{1:2}| + 1 / |(E^T x2)_{1:2}|)     (pixels; f the mean focal)
 
 and the pair is *contradicted* when more than :data:`CONTRADICTED_SHARE` of its inliers have
-``d > MAX_EPIPOLAR_PX``. Measured share of all verified inliers in contradicted pairs (first model of
-exhaustive matching): 9-19 % on the regular-texture orbits, 0 % on random-texture ones (look-alike
-threshold :data:`LOOKALIKE_SHARE`).
+``d > MAX_EPIPOLAR_PX``. A capture has look-alike views when the model contradicts
+:data:`MIN_LOOKALIKE_PAIRS` of its pairs.
 """
 
 from __future__ import annotations
@@ -36,9 +35,13 @@ point filter is 4 px)."""
 CONTRADICTED_SHARE = 0.5
 """A pair is contradicted when more than this share of its inliers is wrong for the model (a true pair with a
 few wrong matches is not)."""
-LOOKALIKE_SHARE = 0.03
-"""The capture has look-alike views when the contradicted pairs hold at least this share of all verified
-inliers (measured 0.09-0.19 with a regular texture, 0.00 with a random one)."""
+MIN_LOOKALIKE_PAIRS = 1
+"""The capture has look-alike views when the model contradicts at least this many verified pairs. Measured share
+of the verified inliers in contradicted pairs, 40-view 256 px orbits: regular greenhouse texture 0.09-0.19
+(exhaustive matching) and 0.003-0.025 (sequential, the retry); random texture 0 pairs of 139-395 (exhaustive
+images and sequential video, seeds 101, 102); background at infinity 0.4-4 % (few features, seeds 101, 102).
+A share threshold of 0.03 kept a sequential model of the regular seed 102 at 0.025 with 40 % of its views within
+1 deg / 1 %, one of 0.005 an infinity-background model at 0.004 with 60 %."""
 
 
 def skew(vector: Float[np.ndarray, "3"]) -> Float[np.ndarray, "3 3"]:
@@ -81,7 +84,7 @@ class ViewGraphReport:
 
     @property
     def lookalike(self) -> bool:
-        return self.inlier_share >= LOOKALIKE_SHARE
+        return len(self.contradicted) >= MIN_LOOKALIKE_PAIRS
 
     def summary(self) -> str:
         return (f"{len(self.contradicted)} of {self.pairs_checked} matched pairs ({self.inlier_share:.1%} of the matches) "
