@@ -45,9 +45,6 @@ MIN_POINTS = 30
 MIN_SUPPORT = 0.1
 MAX_CROWDING = 0.5
 CAP_REACH = 1.5
-VOTE_MIN_FOUND = 3
-VOTE_MIN_VOTES = 15
-VOTE_REACH = 1.3
 
 CLUSTER_METHOD = (
     "open3d DBSCAN (eps 1.25, then 2 and 3 x the median 8th-neighbour distance on the points left over; a cluster "
@@ -201,8 +198,6 @@ def find_fruit(
     progress: Optional[Callable[[int], None]] = None,
     half_sectors: Optional[int] = None,
     ripening: bool = False,
-    normals: Optional[Float[np.ndarray, "n 3"]] = None,
-    expected_radius: Optional[float] = None,
 ) -> list[FoundFruit]:
     """Fruit among ``points`` (fruit-coloured points of one colour class, plant frame: z up).
 
@@ -258,33 +253,6 @@ def find_fruit(
         if grown is not None:
             found.append(grown)
             free[grown.indices] = False
-    if normals is not None:
-        radius = expected_radius
-        if radius is None and len(found) >= VOTE_MIN_FOUND:
-            radius = float(np.median([fruit.spheroid.equatorial_radius for fruit in found]))
-        if radius:
-            found.extend(_voted(points, normals, free, radius, spacing, max_radius, context, ripening))
-    return found
-
-
-def _voted(points: np.ndarray, normals: np.ndarray, free: np.ndarray, radius: float, spacing: float, max_radius: float,
-           context, sphere: bool) -> list[FoundFruit]:
-    """The last pass: fruit of the plant's own size (``radius``) where the free points' normals meet
-    (:func:`~tomato_nerf.traits.centre_votes.vote_centres`); the free points within ``VOTE_REACH`` radii of a peak are
-    judged as one cluster. It finds a fruit whose points DBSCAN joined to a leaf's and k-means could not cut out."""
-    from tomato_nerf.traits.centre_votes import vote_centres
-
-    found = []
-    left = np.flatnonzero(free)
-    for centre, _ in vote_centres(points[left], normals[left], radius, VOTE_MIN_VOTES):
-        around = np.asarray(context[1].query_ball_point(centre, VOTE_REACH * radius), dtype=int)
-        around = around[free[around]]
-        if len(around) < MIN_POINTS:
-            continue
-        verdict = _judge(points[around], spacing, max_radius, context, sphere=sphere)
-        if verdict is not None:
-            found.append(FoundFruit(verdict[0], around[verdict[1]]))
-            free[around[verdict[1]]] = False
     return found
 
 

@@ -135,7 +135,6 @@ def measure_traits(
             path=source, fix="give a coloured cloud of a plant with fruit (RGB colours, not shaded or normal-coloured)",
         )
     found: list[tuple[str, Spheroid, np.ndarray]] = []
-    plant_normals = None if normals is None else normals[keep] @ frame.rotation.T
     for name, mask in (("ripening", masks.ripening), ("green", masks.green)):
         indices = np.flatnonzero(mask)
         say(f"clustering {len(indices)} {name}-fruit-coloured points")
@@ -143,9 +142,7 @@ def measure_traits(
         for fruit in find_fruit(plant[indices], spacing, shape.height,
                                 progress=lambda n, name=name: say(f"{name} fruit: {n} clusters judged"),
                                 half_sectors=fruit_rules.MIN_AZIMUTH_BINS_RIPENING if name == "ripening" else None,
-                                ripening=name == "ripening",
-                                normals=None if plant_normals is None else plant_normals[indices],
-                                expected_radius=_ripe_radius([s for n, s, _ in found]) if name == "green" else None):
+                                ripening=name == "ripening"):
             if 2 * fruit.spheroid.equatorial_radius < floor:
                 continue
             found.append((name, fruit.spheroid, indices[fruit.indices]))
@@ -181,13 +178,6 @@ def measure_traits(
     if not fruit:
         result.notes.append(f"{coloured} fruit-coloured points, but no round cluster among them: no fruit found")
     return result
-
-
-def _ripe_radius(ripening: list[Spheroid]) -> Optional[float]:
-    """The median equatorial radius of the ripening fruit (at least ``MIN_RIPE_FOR_SIZE``), else None."""
-    if len(ripening) < MIN_RIPE_FOR_SIZE:
-        return None
-    return float(np.median([s.equatorial_radius for s in ripening]))
 
 
 def green_fruit_floor(ripening: list[Spheroid], metric: bool) -> float:
