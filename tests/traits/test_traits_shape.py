@@ -105,6 +105,26 @@ def test_green_fruit_floor_follows_the_ripe_fruit_of_the_plant():
     assert green_fruit_floor([], metric=False) == 0.0
 
 
+def test_a_green_candidate_needs_support_or_a_tight_fit_and_a_whole_one_may_be_smaller():
+    """Ripe median 70 mm: a 50 mm green sphere (0.71 of it) passes only when it carries half a whole fruit's points;
+    a thinly covered one passes only with a tight fit (a leaf's curl fits loosely)."""
+    from tomato_nerf.traits.measure import (
+        GREEN_LOOSE_FIT, GREEN_MIN_SUPPORT, GREEN_OF_RIPE, GREEN_OF_RIPE_WELL_SUPPORTED, GREEN_WELL_SUPPORTED, green_fruit_kept,
+    )
+    from tomato_nerf.traits.spheroid import Spheroid
+
+    assert GREEN_OF_RIPE_WELL_SUPPORTED < 50 / 70 < GREEN_OF_RIPE
+    ripe = [Spheroid(np.zeros(3), r, r, 0.0) for r in (0.030, 0.035, 0.040)]
+    small = Spheroid(np.zeros(3), 0.025, 0.025, 0.02 * 0.025)
+    assert green_fruit_kept(small, GREEN_WELL_SUPPORTED, ripe, metric=True)
+    assert not green_fruit_kept(small, GREEN_WELL_SUPPORTED - 0.01, ripe, metric=True)
+    tight = Spheroid(np.zeros(3), 0.035, 0.035, 0.5 * GREEN_LOOSE_FIT * 0.035)
+    loose = Spheroid(np.zeros(3), 0.035, 0.035, 1.5 * GREEN_LOOSE_FIT * 0.035)
+    thin = 0.5 * GREEN_MIN_SUPPORT
+    assert green_fruit_kept(tight, thin, ripe, metric=True) and not green_fruit_kept(loose, thin, ripe, metric=True)
+    assert green_fruit_kept(loose, GREEN_MIN_SUPPORT, ripe, metric=True)
+
+
 def test_a_green_fruit_as_dark_as_the_leaves_is_found_by_its_shape():
     """Leaves (flat discs), a stem, two red fruit and a green fruit of the leaves' own colour: with the cloud's
     normals the green fruit is found by its round surface and no leaf is; without normals it is not found."""

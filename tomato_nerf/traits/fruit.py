@@ -125,7 +125,7 @@ def judge_cluster(points: np.ndarray, spacing: float, max_radius: float, context
     covered = int((counts >= max(2, 0.02 * len(on))).sum())
     if covered < min_sectors:
         return None, fit  # one side of a spheroid: a cap (see find_fruit)
-    expected = _expected_points(fit, spacing)
+    expected = expected_points(fit, spacing)
     if inliers.sum() < MIN_SUPPORT * expected:
         return None, f"support {inliers.sum() / expected:.3f}"  # a few points on a big sphere: a curved leaf or a stem
     if context is not None:
@@ -135,7 +135,7 @@ def judge_cluster(points: np.ndarray, spacing: float, max_radius: float, context
     return (fit, inliers), "fruit"
 
 
-def _expected_points(fit: Spheroid, spacing: float) -> float:
+def expected_points(fit: Spheroid, spacing: float) -> float:
     """Points a wholly seen fruit would carry: its area over the area per point, ``pi spacing^2 / 8`` (8
     neighbours within ``spacing``); the sphere of the mean radius stands in for the spheroid."""
     return 4.0 * np.pi * fit.mean_radius**2 / (np.pi * spacing**2 / 8.0)

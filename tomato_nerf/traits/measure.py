@@ -35,6 +35,19 @@ cherries of ~24 mm; the green cherries found are 19-31 mm. On the cherry, 0.75 a
 found, none false, before half fruit were allowed in the caps' pass), 0.7 let 5 leaf bits through, 0.85 lost 2 green
 fruit. Holds in relative units as well."""
 MIN_RIPE_FOR_SIZE = 2
+GREEN_WELL_SUPPORTED = 0.5
+GREEN_OF_RIPE_WELL_SUPPORTED = 0.65
+"""A green candidate carrying at least ``GREEN_WELL_SUPPORTED`` of a whole fruit's points (:func:`fruit_support`) is
+kept down to this share of the ripe median instead of ``GREEN_OF_RIPE``: a near-whole sphere is a fruit even when it
+is still growing. Tuning cherry 32: its green fruit of 20.1 and 21.8 mm (fitted 17.9 / 19.5 mm, support 0.59 / 0.72)
+fell under 0.78 x the ripe 26.4 mm; of the 29 false green candidates of the three tuning plants, none has both a
+share of 0.65-0.78 and support >= 0.5 (the leaf bits there carry 0.17-0.34)."""
+GREEN_MIN_SUPPORT = 0.2
+GREEN_LOOSE_FIT = 0.06
+"""A green candidate with under ``GREEN_MIN_SUPPORT`` of a whole fruit's points and a fit RMS over this share of its
+radius is a leaf's curl, not a fruit: on the tuning plants the false green fruit above the size floor carried 0.14-0.18
+with RMS 0.068-0.089 of the radius (6 of 6 dropped), the true ones below 0.2 support 0.15-0.19 with RMS 0.041-0.069
+(1 of 3 kept: the tomato's, seen from one side at 0.041)."""
 CURVATURE_NEIGHBOURS = 32
 """Neighbours each point's shape operator is fitted over (16 left the tuning cherry's curvatures too noisy: 49 %
 of its green fruit's points round, against 69 % with 32)."""
@@ -138,12 +151,13 @@ def measure_traits(
     for name, mask in (("ripening", masks.ripening), ("green", masks.green)):
         indices = np.flatnonzero(mask)
         say(f"clustering {len(indices)} {name}-fruit-coloured points")
-        floor = green_fruit_floor([s for n, s, _ in found], scene.units.metric) if name == "green" else 0.0
+        ripening_found = [s for n, s, _ in found]
         for fruit in find_fruit(plant[indices], spacing, shape.height,
                                 progress=lambda n, name=name: say(f"{name} fruit: {n} clusters judged"),
                                 half_sectors=fruit_rules.MIN_AZIMUTH_BINS_RIPENING if name == "ripening" else None,
                                 ripening=name == "ripening"):
-            if 2 * fruit.spheroid.equatorial_radius < floor:
+            if name == "green" and not green_fruit_kept(fruit.spheroid, fruit_support(fruit, spacing), ripening_found,
+                                                        scene.units.metric):
                 continue
             found.append((name, fruit.spheroid, indices[fruit.indices]))
     found = _without_duplicates(found)
@@ -180,13 +194,30 @@ def measure_traits(
     return result
 
 
-def green_fruit_floor(ripening: list[Spheroid], metric: bool) -> float:
+def green_fruit_floor(ripening: list[Spheroid], metric: bool, well_supported: bool = False) -> float:
     """Smallest green fruit diameter kept: ``MIN_GREEN_FRUIT_DIAMETER_M`` (metric scenes; 0 otherwise), raised to
-    ``GREEN_OF_RIPE`` x the median diameter of the ripening fruit when at least ``MIN_RIPE_FOR_SIZE`` were found."""
+    ``GREEN_OF_RIPE`` (``GREEN_OF_RIPE_WELL_SUPPORTED`` for a ``well_supported`` candidate) x the median diameter of
+    the ripening fruit when at least ``MIN_RIPE_FOR_SIZE`` were found."""
     floor = MIN_GREEN_FRUIT_DIAMETER_M if metric else 0.0
     if len(ripening) >= MIN_RIPE_FOR_SIZE:
-        floor = max(floor, GREEN_OF_RIPE * float(np.median([2 * s.equatorial_radius for s in ripening])))
+        share = GREEN_OF_RIPE_WELL_SUPPORTED if well_supported else GREEN_OF_RIPE
+        floor = max(floor, share * float(np.median([2 * s.equatorial_radius for s in ripening])))
     return floor
+
+
+def fruit_support(fruit, spacing: float) -> float:
+    """The share of a wholly seen fruit's points that a found fruit carries (its points over
+    :func:`~tomato_nerf.traits.fruit.expected_points`)."""
+    return len(fruit.indices) / fruit_rules.expected_points(fruit.spheroid, spacing)
+
+
+def green_fruit_kept(spheroid: Spheroid, support: float, ripening: list[Spheroid], metric: bool) -> bool:
+    """A green (leaf-coloured) candidate is a fruit when it is no smaller than :func:`green_fruit_floor` and not a
+    loose, thinly covered fit (``GREEN_MIN_SUPPORT``, ``GREEN_LOOSE_FIT``)."""
+    floor = green_fruit_floor(ripening, metric, well_supported=support >= GREEN_WELL_SUPPORTED)
+    if 2 * spheroid.equatorial_radius < floor:
+        return False
+    return not (support < GREEN_MIN_SUPPORT and spheroid.rms > GREEN_LOOSE_FIT * spheroid.equatorial_radius)
 
 
 def _plant_density(density: Density, frame: PlantFrame) -> Density:

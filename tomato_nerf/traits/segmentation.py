@@ -24,7 +24,8 @@ SEGMENTATION_METHOD = (
     "green fruit = hue 100-131 deg, chroma >= 35, L* >= the plant's median green + 10 (35-55), or (with the cloud's "
     "normals) any plant green (hue 100-140, chroma >= 20) on a round surface (principal curvatures of one sign, "
     "k2 >= 0.3 k1, radii within fruit sizes); green fruit kept from 15 mm (metric) and from 0.78 of the median "
-    "ripening fruit's diameter (two or more found); clusters that are not round are dropped"
+    "ripening fruit's diameter (two or more found; 0.65 for one carrying half a whole fruit's points), not when a loose "
+    "fit (RMS over 6 % of the radius) carries under 20 % of them; clusters that are not round are dropped"
 )
 
 
