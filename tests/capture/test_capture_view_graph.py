@@ -189,11 +189,11 @@ def test_lookalike_remaps_must_agree_within_half_the_accuracy(monkeypatch, tmp_p
                         classmethod(lambda cls, model, names=None: _cameras(model.c2w, rng, order=np.arange(len(model.c2w)))))
     graph = ViewGraphReport(contradicted=[(1, 11), (2, 12)], pairs_checked=200, inlier_share=0.1)
     attempts = ["default exhaustive: 40/40 registered"]
-    kept, report = sfm._remap_without_lookalikes(graph, tmp_path, names, tmp_path, False, sfm.SfmOptions(), attempts, 20, tmp_path)
+    kept, report = sfm._remap_without_lookalikes(graph, tmp_path, names, tmp_path, False, sfm.SfmOptions(), attempts, 20)
     assert kept.strict and report.passed and dropped == [(1, 11), (2, 12)]
     assert "2 px point filter" in attempts[-1] and "agree on 100% of 40 views within 0.5 deg" in attempts[-2]
 
     second["c2w"] = tilted
-    problem = sfm._remap_without_lookalikes(graph, tmp_path, names, tmp_path, False, sfm.SfmOptions(), attempts, 20, tmp_path)
+    problem = sfm._remap_without_lookalikes(graph, tmp_path, names, tmp_path, False, sfm.SfmOptions(), attempts, 20)
     assert isinstance(problem, str) and "look-alike views" in problem and "0% of 40 views within 0.5 deg" in problem
     assert "100% within 1 deg" in attempts[-2]

@@ -410,9 +410,9 @@ MIN_AGREEMENT = 0.9
 ``AGREE_ROTATION_DEG`` and ``AGREE_POSITION_FRACTION`` of the orbit radius (issue 13's accuracy, ~90 % of views)."""
 
 
-def pose_agreement(first: CameraSet, second: CameraSet, rotation_deg: float = AGREE_ROTATION_DEG,
-                   position_fraction: float = AGREE_POSITION_FRACTION) -> Tuple[float, int]:
-    """(share of the views both registered whose poses agree within ``rotation_deg`` and ``position_fraction`` of
+def pose_agreement(first: CameraSet, second: CameraSet, max_rotation_deg: float = AGREE_ROTATION_DEG,
+                   max_position_fraction: float = AGREE_POSITION_FRACTION) -> Tuple[float, int]:
+    """(share of the views both registered whose poses agree within ``max_rotation_deg`` and ``max_position_fraction`` of
     the radius, number of such views), after a similarity alignment of ``first``'s centres onto ``second``'s
     (:func:`tomato_nerf.metrics.capture_scoring.aligned_pose_errors`); the radius is ``second``'s median distance
     from its cameras to their common point. Both need ``order``."""
@@ -427,9 +427,8 @@ def pose_agreement(first: CameraSet, second: CameraSet, rotation_deg: float = AG
         matrices[:, :3, :3], matrices[:, :3, 3] = cameras.rotations[index], cameras.centres[index]
         return matrices
 
-    rotation_deg_max = rotation_deg
     rotation_deg, distance = aligned_pose_errors(c2w(first, in_first), c2w(second, in_second))
     radius = float(np.median(np.linalg.norm(second.centres - common_point(second), axis=1)))
-    agree = (rotation_deg < rotation_deg_max) & (distance < position_fraction * max(radius, 1e-12))
+    agree = (rotation_deg < max_rotation_deg) & (distance < max_position_fraction * max(radius, 1e-12))
     return float(agree.mean()), len(common)
 

@@ -410,7 +410,7 @@ LOOKALIKE_MAPPINGS = (("4 px point filter", False, 0), (f"{STRICT_MAX_REPROJ_PX:
 
 
 def _remap_without_lookalikes(graph: ViewGraphReport, image_dir: Path, names: Sequence[str], work_dir: Path, is_video: bool,
-                              options: SfmOptions, attempts: List[str], need: int, source: Path):
+                              options: SfmOptions, attempts: List[str], need: int):
     """Drop the pairs the model contradicts (:mod:`tomato_nerf.capture.view_graph`) and map the rest twice, with the
     4 px and the 2 px point filter and different mapper seeds. Both must register ``need`` views, pass the
     checks and agree (:func:`pose_agreement`) within :data:`LOOKALIKE_AGREE_ROTATION_DEG` and
@@ -547,8 +547,7 @@ def run_sfm(
             graph = contradicted_pairs(work_dir / "database.db", best)
             attempts[-1] += f"; view graph: {graph.summary()}"
             if graph.lookalike:
-                remapped = _remap_without_lookalikes(graph, image_dir, names, work_dir, is_video, options, attempts, need,
-                                                     source or image_dir)
+                remapped = _remap_without_lookalikes(graph, image_dir, names, work_dir, is_video, options, attempts, need)
                 if isinstance(remapped, str):
                     lookalike_problem = lookalike_problem or remapped
                     continue

@@ -5,8 +5,9 @@ In a scene with repetitive or symmetric structure -- a square-tiled floor, ident
 look-alike plants -- two views taken 90 deg apart around the plant can look alike and pass that test with
 matches that are all wrong (doppelgangers: Cai et al. 2023, "Doppelgangers: Learning to Disambiguate Images of
 Similar Structures"). Measured on 40-view 256 px greenhouse orbits with a regular floor and walls (exhaustive
-matching, true poses known): 123 of 230 verified pairs had more than 20 % of their inliers off the true
-epipolar geometry; with a random texture, no pair.
+matching, true poses known): 123 of 230 verified pairs had more than 20 % of their inliers over 3 px off the true
+epipolar lines (19 % of all inliers, most of them in pairs 90 deg apart: the tiled room is square); with a random
+texture 68 of 318 pairs, 7.9 % of the inliers, spread thinly (its model contradicts none of its pairs).
 
 A model that is roughly right exposes them: for each verified pair whose two images have poses, the
 essential matrix of the model's relative pose ``E = [t]_x R`` (``x2 = R x1 + t``) gives each inlier match,
@@ -39,7 +40,7 @@ MIN_LOOKALIKE_PAIRS = 1
 """The capture has look-alike views when the model contradicts at least this many verified pairs. Measured share
 of the verified inliers in contradicted pairs, 40-view 256 px orbits: regular greenhouse texture 0.09-0.19
 (exhaustive matching) and 0.003-0.025 (sequential, the retry); random texture 0 pairs of 139-395 (exhaustive
-images and sequential video, seeds 101, 102); background at infinity 0.4-4 % (few features, seeds 101, 102).
+images and sequential video, seeds 101, 102); background at infinity 0.004-0.07 (few features, seeds 101, 102).
 A share threshold of 0.03 kept a sequential model of the regular seed 102 at 0.025 with 40 % of its views within
 1 deg / 1 %, one of 0.005 an infinity-background model at 0.004 with 60 %."""
 

@@ -40,8 +40,8 @@ GREEN_OF_RIPE_WELL_SUPPORTED = 0.65
 """A green candidate carrying at least ``GREEN_WELL_SUPPORTED`` of a whole fruit's points (:func:`fruit_support`) is
 kept down to this share of the ripe median instead of ``GREEN_OF_RIPE``: a near-whole sphere is a fruit even when it
 is still growing. Tuning cherry 32: its green fruit of 20.1 and 21.8 mm (fitted 17.9 / 19.5 mm, support 0.59 / 0.72)
-fell under 0.78 x the ripe 26.4 mm; of the 29 false green candidates of the three tuning plants, none has both a
-share of 0.65-0.78 and support >= 0.5 (the leaf bits there carry 0.17-0.34)."""
+fell under 0.78 x the ripe 26.4 mm; no false green candidate of the three tuning plants has both a share of
+0.65-0.78 and support >= 0.5 (the two leaf bits in that size band carry 0.17 and 0.33)."""
 GREEN_MIN_SUPPORT = 0.2
 GREEN_LOOSE_FIT = 0.06
 """A green candidate with under ``GREEN_MIN_SUPPORT`` of a whole fruit's points and a fit RMS over this share of its
@@ -205,7 +205,7 @@ def green_fruit_floor(ripening: list[Spheroid], metric: bool, well_supported: bo
     return floor
 
 
-def fruit_support(fruit, spacing: float) -> float:
+def fruit_support(fruit: fruit_rules.FoundFruit, spacing: float) -> float:
     """The share of a wholly seen fruit's points that a found fruit carries (its points over
     :func:`~tomato_nerf.traits.fruit.expected_points`)."""
     return len(fruit.indices) / fruit_rules.expected_points(fruit.spheroid, spacing)
