@@ -75,7 +75,9 @@ class SfmOptions:
     min_registered_fraction: float = 0.5
     """Fail when fewer than this fraction of the frames get a pose."""
     num_threads: int = -1
-    """CPU threads for COLMAP (-1: all)."""
+    """CPU threads for COLMAP (-1: all). With several threads COLMAP's incremental mapper is not deterministic; with 1
+    the poses are (measured, 40-view 256 px regular-texture orbits, twice each: seed 101 identical poses, seed 102
+    the same refusal; 87 s against 72 s with 2 threads)."""
     seed: int = 0
     """Random seed of COLMAP's RANSAC and mapper."""
     verbose: bool = False
