@@ -266,6 +266,21 @@ def _map(
         )
 
 
+def _map_again(image_dir: Path, names: Sequence[str], work_dir: Path, options: SfmOptions, seed: int,
+               strict: bool) -> Dict[int, object]:
+    """The database's current matches mapped again with mapper seed ``seed`` (COLMAP's log as the options say)."""
+    import pycolmap
+
+    pycolmap.set_random_seed(seed)
+    with _colmap_log(options.verbose):
+        return _map(work_dir / "database.db", image_dir, work_dir, len(names), replace(options, seed=seed), strict=strict)
+
+
+def _largest(models: Dict[int, object]):
+    """The model with the most registered images, or None when there is none."""
+    return max(models.values(), key=lambda r: r.num_reg_images()) if models else None
+
+
 def strategies(names: Sequence[str], is_video: bool, options: SfmOptions) -> List[Strategy]:
     """The attempts in order: the default matching (sequential for video or many images, else exhaustive);
     then the other matching (an image set in file order as a sequence with the loop-closure pairs: a walk
@@ -348,16 +363,11 @@ def _refine_near_background(best, report, image_dir: Path, names: Sequence[str],
     it worse (0.18 -> 0.71 deg), hence only with a near background. Up to ``strict_remap_tries`` mapper seeds; when
     none passes, the first model is kept only if it is repeatable (:func:`_check_repeatable`; ``strict``: its
     attempt's point filter)."""
-    import pycolmap
-
     for attempt in range(max(1, options.strict_remap_tries)):
         seed = options.seed + attempt
-        pycolmap.set_random_seed(seed)
-        with _colmap_log(options.verbose):
-            models = _map(work_dir / "database.db", image_dir, work_dir, len(names), replace(options, seed=seed), strict=True)
-        if not models:
+        refined = _largest(_map_again(image_dir, names, work_dir, options, seed, strict=True))
+        if refined is None:
             continue
-        refined = max(models.values(), key=lambda r: r.num_reg_images())
         refined_report = check_poses(refined, is_video, names)
         outcome = _outcome(refined, len(names), refined_report)
         keep = refined_report.passed and refined.num_reg_images() >= best.num_reg_images()
@@ -379,13 +389,8 @@ def _check_repeatable(best, image_dir: Path, names: Sequence[str], work_dir: Pat
     another mapper seed (same matches and filter), at least :data:`MIN_AGREEMENT` of the views must agree
     (:func:`pose_agreement`), else InputError. The case it guards: a regular-texture capture (seed 102) whose
     strict re-map jumped and whose kept model had drifted 0.85 deg (38 % of the views within 1 deg / 1 %)."""
-    import pycolmap
-
     seed = options.seed + max(1, options.strict_remap_tries)
-    pycolmap.set_random_seed(seed)
-    with _colmap_log(options.verbose):
-        models = _map(work_dir / "database.db", image_dir, work_dir, len(names), replace(options, seed=seed), strict=strict)
-    again = max(models.values(), key=lambda r: r.num_reg_images()) if models else None
+    again = _largest(_map_again(image_dir, names, work_dir, options, seed, strict))
     share, views = (0.0, 0) if again is None else pose_agreement(
         CameraSet.from_reconstruction(best, names), CameraSet.from_reconstruction(again, names))
     line = f"repeat: mapped again (mapper seed {seed}): {share:.0%} of {views} common views agree within {AGREE_ROTATION_DEG:g} deg and {AGREE_POSITION_FRACTION:.0%}"
@@ -420,17 +425,13 @@ def _remap_without_lookalikes(graph: ViewGraphReport, image_dir: Path, names: Se
     views the matches that are left may not pin the poses down (measured on a regular-texture orbit, seed 102:
     the 4 px and 2 px mappings held 27.5 % and 67.5 % of the views within 1 deg / 1 %, focal +9.7 / +5.7 %).
     The 2 px model is kept (the more accurate one where both agree)."""
-    import pycolmap
-
     drop_pairs(work_dir / "database.db", graph.contradicted)
     kept = []
     for label, strict, seed_offset in LOOKALIKE_MAPPINGS:
         seed = options.seed + seed_offset
-        pycolmap.set_random_seed(seed)
-        with _colmap_log(options.verbose):
-            models = _map(work_dir / "database.db", image_dir, work_dir, len(names), replace(options, seed=seed), strict=strict)
+        models = _map_again(image_dir, names, work_dir, options, seed, strict)
         problem = _registration_problem(models, len(names), need)
-        model = max(models.values(), key=lambda r: r.num_reg_images()) if problem is None else None
+        model = _largest(models) if problem is None else None
         report = check_poses(model, is_video, names) if model is not None else None
         outcome = problem or _outcome(model, len(names), report)
         line = f"look-alike views: {len(graph.contradicted)} contradicted pairs dropped, mapped again ({label}, mapper seed {seed}): {outcome}"
@@ -480,7 +481,7 @@ def _leave_out_off_path(model, report: PoseCheckReport, names: Sequence[str], ne
 
 def _registration_problem(models: Dict[int, object], total: int, need: int) -> Optional[str]:
     """None when the largest model has ``need`` images, else what went wrong."""
-    best = max(models.values(), key=lambda r: r.num_reg_images()) if models else None
+    best = _largest(models)
     registered = best.num_reg_images() if best is not None else 0
     if registered >= need:
         return None
@@ -535,7 +536,7 @@ def run_sfm(
             attempts.append(f"{strategy.name}: {problem}")
             CONSOLE.log(f"[yellow]SfM attempt {index + 1} ({strategy.name}): {problem}[/yellow]")
             continue
-        best = max(models.values(), key=lambda r: r.num_reg_images())
+        best = _largest(models)
         report = check_poses(best, is_video, names) if options.pose_checks else PoseCheckReport()
         first_report = first_report or report
         outcome = _outcome(best, len(names), report)
