@@ -147,8 +147,11 @@ def orbit_cameras(
     height_jitter: float = 0.0,
     rng: Optional[np.random.Generator] = None,
     wobble: float = 0.0,
+    arc_deg: float = 360.0,
 ) -> list[PinholeCamera]:
     """``views`` cameras evenly spaced in azimuth on a horizontal circle, all looking at ``center``.
+
+    ``arc_deg`` < 360: a partial orbit, the views spread evenly from azimuth 0 to ``arc_deg`` (both ends taken).
 
     ``height_jitter`` (m) adds a uniform offset in ``[-j, j]`` to each camera's height (a hand-held phone,
     independent per view); ``wobble`` (m) moves them along the smooth path of :func:`wobble_offsets`
@@ -158,9 +161,39 @@ def orbit_cameras(
     offsets = np.zeros(views) if height_jitter <= 0 else (rng or np.random.default_rng(0)).uniform(-height_jitter, height_jitter, views)
     dh, dr = wobble_offsets(views, wobble)
     cams = []
+    full = arc_deg >= 360.0
     for k in range(views):
-        az = 2 * np.pi * k / views
+        az = np.radians(arc_deg) * k / (views if full else max(views - 1, 1))
         r = radius + dr[k]
         pos = np.array([center[0] + r * np.cos(az), center[1] + r * np.sin(az), camera_height + offsets[k] + dh[k]])
         cams.append(PinholeCamera(res, res, f, f, res / 2.0, res / 2.0, look_at(pos, center)))
     return cams
+
+
+@dataclass(frozen=True)
+class CameraPath:
+    """How the phone moves round the plant beyond the default level orbit (the capture-condition sweep)."""
+
+    radius: float = 0.0
+    """Horizontal orbit radius (m); 0: the smallest at which the plant fills the frame (``fill``)."""
+    arc_deg: float = 360.0
+    """Azimuth the orbit covers (180, 270: a plant against a wall or in a row)."""
+    second_elevation_deg: Optional[float] = None
+    """A second loop at this elevation (half the views each): a low and a high pass."""
+
+    def elevations(self, elevation_deg: float) -> list[float]:
+        return [elevation_deg] if self.second_elevation_deg is None else [elevation_deg, self.second_elevation_deg]
+
+
+def path_cameras(
+    center: np.ndarray, radius: float, views: int, res: int, fov_deg: float, elevations: list[float], arc_deg: float = 360.0,
+    height_jitter: float = 0.0, rng: Optional[np.random.Generator] = None, wobble: float = 0.0,
+) -> list[PinholeCamera]:
+    """One orbit per elevation (height ``center_z + radius tan(elevation)``), the views split evenly between them
+    in capture order (the first loop, then the next)."""
+    counts = [len(part) for part in np.array_split(np.arange(views), len(elevations))]
+    cameras: list[PinholeCamera] = []
+    for count, elevation in zip(counts, elevations):
+        height = float(center[2] + radius * np.tan(np.radians(elevation)))
+        cameras += orbit_cameras(center, radius, height, count, res, fov_deg, height_jitter, rng, wobble, arc_deg)
+    return cameras

@@ -32,7 +32,7 @@ from tomato_nerf.progress import CONSOLE
 from tomato_nerf.scene_checks import check_written_scene
 from tomato_nerf.staging import staged_dir
 from tomato_nerf.synth.appearance import exposure_gains
-from tomato_nerf.synth.cameras import PinholeCamera, fit_orbit_radius, orbit_cameras
+from tomato_nerf.synth.cameras import CameraPath, PinholeCamera, fit_orbit_radius, orbit_cameras, path_cameras
 from tomato_nerf.synth.marker import MARKER_DICTIONARY, MAX_MARKER_SIZE, dictionary_size, place_marker, views_seeing_marker
 from tomato_nerf.synth.plant import KINDS, PART_NAMES, Plant, build_plant
 from tomato_nerf.synth.render import Renderer, sun_direction
@@ -215,6 +215,8 @@ def make_scene(
     video: bool = False,
     marker_size: float = 0.0,
     marker_id: int = 0,
+    path: CameraPath = CameraPath(),
+    neighbour_distance: float = 0.0,
 ) -> SceneInfo:
     """Build the ``kind`` plant for ``seed``, render ``views`` orbit views of ``res x res`` and write the folder.
 
@@ -230,7 +232,9 @@ def make_scene(
     height / radius variation along the orbit (:func:`tomato_nerf.synth.cameras.wobble_offsets`). ``video``:
     also write ``video.mp4``, frame k = view k. ``marker_size`` (m, 0 = none) / ``marker_id``: a printed
     DICT_4X4_50 ArUco marker flat on the ground beside the pot (:mod:`tomato_nerf.synth.marker`); not part
-    of the plant's masks or truth; its true corners go to ``scene.json`` ('marker').
+    of the plant's masks or truth; its true corners go to ``scene.json`` ('marker'). ``path``: orbit radius, partial
+    orbit, a second loop (:class:`tomato_nerf.synth.cameras.CameraPath`). ``neighbour_distance`` (m, near random
+    only, 0 = 1.6-1.9 m): how far the rows of neighbouring plants stand from the target.
     """
     start = time.perf_counter()
     output = Path(output).expanduser().absolute()
@@ -243,18 +247,24 @@ def make_scene(
     center = 0.5 * (lo + hi)
     cloud = sample_surface(plant, gt_points, seed)
     fit_points = cloud.points[:: max(len(cloud.points) // 20000, 1)]
-    radius = fit_orbit_radius(fit_points, center, fov_deg, elevation_deg, fill)
-    camera_height = float(center[2] + radius * np.tan(np.radians(elevation_deg)))
+    elevations = path.elevations(elevation_deg)
+
+    def orbit_radius(points: np.ndarray) -> float:
+        return path.radius or max(fit_orbit_radius(points, center, fov_deg, el, fill) for el in elevations)
+
+    radius = orbit_radius(fit_points)
     marker = None
     if marker_size > 0:  # placed for the plant's framing, then the orbit frames plant and marker sheet together
-        framing = orbit_cameras(center, radius, camera_height, views, res, fov_deg)
+        framing = orbit_cameras(center, radius, float(center[2] + radius * np.tan(np.radians(elevation_deg))), views, res, fov_deg)
         marker = place_marker(plant, framing, marker_size, marker_id)
-        radius = fit_orbit_radius(np.concatenate([fit_points, marker.sheet_corners()]), center, fov_deg, elevation_deg, fill)
-        camera_height = float(center[2] + radius * np.tan(np.radians(elevation_deg)))
-    cameras = orbit_cameras(
-        center, radius, camera_height, views, res, fov_deg, height_jitter, np.random.default_rng([seed, 5]), wobble=wobble
+        radius = orbit_radius(np.concatenate([fit_points, marker.sheet_corners()]))
+    camera_height = float(center[2] + radius * np.tan(np.radians(elevation_deg)))
+    cameras = path_cameras(
+        center, radius, views, res, fov_deg, elevations, path.arc_deg, height_jitter, np.random.default_rng([seed, 5]), wobble
     )
-    surroundings = build_surroundings(kind, seed, radius, plant, background_texture) if background == "near" else None
+    surroundings = (
+        build_surroundings(kind, seed, radius, plant, background_texture, neighbour_distance) if background == "near" else None
+    )
     renderer = Renderer(plant, seed, cameras, supersample, surroundings=surroundings, specular=specular)
     renderer.marker = marker
     gains = exposure_gains(seed, views) if exposure_drift else None

@@ -212,14 +212,17 @@ class Surroundings:
         return n
 
 
-def build_surroundings(kind: str, seed: int, orbit_radius: float, plant: Plant, texture: str = "random") -> Surroundings:
+def build_surroundings(
+    kind: str, seed: int, orbit_radius: float, plant: Plant, texture: str = "random", neighbour_distance: float = 0.0
+) -> Surroundings:
     """The room and the neighbours for a target plant orbited at ``orbit_radius`` (metres).
 
     ``texture="regular"``: see :func:`regular_surroundings`. Otherwise (random):
 
     Rows at ``y = +-row`` with ``row >= orbit_radius + plant radius + 0.3`` (no camera inside a neighbour)
     and at least 1.6 m; plants 1.4-1.7 m apart along the row; walls 1-1.8 m beyond the farthest plant
-    or camera, 2.4-3.7 m from the target along the axes.
+    or camera, 2.4-3.7 m from the target along the axes. ``neighbour_distance`` > 0 sets ``row`` (the rows may
+    then stand inside the orbit: a camera walking between plants).
     """
     if texture not in TEXTURES:
         raise ValueError(f"unknown background texture {texture!r}")
@@ -228,6 +231,8 @@ def build_surroundings(kind: str, seed: int, orbit_radius: float, plant: Plant, 
     rng = np.random.default_rng([seed, 12])
     _, reach = plant.bounding_sphere()
     row = max(rng.uniform(1.6, 1.9), orbit_radius + reach + 0.3)
+    if neighbour_distance > 0:
+        row = neighbour_distance
     spacing = rng.uniform(1.4, 1.7)
     neighbours = []
     positions = [(x, row) for x in (-spacing, 0.0, spacing)] + [(x, -row) for x in (-0.5 * spacing, 0.5 * spacing)]
