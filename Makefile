@@ -28,17 +28,19 @@ $(STAMP): pyproject.toml constraints.txt
 	$(PIP) install -q -c constraints.txt -e ".[test,batch]"
 	touch $(STAMP)
 
-# The LPIPS AlexNet weights live in torch hub's cache, outside the venv: checked (and fetched once) on every
-# install, so a deleted or corrupt file is caught here, not in the middle of an evaluation.
+# The LPIPS AlexNet weights live in the project's own cache folder ($TOMATO_NERF_CACHE, default
+# ~/.cache/tomato-nerf), outside the venv and never in torch's shared ~/.cache/torch: checked (built once) on every
+# install, so a deleted or corrupt file is rebuilt here, not found missing in the middle of an evaluation.
 install: system-deps $(STAMP)
 	$(PY) -m tomato_nerf.metrics.fetch_weights
 
 demo: install
 	$(VENV)/bin/tomato-nerf demo
 
-# pytest exits 5 when it collects no tests (e.g. a -k filter): not a failure of the code.
+# pytest exits 5 when it collects no tests: a failure too (CI counts a run that tested nothing as a problem; a -k
+# filter or path that matches nothing is a mistake in PYTEST_ARGS), with one line saying so.
 test: install
-	$(PY) -m pytest -q $(PYTEST_ARGS); rc=$$?; if [ $$rc -eq 5 ]; then echo "pytest: no tests collected"; exit 0; fi; exit $$rc
+	$(PY) -m pytest -q $(PYTEST_ARGS); rc=$$?; if [ $$rc -eq 5 ]; then echo "error: pytest collected no tests (check PYTEST_ARGS)" >&2; fi; exit $$rc
 
 bench: install
 	$(PY) -m benchmarks $(BENCH_ARGS)

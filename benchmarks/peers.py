@@ -8,8 +8,9 @@ VanillaDataManager (data loading is not what is measured; ParallelDataManager's 
 with whole images (not only masked rays).
 
 nerfacto builds torchmetrics' own LPIPS in ``populate_modules``, as our models do: it works offline because
-``python -m tomato_nerf.metrics.fetch_weights`` put the AlexNet weights in torch hub's cache at install, so
-nothing here patches torchmetrics.
+``python -m tomato_nerf.metrics.fetch_weights`` put the AlexNet weights in the project's cache folder at install
+and :func:`configure_peer` points this process's torch hub there (``use_own_hub_dir``; a benchmark process loads
+nothing else from torch hub), so nothing here patches torchmetrics and nothing is written into torch's shared cache.
 """
 
 from __future__ import annotations
@@ -26,9 +27,14 @@ def is_peer(method: str) -> bool:
 
 def configure_peer(config, whole_images: bool = True) -> None:
     """Set ``config`` (a TrainerConfig of nerfacto, already a copy) up for a CPU run, as the module says;
-    ``whole_images=False`` keeps nerfstudio's default pixel sampler (rays inside the masks only)."""
+    ``whole_images=False`` keeps nerfstudio's default pixel sampler (rays inside the masks only). Also points this
+    process's torch hub at the project's folder, where the LPIPS AlexNet the peer's ``populate_modules`` loads is."""
     from nerfstudio.data.datamanagers.base_datamanager import VanillaDataManagerConfig
     from nerfstudio.data.pixel_samplers import PixelSamplerConfig
+
+    from tomato_nerf.metrics.fetch_weights import use_own_hub_dir
+
+    use_own_hub_dir()
 
     config.pipeline.model.implementation = "torch"
     # memory only (outputs are the same): 32768-ray eval chunks take ~8 GiB in nerfacto on a CPU

@@ -36,6 +36,10 @@ def _commands():
 
 
 def entrypoint() -> None:
+    from tomato_nerf.metrics.fetch_weights import use_own_hub_dir
+
+    # Our process: torch hub reads the project's folder (LPIPS' AlexNet, also for a nerfacto run given to traits).
+    use_own_hub_dir()
     try:
         with exit_on_user_error():
             tyro.cli(_commands()).main()

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import torch
 
+from tests.metrics.conftest import files_under
 from tests.metrics.lpips_helpers import reference_pair, smooth_images
 from tomato_nerf.metrics import fetch_weights
 from tomato_nerf.metrics.image_quality import image_metrics, lpips_metric
@@ -25,7 +26,7 @@ PREVIOUS_IMPLEMENTATION_LPIPS = (0.392425537, 0.00389565737)
 
 
 def test_installed_weights_pass_the_checksum():
-    """Catches a missing, truncated or wrong AlexNet file in torch hub's cache (LPIPS would crash or be
+    """Catches a missing, truncated or wrong AlexNet file in the project's cache folder (LPIPS would crash or be
     silently wrong); the failure names the fix."""
     path = fetch_weights.alexnet_weights_file()
     try:
@@ -69,15 +70,28 @@ def test_grows_with_noise():
     assert _lpips(x, smooth_images(2, 128, 128, seed=8)) > 5 * scores[0]
 
 
-def test_nerfacto_builds_the_same_lpips_offline():
-    """Catches weights stored where torchvision does not look (nerfacto's ``populate_modules`` would try
-    to download them and crash offline; the autouse fixture turns a download into a failure)."""
+def test_nerfacto_builds_the_same_lpips_offline(monkeypatch, tmp_path):
+    """Catches weights stored where torchvision does not look once the benchmarks set the peer up (nerfacto's
+    ``populate_modules`` would try to download them and crash offline; the autouse fixture turns a download into a
+    failure), and a redirect that reaches beyond: with torch's shared cache empty, the same LPIPS built before
+    ``configure_peer`` (and after one of our own LPIPS builds) goes to torch's cache, not to ours."""
+    import copy
+
+    from nerfstudio.configs.method_configs import all_methods
     from torchmetrics.image.lpip import LearnedPerceptualImagePatchSimilarity
 
+    from benchmarks.peers import configure_peer
+
+    monkeypatch.setenv("TORCH_HOME", str(tmp_path / "shared-torch"))  # torch's cache, empty; ours stays the real one
     pred, target = reference_pair()
     ours = _lpips(pred, target)  # fails first, saying "run make install", when the weights are missing
+    assert torch.hub.get_dir() == str(tmp_path / "shared-torch" / "hub")  # lpips_metric put torch hub back
+    with pytest.raises(AssertionError, match="tried to download"):
+        LearnedPerceptualImagePatchSimilarity(normalize=True)
+    configure_peer(copy.deepcopy(all_methods["nerfacto"]))  # what every benchmark run of the peer does first
     nerfacto_lpips = LearnedPerceptualImagePatchSimilarity(normalize=True)  # as nerfacto.py builds it
     assert float(nerfacto_lpips(pred, target)) == pytest.approx(ours, abs=1e-7)
+    assert files_under(tmp_path / "shared-torch") == []  # torch hub made the folder for its refused download only
 
 
 def test_metric_is_built_once_and_keeps_no_scores():
@@ -91,12 +105,27 @@ def test_metric_is_built_once_and_keeps_no_scores():
     assert metric.all_scores == []
 
 
-def test_missing_weights_fail_with_the_fix(empty_torch_home):
-    """Catches a silent fallback (a download attempt, or LPIPS quietly left out) when the weights are missing."""
+def test_missing_weights_fail_with_the_fix(isolated_home):
+    """Catches a silent fallback (a download attempt, or LPIPS quietly left out) when the weights are missing,
+    and a look in torch's shared cache instead of ours: a valid-looking file there is not used."""
+    isolated_home.shared_weights.parent.mkdir(parents=True)
+    isolated_home.shared_weights.write_bytes(b"not ours")
     pred, gt = smooth_images(1, 48, 48, seed=9), smooth_images(1, 48, 48, seed=10)
-    with pytest.raises(FileNotFoundError, match="make install"):
+    with pytest.raises(FileNotFoundError, match="make install") as raised:
         image_metrics(pred, gt)
-    assert not empty_torch_home.exists()
+    assert str(isolated_home.weights) in str(raised.value)
+    assert not isolated_home.weights.exists()
+
+
+def test_corrupt_weights_fail_with_the_fix(isolated_home):
+    """Catches a torch traceback (or a half-built metric) from a truncated file: one error naming the file and
+    ``make install``, which rebuilds it."""
+    isolated_home.weights.parent.mkdir(parents=True)
+    isolated_home.weights.write_bytes(b"PK\x03\x04 truncated")
+    with pytest.raises(RuntimeError, match="make install") as raised:
+        lpips_metric()
+    assert str(isolated_home.weights) in str(raised.value)
+    assert torch.hub.get_dir() == str(isolated_home.torch_home / "hub")  # put back on failure too
 
 
 def test_small_images_leave_out_lpips_and_ssim():

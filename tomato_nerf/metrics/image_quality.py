@@ -3,10 +3,10 @@
 All three are torchmetrics': PSNR and SSIM with ``data_range=1.0`` (nerfstudio's
 ``PeakSignalNoiseRatio`` / ``structural_similarity_index_measure``), LPIPS the very class nerfacto builds,
 ``LearnedPerceptualImagePatchSimilarity(net_type="alex", normalize=True)``, whose AlexNet backbone
-torchvision reads from torch hub's cache (put there by ``python -m tomato_nerf.metrics.fetch_weights``;
-nothing is downloaded). The ``lpips`` key is absent when the image is smaller than AlexNet's receptive
-field allows (LPIPS_MIN_SIZE; e.g. the 1/8 scale of a 64 px test image) -- never a fake 0. SSIM likewise
-needs its 11 px window.
+torchvision reads from the project's own cache folder (put there by ``python -m tomato_nerf.metrics.fetch_weights``;
+torch hub points there only while the metric is built; nothing is downloaded). The ``lpips`` key is absent when
+the image is smaller than AlexNet's receptive field allows (LPIPS_MIN_SIZE; e.g. the 1/8 scale of a 64 px test
+image) -- never a fake 0. SSIM likewise needs its 11 px window.
 
 :func:`region_metrics` scores the plant and the background apart (a near background can be most of an image:
 a full-image number then says little about the plant): PSNR over the region's pixels, SSIM as the mean of
@@ -26,7 +26,7 @@ from torch import Tensor
 from torchmetrics.functional.image import peak_signal_noise_ratio, structural_similarity_index_measure
 from torchmetrics.image.lpip import LearnedPerceptualImagePatchSimilarity
 
-from tomato_nerf.metrics.fetch_weights import alexnet_weights_file
+from tomato_nerf.metrics.fetch_weights import alexnet_weights_file, own_hub_dir
 
 LPIPS_MIN_SIZE = 32
 """AlexNet's strided conv + two max-pools leave no pixels for images below ~32 px on a side."""
@@ -41,14 +41,21 @@ as the models' training PSNR is, so a mean over test images stays finite."""
 def lpips_metric() -> LearnedPerceptualImagePatchSimilarity:
     """The process-wide LPIPS-alex metric, built on first use (a failed build is not cached).
 
-    Raises ``FileNotFoundError`` when the AlexNet weights are not in torch hub's cache, instead of letting
-    torchvision try to download them.
+    torchvision reads the AlexNet backbone while torch hub points at our folder (:func:`own_hub_dir`: for this
+    call only, the process's own setting is put back). Raises ``FileNotFoundError`` when the weights are not
+    there, instead of letting torchvision try to download them, and ``RuntimeError`` naming the fix when the
+    file does not load.
     """
-    path = alexnet_weights_file()
-    if not path.is_file():
-        raise FileNotFoundError(f"LPIPS: no AlexNet weights at {path}; run `make install` "
-                                "(it runs python -m tomato_nerf.metrics.fetch_weights)")
-    return LearnedPerceptualImagePatchSimilarity(net_type="alex", normalize=True).eval()
+    with own_hub_dir() as hub:
+        path = alexnet_weights_file(hub)
+        if not path.is_file():
+            raise FileNotFoundError(f"LPIPS: no AlexNet weights at {path}; run `make install` "
+                                    "(it runs python -m tomato_nerf.metrics.fetch_weights)")
+        try:
+            return LearnedPerceptualImagePatchSimilarity(net_type="alex", normalize=True).eval()
+        except Exception as exc:  # truncated, not a checkpoint, wrong keys
+            raise RuntimeError(f"LPIPS: the AlexNet weights at {path} do not load ({type(exc).__name__}); "
+                               "run `make install` (it rebuilds them)") from exc
 
 
 REGIONS = ("plant", "background")
