@@ -244,6 +244,72 @@ def test_photo_set_folded_onto_itself_fails():
     assert "jumps at frame 28" in report.first_failure.message  # the larger of its two breaks
 
 
+def _hand_held_walk(azimuth_deg: np.ndarray, height: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Photos on a hand-held walk round the plant: radius, height and aim jitter, roll about the axis."""
+    c2w = []
+    for a, h in zip(np.radians(azimuth_deg) + rng.normal(0, 0.03, len(azimuth_deg)), height):
+        radius = 1.0 + rng.normal(0, 0.05)
+        pose = look_at(np.array([radius * np.cos(a), radius * np.sin(a), h + rng.normal(0, 0.03)]), rng.normal(0, 0.05, 3))
+        pose[:3, :3] = pose[:3, :3] @ _rotate(np.eye(4), [0, 0, 1], rng.normal(0, 5))[:3, :3]
+        c2w.append(pose)
+    return np.stack(c2w)
+
+
+def test_photo_walk_with_a_gap_passes():
+    """A walk of 40 photos 9 deg apart whose photos 15-20 were deleted (the rest named 0-33 in file order, so
+    ``order`` has no gap) and the user crouched meanwhile: one step of 63 deg in the middle that goes on round the
+    plant. The model passes and keeps every photo; so does the walk with the gap in ``order``."""
+    for seed in range(5):
+        rng = np.random.default_rng(seed)
+        kept = np.array([k for k in range(40) if not 15 <= k < 21])
+        c2w = _hand_held_walk(9.0 * kept, np.where(kept < 15, 0.2, 0.35), rng)
+        report = check_poses(_cameras(c2w, rng), is_video=False)
+        assert report.passed and report.off_path == [], report.rows()
+        assert "1 gap in the walk (a long step on round the common point after frame 14)" in report.checks[2].message
+        assert check_poses(_cameras(c2w, rng, order=kept), is_video=False).passed
+
+
+def test_a_long_step_onto_ground_the_walk_covers_is_not_a_gap():
+    """Photos 20-39 of a 40-photo orbit registered 90 deg further round (a look-alike): the long step at photo 20
+    goes on forward and turns as it moves, but photos 30-39 land on photos 0-9 (the walk covers a stretch twice)."""
+    rng = np.random.default_rng(15)
+    azimuth = 9.0 * np.arange(40) + np.where(np.arange(40) >= 20, 90.0, 0.0)
+    report = check_poses(_cameras(_hand_held_walk(azimuth, np.full(40, 0.2), rng), rng), is_video=False)
+    assert _failed(report) == ["smooth_motion"], report.rows()
+    assert "jumps at frame" in report.first_failure.message and "gap" not in report.first_failure.message
+
+
+def test_a_view_registered_back_along_the_walk_is_a_spike_not_a_gap():
+    """Photo 20 of an orbit registered two photos back and 0.1 higher, still aimed at the plant: the step after it is
+    long and goes on forward, but photos 19 and 21 continue the walk without it."""
+    rng = np.random.default_rng(17)
+    azimuth, height = 9.0 * np.arange(40), np.full(40, 0.2)
+    azimuth[20], height[20] = 9.0 * 18, 0.3
+    c2w = np.stack([look_at(np.array([np.cos(a), np.sin(a), h]), np.zeros(3)) for a, h in zip(np.radians(azimuth), height)])
+    report = check_poses(_cameras(c2w, rng), is_video=False)
+    assert _failed(report) == ["smooth_motion"] and "jumps at frame 20" in report.first_failure.message, report.rows()
+
+
+def test_a_long_step_back_or_without_turning_is_not_a_gap():
+    """Photos 20-39 registered 60 deg back round the plant and 0.3 higher (a fold that lands beside the photos it
+    repeats): the long step goes backwards. A sweep along a row whose photos after a long step turn by one step only
+    (placed 6 steps on, aimed as 1 step on): the views do not turn as the step sweeps round the plant."""
+    rng = np.random.default_rng(16)
+    back = np.arange(40) >= 20
+    c2w = _hand_held_walk(9.0 * np.arange(40) - np.where(back, 60.0, 0.0), np.where(back, 0.5, 0.2), rng)
+    report = check_poses(_cameras(c2w, rng), is_video=False)
+    assert _failed(report) == ["smooth_motion"], report.rows()
+
+    x = np.linspace(-1, 1, 36)
+    kept = np.array([k for k in range(36) if not 15 <= k < 20])
+    c2w = np.stack([look_at(np.array([x[k], -1.2, 0.3]), np.zeros(3)) for k in kept])
+    assert check_poses(_cameras(c2w, rng), is_video=False).passed  # the gap as it is
+    aims = np.stack([look_at(np.array([x[k], -1.2, 0.3]), np.zeros(3)) for k in np.where(kept < 15, kept, kept - 5)])
+    c2w[:, :3, :3] = aims[:, :3, :3]
+    report = check_poses(_cameras(c2w, rng), is_video=False)
+    assert _failed(report) == ["smooth_motion"] and "jumps at frame 14" in report.first_failure.message, report.rows()
+
+
 # -- real SfM on small greenhouse captures ------------------------------------------------------------------
 @pytest.mark.slow
 @pytest.mark.parametrize("texture", ["random", "regular"])

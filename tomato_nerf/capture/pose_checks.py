@@ -19,10 +19,10 @@ measurements (see the constants):
     more than :data:`TURN_NEEDS_SPAN_DEG` cannot have collinear centres (cameras on a line looking at one
     region see it from within a half-plane); a linear sweep with little turning passes.
 ``smooth_motion`` (video, or an image set whose file order follows the path: then breaks near its ends are
-    allowed, and the photos beyond them are left out of the model) consecutive frames move smoothly: no change of
-    velocity or angular velocity (per frame of index gap) beyond :data:`JUMP_FACTOR` times the 75th percentile speed, and
-    the path does not fold back (successive steps turning by more than 120 deg) at more than
-    :data:`MAX_FOLD_FRACTION` of the frames.
+    allowed, and the photos beyond them are left out of the model; in its middle a gap in the walk is allowed)
+    consecutive frames move smoothly: no change of velocity or angular velocity (per frame of index gap) beyond
+    :data:`JUMP_FACTOR` times the 75th percentile speed, and the path does not fold back (successive steps turning
+    by more than 120 deg) at more than :data:`MAX_FOLD_FRACTION` of the frames.
 ``central_points`` the SfM points around ``p`` are a shared multi-view structure: at least
     :data:`MIN_CENTRAL_POINTS` points seen by >= 3 views lie within half the median camera distance of ``p``.
 
@@ -60,6 +60,8 @@ ORDERED_FRACTION = 0.8
 two misplaced views (the failure to catch) leave 37 of 39 steps short."""
 PHOTO_BREAK_ENDS = 0.15
 """Fraction of a photo set at either end where the path may break off (extra photos before / after the orbit)."""
+GAP_CONTEXT_STEPS = 3
+"""The walk's direction before and after a gap: its chord over this many steps (one hand-held step is noisy)."""
 MIN_CENTRAL_POINTS = 20
 """Fewest SfM points seen by >= 3 views within half the median camera distance of p."""
 DEFAULT_HALF_FOV_DEG = 30.0
@@ -275,7 +277,7 @@ def check_centre_span(cameras: CameraSet) -> PoseCheck:
     return PoseCheck("centre_span", ratio, MIN_SPAN_RATIO if needs_span else 0.0, passed, message)
 
 
-def check_smooth_motion(cameras: CameraSet, photos: bool = False) -> PoseCheck:
+def check_smooth_motion(cameras: CameraSet, photos: bool = False, focus: Optional[np.ndarray] = None) -> PoseCheck:
     """Jumps: the change of velocity between successive steps, ``|v_{j+1} - v_j|`` with ``v_j = (c_{j+1} - c_j) /
     gap_j``, against the 75th percentile speed; the same with the angular velocity (rotation vector of
     ``R_j^T R_{j+1}`` per frame, in the camera frame). A frame registered off the path makes a spike (in and
@@ -291,7 +293,14 @@ def check_smooth_motion(cameras: CameraSet, photos: bool = False) -> PoseCheck:
     longest unbroken run), which :func:`tomato_nerf.capture.sfm.run_sfm` leaves out. Measured on the benchmark's
     regular-texture seed 101 (8 copies of the target every 45 deg): the first photo and the last three of 40 were
     registered onto a look-alike, 90 deg round the orbit (83 deg rotation error, every check passed); the other 36 held 97 % of their
-    views within 1 deg and 1 %."""
+    views within 1 deg and 1 %.
+
+    A jump in the middle of a photo walk is a gap (deleted photos, a pause) and allowed when its faster step ``j``
+    (``s_j = c_{j+1} - c_j``) continues the walk (``p``: :func:`common_point`; ``m``: :data:`GAP_CONTEXT_STEPS`):
+    neither view j nor j + 1 is a spike (as above); ``s_j . (c_j - c_{j-m}) > 0`` and ``s_j . (c_{j+1+m} - c_{j+1}) > 0``
+    (it goes on forward); ``|angle(R_j, R_{j+1}) - angle_p(c_j, c_{j+1})| <= max(angle_p / 2, JUMP_MIN_ROTATION_DEG)``
+    (the views turn as the step sweeps round p); no view before the step lies within half the median step of a view
+    after it (the walk covers no stretch twice, unlike a fold)."""
     from scipy.spatial.transform import Rotation
 
     order = np.arange(len(cameras.centres)) if cameras.order is None else np.asarray(cameras.order)
@@ -311,6 +320,7 @@ def check_smooth_motion(cameras: CameraSet, photos: bool = False) -> PoseCheck:
     )
     jumps = badness > 1.0
     off_path: List[int] = []
+    gap_after: List[int] = []
     if photos:
         skip_gap = (gap[:-1] + gap[1:])[:, 0]
         skip_move = np.linalg.norm(cameras.centres[2:] - cameras.centres[:-2], axis=1) / skip_gap
@@ -318,10 +328,20 @@ def check_smooth_motion(cameras: CameraSet, photos: bool = False) -> PoseCheck:
         skip_turn = np.degrees(Rotation.from_matrix(skip).magnitude()) / skip_gap
         continues = (skip_move <= 1.5 * np.percentile(speed, 75)) & (skip_turn <= 1.5 * np.percentile(turn, 75) + JUMP_MIN_ROTATION_DEG)
         position = np.arange(1, len(order) - 1) / (len(order) - 1)
-        counts = continues | ((position > PHOTO_BREAK_ENDS) & (position < 1 - PHOTO_BREAK_ENDS))
-        off_path = _beyond_breaks(order, jumps & ~counts, speed, turn)
-        jumps &= counts
-        badness = np.where(counts, badness, 0.0)
+        middle = (position > PHOTO_BREAK_ENDS) & (position < 1 - PHOTO_BREAK_ENDS)
+        counts = continues | middle
+        faster = _faster_steps(speed, turn)
+        off_path = _beyond_breaks(order, jumps & ~counts, faster)
+        spike = np.zeros(len(order), dtype=bool)
+        spike[1:-1] = continues
+        candidates = np.zeros(len(moves), dtype=bool)
+        candidates[faster[jumps & middle]] = True
+        candidates &= ~(spike[:-1] | spike[1:])
+        walk_on = _continues_walk(cameras, common_point(cameras) if focus is None else np.asarray(focus), candidates)
+        in_gap = jumps & middle & walk_on[faster]
+        gap_after = [int(order[j]) for j in sorted(set(faster[in_gap]))]
+        jumps &= counts & ~in_gap
+        badness = np.where(counts & ~in_gap, badness, 0.0)
     moving = speed > 0.25 * np.median(speed)
     both = moving[:-1] & moving[1:]
     folds = both & (_angles_deg(moves[:-1], moves[1:]) > 120.0) & (not photos)
@@ -336,20 +356,54 @@ def check_smooth_motion(cameras: CameraSet, photos: bool = False) -> PoseCheck:
         message += f"; the camera path jumps at frame {int(order[worst + 1])}"
     elif not passed:
         message += "; the path folds back on itself"
+    if passed and gap_after:
+        message += (f"; {len(gap_after)} gap{'s' if len(gap_after) > 1 else ''} in the walk (a long step on round the "
+                    f"common point after frame {', '.join(str(k) for k in gap_after)})")
     off_path = off_path if passed else []  # a failed model is not kept: nothing to leave out of it
     if off_path:
         message += f"; {len(off_path)} photos at the ends break off the path (frames {', '.join(str(k) for k in off_path)}): left out"
     return PoseCheck("smooth_motion", float(jumps.sum() + fold_fraction), MAX_FOLD_FRACTION, passed, message, off_path)
 
 
-def _beyond_breaks(order: np.ndarray, excused: np.ndarray, speed: np.ndarray, turn: np.ndarray) -> List[int]:
+def _continues_walk(cameras: CameraSet, focus: np.ndarray, candidates: np.ndarray) -> np.ndarray:
+    """Per step of the path: does this ``candidates`` step continue the walk (the rule in :func:`check_smooth_motion`)?
+    The first and last steps never do (the walk on one side is unknown)."""
+    from scipy.spatial.transform import Rotation
+
+    c, rotations = cameras.centres, cameras.rotations
+    walk_on = np.zeros(len(c) - 1, dtype=bool)
+    j = np.nonzero(candidates[1:-1])[0] + 1
+    if len(j) == 0:
+        return walk_on
+    step = c[j + 1] - c[j]
+    before = c[j] - c[np.maximum(j - GAP_CONTEXT_STEPS, 0)]
+    after = c[np.minimum(j + 1 + GAP_CONTEXT_STEPS, len(c) - 1)] - c[j + 1]
+    forward = (np.sum(step * before, axis=1) > 0) & (np.sum(step * after, axis=1) > 0)
+    to_focus = c - focus
+    to_focus = to_focus / np.maximum(np.linalg.norm(to_focus, axis=1, keepdims=True), 1e-12)
+    swept = _angles_deg(to_focus[j], to_focus[j + 1])
+    turned = np.degrees(Rotation.from_matrix(np.swapaxes(rotations[j], 1, 2) @ rotations[j + 1]).magnitude())
+    round_focus = np.abs(turned - swept) <= np.maximum(0.5 * swept, JUMP_MIN_ROTATION_DEG)
+    near = 0.5 * float(np.median(np.linalg.norm(np.diff(c, axis=0), axis=1)))
+    for k in j[forward & round_focus]:
+        across = np.linalg.norm(c[: k + 1, None] - c[None, k + 1 :], axis=-1)
+        walk_on[k] = bool(across.min() >= near)
+    return walk_on
+
+
+def _faster_steps(speed: np.ndarray, turn: np.ndarray) -> np.ndarray:
+    """For each velocity change (between steps j and j + 1) the faster of its two steps, speed and turn against
+    their 75th percentiles."""
+    size = speed / max(np.percentile(speed, 75), 1e-12) + turn / max(np.percentile(turn, 75), 1e-12)
+    return np.arange(len(size) - 1) + (size[1:] > size[:-1])
+
+
+def _beyond_breaks(order: np.ndarray, excused: np.ndarray, faster: np.ndarray) -> List[int]:
     """Capture-order indices of the frames outside the longest run of the path unbroken by ``excused`` jumps
-    (``excused[j]``: the velocity change between steps j and j + 1; the break is the faster of the two steps,
-    speed and turn against their 75th percentiles)."""
+    (``excused[j]``: the velocity change between steps j and j + 1; the break is its ``faster`` step)."""
     if not excused.any():
         return []
-    size = speed / max(np.percentile(speed, 75), 1e-12) + turn / max(np.percentile(turn, 75), 1e-12)
-    cuts = sorted({int(j if size[j] >= size[j + 1] else j + 1) for j in np.nonzero(excused)[0]})
+    cuts = sorted({int(k) for k in faster[excused]})
     bounds = [0] + [k + 1 for k in cuts] + [len(order)]
     start, stop = max(zip(bounds[:-1], bounds[1:]), key=lambda run: run[1] - run[0])
     return [int(order[k]) for k in range(len(order)) if not start <= k < stop]
@@ -396,7 +450,7 @@ def check_poses(cameras: Union[CameraSet, Any], is_video: bool, names: Optional[
     focus = common_point(cameras)
     checks = [check_common_region(cameras, focus), check_centre_span(cameras)]
     if is_video or looks_ordered(cameras):
-        checks.append(check_smooth_motion(cameras, photos=not is_video))
+        checks.append(check_smooth_motion(cameras, photos=not is_video, focus=focus))
     central = check_central_points(cameras, focus)
     if central is not None:
         checks.append(central)
