@@ -34,7 +34,7 @@ import shutil
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, is_dataclass
 from pathlib import Path
 from typing import Dict, List, Optional, Sequence
 
@@ -60,10 +60,24 @@ class CaptureKind:
     every: int = 1
     """process-data video --every (video kinds only)."""
     wobble: float = 0.0
+    elevation: Optional[float] = None
+    """Camera pitch down at the plant's centre, degrees (None: the generator's default, 10)."""
+    orbit_radius: float = 0.0
+    """Horizontal orbit radius, m (0: the plant fills the frame)."""
+    arc_deg: float = 360.0
+    second_elevation: Optional[float] = None
+    """A second loop at this pitch (half the views each)."""
+    neighbour_distance: float = 0.0
+    marker_size: float = 0.0
+    exposure_drift: bool = False
+    specular: bool = False
 
     def scene_args(self, seed: int) -> Dict[str, object]:
-        """make_scene's keyword arguments."""
-        return dict(
+        """make_scene's keyword arguments (the sweep's settings only where they differ from the default capture,
+        so the cached scenes of the original kinds keep their stamps)."""
+        from tomato_nerf.synth.cameras import CameraPath
+
+        args: Dict[str, object] = dict(
             kind="tomato",
             views=self.views,
             res=self.res,
@@ -75,6 +89,22 @@ class CaptureKind:
             wobble=self.wobble,
             gt_points=20_000,
         )
+        if self.elevation is not None:
+            args["elevation_deg"] = self.elevation
+        if (self.orbit_radius, self.arc_deg, self.second_elevation) != (0.0, 360.0, None):
+            args["path"] = CameraPath(radius=self.orbit_radius, arc_deg=self.arc_deg, second_elevation_deg=self.second_elevation)
+        optional = dict(neighbour_distance=self.neighbour_distance, marker_size=self.marker_size,
+                        exposure_drift=self.exposure_drift, specular=self.specular)
+        args.update({key: value for key, value in optional.items() if value})
+        return args
+
+    def scene_id(self, seed: int) -> str:
+        """The cache folder's name: the original kinds' names, the sweep's settings appended where they differ."""
+        name = f"{self.background}-{self.texture}-v{self.views}-r{self.res}-s{seed}" + ("-video" if self.video else "")
+        extra = {"el": self.elevation, "rad": self.orbit_radius or None, "arc": None if self.arc_deg >= 360 else self.arc_deg,
+                 "el2": self.second_elevation, "nb": self.neighbour_distance or None, "mk": self.marker_size or None,
+                 "drift": self.exposure_drift or None, "spec": self.specular or None}
+        return name + "".join(f"-{key}{'' if value is True else f'{value:g}'}" for key, value in extra.items() if value is not None)
 
     @property
     def expected_frames(self) -> int:
@@ -113,13 +143,14 @@ def load_rows(path: Path) -> List[dict]:
 
 
 def render_once(path: Path, args: Dict[str, object], stamp_name: str, progress=None,
-                stamp_extra: Optional[Dict[str, object]] = None) -> Optional[float]:
+                stamp_extra: Optional[Dict[str, object]] = None, stamp: Optional[Dict[str, object]] = None) -> Optional[float]:
     """Render ``make_scene(path, **args)`` unless ``path`` already holds a complete scene made with the same ``args``
     (and ``stamp_extra``: settings that are not make_scene arguments, e.g. a default that changed); the render
-    seconds, or None when the cached scene was kept. The settings are stamped in ``path / stamp_name``."""
+    seconds, or None when the cached scene was kept. The settings (``stamp``: ``args`` as JSON, when they hold
+    objects) are stamped in ``path / stamp_name``."""
     from tomato_nerf.synth.scene import SceneInfo, make_scene
 
-    settings = dict(args) | dict(stamp_extra or {})
+    settings = dict(stamp or args) | dict(stamp_extra or {})
     stamp = path / stamp_name
     if stamp.exists() and json.loads(stamp.read_text()) == settings:
         try:
@@ -136,9 +167,9 @@ def render_once(path: Path, args: Dict[str, object], stamp_name: str, progress=N
 def cached_scene(name: str, kind: CaptureKind, seed: int, progress=None) -> tuple[Path, Optional[float]]:
     """(scene folder, render seconds or None when it was cached): rendered once per kind's scene settings."""
     args = kind.scene_args(seed)
-    scene_id = f"{args['background']}-{args['background_texture']}-v{kind.views}-r{kind.res}-s{seed}" + ("-video" if kind.video else "")
-    path = SCENE_CACHE / scene_id
-    return path, render_once(path, args, "capture_benchmark_args.json", progress)
+    path = SCENE_CACHE / kind.scene_id(seed)
+    stamp = {key: (asdict(value) if is_dataclass(value) else value) for key, value in args.items()}
+    return path, render_once(path, args, "capture_benchmark_args.json", progress, stamp=stamp)
 
 
 def error_line(stderr: str) -> Optional[str]:
@@ -177,18 +208,21 @@ def status_of(exit_code: Optional[int], error: Optional[str], fraction_ok: Optio
     return "ok" if fraction_ok is not None and fraction_ok >= OK_FRACTION else "WRONG"
 
 
-def run_one(name: str, seed: int, bench: Benchmark, progress=None) -> dict:
-    """Render (or reuse) the scene, run process-data on it, score it: one results row."""
+def run_one(name: str, seed: int, bench: Benchmark, progress=None, kind: Optional[CaptureKind] = None) -> dict:
+    """Render (or reuse) the scene, run process-data on it, score it: one results row (``kind``: default
+    ``KINDS[name]``)."""
     from tomato_nerf.metrics.capture_scoring import score_processed_scene
     from tomato_nerf.synth.video import VIDEO_FILE
 
-    kind = KINDS[name]
+    kind = kind or KINDS[name]
     scene, render_seconds = cached_scene(name, kind, seed, progress)
     dest = RUN_DIR / f"{name}-s{seed}"
     if dest.exists():
         shutil.rmtree(dest)
     source = ["video", "--data", str(scene / VIDEO_FILE), "--every", str(kind.every)] if kind.video else ["images", "--data", str(scene / "images")]
-    command = [str(Path(sys.executable).with_name("tomato-nerf")), "process-data", *source, "--output-dir", str(dest), *bench.extra_args]
+    marker = ["--marker-size", f"{kind.marker_size:g}"] if kind.marker_size else []
+    command = [str(Path(sys.executable).with_name("tomato-nerf")), "process-data", *source, "--output-dir", str(dest), *marker,
+               *bench.extra_args]
     load = os.getloadavg()
     start = time.perf_counter()
     try:
@@ -205,7 +239,8 @@ def run_one(name: str, seed: int, bench: Benchmark, progress=None) -> dict:
         "time": datetime.datetime.now().isoformat(timespec="seconds"),
         "kind": name,
         "seed": seed,
-        "capture": {k: v for k, v in kind.scene_args(seed).items() if k != "seed"} | {"every": kind.every},
+        "capture": {k: (asdict(v) if is_dataclass(v) else v) for k, v in kind.scene_args(seed).items() if k != "seed"}
+        | {"every": kind.every},
         "expected_frames": kind.expected_frames,
         "exit_code": exit_code,
         "error": error,

@@ -48,18 +48,20 @@ def test_summary_reports_the_checks_the_choice_and_per_frame_masks(processed: Pa
     summary = record["summary"]
     assert summary["pose_checks"]["passed"] is True
     assert {check["name"] for check in summary["pose_checks"]["checks"]} >= {"common_region", "centre_span"}
-    assert summary["mask_note"].startswith("near background")  # the floor and walls are near: geometry alone
+    assert summary["mask_method"] == "geometry" and summary["mask_note"] == ""  # the first method passed: no fallback
+    assert summary["mask_checks"].startswith("passed: the masks hold"), summary["mask_checks"]
     low, high = summary["mask_coverage_range"]
     assert 0.02 < low <= summary["mask_coverage"] <= high < 0.5
     assert 0.0 < summary["mask_consistency_min"] <= summary["mask_consistency"] <= 1.0
     per_frame = record["masks_per_frame"]
     assert len(per_frame) == summary["images_registered"]
     assert all(0.0 <= frame["consistency"] <= 1.0 and frame["coverage"] > 0.0 for frame in per_frame.values())
+    assert sum("recall" in frame for frame in per_frame.values()) >= 3  # the SfM keypoint check scored the views
     assert not any(p.name.startswith(".masks_") for p in processed.iterdir())  # no candidate folder left
 
 
 def test_contact_sheet_shows_frames_from_all_around_the_orbit():
-    from tomato_nerf.capture.process import preview_indices
+    from tomato_nerf.capture.mask_writing import preview_indices
 
     azimuths = np.radians(np.array([0, 5, 10, 15, 20, 180, 185, 190, 270, 275, 90, 95, 300, 330, 45, 135]))
     shown = preview_indices(len(azimuths), azimuths, tiles=4)

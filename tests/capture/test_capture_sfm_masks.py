@@ -13,7 +13,8 @@ import numpy as np
 from PIL import Image
 
 from tests.capture.capture_synthetic import mask_iou, plant_photo
-from tomato_nerf.capture.process import SceneOptions, write_masks
+from tomato_nerf.capture.mask_writing import write_masks
+from tomato_nerf.capture.process import SceneOptions
 from tomato_nerf.capture.sfm_masks import ColourVote, SfmMaskOptions, far_from_points, orbit_frame, radial_distance, rgb_to_lab
 
 

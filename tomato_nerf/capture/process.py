@@ -20,28 +20,27 @@ import shutil
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Dict, List, Literal, Optional, Sequence, Tuple
+from typing import Any, Dict, List, Literal, Optional, Tuple
 
 import numpy as np
+import tyro
 from rich.table import Table
 
 from tomato_nerf.capture import masks as masks_lib
-from tomato_nerf.capture.frames import FrameSet, read_frames
-from tomato_nerf.progress import CONSOLE, progress_bar, step
+from tomato_nerf.capture.frames import FrameSet
+from tomato_nerf.progress import CONSOLE
 from tomato_nerf.capture.pyramid import write_pyramid
 from tomato_nerf.capture.scale import ScaleOptions, measure_scale, rescale_reconstruction
 from tomato_nerf.capture.sfm import (
-    NEAR_BACKGROUND_FRACTION,
     SfmOptions,
-    near_background_fraction,
     run_sfm,
     write_sparse_depth,
     write_transforms,
 )
-from tomato_nerf.capture.sfm_masks import SfmMaskOptions, sfm_colour_classifier
-from tomato_nerf.capture.geometry_masks import GeometryMaskOptions, GeometryMasker, multiview_consistency
-from tomato_nerf.capture.sfm_masks import orbit_frame
-from tomato_nerf.capture.target_region import TargetRegion, camera_azimuths, find_target_region
+from tomato_nerf.capture.sfm_masks import SfmMaskOptions
+from tomato_nerf.capture.geometry_masks import GeometryMaskOptions
+from tomato_nerf.capture.mask_checks import MaskCheckOptions
+from tomato_nerf.capture.mask_writing import MasksRejected, write_masks
 from tomato_nerf.capture.output_folder import RECORD_NAME
 from tomato_nerf.capture.pose_checks import PoseCheckReport
 from tomato_nerf.point_cloud_io import read_ply
@@ -54,18 +53,17 @@ class SceneOptions:
     """What to write besides images and poses."""
 
     mask_method: MaskMethod = "geometry"
-    """geometry: the target is what the cameras orbit -- stereo says which pixels see a surface inside the orbit's
-    central box rather than behind it, those pixels train a colour vote, parts stereo puts behind are dropped
-    (:mod:`tomato_nerf.capture.geometry_masks`); before a far background the sfm-colour masks are made too and
-    the set that agrees best across views is kept (a far background suits sfm-colour); without an orbit:
-    sfm-colour, then plant;
-    sfm-colour: colours labelled by the SfM points near / far from the orbit's axis, k-NN vote per pixel;
-    plant: colour indices (ExG + red index, Otsu), the last fallback; none: no masks (ignored with --masks)."""
+    """geometry: what the cameras orbit, found by stereo and a colour vote (then sfm-colour, then plant, each
+    tried when the one before fails its checks); sfm-colour: colours labelled by the SfM points near / far from
+    the orbit's axis (then plant); plant: colour indices (ExG + red, Otsu); none: no masks. Masks that fail
+    their checks against the SfM model are never written: process-data stops and says why."""
     masks: Optional[Path] = None
     """Folder of user masks (one single-channel image per input image, same size); overrides --mask-method."""
     mask_options: masks_lib.MaskOptions = field(default_factory=masks_lib.MaskOptions)
     sfm_mask_options: SfmMaskOptions = field(default_factory=SfmMaskOptions)
     geometry_mask_options: GeometryMaskOptions = field(default_factory=GeometryMaskOptions)
+    mask_checks: tyro.conf.Suppress[MaskCheckOptions] = field(default_factory=MaskCheckOptions)
+    """Bounds every mask set must meet against the SfM model (:mod:`tomato_nerf.capture.mask_checks`)."""
     pyramid: Tuple[int, ...] = (2, 4, 8)
     """Downscale factors of the images_N / masks_N copies (empty: none)."""
     sparse_depth: bool = True
@@ -104,6 +102,8 @@ class ProcessSummary:
     mask_consistency_min: Optional[float] = None
     mask_note: str = ""
     """Why the mask method fell back ("" when none did)."""
+    mask_checks: str = ""
+    """Whether the masks passed their checks against the SfM model, with the numbers ("": no masks)."""
     pose_checks: Optional[Dict[str, Any]] = None
     """The SfM pose checks (:meth:`tomato_nerf.capture.pose_checks.PoseCheckReport.record`)."""
     sfm_attempts: List[str] = field(default_factory=list)
@@ -170,6 +170,8 @@ class ProcessSummary:
                 low, high = self.mask_coverage_range
                 text += f", per frame {100 * low:.1f}-{100 * high:.1f} %"
             table.add_row("mask coverage", text)
+            if self.mask_checks:
+                table.add_row("mask checks", self.mask_checks)
             if self.mask_note:
                 table.add_row("mask fallback", self.mask_note)
             if self.mask_consistency is not None:
@@ -208,199 +210,6 @@ def validate_user_masks(mask_dir: Path, frames: FrameSet) -> Dict[str, Path]:
     for name in frames.names:
         masks_lib.user_mask(matched[name], frames.source_size, frames.size)
     return matched
-
-
-@dataclass
-class MaskReport:
-    """How the masks came out (the summary's mask rows)."""
-
-    method: str
-    """user, geometry, sfm-colour, plant or none."""
-    coverage: Optional[float] = None
-    """Mean fraction of image pixels inside the masks."""
-    coverage_range: Optional[Tuple[float, float]] = None
-    """Smallest and largest per-frame coverage."""
-    consistency: Optional[float] = None
-    """Mean multi-view consistency (:func:`tomato_nerf.capture.geometry_masks.multiview_consistency`)."""
-    consistency_min: Optional[float] = None
-    note: str = ""
-    """Why a fallback was taken ("" when the requested method ran)."""
-    per_frame: Dict[str, Dict[str, float]] = field(default_factory=dict)
-    """{frame: {"coverage", "consistency"}}."""
-
-
-MaskMaker = Callable[[str, np.ndarray], np.ndarray]
-
-
-def _mask_makers(
-    scene_dir: Path, names: Sequence[str], options: SceneOptions, reconstruction: Optional[Any]
-) -> Tuple[List[Tuple[str, MaskMaker]], str, Optional[TargetRegion]]:
-    """(candidate (method, (name, image) -> mask) pairs, why a method was unavailable, the target region).
-
-    geometry: the geometry masks; before a far background (:func:`tomato_nerf.capture.sfm.near_background_fraction`
-    under :data:`~tomato_nerf.capture.sfm.NEAR_BACKGROUND_FRACTION`) also sfm-colour, and the caller keeps the
-    candidate whose masks agree best across views (measured: sfm-colour 0.94 vs geometry 0.66 IoU before a
-    background at infinity; with a near floor the multi-view score can prefer sfm-colour masks that hold the
-    whole floor, so the geometry masks are kept alone there); sfm-colour alone falls back to plant; plant is
-    the last fallback of both."""
-    load = lambda name: next(read_frames(scene_dir / "images", [name]))  # noqa: E731
-    candidates: List[Tuple[str, MaskMaker]] = []
-    notes: List[str] = []
-    region = None
-    if reconstruction is not None:  # also for the consistency score of the other methods
-        region = find_target_region(reconstruction, options.geometry_mask_options.region_options())
-    if options.mask_method == "geometry":
-        masker = None
-        if region is not None:
-            masker = GeometryMasker.fit(reconstruction, names, load, options.geometry_mask_options, region)
-        if masker is not None:
-            candidates.append(("geometry", masker.mask))
-            near = near_background_fraction(reconstruction)
-            if near >= NEAR_BACKGROUND_FRACTION:  # a colour vote labelled by distance alone takes the floor
-                return candidates, f"near background ({100 * near:.0f} % of the SfM points 1.2-10 orbit radii out): geometry masks", region
-        else:
-            notes.append("geometry: " + ("no SfM model" if reconstruction is None else "the cameras orbit no central subject (or stereo found too little of it)"))
-    if options.mask_method in ("geometry", "sfm-colour"):
-        classifier = None
-        if reconstruction is not None:
-            with step("Fitting the SfM-labelled colour classifier"):
-                classifier = sfm_colour_classifier(reconstruction, names, load, options.sfm_mask_options)
-        if classifier is not None:
-            candidates.append(("sfm-colour", lambda name, image: classifier.mask(image)))
-        else:
-            notes.append("sfm-colour: " + ("no SfM model" if reconstruction is None else "too few SfM points near / far from the orbit's axis"))
-    note = "; ".join(notes) if options.mask_method != "plant" else ""
-    if not candidates:
-        if note:
-            CONSOLE.log(f"[yellow]{note}; plant masks from colour indices (the last fallback) instead[/yellow]")
-        candidates.append(("plant", lambda name, image: masks_lib.plant_mask(image, options.mask_options)))
-    return candidates, note, region
-
-
-def preview_indices(count: int, azimuths: Optional[np.ndarray] = None, tiles: int = 12) -> List[int]:
-    """Which frames the contact sheet shows: evenly spaced in azimuth around the orbit when known, else in name order."""
-    if count == 0:
-        return []
-    if azimuths is None:
-        return list(range(0, count, max(1, count // tiles)))[:tiles]
-    order = np.argsort(azimuths)
-    return sorted(int(order[k]) for k in np.linspace(0, count, min(tiles, count), endpoint=False).astype(int))
-
-
-DESCRIPTIONS = {
-    "user": "Loading user masks",
-    "geometry": "Computing target masks (stereo-labelled colours)",
-    "sfm-colour": "Computing plant masks (SfM-labelled colours)",
-    "plant": "Computing plant masks (ExG + red, Otsu)",
-}
-
-
-FAR_GEOMETRY_MARGIN = 0.1
-"""Before a far background (the only case with two candidates) the geometry masks are kept only when they agree
-across views better than the sfm-colour ones by this much. Measured on the tests' 32-view 320 px orbit as H.264
-video: IoU with the truth 0.37 (geometry) against 0.93 (sfm-colour) while their multi-view consistency was 0.61
-against 0.58 (images: consistency 0.58 against 0.59; IoU 0.66 against 0.94 with the one-fit vote) -- the score
-alone cannot tell them apart there."""
-
-
-def write_masks(
-    scene_dir: Path,
-    names: Sequence[str],
-    options: SceneOptions,
-    user_masks: Optional[Dict[str, Path]],
-    frame_size: Tuple[int, int],
-    source_size: Tuple[int, int],
-    reconstruction: Optional[Any] = None,
-) -> MaskReport:
-    """``masks/<name>`` for every frame and ``masks_preview.png`` (frames from all around the orbit).
-
-    ``reconstruction`` (the pycolmap model of the frames) enables the geometry and sfm-colour methods and the
-    multi-view consistency score. With several candidate methods each writes its masks and the one whose
-    masks agree best across views (:func:`tomato_nerf.capture.geometry_masks.multiview_consistency`) is kept,
-    the geometry masks only by :data:`FAR_GEOMETRY_MARGIN`.
-    """
-    if user_masks is None and options.mask_method == "none":
-        return MaskReport(method="none")
-    if user_masks is not None:
-        candidates = [("user", lambda name, image: masks_lib.user_mask(user_masks[name], source_size, frame_size))]
-        note, region = "", None
-    else:
-        candidates, note, region = _mask_makers(scene_dir, names, options, reconstruction)
-    reports = []
-    for method, make_mask in candidates:
-        folder = scene_dir / ("masks" if len(candidates) == 1 else f".masks_{method}")
-        reports.append(_write_mask_folder(scene_dir, folder, names, method, make_mask, reconstruction, region))
-    handicap = lambda method: FAR_GEOMETRY_MARGIN if method == "geometry" and len(reports) > 1 else 0.0  # noqa: E731
-    best = max(range(len(reports)), key=lambda k: (reports[k][0].consistency or 0.0) - handicap(reports[k][0].method))
-    report, folder = reports[best]
-    if len(reports) > 1:
-        scores = ", ".join(f"{r.method} {r.consistency:.2f}" for r, _ in reports if r.consistency is not None)
-        CONSOLE.log(f"Masks: kept {report.method} (multi-view consistency {scores})")
-        report.note = "; ".join(filter(None, [note, f"kept the most consistent of {scores}"]))
-        for _, other in reports:
-            if other != folder:
-                shutil.rmtree(other)
-        if (scene_dir / "masks").exists():
-            shutil.rmtree(scene_dir / "masks")
-        folder.rename(scene_dir / "masks")
-    else:
-        report.note = note
-    azimuths = _azimuths(reconstruction, names)
-    shown = [names[k] for k in preview_indices(len(names), azimuths)]
-    masks_lib.contact_sheet(
-        list(read_frames(scene_dir / "images", shown)), [masks_lib.load_mask(scene_dir / "masks" / name) for name in shown]
-    ).save(scene_dir / "masks_preview.png")
-    return report
-
-
-def _write_mask_folder(
-    scene_dir: Path, folder: Path, names: Sequence[str], method: str, make_mask: MaskMaker,
-    reconstruction: Optional[Any], region: Optional[TargetRegion],
-) -> Tuple[MaskReport, Path]:
-    """Write one method's masks to ``folder`` and score them (coverage, multi-view consistency)."""
-    folder.mkdir(exist_ok=True)
-    masks: Dict[str, np.ndarray] = {}
-    factor = 1
-    with progress_bar() as progress:
-        for name, image in progress.track(
-            zip(names, read_frames(scene_dir / "images", names)), total=len(names), description=DESCRIPTIONS[method]
-        ):
-            mask = make_mask(name, image)
-            masks_lib.save_mask(folder / name, mask)
-            factor = max(1, int(np.ceil(max(mask.shape) / THUMBNAIL_SIZE)))
-            masks[name] = mask[factor // 2 :: factor, factor // 2 :: factor]  # nearest downscale for the score
-    coverage = {name: float(mask.mean()) for name, mask in masks.items()}
-    report = MaskReport(
-        method=method,
-        coverage=float(np.mean(list(coverage.values()))) if coverage else 0.0,
-        coverage_range=(min(coverage.values()), max(coverage.values())) if coverage else None,
-        per_frame={name: {"coverage": value} for name, value in coverage.items()},
-    )
-    if region is not None and len(masks) >= 3:
-        with step(f"Scoring the {method} masks' multi-view consistency"):
-            consistency = multiview_consistency(reconstruction, masks, region, scale=factor)
-        for name, value in consistency.items():
-            report.per_frame[name]["consistency"] = value
-        report.consistency = float(np.mean(list(consistency.values())))
-        report.consistency_min = float(min(consistency.values()))
-    return report, folder
-
-
-THUMBNAIL_SIZE = 320
-"""Masks are scored for consistency at most this many px on their long side."""
-
-
-def _azimuths(reconstruction: Optional[Any], names: Sequence[str]) -> Optional[np.ndarray]:
-    """Each frame's camera azimuth about the orbit's axis (None without a model or when a frame has no pose)."""
-    if reconstruction is None:
-        return None
-    by_name = {image.name: image for image in reconstruction.images.values() if image.has_pose}
-    if not all(name in by_name for name in names) or len(names) < 3:
-        return None
-    centres = np.array([by_name[name].projection_center() for name in names])
-    centroid, axis, _ = orbit_frame(centres)
-    e1 = np.linalg.svd(centres - centroid, full_matrices=False)[2][0]
-    return camera_azimuths(centres, centroid, np.stack([e1, np.cross(axis, e1), axis]))
 
 
 def process_frames(
@@ -442,9 +251,12 @@ def process_frames(
     for name in set(frames.names) - set(registered):
         (scene_dir / "images" / name).unlink()
     sources = dict(zip(frames.names, frames.sources))
-    masks = write_masks(
-        scene_dir, registered, scene_options, user_masks, frames.size, frames.source_size, result.reconstruction
-    )
+    try:
+        masks = write_masks(
+            scene_dir, registered, scene_options, user_masks, frames.size, frames.source_size, result.reconstruction
+        )
+    except MasksRejected as rejected:
+        raise MasksRejected(rejected.problem, path=source, fix=rejected.fix) from None
     coverage = masks.coverage
     depth_paths = write_sparse_depth(result.reconstruction, scene_dir) if scene_options.sparse_depth else {}
     for frame in transforms["frames"]:
@@ -480,6 +292,7 @@ def process_frames(
         mask_consistency=masks.consistency,
         mask_consistency_min=masks.consistency_min,
         mask_note=masks.note,
+        mask_checks=masks.check_row() if coverage is not None else "",
         pose_checks=result.checks.record() if result.checks.checks else None,
         sfm_attempts=list(result.attempts),
         view_graph=asdict(result.view_graph) if result.view_graph is not None else None,

@@ -1,0 +1,144 @@
+"""The capture-condition sweep (issue 26): does ``process-data`` give good poses and masks, or refuse with one
+line, however the phone was held?
+
+    .venv/bin/python -m benchmarks.capture_conditions --split tuning            # develop on these
+    .venv/bin/python -m benchmarks.capture_conditions --split release           # once, at the final commit
+    .venv/bin/python -m benchmarks.capture_conditions --conditions down30 --seeds 301
+
+Each condition is a synthetic greenhouse capture (``tomato-nerf synth --background near``: floor, walls,
+neighbouring plants; 32 photos at 224 px, one ray per pixel, unless stated) that varies one thing from the level orbit: camera
+pitch, orbit radius, a partial orbit, two loops, neighbour distance, a marker on the floor, or a hand-held
+video with exposure drift. Rendering is cached in ``.cache/capture_scenes/`` (as
+:mod:`benchmarks.capture_greenhouse`, whose runner and scorer this reuses). A row's ``verdict``:
+
+- ``pass``: exit 0, >= 90 % of the views within 1 deg / 1 % of the orbit radius, mask IoU >= 0.85 mean and
+  >= 0.75 on every frame;
+- ``refused``: a non-zero exit with one ``error:`` line (what the issue accepts on a capture it cannot do);
+- ``SILENT``: exit 0 with poses or masks below those bounds -- the failure the issue forbids;
+- ``crash`` / ``timeout``.
+
+Seeds: :data:`SPLITS` -- tuning seeds are free to look at; release seeds are run once at the end of a round
+on a clean tree, and retired (notes.md) when their result changes a rule.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Dict, List, Literal
+
+import tyro
+
+from benchmarks import capture_greenhouse as greenhouse
+from benchmarks.capture_greenhouse import IOU_MEAN, IOU_MIN, OK_FRACTION, CaptureKind, load_rows
+
+ROOT = Path(__file__).resolve().parents[1]
+SPLITS: Dict[str, tuple] = {"tuning": (301,), "release": (1001,)}
+"""Seeds of each split (release: never looked at while rules are made)."""
+
+BASE = CaptureKind(views=32, res=224, supersample=1)
+CONDITIONS: Dict[str, CaptureKind] = {
+    "level": replace(BASE, elevation=0.0),
+    "down15": replace(BASE, elevation=15.0),
+    "down30": replace(BASE, elevation=30.0),
+    "down45": replace(BASE, elevation=45.0),
+    "radius-0.8m": replace(BASE, elevation=15.0, orbit_radius=0.8),
+    "radius-2.5m": replace(BASE, elevation=15.0, orbit_radius=2.5),
+    "arc270": replace(BASE, elevation=15.0, arc_deg=270.0),
+    "arc180": replace(BASE, elevation=15.0, arc_deg=180.0),
+    "two-loops": replace(BASE, views=40, elevation=0.0, second_elevation=35.0),
+    "neighbours-2.5m": replace(BASE, elevation=15.0, neighbour_distance=2.5),
+    "marker-down20": replace(BASE, elevation=20.0, marker_size=0.15),
+    "video-drift": replace(BASE, views=64, video=True, every=2, wobble=0.03, elevation=20.0, exposure_drift=True,
+                           specular=True),
+}
+"""Condition name -> capture (all near background, random texture, tomato)."""
+
+
+def verdict(row: dict) -> str:
+    """pass / refused / SILENT / crash / timeout (module docstring)."""
+    status = row["status"]
+    if status in ("refused", "crash", "timeout"):
+        return status
+    poses_ok = (row.get("fraction_ok") or 0.0) >= OK_FRACTION
+    masks_ok = row.get("mask_iou_mean") is not None and row["mask_iou_mean"] >= IOU_MEAN and row["mask_iou_min"] >= IOU_MIN
+    return "pass" if poses_ok and masks_ok else "SILENT"
+
+
+@dataclass
+class Sweep:
+    """Run process-data on every capture condition and score poses and masks against the truth."""
+
+    output: Path = ROOT / "benchmarks" / "results" / "capture_conditions.jsonl"
+    split: Literal["tuning", "release"] = "tuning"
+    conditions: List[str] = field(default_factory=lambda: list(CONDITIONS))
+    seeds: List[int] = field(default_factory=list)
+    """Override the split's seeds (they must belong to it)."""
+    timeout: int = 1800
+    render_only: bool = False
+    """Render (cache) the scenes and stop."""
+
+
+def main(sweep: Sweep) -> None:
+    from tomato_nerf.errors import InputError
+    from tomato_nerf.progress import CONSOLE, progress_bar
+
+    unknown = [c for c in sweep.conditions if c not in CONDITIONS]
+    if unknown:
+        raise InputError(f"unknown condition(s) {', '.join(unknown)}", fix=f"use some of {', '.join(CONDITIONS)}")
+    seeds = sweep.seeds or list(SPLITS[sweep.split])
+    stray = [s for s in seeds if s not in SPLITS[sweep.split]]
+    if stray:
+        raise InputError(f"seed(s) {stray} are not {sweep.split} seeds {SPLITS[sweep.split]}")
+    bench = greenhouse.Benchmark(output=sweep.output, timeout=sweep.timeout)
+    runs = [(c, s) for c in sweep.conditions for s in seeds]
+    with progress_bar(transient=False) as bar:
+        overall = bar.add_task("capture-condition sweep", total=len(runs))
+        for name, seed in runs:
+            kind = CONDITIONS[name]
+            render = bar.add_task(f"{name} seed {seed}: rendering", total=kind.views)
+            on_view = lambda done, total: bar.update(render, completed=done)  # noqa: E731
+            if sweep.render_only:
+                greenhouse.cached_scene(name, kind, seed, on_view)
+                bar.remove_task(render)
+                bar.advance(overall)
+                continue
+            row = greenhouse.run_one(name, seed, bench, progress=on_view, kind=kind)
+            bar.remove_task(render)
+            row.update(benchmark="capture_conditions", condition=name, split=sweep.split, world="synth")
+            row["verdict"] = verdict(row)
+            with sweep.output.open("a") as results:
+                results.write(json.dumps(row) + "\n")
+            bar.advance(overall)
+            CONSOLE.log(
+                f"{name} seed {seed}: {row['verdict']} (exit {row['exit_code']}), poses ok "
+                f"{greenhouse._fmt(row.get('fraction_ok'), '.0%')}, mask IoU {greenhouse._fmt(row.get('mask_iou_mean'), '.3f')}"
+                f" / {greenhouse._fmt(row.get('mask_iou_min'), '.3f')}, {row['seconds']:.0f} s"
+                + (f" -- {row['error']}" if row.get("error") else "")
+            )
+    if not sweep.render_only:
+        print(markdown_table(load_rows(sweep.output)))
+
+
+def markdown_table(rows: List[dict]) -> str:
+    """The newest row of every condition x seed, in CONDITIONS order."""
+    newest = {(r["condition"], r["seed"]): r for r in rows if r.get("benchmark") == "capture_conditions"}
+    order = {name: k for k, name in enumerate(CONDITIONS)}
+    lines = ["| condition | split | seed | verdict | exit | views ok | mask IoU mean / worst | mask method | error |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    fmt = greenhouse._fmt
+    for (name, seed), row in sorted(newest.items(), key=lambda item: (order.get(item[0][0], 99), item[0][1])):
+        lines.append(
+            f"| {name} | {row['split']} | {seed} | {row['verdict']} | {row['exit_code']} | {fmt(row.get('fraction_ok'), '.0%')} | "
+            f"{fmt(row.get('mask_iou_mean'), '.3f')} / {fmt(row.get('mask_iou_min'), '.3f')} | {row.get('mask_method') or '–'} | "
+            f"{(row.get('error') or '')[:140]} |"
+        )
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    from tomato_nerf.errors import exit_on_user_error
+
+    with exit_on_user_error():
+        main(tyro.cli(Sweep))

@@ -1,0 +1,196 @@
+"""Do a capture's masks hold the plant the cameras orbit? Checks against the SfM model, independent of how the
+masks were made.
+
+SfM gives each view its keypoints with a 3-D point behind them. Those points are split by where they lie
+(the target region of :mod:`tomato_nerf.capture.target_region`): *target* points (reliable, near the orbit's
+axis, above the ground: the plant and its pot) and *background* points (reliable, outside the target box grown
+by ``background_margin``, or on / under the ground plane: floor, walls, neighbours). For every view
+
+    recall = |target keypoints inside the mask (grown by ``tolerance_px``)| / |target keypoints|
+    leak   = (share of background keypoints inside the mask, shrunk by ``tolerance_px``)
+             / (share of background keypoints in the whole view)
+
+recall says the plant is in the masks; leak < 1 says the masks pick the plant's points out of the view better
+than chance (the floor seen through the leaves keeps it well above 0 even for true masks). Masks on floor
+patches (leak ~1, recall low), on the pot and a few fruit only (recall low) fail. A view with too few keypoints
+to decide is not scored; too few scored views and the verdict says it could not decide.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Dict, List, Optional, Tuple
+
+import cv2
+import numpy as np
+from jaxtyping import Bool
+
+from tomato_nerf.capture.sfm_masks import radial_distance
+from tomato_nerf.capture.target_region import TargetRegion
+
+
+@dataclass(frozen=True)
+class MaskCheckOptions:
+    """Bounds a mask set must meet against the SfM keypoints (see the module docstring)."""
+
+    min_recall: float = 0.8
+    """Mean share of the target's keypoints inside the masks (the plant is in the masks)."""
+    min_frame_recall: float = 0.5
+    """The same in the worst view (no view misses most of the plant)."""
+    max_leak: float = 0.85
+    """Mean leak (module docstring): the masks must be clearly better than chance at holding the plant's points."""
+    max_frame_leak: float = 1.0
+    """The worst view's leak: no view's mask may be worse than chance."""
+    tolerance_px: int = 2
+    """Keypoints are this close to the mask's edge at best (at the frame's resolution)."""
+    background_margin: float = 0.1
+    """Background points lie outside the target box grown by this fraction of its size."""
+    min_keypoints: int = 10
+    """A view with fewer target keypoints than this is not scored (too little evidence)."""
+    min_views: int = 3
+    """Fewer scored views: the checks cannot decide (reported, not passed)."""
+
+
+@dataclass
+class MaskCheck:
+    name: str
+    value: float
+    limit: float
+    passed: bool
+    message: str
+
+
+@dataclass
+class MaskVerdict:
+    """The outcome of :func:`check_masks`."""
+
+    checks: List[MaskCheck] = field(default_factory=list)
+    per_frame: Dict[str, Dict[str, float]] = field(default_factory=dict)
+    decided: bool = True
+    """False when the SfM model holds too little of the target to judge the masks."""
+    reason: str = ""
+
+    @property
+    def passed(self) -> bool:
+        return self.decided and all(check.passed for check in self.checks)
+
+    def failures(self) -> List[MaskCheck]:
+        return [check for check in self.checks if not check.passed]
+
+    def summary(self) -> str:
+        """One line: passed / failed with the failing numbers / undecided with why."""
+        if not self.decided:
+            return f"not checked ({self.reason})"
+        if self.passed:
+            return "passed: " + "; ".join(check.message for check in self.checks)
+        return "FAILED: " + "; ".join(check.message for check in self.failures())
+
+    def record(self) -> Dict[str, Any]:
+        return {
+            "passed": self.passed, "decided": self.decided, "reason": self.reason,
+            "checks": [vars(check) for check in self.checks],
+        }
+
+
+@dataclass
+class KeypointLabels:
+    """Every view's keypoints that have a labelled 3-D point: pixel positions and whether they are the target's."""
+
+    xy: Dict[str, np.ndarray]
+    """{frame: (k, 2) keypoint positions, px}"""
+    target: Dict[str, np.ndarray]
+    """{frame: (k,) bool, True = a target point, False = a background point}"""
+
+    @classmethod
+    def from_model(cls, reconstruction: Any, region: TargetRegion, options: MaskCheckOptions) -> "KeypointLabels":
+        ids = np.array(list(reconstruction.points3D.keys()), dtype=np.int64)
+        points = [reconstruction.points3D[i] for i in ids]
+        xyz = np.array([p.xyz for p in points]).reshape(-1, 3)
+        errors = np.array([p.error for p in points])
+        tracks = np.array([p.track.length() for p in points])
+        reliable = (tracks >= 3) & (errors <= 3.0 * np.median(errors)) if len(ids) else np.zeros(0, dtype=bool)
+        height = xyz @ region.ground[0] + region.ground[1] if region.ground is not None else np.full(len(xyz), np.inf)
+        local = region.to_frame(xyz)
+        size = region.box_max - region.box_min
+        in_box = np.all((local >= region.box_min) & (local <= region.box_max), axis=1)
+        grown = np.all((local >= region.box_min - options.background_margin * size)
+                       & (local <= region.box_max + options.background_margin * size), axis=1)
+        axis = region.frame[2]
+        rho = radial_distance(xyz, region.origin, axis, region.orbit_radius)
+        inner = max(0.5 * float(np.max(np.abs(size[:2]))) / region.orbit_radius, 1e-6)
+        above = height > 2.0 * region.clearance
+        target = reliable & in_box & above & (rho < inner)
+        background = reliable & (~grown | (height < region.clearance))
+        label = {int(i): bool(t) for i, t, b in zip(ids, target, background) if t or b}
+        xy: Dict[str, np.ndarray] = {}
+        is_target: Dict[str, np.ndarray] = {}
+        for image in reconstruction.images.values():
+            if not image.has_pose:
+                continue
+            pairs = [(p.xy, label[p.point3D_id]) for p in image.points2D if p.has_point3D() and p.point3D_id in label]
+            xy[image.name] = np.array([p[0] for p in pairs], dtype=np.float64).reshape(-1, 2)
+            is_target[image.name] = np.array([p[1] for p in pairs], dtype=bool)
+        return cls(xy=xy, target=is_target)
+
+
+def _lookup(mask: Bool[np.ndarray, "h w"], xy: np.ndarray, scale: float) -> np.ndarray:
+    cols = np.clip(np.floor(xy[:, 0] / scale).astype(int), 0, mask.shape[1] - 1)
+    rows = np.clip(np.floor(xy[:, 1] / scale).astype(int), 0, mask.shape[0] - 1)
+    return mask[rows, cols]
+
+
+def frame_scores(
+    mask: Bool[np.ndarray, "h w"], xy: np.ndarray, target: np.ndarray, options: MaskCheckOptions, scale: float = 1.0
+) -> Tuple[Optional[float], Optional[float]]:
+    """(recall, leak) of one view (module docstring); None where the view has too few keypoints to say.
+    ``scale``: frame px per mask px."""
+    radius = max(1, int(round(options.tolerance_px / scale)))
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+    as_u8 = mask.astype(np.uint8)
+    grown = cv2.dilate(as_u8, kernel) > 0
+    shrunk = cv2.erode(as_u8, kernel) > 0
+    recall = float(_lookup(grown, xy[target], scale).mean()) if target.sum() >= options.min_keypoints else None
+    inside = _lookup(shrunk, xy, scale) if len(xy) else np.zeros(0, dtype=bool)
+    chance = float((~target).mean()) if len(target) else 0.0
+    leak = None
+    if inside.sum() >= options.min_keypoints and chance > 0:
+        leak = float((inside & ~target).sum() / inside.sum()) / chance
+    return recall, leak
+
+
+def check_masks(
+    labels: KeypointLabels, masks: Dict[str, Bool[np.ndarray, "h w"]], options: Optional[MaskCheckOptions] = None,
+    scale: float = 1.0,
+) -> MaskVerdict:
+    """The mask set's verdict against the SfM keypoints (``masks``: by frame name; ``scale``: frame px per mask px)."""
+    options = options or MaskCheckOptions()
+    per_frame: Dict[str, Dict[str, float]] = {}
+    recalls, leaks = [], []
+    for name, mask in masks.items():
+        if name not in labels.xy:
+            continue
+        recall, leak = frame_scores(mask, labels.xy[name], labels.target[name], options, scale)
+        per_frame[name] = {key: value for key, value in (("recall", recall), ("leak", leak)) if value is not None}
+        if recall is not None:
+            recalls.append((recall, name))
+        if leak is not None:
+            leaks.append((leak, name))
+    if len(recalls) < options.min_views:
+        return MaskVerdict(per_frame=per_frame, decided=False,
+                           reason=f"{len(recalls)} views hold >= {options.min_keypoints} SfM points of the target")
+    recall_values = np.array([r for r, _ in recalls])
+    leak_values = np.array([v for v, _ in leaks] or [1.0])  # no view with keypoints inside its mask: no better than chance
+    worst_recall = min(recalls)
+    worst_leak = max(leaks) if leaks else (1.0, "every view")
+    checks = [
+        MaskCheck("target_recall", float(recall_values.mean()), options.min_recall,
+                  recall_values.mean() >= options.min_recall and worst_recall[0] >= options.min_frame_recall,
+                  f"the masks hold {100 * recall_values.mean():.0f} % of the plant's SfM points (worst view "
+                  f"{100 * worst_recall[0]:.0f} %, {worst_recall[1]}; at least {100 * options.min_recall:.0f} % / "
+                  f"{100 * options.min_frame_recall:.0f} % needed)"),
+        MaskCheck("background_leak", float(leak_values.mean()), options.max_leak,
+                  leak_values.mean() <= options.max_leak and worst_leak[0] <= options.max_frame_leak,
+                  f"floor, walls and neighbours inside the masks {leak_values.mean():.2f} x chance (worst view "
+                  f"{worst_leak[0]:.2f}, {worst_leak[1]}; at most {options.max_leak:.2f} / {options.max_frame_leak:.2f})"),
+    ]
+    return MaskVerdict(checks=checks, per_frame=per_frame)

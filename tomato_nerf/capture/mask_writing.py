@@ -1,0 +1,291 @@
+"""Writing a capture's masks: candidate methods in order, each checked, the first good set kept.
+
+Order: the geometry masks (:mod:`tomato_nerf.capture.geometry_masks`); before a far background the
+sfm-colour masks are made beside them and the set that agrees best across views is kept (the geometry masks
+only by :data:`FAR_GEOMETRY_MARGIN`); then sfm-colour alone; then the colour indices (plant). Every set is
+held against the SfM model (:mod:`tomato_nerf.capture.mask_checks`: the plant's SfM points inside the masks,
+the masks no better than chance at picking them out, multi-view consistency); a set that fails is not kept
+and the next method runs. When every candidate fails, :class:`MasksRejected` says which check failed for each
+and what to do. Without a model (no orbit, no SfM) the masks cannot be checked: they are written and the
+summary says so.
+"""
+
+from __future__ import annotations
+
+import shutil
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from tomato_nerf.capture import masks as masks_lib
+from tomato_nerf.capture.frames import read_frames
+from tomato_nerf.capture.geometry_masks import GeometryMasker, multiview_consistency
+from tomato_nerf.capture.mask_checks import MaskCheck, MaskCheckOptions, MaskVerdict, KeypointLabels, check_masks
+from tomato_nerf.capture.sfm import NEAR_BACKGROUND_FRACTION, near_background_fraction
+from tomato_nerf.capture.sfm_masks import orbit_frame, sfm_colour_classifier
+from tomato_nerf.capture.target_region import TargetRegion, camera_azimuths, find_target_region
+from tomato_nerf.errors import InputError
+from tomato_nerf.progress import CONSOLE, progress_bar, step
+
+MaskMaker = Callable[[str, np.ndarray], np.ndarray]
+Candidate = Tuple[str, Callable[[], Tuple[Optional[MaskMaker], str]]]
+"""(method, build): build() -> (mask maker, "") or (None, why the method is unavailable)."""
+
+FAR_GEOMETRY_MARGIN = 0.1
+"""Before a far background the geometry masks are kept over the sfm-colour ones only when they agree across
+views better by this much (the consistency score alone does not separate the two there)."""
+THUMBNAIL_SIZE = 320
+"""Masks are scored at most this many px on their long side."""
+MIN_CONSISTENCY = 0.4
+"""Mean multi-view consistency a mask set needs (true masks score 0.5-0.6 at the score's 80-voxel grid, masks
+shifted between views or on the floor 0.15-0.3)."""
+MIN_FRAME_CONSISTENCY = 0.2
+"""The same in the worst frame."""
+DESCRIPTIONS = {
+    "user": "Loading user masks",
+    "geometry": "Computing target masks (stereo-labelled colours)",
+    "sfm-colour": "Computing plant masks (SfM-labelled colours)",
+    "plant": "Computing plant masks (ExG + red, Otsu)",
+}
+
+
+@dataclass
+class MaskReport:
+    """How the masks came out (the summary's mask rows)."""
+
+    method: str
+    """user, geometry, sfm-colour, plant or none."""
+    coverage: Optional[float] = None
+    """Mean fraction of image pixels inside the masks."""
+    coverage_range: Optional[Tuple[float, float]] = None
+    consistency: Optional[float] = None
+    """Mean multi-view consistency (:func:`tomato_nerf.capture.geometry_masks.multiview_consistency`)."""
+    consistency_min: Optional[float] = None
+    note: str = ""
+    """Why a fallback was taken ("" when the requested method ran)."""
+    per_frame: Dict[str, Dict[str, float]] = field(default_factory=dict)
+    """{frame: {"coverage", "consistency", "recall", "leak"}}."""
+    verdict: Optional[MaskVerdict] = None
+    """The checks against the SfM model (None: no model to check against)."""
+
+    @property
+    def passed(self) -> bool:
+        return self.verdict is None or self.verdict.passed
+
+    def check_row(self) -> str:
+        """The summary's "mask checks" row."""
+        if self.verdict is None:
+            return "not checked (no SfM orbit model to check against): look at masks_preview.png before training"
+        return self.verdict.summary()
+
+
+class MasksRejected(InputError):
+    """Every mask method's masks failed their checks."""
+
+
+def mask_candidates(
+    scene_dir: Path, names: Sequence[str], method: str, options: Any, reconstruction: Optional[Any],
+    region: Optional[TargetRegion],
+) -> Tuple[List[Candidate], bool]:
+    """(candidates in order of preference, whether the first two are compared rather than tried in turn).
+
+    ``options``: :class:`tomato_nerf.capture.process.SceneOptions`."""
+    load = lambda name: next(read_frames(scene_dir / "images", [name]))  # noqa: E731
+
+    def geometry():
+        if reconstruction is None:
+            return None, "no SfM model"
+        masker = None
+        if region is not None:
+            masker = GeometryMasker.fit(reconstruction, names, load, options.geometry_mask_options, region)
+        if masker is None:
+            return None, "the cameras orbit no central subject (or stereo found too little of it)"
+        return masker.mask, ""
+
+    def sfm_colour():
+        if reconstruction is None:
+            return None, "no SfM model"
+        with step("Fitting the SfM-labelled colour classifier"):
+            classifier = sfm_colour_classifier(reconstruction, names, load, options.sfm_mask_options)
+        if classifier is None:
+            return None, "too few SfM points near / far from the orbit's axis"
+        return (lambda name, image: classifier.mask(image)), ""
+
+    def plant():
+        return (lambda name, image: masks_lib.plant_mask(image, options.mask_options)), ""
+
+    candidates: List[Candidate] = {"geometry": [("geometry", geometry), ("sfm-colour", sfm_colour)],
+                                   "sfm-colour": [("sfm-colour", sfm_colour)], "plant": []}[method]
+    candidates.append(("plant", plant))
+    far = reconstruction is not None and near_background_fraction(reconstruction) < NEAR_BACKGROUND_FRACTION
+    return candidates, method == "geometry" and far
+
+
+def write_masks(
+    scene_dir: Path,
+    names: Sequence[str],
+    options: Any,
+    user_masks: Optional[Dict[str, Path]],
+    frame_size: Tuple[int, int],
+    source_size: Tuple[int, int],
+    reconstruction: Optional[Any] = None,
+) -> MaskReport:
+    """``masks/<name>`` for every frame and ``masks_preview.png`` (frames from all around the orbit).
+
+    ``options``: :class:`tomato_nerf.capture.process.SceneOptions`; ``reconstruction`` (the pycolmap model of the
+    frames) enables the geometry and sfm-colour methods and the checks. Raises :class:`MasksRejected` when every
+    candidate's masks fail their checks (user masks only warn: they are the user's call).
+    """
+    if user_masks is None and options.mask_method == "none":
+        return MaskReport(method="none")
+    region = None
+    if reconstruction is not None:
+        region = find_target_region(reconstruction, options.geometry_mask_options.region_options())
+    labels = KeypointLabels.from_model(reconstruction, region, options.mask_checks) if region is not None else None
+    score = lambda folder, method, maker: _write_mask_folder(  # noqa: E731
+        scene_dir, folder, names, method, maker, reconstruction, region, labels, options.mask_checks)
+    if user_masks is not None:
+        report, folder = score(scene_dir / "masks", "user",
+                               lambda name, image: masks_lib.user_mask(user_masks[name], source_size, frame_size))
+        if not report.passed:
+            CONSOLE.log(f"[yellow]Your masks failed their checks ({report.check_row()}); training on them anyway[/yellow]")
+    else:
+        report = _first_good(scene_dir, names, options, reconstruction, region, score)
+    _write_preview(scene_dir, names, reconstruction)
+    return report
+
+
+def _first_good(scene_dir, names, options, reconstruction, region, score) -> MaskReport:
+    """Run the candidates in order; keep the first set that passes (see the module docstring)."""
+    candidates, compare_first = mask_candidates(scene_dir, names, options.mask_method, options, reconstruction, region)
+    tried: List[Tuple[MaskReport, Path]] = []
+    unavailable: List[str] = []
+    pending: Optional[Tuple[MaskReport, Path]] = None  # the geometry set, waiting to be compared with sfm-colour
+    chosen: Optional[Tuple[MaskReport, Path]] = None
+    for method, build in candidates:
+        maker, why = build()
+        entry = None
+        if maker is None:
+            unavailable.append(f"{method}: {why}")
+        else:
+            entry = score(scene_dir / f".masks_{method}", method, maker)
+            tried.append(entry)
+        if compare_first and method == "geometry" and entry is not None:
+            pending = entry
+            continue
+        if pending is not None:
+            entry = pending if entry is None else _more_consistent([pending, entry])
+            pending = None
+        if entry is None:
+            continue
+        if entry[0].passed:
+            chosen = entry
+            break
+        CONSOLE.log(f"[yellow]{entry[0].method} masks failed their checks: {entry[0].check_row()}[/yellow]")
+    for report, folder in tried:
+        if chosen is None or folder != chosen[1]:
+            shutil.rmtree(folder, ignore_errors=True)
+    if chosen is None:
+        failed = "; ".join(f"{r.method} masks {r.check_row()}" for r, _ in tried)
+        raise MasksRejected(
+            f"no mask method gave masks that hold the plant the cameras orbit ({failed})",
+            fix="give your own masks with --masks DIR, train without masks with --mask-method none, or film again "
+                "at the plant's height with the plant filling most of the frame",
+        )
+    report, folder = chosen
+    masks_dir = scene_dir / "masks"
+    if masks_dir.exists():
+        shutil.rmtree(masks_dir)
+    folder.rename(masks_dir)
+    notes = unavailable + [f"{r.method} failed its checks" for r, _ in tried if r is not report and not r.passed]
+    compared = [r for r, _ in tried if r.method in ("geometry", "sfm-colour") and r.consistency is not None]
+    if compare_first and len(compared) == 2 and report in compared:
+        notes.append("kept the more consistent of " + ", ".join(f"{r.method} {r.consistency:.2f}" for r in compared))
+    report.note = "; ".join(notes)
+    if report.note:
+        CONSOLE.log(f"Masks: kept {report.method} ({report.note})")
+    return report
+
+
+def _more_consistent(pair: List[Tuple[MaskReport, Path]]) -> Tuple[MaskReport, Path]:
+    """Of (geometry, sfm-colour), the passing set with the better consistency, geometry handicapped by the margin."""
+    passing = [entry for entry in pair if entry[0].passed] or pair
+    handicap = lambda r: FAR_GEOMETRY_MARGIN if r.method == "geometry" and len(passing) > 1 else 0.0  # noqa: E731
+    return max(passing, key=lambda entry: (entry[0].consistency or 0.0) - handicap(entry[0]))
+
+
+def _write_mask_folder(
+    scene_dir: Path, folder: Path, names: Sequence[str], method: str, make_mask: MaskMaker,
+    reconstruction: Optional[Any], region: Optional[TargetRegion], labels: Optional[KeypointLabels],
+    check_options: MaskCheckOptions,
+) -> Tuple[MaskReport, Path]:
+    """Write one method's masks to ``folder`` and check them (coverage, consistency, the SfM keypoints)."""
+    folder.mkdir(exist_ok=True)
+    masks: Dict[str, np.ndarray] = {}
+    factor = 1
+    with progress_bar() as progress:
+        for name, image in progress.track(
+            zip(names, read_frames(scene_dir / "images", names)), total=len(names), description=DESCRIPTIONS[method]
+        ):
+            mask = make_mask(name, image)
+            masks_lib.save_mask(folder / name, mask)
+            factor = max(1, int(np.ceil(max(mask.shape) / THUMBNAIL_SIZE)))
+            masks[name] = mask[factor // 2 :: factor, factor // 2 :: factor]  # nearest downscale for the score
+    coverage = {name: float(mask.mean()) for name, mask in masks.items()}
+    report = MaskReport(
+        method=method,
+        coverage=float(np.mean(list(coverage.values()))) if coverage else 0.0,
+        coverage_range=(min(coverage.values()), max(coverage.values())) if coverage else None,
+        per_frame={name: {"coverage": value} for name, value in coverage.items()},
+    )
+    if region is None or len(masks) < 3:
+        return report, folder
+    with step(f"Checking the {method} masks against the SfM model"):
+        consistency = multiview_consistency(reconstruction, masks, region, scale=factor)
+        verdict = check_masks(labels, masks, check_options, scale=factor)
+    for name, value in consistency.items():
+        report.per_frame[name]["consistency"] = value
+    for name, values in verdict.per_frame.items():
+        report.per_frame[name].update(values)
+    report.consistency = float(np.mean(list(consistency.values())))
+    report.consistency_min = float(min(consistency.values()))
+    verdict.checks.append(MaskCheck(
+        "multiview_consistency", report.consistency, MIN_CONSISTENCY,
+        report.consistency >= MIN_CONSISTENCY and report.consistency_min >= MIN_FRAME_CONSISTENCY,
+        f"multi-view consistency {report.consistency:.2f} mean, {report.consistency_min:.2f} worst frame (at least "
+        f"{MIN_CONSISTENCY:.2f} / {MIN_FRAME_CONSISTENCY:.2f})",
+    ))
+    report.verdict = verdict
+    return report, folder
+
+
+def preview_indices(count: int, azimuths: Optional[np.ndarray] = None, tiles: int = 12) -> List[int]:
+    """Which frames the contact sheet shows: evenly spaced in azimuth around the orbit when known, else in name order."""
+    if count == 0:
+        return []
+    if azimuths is None:
+        return list(range(0, count, max(1, count // tiles)))[:tiles]
+    order = np.argsort(azimuths)
+    return sorted(int(order[k]) for k in np.linspace(0, count, min(tiles, count), endpoint=False).astype(int))
+
+
+def _write_preview(scene_dir: Path, names: Sequence[str], reconstruction: Optional[Any]) -> None:
+    shown = [names[k] for k in preview_indices(len(names), _azimuths(reconstruction, names))]
+    masks_lib.contact_sheet(
+        list(read_frames(scene_dir / "images", shown)), [masks_lib.load_mask(scene_dir / "masks" / name) for name in shown]
+    ).save(scene_dir / "masks_preview.png")
+
+
+def _azimuths(reconstruction: Optional[Any], names: Sequence[str]) -> Optional[np.ndarray]:
+    """Each frame's camera azimuth about the orbit's axis (None without a model or when a frame has no pose)."""
+    if reconstruction is None:
+        return None
+    by_name = {image.name: image for image in reconstruction.images.values() if image.has_pose}
+    if not all(name in by_name for name in names) or len(names) < 3:
+        return None
+    centres = np.array([by_name[name].projection_center() for name in names])
+    centroid, axis, _ = orbit_frame(centres)
+    e1 = np.linalg.svd(centres - centroid, full_matrices=False)[2][0]
+    return camera_azimuths(centres, centroid, np.stack([e1, np.cross(axis, e1), axis]))
