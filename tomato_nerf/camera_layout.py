@@ -40,6 +40,11 @@ HULL_RESOLUTION = 32
 """Voxels per side of the coarse visual hull over the cube the cameras look at."""
 HULL_MIN_VIEW_FRACTION = 0.5
 """As the data manager's ``hull_min_view_fraction``: voxels seen by fewer cameras are not carved."""
+AGREEMENT_RESOLUTION = 64
+"""Voxels per side of the hull the masks' agreement is measured with (about a thumbnail pixel each)."""
+MIN_MASK_AGREEMENT = 0.8
+"""Share of a mask's pixels its other views must confirm (the hull's projection) in the median frame: true masks
+are confirmed almost whole by the conservative hull, masks shifted between views far less."""
 MAX_NAMED = 5
 """Frames named in one line at most (then "and N more")."""
 
@@ -165,11 +170,14 @@ def check_overlap(frames: Frames, transforms: Path) -> np.ndarray:
 
 
 def check_hull(frames: Frames, masks: Dict[int, "Thumbnail"], point: np.ndarray, transforms: Path) -> None:
-    """The masks' coarse visual hull over the cube around ``point`` the cameras look at is not empty.
-    ``masks``: the (non-empty) pooled masks by frame index."""
+    """The masks' coarse visual hull over the cube around ``point`` the cameras look at is not empty, and it
+    explains the masks: in most frames (median) at least :data:`MIN_MASK_AGREEMENT` of the mask's pixels lie
+    within the hull's projection. Masks that contradict each other across views (shifted, swapped, of another
+    capture) carve a hull that only a sliver of each mask agrees with. ``masks``: the (non-empty) pooled masks
+    by frame index."""
     import torch
 
-    from tomato_nerf.data.plant_box import visual_hull
+    from tomato_nerf.data.plant_box import visual_hull, voxel_centres
 
     rows = [j for j, index in enumerate(frames.indices) if index in masks]
     thumbnails = [torch.from_numpy(masks[frames.indices[j]].mask) for j in rows]
@@ -177,16 +185,55 @@ def check_hull(frames: Frames, masks: Dict[int, "Thumbnail"], point: np.ndarray,
     c2w = frames.c2w[rows]
     half = float(np.median(np.linalg.norm(c2w[:, :, 3] - point, axis=1)))
     aabb = torch.tensor(np.stack([point - half, point + half]), dtype=torch.float32)
-    intrinsics = torch.tensor(frames.intrinsics[rows] / np.asarray(factors, dtype=np.float64)[:, None], dtype=torch.float32)
-    occupancy = visual_hull(aabb, HULL_RESOLUTION, torch.tensor(c2w, dtype=torch.float32), intrinsics, thumbnails,
+    intrinsics = frames.intrinsics[rows] / np.asarray(factors, dtype=np.float64)[:, None]
+    occupancy = visual_hull(aabb, HULL_RESOLUTION, torch.tensor(c2w, dtype=torch.float32),
+                            torch.tensor(intrinsics, dtype=torch.float32), thumbnails,
                             min_views=min(2, len(rows)), min_view_fraction=HULL_MIN_VIEW_FRACTION)
+    fix = ("check that each mask belongs to its image and that transform_matrix is camera-to-world in nerfstudio's "
+           "OpenGL axes")
     if not bool(occupancy.any()):
         raise InputError(
             f"the masks do not agree with the cameras: their visual hull is empty (no point lies inside the masks of "
-            f"all the cameras that see it, over {len(rows)} training frames)",
-            path=transforms, fix="check that each mask belongs to its image and that transform_matrix is "
-            "camera-to-world in nerfstudio's OpenGL axes",
+            f"all the cameras that see it, over {len(rows)} training frames)", path=transforms, fix=fix,
         )
+    fine = visual_hull(aabb, AGREEMENT_RESOLUTION, torch.tensor(c2w, dtype=torch.float32),
+                       torch.tensor(intrinsics, dtype=torch.float32), thumbnails, dilation_px=0.0,
+                       min_views=min(2, len(rows)), min_view_fraction=HULL_MIN_VIEW_FRACTION)
+    voxels = voxel_centres(aabb, AGREEMENT_RESOLUTION)[fine.reshape(-1)].numpy().astype(np.float64)
+    agreement = hull_agreement(c2w, intrinsics, [t.numpy() for t in thumbnails], voxels, 2.0 * half / AGREEMENT_RESOLUTION)
+    if np.median(agreement) < MIN_MASK_AGREEMENT:
+        worst = [frames.indices[rows[j]] for j in np.argsort(agreement)[:MAX_NAMED]]
+        raise InputError(
+            f"the masks contradict each other across views: in the median frame only {100 * np.median(agreement):.0f} % "
+            f"of the mask lies where the other views' masks put the plant (at least {100 * MIN_MASK_AGREEMENT:.0f} % "
+            f"needed; worst: {name_frames(worst, frames.names, frames.indices)})", path=transforms,
+            fix=fix + ", or train without masks (remove mask_path)",
+        )
+
+
+def hull_agreement(c2w: np.ndarray, intrinsics: np.ndarray, masks: List[np.ndarray], voxels: np.ndarray, edge: float) -> np.ndarray:
+    """Per frame, the share of its mask's pixels within the projection of the hull's ``voxels`` (cubes of side
+    ``edge``: centres drawn, then grown by the median voxel's projected half-size; ``intrinsics`` in the masks'
+    pixels)."""
+    import cv2
+
+    shares = np.ones(len(masks))
+    for k, mask in enumerate(masks):
+        local = (voxels - c2w[k, :, 3]) @ c2w[k, :, :3]
+        depth = -local[:, 2]
+        front = depth > 1e-9
+        if not front.any() or not mask.any():
+            continue
+        fx, fy, cx, cy = intrinsics[k]
+        cols = np.floor(cx + fx * local[front, 0] / depth[front]).astype(int)
+        rows = np.floor(cy - fy * local[front, 1] / depth[front]).astype(int)
+        inside = (cols >= 0) & (cols < mask.shape[1]) & (rows >= 0) & (rows < mask.shape[0])
+        drawn = np.zeros(mask.shape, dtype=np.uint8)
+        drawn[rows[inside], cols[inside]] = 1
+        reach = int(np.ceil(np.median(0.5 * fx * edge / depth[front])))
+        drawn = cv2.dilate(drawn, np.ones((2 * reach + 1, 2 * reach + 1), np.uint8)) > 0
+        shares[k] = float((mask & drawn).sum() / mask.sum())
+    return shares
 
 
 def block_any(mask: np.ndarray, factor: int) -> np.ndarray:

@@ -159,6 +159,19 @@ def test_masks_that_disagree_with_the_cameras_are_fatal_here_and_in_the_scene_mo
         store_scene_model(config)
 
 
+def test_masks_shifted_between_views_are_refused_before_training(masked_scene: Path):
+    """Each mask moved by a tenth of the frame, alternately left and right: the hull is not empty, but most of
+    every mask lies where the other views do not put the sphere."""
+    frames = json.loads((masked_scene / "transforms.json").read_text())["frames"]
+    for index, frame in enumerate(frames):
+        with Image.open(masked_scene / frame["mask_path"]) as mask:
+            array = np.asarray(mask)
+        shift = max(1, array.shape[1] // 10)
+        Image.fromarray(np.roll(array, shift if index % 2 else -shift, axis=1)).save(masked_scene / frame["mask_path"])
+    with pytest.raises(InputError, match=r"the masks contradict each other across views: in the median frame only \d+ %"):
+        checks.check_scene_content(masked_scene)
+
+
 def test_the_scene_model_leaves_empty_masks_out_of_the_hull(masked_scene: Path):
     from nerfstudio.data.dataparsers.nerfstudio_dataparser import NerfstudioDataParserConfig
 

@@ -39,8 +39,8 @@ class MaskCheckOptions:
     """The same in the worst view (no view misses most of the plant)."""
     max_leak: float = 0.85
     """Mean leak (module docstring): the masks must be clearly better than chance at holding the plant's points."""
-    max_frame_leak: float = 1.0
-    """The worst view's leak: no view's mask may be worse than chance."""
+    max_frame_leak: float = 1.5
+    """The worst view's leak (a view holds only ~10-50 of the plant's points: one view's ratio is noisy)."""
     tolerance_px: int = 2
     """Keypoints are this close to the mask's edge at best (at the frame's resolution)."""
     background_margin: float = 0.1
