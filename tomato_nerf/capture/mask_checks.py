@@ -49,6 +49,8 @@ class MaskCheckOptions:
     """A view with fewer target keypoints than this is not scored (too little evidence)."""
     min_views: int = 3
     """Fewer scored views: the checks cannot decide (reported, not passed)."""
+    max_hull_spill: float = 0.2
+    """Most share of the masks' visual hull outside the plant's region (:func:`hull_spill`)."""
 
 
 @dataclass
@@ -194,3 +196,41 @@ def check_masks(
                   f"{worst_leak[0]:.2f}, {worst_leak[1]}; at most {options.max_leak:.2f} / {options.max_frame_leak:.2f})"),
     ]
     return MaskVerdict(checks=checks, per_frame=per_frame)
+
+
+def hull_spill(
+    reconstruction: Any, masks: Dict[str, Bool[np.ndarray, "h w"]], region: TargetRegion, grow: float = 1.0,
+    resolution: int = 64, agree: float = 0.9, scale: float = 1.0,
+) -> float:
+    """Share of the masks' robust visual hull that lies outside the target box.
+
+    The hull is carved over the box grown by ``grow`` times its size on every side: a voxel is kept when it
+    projects inside the masks of at least ``agree`` of the (>= 3) views that see it. Masks of the plant alone
+    carve a hull inside the box (share ~0); masks that also hold the floor, a wall or the sky in every view keep
+    the empty space in front of them too (share well above 0), however consistent they are across views.
+    Voxels under the ground plane are left out (the pot's silhouette cone goes on below the floor).
+    ``scale``: frame px per mask px.
+    """
+    from tomato_nerf.capture.sfm_masks import project_to_pixels
+
+    size = region.box_max - region.box_min
+    low, high = region.box_min - grow * size, region.box_max + grow * size
+    axes = [low[k] + (high[k] - low[k]) * (np.arange(resolution) + 0.5) / resolution for k in range(3)]
+    local = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    world = region.origin + local @ region.frame
+    inside = np.zeros(len(world), dtype=np.int32)
+    seen = np.zeros(len(world), dtype=np.int32)
+    for image in reconstruction.images.values():
+        if not image.has_pose or image.name not in masks:
+            continue
+        mask = masks[image.name]
+        rows, cols, visible = project_to_pixels(image, world, mask.shape, scale)
+        inside[visible] += mask[rows[visible], cols[visible]]
+        seen += visible
+    kept = (seen >= 3) & (inside >= agree * seen)
+    if region.ground is not None:  # nothing under the floor is seen: the silhouettes' cones go on below it
+        kept &= world @ region.ground[0] + region.ground[1] > 0.0
+    if not kept.any():
+        return 0.0
+    in_box = np.all((local >= region.box_min) & (local <= region.box_max), axis=1)
+    return float((kept & ~in_box).sum() / kept.sum())

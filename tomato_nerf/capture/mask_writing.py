@@ -22,7 +22,7 @@ import numpy as np
 from tomato_nerf.capture import masks as masks_lib
 from tomato_nerf.capture.frames import read_frames
 from tomato_nerf.capture.geometry_masks import GeometryMasker, multiview_consistency
-from tomato_nerf.capture.mask_checks import MaskCheck, MaskCheckOptions, MaskVerdict, KeypointLabels, check_masks
+from tomato_nerf.capture.mask_checks import MaskCheck, MaskCheckOptions, MaskVerdict, KeypointLabels, check_masks, hull_spill
 from tomato_nerf.capture.sfm import NEAR_BACKGROUND_FRACTION, near_background_fraction
 from tomato_nerf.capture.sfm_masks import orbit_frame, sfm_colour_classifier
 from tomato_nerf.capture.target_region import TargetRegion, camera_azimuths, find_target_region
@@ -245,6 +245,7 @@ def _write_mask_folder(
     with step(f"Checking the {method} masks against the SfM model"):
         consistency = multiview_consistency(reconstruction, masks, region, scale=factor)
         verdict = check_masks(labels, masks, check_options, scale=factor)
+        spill = hull_spill(reconstruction, masks, region, scale=factor)
     for name, value in consistency.items():
         report.per_frame[name]["consistency"] = value
     for name, values in verdict.per_frame.items():
@@ -256,6 +257,11 @@ def _write_mask_folder(
         report.consistency >= MIN_CONSISTENCY and report.consistency_min >= MIN_FRAME_CONSISTENCY,
         f"multi-view consistency {report.consistency:.2f} mean, {report.consistency_min:.2f} worst frame (at least "
         f"{MIN_CONSISTENCY:.2f} / {MIN_FRAME_CONSISTENCY:.2f})",
+    ))
+    verdict.checks.append(MaskCheck(
+        "hull_spill", spill, check_options.max_hull_spill, spill <= check_options.max_hull_spill,
+        f"{100 * spill:.0f} % of the masks' visual hull lies outside the plant's region (at most "
+        f"{100 * check_options.max_hull_spill:.0f} %: more means the masks hold floor, walls or sky in every view)",
     ))
     report.verdict = verdict
     return report, folder

@@ -49,6 +49,10 @@ class TargetRegionOptions:
     min_ground_spread: float = 0.3
     """The ground's points must reach this far from the axis (90th percentile), and (nearly) every other point
     near the axis must lie above it: a floor around the plant, not the soil surface in its pot."""
+    soil_depth: float = 0.03
+    """A point more than this below the plane is under it (the pot's sides below its soil surface lie 0.1-0.3
+    orbit radii down); floor points just outside the RANSAC tolerance are noise, not 'under' (a downward-looking
+    orbit sees the floor round the pot at a few tolerances of SfM noise)."""
     box_margin: float = 0.3
     """Grow the target box by this fraction of its size on every side: thin leaves have few SfM points, fewest in a
     compressed video (tuning video seed 5: 276 target points, a box 0.39 x 0.47 x 0.70 orbit radii, and 5 % of the
@@ -184,7 +188,7 @@ def _ground_plane(
     others[inliers] = False
     others &= rho < options.inner_radius
     heights = points[others] @ normal + offset
-    below_all = np.mean(heights > -options.ground_tolerance * radius) >= 0.9 if others.any() else True
+    below_all = np.mean(heights > -options.soil_depth * radius) >= 0.9 if others.any() else True
     if (
         tilt > options.max_ground_tilt_deg
         or not cameras_above
