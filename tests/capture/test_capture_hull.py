@@ -92,3 +92,25 @@ def test_the_hull_keeps_the_object_every_view_sees_and_carves_each_views_own_blo
     # with every view's blob in the agreement the answer stays the same: agreement 0.8 tolerates few mistakes
     loose = TargetHull.carve(region, views, iter(masks), GeometryMaskOptions(hull_resolution=48, hull_agreement=0.05))
     assert np.mean([loose.silhouette(v.name, SIZE)[b].mean() for v, b in zip(views, blobs) if b.sum() > 20]) > np.mean(kept_blob)
+
+
+def test_a_mask_set_holding_what_lies_behind_the_plant_in_every_view_spills_out_of_its_region():
+    """Masks of the sphere alone carve a hull inside the target box; masks that also hold the lower half of
+    every frame (the floor behind, in every view: consistent, yet not the plant) keep empty space outside it."""
+    from types import SimpleNamespace
+
+    from tomato_nerf.capture.mask_checks import hull_spill
+
+    region = TargetRegion(origin=np.zeros(3), frame=np.eye(3), box_min=np.array([-0.6, -0.6, 0.0]),
+                          box_max=np.array([0.6, 0.6, 1.2]), ground=None, orbit_radius=3.0, num_points=100)
+    views = _orbit()
+    for view in views:
+        view.has_pose = True
+    model = SimpleNamespace(images={k: view for k, view in enumerate(views)})
+    sphere = {view.name: _sphere_mask(view, np.array([0.0, 0.0, 0.6]), 0.3) for view in views}
+    lower_half = {name: mask | (np.arange(SIZE[0])[:, None] > SIZE[0] // 2) for name, mask in sphere.items()}
+    assert hull_spill(model, sphere, region, resolution=40) < 0.05
+    assert hull_spill(model, lower_half, region, resolution=40) > 0.5
+    # the floor plane z = 0 hides what lies under it: the sphere's cones below the floor do not count
+    floored = TargetRegion(**{**region.__dict__, "ground": (np.array([0.0, 0.0, 1.0]), 0.0)})
+    assert hull_spill(model, sphere, floored, resolution=40) <= hull_spill(model, sphere, region, resolution=40)

@@ -70,6 +70,23 @@ def test_ground_plane_is_the_floor_not_the_soil_in_the_pot():
     assert _ground_plane(no_floor, np.linalg.norm(no_floor[:, :2], axis=1) / 2.0, up, centres, 2.0, options) is None
 
 
+def test_a_noisy_floor_round_the_pot_is_still_the_ground():
+    """Looking down, much of the floor SfM triangulates lies near the pot with noise of a few RANSAC tolerances:
+    the floor points just under the plane are noise, not the pot's sides below a soil surface."""
+    rng = np.random.default_rng(2)
+    centres = np.stack([2 * np.cos(np.linspace(0, 6, 30)), 2 * np.sin(np.linspace(0, 6, 30)), np.full(30, 1.6)], 1)
+    floor = np.c_[rng.uniform(-3, 3, (600, 2)), np.zeros(600)]
+    near_pot = np.c_[rng.uniform(-1.0, 1.0, (300, 2)), -np.abs(rng.normal(0, 0.03, 300))]  # 1-3 tolerances below
+    plant = rng.normal(0, 0.15, (150, 3)) + np.array([0, 0, 0.6])
+    points = np.concatenate([floor, near_pot, plant])
+    rho = np.linalg.norm(points[:, :2], axis=1) / 2.0
+    up = np.array([0.0, 0.0, 1.0])
+    found = _ground_plane(points, rho, up, centres, 2.0, TargetRegionOptions())
+    assert found is not None and found[0] @ up > 0.99 and abs(found[1]) < 0.03
+    strict = TargetRegionOptions(soil_depth=TargetRegionOptions().ground_tolerance)  # the old rule: one tolerance down
+    assert _ground_plane(points, rho, up, centres, 2.0, strict) is None
+
+
 def test_refined_ground_plane_does_not_depend_on_the_ransac_sample():
     """Two RANSAC planes a fraction of the tolerance apart (two samples of one floor) refit to one plane: the
     least-squares plane of the points within the tolerance (np.polyfit of z on x, y as the reference)."""
