@@ -78,6 +78,8 @@ class Sweep:
     timeout: int = 1800
     render_only: bool = False
     """Render (cache) the scenes and stop."""
+    page: Path = ROOT / "docs" / "capture-conditions.md"
+    """Markdown page rewritten from the newest row of every condition x seed (and its picture beside it)."""
 
 
 def main(sweep: Sweep) -> None:
@@ -118,19 +120,99 @@ def main(sweep: Sweep) -> None:
                 + (f" -- {row['error']}" if row.get("error") else "")
             )
     if not sweep.render_only:
-        print(markdown_table(load_rows(sweep.output)))
+        print(write_page(load_rows(sweep.output), sweep.page))
+
+
+COLOURS = {"pass": "#4caf50", "refused": "#ffb300", "SILENT": "#e53935", "crash": "#7b1fa2", "timeout": "#7b1fa2"}
+"""Verdict colours of the picture: green pass, amber a clean refusal, red a silent failure."""
+
+
+def newest_rows(rows: List[dict]) -> List[dict]:
+    """The newest row of every condition x seed, in CONDITIONS then seed order."""
+    newest = {(r["condition"], r["seed"]): r for r in rows if r.get("benchmark") == "capture_conditions"}
+    order = {name: k for k, name in enumerate(CONDITIONS)}
+    return [newest[key] for key in sorted(newest, key=lambda key: (order.get(key[0], 99), key[1]))]
+
+
+def plot_grid(rows: List[dict], out: Path) -> Path:
+    """Condition x metric grid (exit, views within 1 deg / 1 %, mask IoU mean / worst), each cell coloured by the
+    row's verdict and the metric's own bound (green: meets it, red: a silent miss, amber: refused)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    columns = ["verdict", "views ok", "IoU mean", "IoU worst"]
+    fig, ax = plt.subplots(figsize=(8.5, 0.42 * len(rows) + 1.2))
+    for i, row in enumerate(rows):
+        refused = row["verdict"] in ("refused", "crash", "timeout")
+        cells = [
+            (row["verdict"], COLOURS.get(row["verdict"], "#9e9e9e")),
+            _cell(row.get("fraction_ok"), OK_FRACTION, "{:.0%}", refused),
+            _cell(row.get("mask_iou_mean"), IOU_MEAN, "{:.3f}", refused),
+            _cell(row.get("mask_iou_min"), IOU_MIN, "{:.3f}", refused),
+        ]
+        for j, (text, colour) in enumerate(cells):
+            ax.add_patch(plt.Rectangle((j, len(rows) - 1 - i), 1, 1, facecolor=colour, edgecolor="white"))
+            ax.text(j + 0.5, len(rows) - 0.5 - i, text, ha="center", va="center", fontsize=9)
+    ax.set_xlim(0, len(columns))
+    ax.set_ylim(0, len(rows))
+    ax.set_xticks([j + 0.5 for j in range(len(columns))], columns)
+    ax.set_yticks([len(rows) - 0.5 - i for i in range(len(rows))], [f"{r['condition']} ({r['split']} {r['seed']})" for r in rows])
+    ax.xaxis.tick_top()
+    ax.tick_params(length=0)
+    for side in ax.spines.values():
+        side.set_visible(False)
+    ax.set_title("green: meets the bound  amber: refused with one line  red: silent failure", fontsize=9, pad=24)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def _cell(value, bound: float, spec: str, refused: bool) -> tuple:
+    if value is None:
+        return "–", COLOURS["refused"] if refused else "#9e9e9e"
+    return spec.format(value), COLOURS["pass"] if value >= bound else COLOURS["SILENT"]
+
+
+PAGE_HEAD = """# Capture conditions: process-data however the phone was held
+
+Made by `.venv/bin/python -m benchmarks.capture_conditions --split tuning|release` (rows in
+`benchmarks/results/capture_conditions.jsonl`; this page and its picture are rewritten from the newest row of
+every condition x seed). Each condition is a synthetic greenhouse capture (floor, walls, neighbouring plants;
+32 photos at 224 px unless the name says otherwise) that changes one thing from a level orbit; see
+`benchmarks/capture_conditions.py` for the exact settings. A row passes when process-data exits 0 with >= 90 %
+of the views within 1 deg and 1 % of the orbit radius and masks of IoU >= 0.85 mean, >= 0.75 on every frame;
+a non-zero exit with one line naming the problem is a clean refusal; anything else that exits 0 is a silent
+failure.
+
+![capture conditions](capture-conditions.png)
+
+"""
+
+
+def write_page(rows: List[dict], page: Path) -> str:
+    from tomato_nerf.staging import staged_file
+
+    rows = newest_rows(rows)
+    table = markdown_table(rows)
+    plot_grid(rows, page.with_suffix(".png"))
+    commits = sorted({r["commit"] for r in rows})
+    with staged_file(page) as temporary:
+        temporary.write_text(PAGE_HEAD + table + f"\n\nCommits: {', '.join(commits) or '–'}.\n")
+    return table
 
 
 def markdown_table(rows: List[dict]) -> str:
-    """The newest row of every condition x seed, in CONDITIONS order."""
-    newest = {(r["condition"], r["seed"]): r for r in rows if r.get("benchmark") == "capture_conditions"}
-    order = {name: k for k, name in enumerate(CONDITIONS)}
+    """One line per row (give :func:`newest_rows`)."""
     lines = ["| condition | split | seed | verdict | exit | views ok | mask IoU mean / worst | mask method | error |",
              "|---|---|---|---|---|---|---|---|---|"]
     fmt = greenhouse._fmt
-    for (name, seed), row in sorted(newest.items(), key=lambda item: (order.get(item[0][0], 99), item[0][1])):
+    for row in rows:
         lines.append(
-            f"| {name} | {row['split']} | {seed} | {row['verdict']} | {row['exit_code']} | {fmt(row.get('fraction_ok'), '.0%')} | "
+            f"| {row['condition']} | {row['split']} | {row['seed']} | {row['verdict']} | {row['exit_code']} | {fmt(row.get('fraction_ok'), '.0%')} | "
             f"{fmt(row.get('mask_iou_mean'), '.3f')} / {fmt(row.get('mask_iou_min'), '.3f')} | {row.get('mask_method') or '–'} | "
             f"{(row.get('error') or '')[:140]} |"
         )
