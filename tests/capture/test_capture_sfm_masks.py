@@ -62,12 +62,15 @@ def test_colour_vote_from_a_few_labelled_pixels_segments_the_photo():
     assert ColourVote.fit(rgb_to_lab(pixels), only_background, options) is None
 
 
-def test_sfm_colour_without_a_model_falls_back_to_colour_indices(tmp_path: Path):
+def test_without_a_model_no_mask_is_written_unless_colour_masks_are_asked_for(tmp_path: Path):
     (tmp_path / "images").mkdir()
     image, truth = plant_photo(2)
     Image.fromarray(np.round(image * 255).astype(np.uint8)).save(tmp_path / "images" / "a.png")
-    report = write_masks(tmp_path, ["a.png"], SceneOptions(), None, (256, 192), (256, 192), None)
+    unchecked = write_masks(tmp_path, ["a.png"], SceneOptions(), None, (256, 192), (256, 192), None)
+    assert unchecked.method == "none" and unchecked.coverage is None and "no SfM model" in unchecked.note
+    assert not (tmp_path / "masks").exists()
+    report = write_masks(tmp_path, ["a.png"], SceneOptions(mask_method="plant"), None, (256, 192), (256, 192), None)
     coverage, method = report.coverage, report.method
-    assert method == "plant" and coverage > 0.05
+    assert method == "plant" and coverage > 0.05 and report.check_row().startswith("not checked")
     written = np.asarray(Image.open(tmp_path / "masks" / "a.png")) > 127
     assert mask_iou(written, truth) > 0.9 and (tmp_path / "masks_preview.png").exists()

@@ -6,8 +6,9 @@ only by :data:`FAR_GEOMETRY_MARGIN`); then sfm-colour alone; then the colour ind
 held against the SfM model (:mod:`tomato_nerf.capture.mask_checks`: the plant's SfM points inside the masks,
 the masks no better than chance at picking them out, multi-view consistency); a set that fails is not kept
 and the next method runs. When every candidate fails, :class:`MasksRejected` says which check failed for each
-and what to do. Without a model (no orbit, no SfM) the masks cannot be checked: they are written and the
-summary says so.
+and what to do. Without an orbit model (a forward-facing capture, no SfM) masks cannot be checked: the default
+method writes none (training without masks is always safe), and ``--mask-method plant`` still writes the colour
+masks, marked as not checked.
 """
 
 from __future__ import annotations
@@ -151,6 +152,11 @@ def write_masks(
                                lambda name, image: masks_lib.user_mask(user_masks[name], source_size, frame_size))
         if not report.passed:
             CONSOLE.log(f"[yellow]Your masks failed their checks ({report.check_row()}); training on them anyway[/yellow]")
+    elif region is None and options.mask_method != "plant":
+        why = "no SfM model" if reconstruction is None else "the cameras orbit no central subject"
+        CONSOLE.log(f"[yellow]No masks: {why}, so no mask could be checked (--mask-method plant writes colour masks "
+                    "unchecked)[/yellow]")
+        return MaskReport(method="none", note=f"no masks written: {why} to check them against")
     else:
         report = _first_good(scene_dir, names, options, reconstruction, region, score)
     _write_preview(scene_dir, names, reconstruction)

@@ -180,6 +180,8 @@ class ProcessSummary:
                     f"{self.mask_consistency:.2f} mean, {self.mask_consistency_min:.2f} worst frame "
                     "(IoU with the others' visual hull; 1 = one 3-D object)",
                 )
+        elif self.mask_note:
+            table.add_row("masks", self.mask_note)
         table.add_row("image size", f"{self.image_size[0]} x {self.image_size[1]}")
         table.add_row("time", f"{self.seconds:.1f} s")
         return table
