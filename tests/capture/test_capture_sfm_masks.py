@@ -74,3 +74,14 @@ def test_without_a_model_no_mask_is_written_unless_colour_masks_are_asked_for(tm
     assert method == "plant" and coverage > 0.05 and report.check_row().startswith("not checked")
     written = np.asarray(Image.open(tmp_path / "masks" / "a.png")) > 127
     assert mask_iou(written, truth) > 0.9 and (tmp_path / "masks_preview.png").exists()
+
+
+def test_orbit_frame_of_a_half_orbit_puts_the_axis_through_the_circle_not_the_arc():
+    angles = np.linspace(0, np.pi, 16)  # 180 degrees: the centroid lies 2r/pi off the circle's centre
+    centres = np.stack([np.cos(angles), np.sin(angles), np.full(16, 0.5)], axis=1) * [2.0, 2.0, 1.0]
+    centre, axis, radius = orbit_frame(centres)
+    np.testing.assert_allclose(centre, [0.0, 0.0, 0.5], atol=1e-9)
+    assert abs(radius - 2.0) < 1e-9 and abs(abs(axis[2]) - 1) < 1e-9
+    line = np.stack([np.linspace(-1, 1, 10), np.zeros(10), 0.01 * np.linspace(-1, 1, 10) ** 2], axis=1)
+    centroid, _, _ = orbit_frame(line)  # a straight sweep has no circle: the centroid stays
+    np.testing.assert_allclose(centroid, line.mean(axis=0), atol=1e-12)

@@ -64,13 +64,32 @@ class SfmMaskOptions:
     """Fill holes smaller than this fraction of the image (leaf texture, specular spots)."""
 
 
+MAX_CIRCLE_RADIUS = 3.0
+"""The fitted circle replaces the centroid only when its radius is below this many times the centres' mean
+distance from their centroid (a 90-degree arc: ~2.2; a straight sweep: unbounded)."""
+
+
 def orbit_frame(centres: Float[np.ndarray, "n 3"]) -> Tuple[np.ndarray, np.ndarray, float]:
-    """(centroid c, unit axis n, orbit radius r) of camera centres on a roughly circular orbit."""
+    """(orbit centre c, unit axis n, orbit radius r) of camera centres on a roughly circular orbit or arc.
+
+    n is the normal of the centres' best-fit plane; c is the centre of the circle fitted in that plane by
+    linear least squares (Kasa: u^2 + v^2 + D u + E v + F = 0, c = (-D/2, -E/2)), so a partial orbit (180,
+    270 degrees) has its axis through the plant, not through the centroid of the arc; r = mean |c_i - c|.
+    Nearly collinear centres (no circle of bounded radius, :data:`MAX_CIRCLE_RADIUS`) keep the centroid."""
     centroid = centres.mean(axis=0)
     offsets = centres - centroid
-    axis = np.linalg.svd(offsets, full_matrices=False)[2][-1]
-    radius = float(np.linalg.norm(offsets, axis=1).mean())
-    return centroid, axis, max(radius, 1e-12)
+    basis = np.linalg.svd(offsets, full_matrices=False)[2]
+    axis = basis[-1]
+    spread = float(np.linalg.norm(offsets, axis=1).mean())
+    centre = centroid
+    if len(centres) >= 3 and spread > 0:
+        u, v = offsets @ basis[0], offsets @ basis[1]
+        (d, e, f), *_ = np.linalg.lstsq(np.stack([u, v, np.ones_like(u)], axis=1), -(u * u + v * v), rcond=None)
+        squared = 0.25 * (d * d + e * e) - f
+        if squared > 0 and np.sqrt(squared) < MAX_CIRCLE_RADIUS * spread:
+            centre = centroid - 0.5 * d * basis[0] - 0.5 * e * basis[1]
+    radius = float(np.linalg.norm(centres - centre, axis=1).mean())
+    return centre, axis, max(radius, 1e-12)
 
 
 def radial_distance(points: Float[np.ndarray, "m 3"], centroid: np.ndarray, axis: np.ndarray, radius: float) -> np.ndarray:
