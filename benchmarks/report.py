@@ -1,10 +1,11 @@
 """Tables and plots from the benchmark results: docs/benchmarks.md, docs/figures/*.png, the README's results.
 
-    python -m benchmarks.report [--results benchmarks/results] [--docs docs] [--readme README.md]
+    python -m benchmarks.report [--results benchmarks/results] [--docs docs] [--readme FILE]
 
 Every number written comes from a row of ``benchmarks/results/*.jsonl``; each table says which command made
-its rows. The README section between ``<!-- results:start -->`` and ``<!-- results:end -->`` is replaced; a
-README without those markers is an error. ``benchmarks/results/notes.md``, when present, is copied into
+its rows. The results summary is printed; with ``--readme FILE`` it also replaces the section between
+``<!-- results:start -->`` and ``<!-- results:end -->`` of FILE (a file without those markers is an error). The
+README itself keeps one hand-checked table (tests/test_docs_numbers.py holds its numbers to the rows). ``benchmarks/results/notes.md``, when present, is copied into
 docs/benchmarks.md as the hand-written commentary (what was skipped, why, and the conclusions that need judgement).
 The pieces: rows (reading), tables, figures, readme_section (the README block).
 """
@@ -185,7 +186,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--results", type=Path, default=RESULTS)
     parser.add_argument("--docs", type=Path, default=REPO / "docs")
-    parser.add_argument("--readme", type=Path, default=REPO / "README.md")
+    parser.add_argument("--readme", type=Path, default=None)
     args = parser.parse_args()
     with exit_on_user_error():
         print(build(args.results, args.docs, args.readme))
