@@ -14,6 +14,7 @@ video with exposure drift. Rendering is cached in ``.cache/capture_scenes/`` (as
 - ``pass``: exit 0, >= 90 % of the views within 1 deg / 1 % of the orbit radius, mask IoU >= 0.85 mean and
   >= 0.75 on every frame;
 - ``refused``: a non-zero exit with one ``error:`` line (what the issue accepts on a capture it cannot do);
+- ``no-masks``: exit 0 with good poses and no masks, the summary saying why (not garbage, not a pass);
 - ``SILENT``: exit 0 with poses or masks below those bounds -- the failure the issue forbids;
 - ``crash`` / ``timeout``.
 
@@ -62,7 +63,9 @@ def verdict(row: dict) -> str:
     if status in ("refused", "crash", "timeout"):
         return status
     poses_ok = (row.get("fraction_ok") or 0.0) >= OK_FRACTION
-    masks_ok = row.get("mask_iou_mean") is not None and row["mask_iou_mean"] >= IOU_MEAN and row["mask_iou_min"] >= IOU_MIN
+    if row.get("mask_iou_mean") is None:
+        return "no-masks" if poses_ok else "SILENT"
+    masks_ok = row["mask_iou_mean"] >= IOU_MEAN and row["mask_iou_min"] >= IOU_MIN
     return "pass" if poses_ok and masks_ok else "SILENT"
 
 
@@ -123,7 +126,8 @@ def main(sweep: Sweep) -> None:
         print(write_page(load_rows(sweep.output), sweep.page))
 
 
-COLOURS = {"pass": "#4caf50", "refused": "#ffb300", "SILENT": "#e53935", "crash": "#7b1fa2", "timeout": "#7b1fa2"}
+COLOURS = {"pass": "#4caf50", "refused": "#ffb300", "no-masks": "#ffe082", "SILENT": "#e53935", "crash": "#7b1fa2",
+           "timeout": "#7b1fa2"}
 """Verdict colours of the picture: green pass, amber a clean refusal, red a silent failure."""
 
 

@@ -36,3 +36,17 @@ def test_kinds_and_table():
     assert len(lines) == 4 and "0 / ok" in lines[2] and "39 / 40" in lines[2] and "95" in lines[2] and "0.31" in lines[2]
     assert "0.40" in lines[2] and "0.900 / 0.800" in lines[2] and "WRONG" not in table
     assert "2 / refused: error: collinear cameras" in lines[3] and "– / 40" in lines[3]
+
+
+def test_the_sweep_verdict_tells_a_clean_refusal_from_a_silent_failure():
+    from benchmarks.capture_conditions import CONDITIONS, verdict
+
+    good = dict(status="ok", fraction_ok=0.95, mask_iou_mean=0.9, mask_iou_min=0.8)
+    assert verdict(good) == "pass"
+    assert verdict(dict(good, mask_iou_mean=0.06, mask_iou_min=0.03)) == "SILENT"  # exit 0 with garbage masks
+    assert verdict(dict(good, status="WRONG", fraction_ok=0.81)) == "SILENT"  # exit 0 with poses off
+    assert verdict(dict(status="refused")) == "refused"
+    assert verdict(dict(good, mask_iou_mean=None, mask_iou_min=None)) == "no-masks"
+    assert CONDITIONS["down30"].scene_args(301)["elevation_deg"] == 30.0
+    assert CONDITIONS["arc180"].scene_args(301)["path"].arc_deg == 180.0
+    assert len({kind.scene_id(301) for kind in CONDITIONS.values()}) == len(CONDITIONS)  # no two share a cache folder
