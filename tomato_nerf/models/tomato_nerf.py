@@ -47,6 +47,7 @@ from nerfstudio.models.base_model import Model, ModelConfig
 from nerfstudio.utils.rich_utils import CONSOLE
 
 from tomato_nerf.data.scene_model import SceneModel
+from tomato_nerf.errors import nerfstudio_boundary
 from tomato_nerf.fields.background_field import DirectionalBackgroundField
 from tomato_nerf.fields.plant_field import PlantField, PositionNormalizer, ProposalDensityField, choose_implementation
 from tomato_nerf.model_components.losses import (
@@ -60,6 +61,7 @@ from tomato_nerf.model_components.background_volume import BackgroundVolume, Bac
 from tomato_nerf.model_components.rendering import depth_at_fraction, optical_depth, render_weights
 from tomato_nerf.models.active_parts import describe_active_parts
 from tomato_nerf.models.evaluation import rgb_eval_metrics_and_images
+from tomato_nerf.models.export_guard import check_point_cloud_export
 
 
 @dataclass
@@ -373,12 +375,17 @@ class TomatoNeRFModel(Model):
             normals[opaque] = self.renderer_normals(normals=gradients, weights=weights[opaque].detach()).to(normals)
         return normals
 
+    @nerfstudio_boundary  # under ns-export, the export guard's InputError is one line and exit 2, not a traceback
     def get_rgba_image(self, outputs: Dict[str, Tensor], output_name: str = "rgb") -> Tensor:
-        """RGBA of the plant alone: alpha = plant accumulation, so ns-export keeps plant points only."""
+        """RGBA of the plant alone: alpha = plant accumulation, so ns-export keeps plant points only; its point-cloud
+        loop stops on a nearly empty plant box instead of spinning (:mod:`tomato_nerf.models.export_guard`)."""
         if self.background_field is None:
-            return super().get_rgba_image(outputs, output_name)
-        accumulation = outputs["accumulation"]
-        return torch.cat([outputs["plant_rgb"] / accumulation.clamp_min(1e-10), accumulation], dim=-1)
+            rgba = super().get_rgba_image(outputs, output_name)
+        else:
+            accumulation = outputs["accumulation"]
+            rgba = torch.cat([outputs["plant_rgb"] / accumulation.clamp_min(1e-10), accumulation], dim=-1)
+        check_point_cloud_export(rgba[..., -1])
+        return rgba
 
     # ----------------------------------------------------------------------------------------------------
     # losses and metrics
