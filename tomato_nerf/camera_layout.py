@@ -42,9 +42,12 @@ HULL_MIN_VIEW_FRACTION = 0.5
 """As the data manager's ``hull_min_view_fraction``: voxels seen by fewer cameras are not carved."""
 AGREEMENT_RESOLUTION = 64
 """Voxels per side of the hull the masks' agreement is measured with (about a thumbnail pixel each)."""
-MIN_MASK_AGREEMENT = 0.8
+AGREEMENT_DILATION_PX = 1.0
+"""The agreement hull is carved with masks grown by this much (a 1 px leaf or stem of a small thumbnail survives)."""
+MIN_MASK_AGREEMENT = 0.9
 """Share of a mask's pixels its other views must confirm (the hull's projection) in the median frame: true masks
-are confirmed almost whole by the conservative hull, masks shifted between views far less."""
+are confirmed whole by the hull (1.0 on the suite's 32 px plant and sphere), masks shifted between views by a tenth
+of the frame 0.77."""
 MAX_NAMED = 5
 """Frames named in one line at most (then "and N more")."""
 
@@ -197,7 +200,7 @@ def check_hull(frames: Frames, masks: Dict[int, "Thumbnail"], point: np.ndarray,
             f"all the cameras that see it, over {len(rows)} training frames)", path=transforms, fix=fix,
         )
     fine = visual_hull(aabb, AGREEMENT_RESOLUTION, torch.tensor(c2w, dtype=torch.float32),
-                       torch.tensor(intrinsics, dtype=torch.float32), thumbnails, dilation_px=0.0,
+                       torch.tensor(intrinsics, dtype=torch.float32), thumbnails, dilation_px=AGREEMENT_DILATION_PX,
                        min_views=min(2, len(rows)), min_view_fraction=HULL_MIN_VIEW_FRACTION)
     voxels = voxel_centres(aabb, AGREEMENT_RESOLUTION)[fine.reshape(-1)].numpy().astype(np.float64)
     agreement = hull_agreement(c2w, intrinsics, [t.numpy() for t in thumbnails], voxels, 2.0 * half / AGREEMENT_RESOLUTION)

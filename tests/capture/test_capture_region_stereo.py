@@ -187,3 +187,58 @@ def test_parts_stereo_puts_behind_are_dropped_but_never_the_plant():
     assert kept[2:18, 2:12].all()  # mean -0.08, but it holds every sure pixel
     assert not kept[2:8, 25:30].any()
     assert kept[12:18, 25:30].all()
+
+
+class _Rotation:
+    def __init__(self, matrix):
+        self._matrix = matrix
+
+    def matrix(self):
+        return self._matrix
+
+
+class _Image:
+    """What find_target_region reads of a pycolmap image: centre and cam_from_world rotation (rows: camera axes)."""
+
+    def __init__(self, centre, forward):
+        forward = forward / np.linalg.norm(forward)
+        right = np.cross(forward, [0.0, 0.0, 1.0])
+        right /= np.linalg.norm(right)
+        self.has_pose, self._centre = True, centre
+        self._rotation = np.stack([right, np.cross(forward, right), forward])
+
+    def projection_center(self):
+        return self._centre
+
+    def cam_from_world(self):
+        return type("Pose", (), {"rotation": _Rotation(self._rotation)})()
+
+
+class _Point:
+    def __init__(self, xyz):
+        self.xyz, self.error = xyz, 0.5
+        self.track = type("Track", (), {"length": lambda self: 4})()
+
+
+class _Model:
+    def __init__(self, images, points):
+        self.images = dict(enumerate(images))
+        self.points3D = {k: _Point(p) for k, p in enumerate(points)}
+
+    def num_points3D(self):
+        return len(self.points3D)
+
+
+def test_an_orbit_has_a_target_region_a_forward_facing_capture_none():
+    """Cameras of a forward-facing capture stand round their own centroid (so their positions span every azimuth)
+    but all look one way: no orbit, no target region, whatever the points."""
+    from tomato_nerf.capture.target_region import find_target_region
+
+    rng = np.random.default_rng(0)
+    plant = rng.normal(0, 0.15, (200, 3)) + np.array([0.0, 0.0, 0.6])
+    angles = np.linspace(0, 2 * np.pi, 24, endpoint=False)
+    ring = np.stack([2 * np.cos(angles), 2 * np.sin(angles), np.full(24, 0.8)], axis=1)
+    orbit = [_Image(c, np.array([0.0, 0.0, 0.6]) - c) for c in ring]
+    assert find_target_region(_Model(orbit, plant)) is not None
+    facing = [_Image(np.array([0.0, -3.0, 0.6]) + 0.3 * (c - ring.mean(0)) / 2, np.array([0.0, 1.0, 0.0])) for c in ring]
+    assert find_target_region(_Model(facing, plant)) is None

@@ -62,7 +62,9 @@ class TargetRegionOptions:
     min_points: int = 30
     """Fewer target points than this: no region (the caller falls back to colour)."""
     min_turn_deg: float = 120.0
-    """The cameras must see the axis from azimuths spanning at least this much (an orbit, not a forward-facing capture)."""
+    """The cameras must look from azimuths spanning at least this much, in both where they stand round the axis
+    and which way they look (an orbit or arc; a forward-facing capture's cameras stand round their own centroid
+    but all look the same way)."""
 
 
 @dataclass
@@ -214,7 +216,8 @@ def find_target_region(reconstruction, options: Optional[TargetRegionOptions] = 
     e1 = np.cross(axis, [1.0, 0.0, 0.0] if abs(axis[0]) < 0.9 else [0.0, 1.0, 0.0])
     e1 /= np.linalg.norm(e1)
     frame = np.stack([e1, np.cross(axis, e1), axis])
-    if azimuth_span_deg(centres, centroid, frame) < options.min_turn_deg:
+    facing_back = -rotations[:, 2, :]  # from what each camera looks at back towards it
+    if min(azimuth_span_deg(centres, centroid, frame), azimuth_span_deg(centroid + facing_back, centroid, frame)) < options.min_turn_deg:
         return None
     points = reconstruction.points3D
     xyz = np.array([p.xyz for p in points.values()])
