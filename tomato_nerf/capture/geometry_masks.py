@@ -40,7 +40,7 @@ from jaxtyping import Bool, Float
 from skimage import measure, morphology
 
 from tomato_nerf.capture.region_stereo import RegionStereoOptions, StereoView, grey_at, region_scores
-from tomato_nerf.capture.sfm_masks import ColourVote, SfmMaskOptions, project_to_pixels, rgb_to_lab
+from tomato_nerf.capture.sfm_masks import ColourVote, SfmMaskOptions, mask_votes, project_to_pixels, rgb_to_lab
 from tomato_nerf.capture.target_region import TargetRegion, TargetRegionOptions, find_target_region
 from tomato_nerf.progress import progress_bar
 
@@ -318,18 +318,8 @@ def multiview_consistency(
     that see it; the kept voxels are projected back into each frame (closed by 3 px). 1 = the masks describe
     one 3-D object; a frame whose mask holds something the others do not see there scores lower.
     """
-    images = {image.name: image for image in reconstruction.images.values() if image.has_pose and image.name in masks}
-    axes = [region.box_min[k] + (region.box_max[k] - region.box_min[k]) * (np.arange(resolution) + 0.5) / resolution for k in range(3)]
-    local = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-    world = region.origin + local @ region.frame
-    inside = np.zeros(len(world))
-    seen = np.zeros(len(world))
-    pixels = {}
-    for name, image in images.items():
-        rows, cols, visible = project_to_pixels(image, world, masks[name].shape, scale)
-        pixels[name] = (rows, cols, visible)
-        inside[visible] += masks[name][rows[visible], cols[visible]]
-        seen += visible
+    _, world = region.voxel_centres(resolution)
+    inside, seen, pixels = mask_votes(reconstruction, masks, world, scale)
     kept = (seen >= 3) & (inside >= agree * seen)
     scores = {}
     for name, (rows, cols, visible) in pixels.items():

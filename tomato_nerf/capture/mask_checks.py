@@ -25,7 +25,7 @@ import cv2
 import numpy as np
 from jaxtyping import Bool
 
-from tomato_nerf.capture.sfm_masks import radial_distance
+from tomato_nerf.capture.sfm_masks import mask_votes, radial_distance
 from tomato_nerf.capture.target_region import TargetRegion
 
 
@@ -211,22 +211,8 @@ def hull_spill(
     Voxels under the ground plane are left out (the pot's silhouette cone goes on below the floor).
     ``scale``: frame px per mask px.
     """
-    from tomato_nerf.capture.sfm_masks import project_to_pixels
-
-    size = region.box_max - region.box_min
-    low, high = region.box_min - grow * size, region.box_max + grow * size
-    axes = [low[k] + (high[k] - low[k]) * (np.arange(resolution) + 0.5) / resolution for k in range(3)]
-    local = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-    world = region.origin + local @ region.frame
-    inside = np.zeros(len(world), dtype=np.int32)
-    seen = np.zeros(len(world), dtype=np.int32)
-    for image in reconstruction.images.values():
-        if not image.has_pose or image.name not in masks:
-            continue
-        mask = masks[image.name]
-        rows, cols, visible = project_to_pixels(image, world, mask.shape, scale)
-        inside[visible] += mask[rows[visible], cols[visible]]
-        seen += visible
+    local, world = region.voxel_centres(resolution, grow)
+    inside, seen, _ = mask_votes(reconstruction, masks, world, scale)
     kept = (seen >= 3) & (inside >= agree * seen)
     if region.ground is not None:  # nothing under the floor is seen: the silhouettes' cones go on below it
         kept &= world @ region.ground[0] + region.ground[1] > 0.0

@@ -25,7 +25,7 @@ colour-index method (:func:`tomato_nerf.capture.masks.plant_mask`).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Optional, Sequence, Tuple
+from typing import Callable, Dict, Optional, Sequence, Tuple
 
 import numpy as np
 from jaxtyping import Bool, Float, UInt8
@@ -166,6 +166,25 @@ def project_to_pixels(image, points: Float[np.ndarray, "m 3"], shape: Tuple[int,
     cols, rows = np.floor(uv[:, 0] / scale).astype(np.int64), np.floor(uv[:, 1] / scale).astype(np.int64)
     visible = front & (cols >= 0) & (cols < shape[1]) & (rows >= 0) & (rows < shape[0])
     return np.where(visible, rows, 0), np.where(visible, cols, 0), visible
+
+
+def mask_votes(
+    reconstruction, masks: Dict[str, Bool[np.ndarray, "h w"]], world: Float[np.ndarray, "m 3"], scale: float = 1.0
+) -> Tuple[np.ndarray, np.ndarray, Dict[str, tuple]]:
+    """(inside, seen, pixels): per point of ``world``, how many posed views with a mask have it inside their mask
+    and how many see it at all; ``pixels[name]`` = that view's (rows, cols, visible) (:func:`project_to_pixels`)."""
+    inside = np.zeros(len(world), dtype=np.int32)
+    seen = np.zeros(len(world), dtype=np.int32)
+    pixels: Dict[str, tuple] = {}
+    for image in reconstruction.images.values():
+        if not image.has_pose or image.name not in masks:
+            continue
+        mask = masks[image.name]
+        rows, cols, visible = project_to_pixels(image, world, mask.shape, scale)
+        pixels[image.name] = (rows, cols, visible)
+        inside[visible] += mask[rows[visible], cols[visible]]
+        seen += visible
+    return inside, seen, pixels
 
 
 def far_from_points(image, points: Float[np.ndarray, "m 3"], shape: Tuple[int, int], margin: float) -> Bool[np.ndarray, "h w"]:

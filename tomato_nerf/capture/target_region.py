@@ -114,6 +114,15 @@ class TargetRegion:
         t_far = np.minimum(np.maximum(t0, t1).min(axis=1), self.ground_distance(origins, directions, self.clearance))
         return t_near, t_far
 
+    def voxel_centres(self, resolution: int, grow: float = 0.0) -> Tuple[np.ndarray, np.ndarray]:
+        """(frame, world) centres of a ``resolution``^3 grid over the box grown by ``grow`` times its size on
+        every side."""
+        size = self.box_max - self.box_min
+        low, high = self.box_min - grow * size, self.box_max + grow * size
+        axes = [low[k] + (high[k] - low[k]) * (np.arange(resolution) + 0.5) / resolution for k in range(3)]
+        local = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+        return local, self.origin + local @ self.frame
+
     def record(self) -> dict:
         size = (self.box_max - self.box_min) / self.orbit_radius
         return {
