@@ -27,7 +27,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Dict, List, Literal
+from typing import Dict, List, Literal, Optional
 
 import tyro
 
@@ -55,6 +55,19 @@ CONDITIONS: Dict[str, CaptureKind] = {
                            specular=True),
 }
 """Condition name -> capture (all near background, random texture, tomato)."""
+
+
+def scale_error(output: Path, scene: Path) -> Optional[float]:
+    """Relative error of the metric orbit radius process-data reports (marker scale) against the true one (None
+    without a metric scale). The cameras stand at one height per loop, so the mean distance from their centroid
+    is the orbit radius for one loop."""
+    record = output / "process_data.json"
+    if not record.exists():
+        return None
+    summary = json.loads(record.read_text()).get("summary", {})
+    if summary.get("metric_scale") is None:
+        return None
+    return summary["camera_orbit_radius"] / json.loads((scene / "scene.json").read_text())["orbit_radius"] - 1.0
 
 
 def verdict(row: dict) -> str:
@@ -112,6 +125,7 @@ def main(sweep: Sweep) -> None:
             row = greenhouse.run_one(name, seed, bench, progress=on_view, kind=kind)
             bar.remove_task(render)
             row.update(benchmark="capture_conditions", condition=name, split=sweep.split, world="synth")
+            row["scale_error"] = scale_error(greenhouse.ROOT / row["output_dir"], greenhouse.ROOT / row["scene"])
             row["verdict"] = verdict(row)
             with sweep.output.open("a") as results:
                 results.write(json.dumps(row) + "\n")
@@ -211,13 +225,14 @@ def write_page(rows: List[dict], page: Path) -> str:
 
 def markdown_table(rows: List[dict]) -> str:
     """One line per row (give :func:`newest_rows`)."""
-    lines = ["| condition | split | seed | verdict | exit | views ok | mask IoU mean / worst | mask method | error |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| condition | split | seed | verdict | exit | views ok | mask IoU mean / worst | mask method | scale error | error |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     fmt = greenhouse._fmt
     for row in rows:
         lines.append(
             f"| {row['condition']} | {row['split']} | {row['seed']} | {row['verdict']} | {row['exit_code']} | {fmt(row.get('fraction_ok'), '.0%')} | "
             f"{fmt(row.get('mask_iou_mean'), '.3f')} / {fmt(row.get('mask_iou_min'), '.3f')} | {row.get('mask_method') or '–'} | "
+            f"{fmt(row.get('scale_error'), '+.2f', 100.0)}{' %' if row.get('scale_error') is not None else ''} | "
             f"{(row.get('error') or '')[:140]} |"
         )
     return "\n".join(lines)
