@@ -4,8 +4,8 @@ Order: the geometry masks (:mod:`tomato_nerf.capture.geometry_masks`); before a 
 sfm-colour masks are made beside them and the set that agrees best across views is kept (the geometry masks
 only by :data:`FAR_GEOMETRY_MARGIN`); then sfm-colour alone; then the colour indices (plant). Every set is
 held against the SfM model (:mod:`tomato_nerf.capture.mask_checks`: the plant's SfM points inside the masks,
-the masks no better than chance at picking them out, multi-view consistency); a set that fails is not kept
-and the next method runs. When every candidate fails, :class:`MasksRejected` says which check failed for each
+the masks better than chance at picking them out, their visual hull inside the plant's region, multi-view
+consistency); a set that fails is not kept and the next method runs. When every candidate fails, :class:`MasksRejected` says which check failed for each
 and what to do. Without an orbit model (a forward-facing capture, no SfM) masks cannot be checked: the default
 method writes none (training without masks is always safe), and ``--mask-method plant`` still writes the colour
 masks, marked as not checked.
@@ -207,7 +207,7 @@ def _first_good(scene_dir, names, options, reconstruction, region, score) -> Mas
     folder.rename(masks_dir)
     notes = unavailable + [f"{r.method} failed its checks" for r, _ in tried if r is not report and not r.passed]
     compared = [r for r, _ in tried if r.method in ("geometry", "sfm-colour") and r.consistency is not None]
-    if compare_first and len(compared) == 2 and report in compared:
+    if compare_first and len(compared) == 2 and any(r is report for r in compared):
         notes.append("kept the more consistent of " + ", ".join(f"{r.method} {r.consistency:.2f}" for r in compared))
     report.note = "; ".join(notes)
     if report.note:
