@@ -153,10 +153,11 @@ def write_masks(
         if not report.passed:
             CONSOLE.log(f"[yellow]Your masks failed their checks ({report.check_row()}); training on them anyway[/yellow]")
     elif region is None and options.mask_method != "plant":
-        why = "no SfM model" if reconstruction is None else "the cameras orbit no central subject"
+        why = "no SfM model" if reconstruction is None else (
+            "no target region (the cameras orbit no central subject, or SfM found too few points on it)")
         CONSOLE.log(f"[yellow]No masks: {why}, so no mask could be checked (--mask-method plant writes colour masks "
                     "unchecked)[/yellow]")
-        return MaskReport(method="none", note=f"no masks written: {why} to check them against")
+        return MaskReport(method="none", note=f"no masks written: {why}, so none could be checked")
     else:
         report = _first_good(scene_dir, names, options, reconstruction, region, score)
     _write_preview(scene_dir, names, reconstruction)
