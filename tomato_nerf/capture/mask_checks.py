@@ -87,12 +87,6 @@ class MaskVerdict:
             return "passed: " + "; ".join(check.message for check in self.checks)
         return "FAILED: " + "; ".join(check.message for check in self.failures())
 
-    def record(self) -> Dict[str, Any]:
-        return {
-            "passed": self.passed, "decided": self.decided, "reason": self.reason,
-            "checks": [vars(check) for check in self.checks],
-        }
-
 
 @dataclass
 class KeypointLabels:
