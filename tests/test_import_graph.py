@@ -18,7 +18,6 @@ PACKAGE = "tomato_nerf"
 ROOT = Path(__file__).resolve().parents[1]
 
 KNOWN_CYCLES: List[Set[str]] = [
-    {"tomato_nerf.camera_layout", "tomato_nerf.scene_checks", "tomato_nerf.validation"},
     {"tomato_nerf.data.multiscale_datamanager", "tomato_nerf.data.scene_model"},
     {"tomato_nerf.models.active_parts", "tomato_nerf.models.tomato_nerf"},
     {"tomato_nerf.synth.marker", "tomato_nerf.synth.render", "tomato_nerf.synth.visibility"},

@@ -54,7 +54,7 @@ class Demo:
             )
         from nerfstudio.configs.method_configs import all_methods
 
-        from tomato_nerf.validation import check_output_dir
+        from tomato_nerf.checks.output_dir import check_output_dir
 
         if self.method not in all_methods:
             raise InputError(f"unknown method {self.method!r}", fix=f"use one of {', '.join(sorted(all_methods))}")

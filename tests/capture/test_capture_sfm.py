@@ -128,7 +128,7 @@ def test_scene_layout_and_nerfstudio_loads_it(images_output: Path):
     # the plant + pot box is 0.57 x 0.58 x 0.77 orbit radii; SfM units differ, the ratio does not
     extent = np.array(summary["points_extent"]) / summary["camera_orbit_radius"]
     assert ((0.4 < extent) & (extent < 1.0)).all(), extent
-    from tomato_nerf.validation import validate_scene
+    from tomato_nerf.checks.scene_files import validate_scene
 
     validate_scene(images_output, splits=("train", "val"), check_points=True)  # what ns-train tomato-nerf checks first
     config = NerfstudioDataParserConfig(data=images_output, downscale_factor=2, load_3D_points=True)

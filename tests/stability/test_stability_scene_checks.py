@@ -1,4 +1,4 @@
-"""The content checks of :mod:`tomato_nerf.scene_checks` and :mod:`tomato_nerf.camera_layout` on hand-made inputs
+"""The content checks of :mod:`tomato_nerf.checks.scene_content` and :mod:`tomato_nerf.checks.camera_layout` on hand-made inputs
 (fast: no ns-train)."""
 
 from __future__ import annotations
@@ -13,8 +13,8 @@ from PIL import Image
 
 from tests.data.data_scene_factory import look_at_c2w, make_sphere_scene
 from tests.stability.degenerate_scenes import logged
-from tomato_nerf import camera_layout as layout
-from tomato_nerf import scene_checks as checks
+from tomato_nerf.checks import camera_layout as layout
+from tomato_nerf.checks import scene_content as checks
 from tomato_nerf.errors import InputError
 
 

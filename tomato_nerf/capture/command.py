@@ -3,7 +3,7 @@
 One command from a phone video (or photos, or an LLFF scene) to a nerfstudio-ready scene, with
 no COLMAP or ffmpeg binary: PyAV decodes, pycolmap solves the poses. Everything is written to a
 temporary folder next to SCENE and moved into place at the end, once the scene passes the checks ns-train
-runs (:func:`tomato_nerf.scene_checks.check_written_scene`): process-data never writes a scene ns-train refuses.
+runs (:func:`tomato_nerf.checks.before_training.check_written_scene`): process-data never writes a scene ns-train refuses.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ from tomato_nerf.capture.scale import ScaleOptions, resolve_point_pairs
 from tomato_nerf.capture.sfm import SfmOptions
 from tomato_nerf.capture.output_folder import RECORD_NAME, check_output_dir
 from tomato_nerf.errors import InputError
-from tomato_nerf.scene_checks import check_written_scene
+from tomato_nerf.checks.before_training import check_written_scene
 from tomato_nerf.staging import staged_dir
 
 

@@ -30,7 +30,7 @@ class Compare(CompareOptions):
 
     def main(self) -> ComparisonResult:
         from tomato_nerf.progress import spinner
-        from tomato_nerf.validation import check_output_dir
+        from tomato_nerf.checks.output_dir import check_output_dir
 
         check_output_dir(self.output_dir)  # before the (slow) comparison, not after it
 

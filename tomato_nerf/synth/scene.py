@@ -29,7 +29,7 @@ from PIL import Image
 
 from tomato_nerf.errors import InputError
 from tomato_nerf.progress import CONSOLE
-from tomato_nerf.scene_checks import check_written_scene
+from tomato_nerf.checks.before_training import check_written_scene
 from tomato_nerf.staging import staged_dir
 from tomato_nerf.synth.appearance import exposure_gains
 from tomato_nerf.synth.cameras import CameraPath, PinholeCamera, fit_orbit_radius, orbit_cameras, path_cameras

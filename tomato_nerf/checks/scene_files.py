@@ -1,4 +1,4 @@
-"""Checks on a nerfstudio-data scene before training: each problem said in one line, with the fix.
+"""Checks on a nerfstudio-data scene's files before training: each problem said in one line, with the fix.
 
 nerfstudio's own dataparser meets a bad ``transforms.json`` with an ``AssertionError``, a ``KeyError`` or
 a ``FileNotFoundError`` deep in a traceback, sometimes only minutes later in a loader thread (a corrupt
@@ -19,7 +19,8 @@ reads the file once and checks, in order:
 6. ``train/val/test_filenames`` (when given) exist for the splits used and name frames of the file;
 7. (``check_points``) ``ply_file_path`` is a PLY file with at least one vertex.
 
-Checks on all frames are cheap: PIL reads headers and chunk checksums, it does not decode pixels.
+Checks on all frames are cheap: PIL reads headers and chunk checksums, it does not decode pixels. Whether the
+content can be learned is :mod:`tomato_nerf.checks.scene_content`'s job.
 """
 
 from __future__ import annotations
@@ -102,54 +103,6 @@ def validate_scene(
     _check_splits(meta, frames, splits, root, transforms)
     if check_points and "ply_file_path" in meta:
         _check_ply(root / str(meta["ply_file_path"]), transforms)
-
-
-def check_output_dir(output_dir: PathLike) -> None:
-    """Raise :class:`InputError` when ``output_dir`` cannot be created or written (checked before any work)."""
-    output_dir = Path(output_dir).expanduser().absolute()
-    ancestor = output_dir
-    while not ancestor.exists():
-        if ancestor.is_symlink():
-            raise InputError("is a broken symbolic link", path=ancestor, fix="remove it or choose another output folder")
-        ancestor = ancestor.parent
-    if not ancestor.is_dir():
-        raise InputError(
-            f"cannot create the output folder: {ancestor} is a file, not a folder", path=output_dir,
-            fix="choose another output folder",
-        )
-    if not os.access(ancestor, os.W_OK | os.X_OK):
-        raise InputError(
-            f"cannot create the output folder: no write permission in {ancestor}", path=output_dir,
-            fix="choose a folder you can write to",
-        )
-
-
-def validate_training_inputs(config: Any) -> None:
-    """Checks for an ``ns-train`` config before anything is written: the output folder, then the scene.
-
-    Meant for ``TrainerConfig.save_config`` (the first thing ``ns-train`` writes), so that a bad scene
-    leaves no half-made run folder behind. Only nerfstudio-data scenes are checked: first the files
-    (:func:`validate_scene`), then whether their content can be learned
-    (:func:`tomato_nerf.scene_checks.check_scene_content`, whose warnings are logged).
-    """
-    check_output_dir(config.output_dir)
-    datamanager = config.pipeline.datamanager
-    data = getattr(datamanager, "data", None)
-    dataparser = getattr(datamanager, "dataparser", None)
-    if data is None and dataparser is not None:
-        data = getattr(dataparser, "data", None)
-    if data is not None and reads_nerfstudio_data(dataparser):
-        from tomato_nerf.scene_checks import check_scene_content, log_warnings
-
-        validate_scene(data, check_points=bool(getattr(dataparser, "load_3D_points", False)))
-        log_warnings(check_scene_content(data, dataparser))
-
-
-def reads_nerfstudio_data(dataparser_config: Any) -> bool:
-    """True for nerfstudio's ``NerfstudioDataParserConfig`` (the dataparser that reads transforms.json)."""
-    from nerfstudio.data.dataparsers.nerfstudio_dataparser import NerfstudioDataParserConfig
-
-    return isinstance(dataparser_config, NerfstudioDataParserConfig)
 
 
 # ---------------------------------------------------------------------------------------------- pieces

@@ -1,6 +1,6 @@
 """Checks on what a well-formed scene holds: can it be learned at all? (issue 16)
 
-:mod:`tomato_nerf.validation` checks the files; these checks look at their content, on the frames the run
+:mod:`.scene_files` checks the files; these checks look at their content, on the frames the run
 reads (nerfstudio's train and val splits), before anything is written. Each fatal problem is an
 :class:`InputError` (one line: the file or frames, what is wrong, what to do); a partial one (a few empty
 masks, duplicate poses, constant images) is returned as a warning naming the frames, and the run goes on.
@@ -8,10 +8,10 @@ In order:
 
 1. enough frames for the split: at least :data:`MIN_TRAIN_FRAMES` training frames (nerfstudio's dataparser
    divides by the cameras' spread, so one frame is a ZeroDivisionError); no eval frame only warns;
-2. (:mod:`tomato_nerf.camera_layout`) camera centres spanning a region: the singular values s1 >= s2 >= s3 of the centred training camera
+2. (:mod:`.camera_layout`) camera centres spanning a region: the singular values s1 >= s2 >= s3 of the centred training camera
    centres, relative to the largest (nerfstudio scales the scene by the centres' spread, so s1 *is* the
    scene scale): s1 ~ 0 is a point (a tripod), s2 / s1 < :data:`LINE_TOLERANCE` a line;
-3. images not constant (a thumbnail's range of values), masks neither empty nor full, on (nearly) every frame;
+3. (:mod:`.thumbnails`) images not constant (a thumbnail's range of values), masks neither empty nor full, on (nearly) every frame;
 4. views that overlap: some point in front of the cameras is seen by :data:`MIN_OVERLAP_FRACTION` of them;
    when none is but would be with each camera turned around, the poses look away from what they surround;
 5. masks consistent with the cameras: the masks' visual hull (coarse, from thumbnails) is not empty.
@@ -24,22 +24,14 @@ from __future__ import annotations
 
 import json
 import os
-from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-from tomato_nerf.camera_layout import (
-    Frames,
-    block_any,
-    check_centres,
-    check_hull,
-    check_overlap,
-    duplicate_warnings,
-    name_frames,
-)
+from tomato_nerf.checks.camera_layout import Frames, check_centres, check_hull, check_overlap, duplicate_warnings, name_frames
+from tomato_nerf.checks.scene_files import frame_intrinsics, transforms_path
+from tomato_nerf.checks.thumbnails import Thumbnail, read_thumbnails
 from tomato_nerf.errors import InputError
 
 MIN_TRAIN_FRAMES = 3
@@ -52,13 +44,8 @@ EMPTY_MASK_COVERAGE = 1e-4
 """A mask with fewer plant pixels than this fraction is empty (at 1600 x 1200 px: under 192 px, a speck)."""
 FULL_MASK_COVERAGE = 1.0 - 1e-4
 """A mask with more plant pixels than this fraction is all plant (no background left to learn)."""
-CONSTANT_IMAGE_RANGE = 2
-"""An image whose thumbnail's values span at most this many levels (of 255) in every channel is one colour
-(2 absorbs JPEG ringing)."""
 DEGENERATE_FRACTION = 0.9
 """Problems on at least this fraction of the training frames are fatal ("nearly every frame"); fewer warn."""
-THUMBNAIL_SIZE = 64
-"""Images and masks are looked at (and the masks carved) at most ~this many pixels on a side."""
 
 PathLike = Union[str, Path]
 
@@ -71,8 +58,6 @@ def check_scene_content(data: PathLike, dataparser: Any = None) -> List[str]:
         data: the scene folder (or its transforms.json), already passed by :func:`validate_scene`.
         dataparser: nerfstudio's ``NerfstudioDataParserConfig`` of the run (its split settings); None = defaults.
     """
-    from tomato_nerf.validation import frame_intrinsics, transforms_path
-
     transforms = transforms_path(data)
     root = transforms.parent
     meta = json.loads(transforms.read_text(encoding="utf-8"))
@@ -96,7 +81,7 @@ def check_scene_content(data: PathLike, dataparser: Any = None) -> List[str]:
 
     read = sorted(set(train_indices) | set(eval_indices))
     has_masks = "mask_path" in all_frames[0]
-    thumbnails = _read_thumbnails(root, [all_frames[i] for i in read], has_masks)
+    thumbnails = read_thumbnails(root, [all_frames[i] for i in read], has_masks)
     by_index = dict(zip(read, thumbnails))
     constant = [i for i in read if by_index[i].constant]
     warnings += _degenerate(constant, train_indices, all_frames, transforms, "images are one colour (no texture)",
@@ -115,36 +100,6 @@ def check_scene_content(data: PathLike, dataparser: Any = None) -> List[str]:
     if masks:
         check_hull(train, masks, point, transforms)
     return warnings
-
-
-def check_written_scene(scene_dir: Path, output: Path, fatal: bool = True, console: Any = None) -> List[str]:
-    """What ``ns-train`` checks (files, then content), on a scene a command has just staged in ``scene_dir``.
-
-    A problem is an :class:`InputError` naming ``output`` (``fatal``; nothing is written), or (not ``fatal``)
-    a warning saying ns-train will refuse the scene. Warnings are logged and returned."""
-    from tomato_nerf.validation import validate_scene
-
-    try:
-        validate_scene(scene_dir, check_points=True)
-        warnings = check_scene_content(scene_dir)
-    except InputError as error:
-        where = error.path.relative_to(scene_dir) if error.path and error.path.is_relative_to(scene_dir) else None
-        problem = f"{where}: {error.problem}" if where else error.problem
-        if fatal:
-            raise InputError(f"the scene would not train: {problem}", path=output, fix=error.fix) from error
-        warnings = [f"ns-train will refuse this scene: {problem}" + (f" -- {error.fix}" if error.fix else "")]
-    log_warnings(warnings, console)
-    return warnings
-
-
-def log_warnings(warnings: Sequence[str], console: Any = None) -> None:
-    """Each warning as one yellow log line (nerfstudio's CONSOLE unless another is given)."""
-    from rich.markup import escape
-
-    if console is None:
-        from nerfstudio.utils.rich_utils import CONSOLE as console
-    for warning in warnings:
-        console.log(f"[yellow]warning: {escape(warning)}[/yellow]")
 
 
 # ---------------------------------------------------------------------------------------------- frame counts
@@ -209,51 +164,6 @@ def check_frame_counts(
 
 
 # ---------------------------------------------------------------------------------------------- images, masks
-@dataclass
-class Thumbnail:
-    constant: bool
-    coverage: float
-    """Fraction of plant pixels of the mask (1.0 without masks)."""
-    mask: Optional[np.ndarray] = None
-    """The boolean mask max-pooled by ``factor`` to ~:data:`THUMBNAIL_SIZE` px (None without masks)."""
-    factor: int = 1
-
-
-def _read_thumbnails(root: Path, frames: List[Dict[str, Any]], has_masks: bool) -> List[Thumbnail]:
-    """Each frame's :class:`Thumbnail`, decoded on a few threads (PIL releases the GIL while decoding)."""
-
-    def read(k: int) -> Thumbnail:
-        frame = frames[k]
-        constant = is_constant(root / frame["file_path"])
-        if not has_masks:
-            return Thumbnail(constant, 1.0)
-        mask = read_mask(root / str(frame["mask_path"]))
-        factor = max(1, max(mask.shape) // THUMBNAIL_SIZE)
-        return Thumbnail(constant, float(mask.mean()), block_any(mask, factor), factor)
-
-    with ThreadPoolExecutor(max_workers=4) as pool:
-        return list(pool.map(read, range(len(frames))))
-
-
-def is_constant(path: Path) -> bool:
-    """The image is one colour: every channel of its thumbnail spans at most :data:`CONSTANT_IMAGE_RANGE` levels."""
-    from PIL import Image
-
-    with Image.open(path) as image:
-        image.draft(image.mode, (THUMBNAIL_SIZE, THUMBNAIL_SIZE))  # JPEG: decoded at 1/2..1/8 size; others: no-op
-        small = image.reduce(max(1, max(image.size) // THUMBNAIL_SIZE))
-        values = np.asarray(small).reshape(-1, len(small.getbands())).astype(np.int32)
-    return bool((values.max(axis=0) - values.min(axis=0)).max() <= CONSTANT_IMAGE_RANGE)
-
-
-def read_mask(path: Path) -> np.ndarray:
-    """A mask as nerfstudio reads it: a pixel is plant when it is not 0."""
-    from PIL import Image
-
-    with Image.open(path) as mask:
-        return np.asarray(mask) != 0
-
-
 def _degenerate(
     bad: List[int], train: Sequence[int], frames: List[Dict[str, Any]], transforms: Path, what: str, fix: str,
     others: Sequence[int] = (),

@@ -1,4 +1,4 @@
-"""Where the cameras are and what they look at (issue 16's geometric checks, used by :mod:`tomato_nerf.scene_checks`).
+"""Where the cameras are and what they look at (issue 16's geometric checks, used by :mod:`.scene_content`).
 
 Pure numpy on the training frames' poses and pinhole intrinsics, OpenGL axes as nerfstudio's ``transform_matrix``
 (x right, y up, the camera looks along -z): the span of the camera centres (singular values), duplicate poses,
@@ -10,14 +10,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Dict, List, Sequence, Tuple
+from typing import Dict, List, Sequence, Tuple
 
 import numpy as np
 
+from tomato_nerf.checks.thumbnails import Thumbnail
 from tomato_nerf.errors import InputError
-
-if TYPE_CHECKING:
-    from tomato_nerf.scene_checks import Thumbnail
 
 POINT_TOLERANCE = 1e-6
 """Centres whose RMS distance from their mean is under this x their largest coordinate are one point (the float
@@ -172,15 +170,15 @@ def check_overlap(frames: Frames, transforms: Path) -> np.ndarray:
     )
 
 
-def check_hull(frames: Frames, masks: Dict[int, "Thumbnail"], point: np.ndarray, transforms: Path) -> None:
+def check_hull(frames: Frames, masks: Dict[int, Thumbnail], point: np.ndarray, transforms: Path) -> None:
     """The masks' coarse visual hull over the cube around ``point`` the cameras look at is not empty, and it
     explains the masks: in most frames (median) at least :data:`MIN_MASK_AGREEMENT` of the mask's pixels lie
     within the hull's projection. Masks that contradict each other across views (shifted, swapped, of another
     capture) carve a hull that only a sliver of each mask agrees with. ``masks``: the (non-empty) pooled masks
     by frame index."""
-    import torch
+    import torch  # here, not at the top: the checks run in torch-free commands (tomato-nerf synth) too
 
-    from tomato_nerf.data.plant_box import visual_hull, voxel_centres
+    from tomato_nerf.data.plant_box import visual_hull, voxel_centres  # imports torch
 
     rows = [j for j, index in enumerate(frames.indices) if index in masks]
     thumbnails = [torch.from_numpy(masks[frames.indices[j]].mask) for j in rows]
@@ -237,17 +235,6 @@ def hull_agreement(c2w: np.ndarray, intrinsics: np.ndarray, masks: List[np.ndarr
         drawn = cv2.dilate(drawn, np.ones((2 * reach + 1, 2 * reach + 1), np.uint8)) > 0
         shares[k] = float((mask & drawn).sum() / mask.sum())
     return shares
-
-
-def block_any(mask: np.ndarray, factor: int) -> np.ndarray:
-    """A boolean mask max-pooled by ``factor`` (a block holding any plant pixel is plant)."""
-    if factor == 1:
-        return mask.astype(bool)
-    height, width = mask.shape
-    rows, cols = -(-height // factor), -(-width // factor)
-    padded = np.zeros((rows * factor, cols * factor), dtype=bool)
-    padded[:height, :width] = mask
-    return padded.reshape(rows, factor, cols, factor).any(axis=(1, 3))
 
 
 def name_frames(indices: Sequence[int], names: Sequence[str], order: Sequence[int]) -> str:
