@@ -182,7 +182,7 @@ class TomatoTrainerConfig(TrainerConfig):
         once (:func:`~tomato_nerf.data.multiscale_datamanager.store_scene_model`), then write config.yml with it,
         so ns-eval / ns-export / ns-viewer read the scene model instead of re-deriving it from the training data."""
         from tomato_nerf.data.multiscale_datamanager import TomatoDataManagerConfig, store_scene_model
-        from tomato_nerf.validation import validate_training_inputs
+        from tomato_nerf.checks.before_training import validate_training_inputs
 
         validate_training_inputs(self)
         if isinstance(self.pipeline.datamanager, TomatoDataManagerConfig):
