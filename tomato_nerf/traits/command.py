@@ -43,7 +43,7 @@ class Traits:
     the cloud's points (whose depth depends on the angle the camera saw them at)."""
 
     def _check_output(self) -> Path:
-        from tomato_nerf.validation import check_output_dir
+        from tomato_nerf.checks.output_dir import check_output_dir
 
         target = Path(self.output_dir).expanduser().absolute()
         check_output_dir(target)
