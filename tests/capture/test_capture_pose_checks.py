@@ -8,7 +8,8 @@ import json
 import numpy as np
 import pytest
 
-from tomato_nerf.capture.pose_checks import CameraSet, check_poses, span_ratio, view_turn_deg
+from tomato_nerf.capture.camera_set import CameraSet
+from tomato_nerf.capture.pose_checks import check_poses, span_ratio, view_turn_deg
 from tomato_nerf.synth.cameras import look_at
 
 RES, FOCAL = 256, 274.0  # 50 deg field of view
@@ -205,7 +206,7 @@ def test_photos_registered_onto_a_look_alike_at_the_ends_are_left_out():
 def test_off_path_photos_are_deregistered_and_too_few_left_is_one_error(tmp_path):
     """run_sfm's last step: the photos the checks leave out lose their pose (the summary's kept model says so); when
     fewer than the registered share needed are left, one InputError line."""
-    from tomato_nerf.capture import sfm
+    from tomato_nerf.capture import sfm_attempts
     from tomato_nerf.capture.pose_checks import PoseCheck, PoseCheckReport
     from tomato_nerf.errors import InputError
 
@@ -225,12 +226,16 @@ def test_off_path_photos_are_deregistered_and_too_few_left_is_one_error(tmp_path
 
     names = [f"frame_{k:05d}.png" for k in range(40)]
     report = PoseCheckReport(checks=[PoseCheck("smooth_motion", 0.0, 0.15, True, "", off_path=[0, 37, 38, 39])])
-    model, attempts = Model(40), ["default exhaustive: 40/40 registered"]
-    sfm._leave_out_off_path(model, report, names, 32, attempts, tmp_path)
+    run = sfm_attempts.SfmInputs(tmp_path, names, tmp_path, False, sfm_attempts.SfmOptions(min_registered_fraction=0.8), tmp_path)
+    model = Model(40)
+    log = [sfm_attempts.Attempt("default exhaustive", "40/40 registered"), sfm_attempts.Attempt("repeat", "100% agree", model=False)]
+    sfm_attempts._leave_out_off_path(run, sfm_attempts.Candidate(model, report, 0), log)
     assert model.num_reg_images() == 36 and not model.images[0].has_pose and model.images[1].has_pose
-    assert attempts[-1].startswith("default exhaustive") and "left out 4 photos" in attempts[-1] and "36/40" in attempts[-1]
+    assert log[0].what == "default exhaustive" and "left out 4 photos" in log[0].notes[0] and "36/40" in log[0].notes[0]
+    assert "left out 4 photos" in log[0].line() and log[1].notes == ()  # noted on the chosen model's attempt
+    strict = sfm_attempts.SfmInputs(tmp_path, names, tmp_path, False, sfm_attempts.SfmOptions(min_registered_fraction=0.91), tmp_path)
     with pytest.raises(InputError, match="leaving 36 of 40 .37 needed"):
-        sfm._leave_out_off_path(Model(40), report, names, 37, ["kept"], tmp_path)
+        sfm_attempts._leave_out_off_path(strict, sfm_attempts.Candidate(Model(40), report, 0), log)
 
 
 def test_photo_set_folded_onto_itself_fails():
@@ -339,9 +344,10 @@ def test_greenhouse_capture_gets_right_poses_or_one_error_line(texture: str, gre
 
 def test_strict_remap_tries_another_mapper_seed_before_keeping_the_first_model(monkeypatch, tmp_path):
     """The 2 px re-map of a near-background capture: a model that fails its checks with mapper seed 0 is followed
-    by a try with seed 1, whose passing model is kept and logged last; with one try the first model stays."""
-    from tomato_nerf.capture import sfm
+    by a try with seed 1, whose passing model is kept; with one try the first model stays. The log is in run order."""
+    from tomato_nerf.capture import sfm_attempts, sfm_steps
     from tomato_nerf.capture.pose_checks import PoseCheck, PoseCheckReport
+    from tomato_nerf.capture.sfm_attempts import Attempt, Candidate, SfmInputs
 
     class FakeModel:
         def __init__(self, seed: int):
@@ -364,23 +370,25 @@ def test_strict_remap_tries_another_mapper_seed_before_keeping_the_first_model(m
         passed = getattr(model, "seed", None) != 0  # seed 0's re-map has a jump in its camera path
         return PoseCheckReport(checks=[PoseCheck("smooth_motion", 0.0 if passed else 1.0, 0.15, passed, "a jump at frame 4")])
 
-    monkeypatch.setattr(sfm, "_map", fake_map)
-    monkeypatch.setattr(sfm, "check_poses", fake_checks)
-    first_report = PoseCheckReport()
+    monkeypatch.setattr(sfm_steps, "incremental_map", fake_map)
+    monkeypatch.setattr(sfm_attempts, "check_poses", fake_checks)
     names = [f"frame_{k:05d}.png" for k in range(40)]
-    best = FakeModel(-1)  # the 4 px model that passed its checks
-    attempts = ["default exhaustive: 40/40 registered"]
-    kept, report = sfm._refine_near_background(best, first_report, tmp_path, names, tmp_path, False, sfm.SfmOptions(), attempts)
-    assert seeds_mapped == [0, 1] and kept.seed == 1 and report.passed
-    assert "mapper seed 1" in attempts[-1] and "(not kept)" in attempts[0] and "mapper seed 0" in attempts[0]
+    run = SfmInputs(tmp_path, names, tmp_path, False, sfm_steps.SfmOptions(), tmp_path)
+    best = Candidate(FakeModel(-1), PoseCheckReport(), 0)  # the 4 px model that passed its checks
+    log = [Attempt("default exhaustive", "40/40 registered")]
+    kept = sfm_attempts._refine_near_background(run, best, log)
+    assert seeds_mapped == [0, 1] and kept.reconstruction.seed == 1 and kept.report.passed
+    assert [attempt.what.split("(")[-1] for attempt in log] == ["default exhaustive", "mapper seed 0)", "mapper seed 1)"]
+    assert kept.attempt == 2 and not any(attempt.kept for attempt in log)  # run_sfm marks the kept one
+    assert "a jump at frame 4" in log[1].outcome and log[2].outcome.endswith("all pose checks passed")
 
     seeds_mapped.clear()
     repeat_checked = []
-    monkeypatch.setattr(sfm, "_check_repeatable", lambda model, *args: repeat_checked.append(model))
-    attempts = ["default exhaustive: 40/40 registered"]
-    kept, _ = sfm._refine_near_background(best, first_report, tmp_path, names, tmp_path, False, sfm.SfmOptions(strict_remap_tries=1), attempts)
-    assert seeds_mapped == [0] and kept is best and attempts[-1] == "default exhaustive: 40/40 registered"
-    assert repeat_checked == [best]  # the first model is kept only once it proved repeatable
+    monkeypatch.setattr(sfm_attempts, "_check_repeatable", lambda run, model, *args: repeat_checked.append(model))
+    log = [Attempt("default exhaustive", "40/40 registered")]
+    kept = sfm_attempts._refine_near_background(SfmInputs(tmp_path, names, tmp_path, False, sfm_steps.SfmOptions(strict_remap_tries=1), tmp_path), best, log)
+    assert seeds_mapped == [0] and kept is best and len(log) == 2 and "mapper seed 0" in log[1].what
+    assert repeat_checked == [best.reconstruction]  # the first model is kept only once it proved repeatable
 
 
 def _drifted(c2w: np.ndarray, degrees: float, views: slice) -> np.ndarray:
@@ -393,7 +401,7 @@ def _drifted(c2w: np.ndarray, degrees: float, views: slice) -> np.ndarray:
 
 
 def test_pose_agreement_ignores_a_similarity_and_counts_drifted_views():
-    from tomato_nerf.capture.pose_checks import pose_agreement
+    from tomato_nerf.capture.camera_set import pose_agreement
 
     rng = np.random.default_rng(0)
     c2w = _orbit()
@@ -412,7 +420,8 @@ def test_pose_agreement_ignores_a_similarity_and_counts_drifted_views():
 def test_a_kept_first_model_must_be_repeatable(monkeypatch, tmp_path):
     """Mapped again with another seed: the same poses -> kept, the check logged; poses that drift on a third of the
     views -> one InputError line saying the poses are not repeatable."""
-    from tomato_nerf.capture import sfm
+    from tomato_nerf.capture import sfm_attempts, sfm_steps
+    from tomato_nerf.capture.sfm_attempts import Attempt, SfmInputs
     from tomato_nerf.errors import InputError
 
     rng = np.random.default_rng(1)
@@ -427,11 +436,13 @@ def test_a_kept_first_model_must_be_repeatable(monkeypatch, tmp_path):
             return len(self.c2w)
 
     again = {"model": OrbitModel(true)}
-    monkeypatch.setattr(sfm, "_map", lambda *args, **kwargs: {0: again["model"]})
-    monkeypatch.setattr(sfm.CameraSet, "from_reconstruction", classmethod(lambda cls, model, names=None: _cameras(model.c2w, rng, order=np.arange(len(model.c2w)))))
-    attempts = ["plain SIFT: 40/40 registered", "kept"]
-    sfm._check_repeatable(OrbitModel(true), tmp_path, names, tmp_path, sfm.SfmOptions(), True, attempts, None)
-    assert "100% of 40 common views agree" in attempts[-2] and attempts[-1] == "kept"
+    monkeypatch.setattr(sfm_steps, "incremental_map", lambda *args, **kwargs: {0: again["model"]})
+    monkeypatch.setattr(CameraSet, "from_reconstruction", classmethod(lambda cls, model, names=None: _cameras(model.c2w, rng, order=np.arange(len(model.c2w)))))
+    run = SfmInputs(tmp_path, names, tmp_path, True, sfm_steps.SfmOptions(), tmp_path)
+    log = [Attempt("plain SIFT", "40/40 registered")]
+    sfm_attempts._check_repeatable(run, OrbitModel(true), log, True)
+    assert log[-1].text == "repeat: mapped again (mapper seed 2): 100% of 40 common views agree within 1 deg and 1%"
+    assert not log[-1].model and log[-1].line() == log[-1].text  # a comparison: no kept mark
     again["model"] = OrbitModel(_drifted(true, 2.0, slice(5, 19)))
     with pytest.raises(InputError, match="not repeatable"):
-        sfm._check_repeatable(OrbitModel(true), tmp_path, names, tmp_path, sfm.SfmOptions(), True, attempts, tmp_path)
+        sfm_attempts._check_repeatable(run, OrbitModel(true), log, True)

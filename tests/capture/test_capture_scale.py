@@ -21,7 +21,7 @@ from tomato_nerf.capture.command import ImagesCommand
 from tomato_nerf.capture.markers import detect_markers, marker_detector
 from tomato_nerf.capture.process import ProcessSummary, SceneOptions
 from tomato_nerf.capture.scale import ScaleOptions, measure_scale, resolve_point_pairs
-from tomato_nerf.capture.sfm import SfmOptions
+from tomato_nerf.capture.sfm_steps import SfmOptions
 from tomato_nerf.capture.triangulation import FrameCamera, frame_cameras, triangulate
 from tomato_nerf.errors import InputError
 

@@ -24,7 +24,7 @@ from tests.capture.conftest import ORBIT_VIEWS as VIEWS
 from tomato_nerf.capture import masks as masks_lib
 from tomato_nerf.capture import process
 from tomato_nerf.capture.command import ImagesCommand, VideoCommand
-from tomato_nerf.capture.sfm import SfmOptions, loop_closure_pairs
+from tomato_nerf.capture.sfm_steps import SfmOptions, loop_closure_pairs
 from tomato_nerf.errors import InputError
 from tomato_nerf.point_cloud_io import read_ply
 

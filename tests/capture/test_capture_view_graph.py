@@ -159,8 +159,10 @@ def test_lookalike_remaps_must_agree_within_half_the_accuracy(monkeypatch, tmp_p
     """The contradicted pairs are dropped and the rest mapped twice: the same poses -> the 2 px model is kept; poses
     0.7 deg apart on every view (within 1 deg, not within 0.5) -> a problem line, so the next strategy runs."""
     from tests.capture.test_capture_pose_checks import _cameras, _orbit
-    from tomato_nerf.capture import sfm
+    from tomato_nerf.capture import sfm_attempts, sfm_steps
+    from tomato_nerf.capture.camera_set import CameraSet
     from tomato_nerf.capture.pose_checks import PoseCheck, PoseCheckReport
+    from tomato_nerf.capture.sfm_attempts import Attempt, Candidate, SfmInputs
     from tomato_nerf.capture.view_graph import ViewGraphReport
 
     rng = np.random.default_rng(4)
@@ -181,19 +183,21 @@ def test_lookalike_remaps_must_agree_within_half_the_accuracy(monkeypatch, tmp_p
 
     second = {"c2w": true}
     dropped = []
-    monkeypatch.setattr(sfm, "drop_pairs", lambda database, pairs: dropped.extend(pairs))
-    monkeypatch.setattr(sfm, "_map", lambda database, image_dir, work_dir, n, options, strict=False:
+    monkeypatch.setattr(sfm_attempts, "drop_pairs", lambda database, pairs: dropped.extend(pairs))
+    monkeypatch.setattr(sfm_steps, "incremental_map", lambda database, image_dir, work_dir, n, options, strict=False:
                         {0: OrbitModel(second["c2w"] if strict else true, strict)})
-    monkeypatch.setattr(sfm, "check_poses", lambda model, is_video, names: PoseCheckReport(checks=[PoseCheck("common_region", 1.0, 0.9, True, "ok")]))
-    monkeypatch.setattr(sfm.CameraSet, "from_reconstruction",
+    monkeypatch.setattr(sfm_attempts, "check_poses", lambda model, is_video, names: PoseCheckReport(checks=[PoseCheck("common_region", 1.0, 0.9, True, "ok")]))
+    monkeypatch.setattr(CameraSet, "from_reconstruction",
                         classmethod(lambda cls, model, names=None: _cameras(model.c2w, rng, order=np.arange(len(model.c2w)))))
     graph = ViewGraphReport(contradicted=[(1, 11), (2, 12)], pairs_checked=200, inlier_share=0.1)
-    attempts = ["default exhaustive: 40/40 registered"]
-    kept, report = sfm._remap_without_lookalikes(graph, tmp_path, names, tmp_path, False, sfm.SfmOptions(), attempts, 20)
-    assert kept.strict and report.passed and dropped == [(1, 11), (2, 12)]
-    assert "2 px point filter" in attempts[-1] and "agree on 100% of 40 views within 0.5 deg" in attempts[-2]
+    run = SfmInputs(tmp_path, names, tmp_path, False, sfm_steps.SfmOptions(min_registered_fraction=0.5), tmp_path)
+    log = [Attempt("default exhaustive", "40/40 registered")]
+    kept = sfm_attempts._remap_without_lookalikes(run, graph, log)
+    assert isinstance(kept, Candidate) and kept.reconstruction.strict and kept.report.passed and dropped == [(1, 11), (2, 12)]
+    assert "4 px point filter" in log[1].what and "2 px point filter" in log[2].what and kept.attempt == 2  # run order
+    assert "agree on 100% of 40 views within 0.5 deg" in log[3].text and not log[3].model
 
     second["c2w"] = tilted
-    problem = sfm._remap_without_lookalikes(graph, tmp_path, names, tmp_path, False, sfm.SfmOptions(), attempts, 20)
+    problem = sfm_attempts._remap_without_lookalikes(run, graph, log)
     assert isinstance(problem, str) and "look-alike views" in problem and "0% of 40 views within 0.5 deg" in problem
-    assert "100% within 1 deg" in attempts[-2]
+    assert "100% within 1 deg" in log[-1].text

@@ -29,7 +29,7 @@ from tomato_nerf.capture.process import (
 from tomato_nerf.progress import CONSOLE
 from tomato_nerf.capture.pyramid import write_pyramid
 from tomato_nerf.capture.scale import ScaleOptions, resolve_point_pairs
-from tomato_nerf.capture.sfm import SfmOptions
+from tomato_nerf.capture.sfm_steps import SfmOptions
 from tomato_nerf.capture.output_folder import RECORD_NAME, check_output_dir
 from tomato_nerf.errors import InputError
 from tomato_nerf.checks.before_training import check_written_scene

@@ -24,7 +24,7 @@ from tomato_nerf.capture import masks as masks_lib
 from tomato_nerf.capture.frames import read_frames
 from tomato_nerf.capture.geometry_masks import GeometryMasker, multiview_consistency
 from tomato_nerf.capture.mask_checks import MaskCheck, MaskCheckOptions, MaskVerdict, KeypointLabels, check_masks, hull_spill
-from tomato_nerf.capture.sfm import NEAR_BACKGROUND_FRACTION, near_background_fraction
+from tomato_nerf.capture.sfm_attempts import NEAR_BACKGROUND_FRACTION, near_background_fraction
 from tomato_nerf.capture.sfm_masks import orbit_frame, sfm_colour_classifier
 from tomato_nerf.capture.target_region import TargetRegion, camera_azimuths, find_target_region
 from tomato_nerf.errors import InputError

@@ -26,7 +26,8 @@ measurements (see the constants):
 ``central_points`` the SfM points around ``p`` are a shared multi-view structure: at least
     :data:`MIN_CENTRAL_POINTS` points seen by >= 3 views lie within half the median camera distance of ``p``.
 
-:func:`check_poses` runs them on a pycolmap reconstruction or on :class:`CameraSet` arrays.
+:func:`check_poses` runs them on a pycolmap reconstruction or on
+:class:`~tomato_nerf.capture.camera_set.CameraSet` arrays.
 """
 
 from __future__ import annotations
@@ -35,11 +36,12 @@ from dataclasses import asdict, dataclass, field
 from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
-from jaxtyping import Float
+
+from tomato_nerf.capture.camera_set import CameraSet, common_point
 
 MIN_IN_VIEW_FRACTION = 0.9
-"""Fraction of cameras that must see the common point p in front and within the half field of view. A user
-keeps the plant in frame; measured: 1.0 on correct orbits and the fern, the collinear failure far below."""
+"""Fraction of cameras that must see the common point p in front and within the half field of view (a user
+keeps the plant in frame)."""
 TURN_NEEDS_SPAN_DEG = 150.0
 """Above this turn of the viewing axes the centres must not be collinear. A straight sweep past a plant at
 distance D turns by 2 atan(L / D): 150 deg needs a sweep 7.5 x longer than the distance, which nobody films."""
@@ -64,83 +66,6 @@ GAP_CONTEXT_STEPS = 3
 """The walk's direction before and after a gap: its chord over this many steps (one hand-held step is noisy)."""
 MIN_CENTRAL_POINTS = 20
 """Fewest SfM points seen by >= 3 views within half the median camera distance of p."""
-DEFAULT_HALF_FOV_DEG = 30.0
-"""Half field of view used when no intrinsics are given."""
-PRIOR_WEIGHT = 1e-3
-"""eps of the regularised common-point solve: negligible when the axes cross (orbit: eigenvalues of A / n
-~0.5-1), decisive along the mean axis when they are parallel (eigenvalue ~ sin^2 of the axes' spread)."""
-
-
-@dataclass
-class CameraSet:
-    """What the checks read: camera centres and viewing axes in frame order, optional intrinsics and points."""
-
-    centres: Float[np.ndarray, "n 3"]
-    axes: Float[np.ndarray, "n 3"]
-    """Unit viewing directions (the optical axis, pointing into the scene)."""
-    rotations: Float[np.ndarray, "n 3 3"]
-    """Camera-to-world rotations (any fixed camera axis convention)."""
-    order: Optional[np.ndarray] = None
-    """Index of each camera in the capture order (gaps: frames without a pose); None: 0..n-1."""
-    half_fov_deg: float = DEFAULT_HALF_FOV_DEG
-    """Half of the smaller field of view (horizontal / vertical)."""
-    points: Optional[Float[np.ndarray, "m 3"]] = None
-    track_lengths: Optional[np.ndarray] = None
-    """Number of views that see each point (None: unknown, the point checks are skipped)."""
-
-    @classmethod
-    def from_c2w(
-        cls,
-        c2w: Float[np.ndarray, "n 4 4"],
-        convention: str = "opengl",
-        width: Optional[float] = None,
-        height: Optional[float] = None,
-        fx: Optional[float] = None,
-        fy: Optional[float] = None,
-        points: Optional[np.ndarray] = None,
-        track_lengths: Optional[np.ndarray] = None,
-        order: Optional[np.ndarray] = None,
-    ) -> "CameraSet":
-        """From camera-to-world matrices: ``opengl`` (nerfstudio: looking down -z) or ``opencv`` (COLMAP: +z)."""
-        c2w = np.asarray(c2w, dtype=float)
-        sign = -1.0 if convention == "opengl" else 1.0
-        axes = sign * c2w[:, :3, 2]
-        half_fov = DEFAULT_HALF_FOV_DEG
-        if width and height and fx and fy:
-            half_fov = float(np.degrees(min(np.arctan(0.5 * width / fx), np.arctan(0.5 * height / fy))))
-        return cls(
-            centres=c2w[:, :3, 3],
-            axes=axes / np.linalg.norm(axes, axis=1, keepdims=True),
-            rotations=c2w[:, :3, :3],
-            order=None if order is None else np.asarray(order),
-            half_fov_deg=half_fov,
-            points=None if points is None else np.asarray(points, dtype=float),
-            track_lengths=None if track_lengths is None else np.asarray(track_lengths),
-        )
-
-    @classmethod
-    def from_reconstruction(cls, reconstruction: Any, names: Optional[Sequence[str]] = None) -> "CameraSet":
-        """A pycolmap Reconstruction; ``names``: the frames in capture order (the order of the cameras)."""
-        images = [image for image in reconstruction.images.values() if image.has_pose]
-        position = {name: index for index, name in enumerate(names)} if names is not None else None
-        if position is not None:
-            images = sorted((image for image in images if image.name in position), key=lambda im: position[im.name])
-        else:
-            images = sorted(images, key=lambda im: im.name)
-        c2w = np.zeros((len(images), 4, 4))
-        for k, image in enumerate(images):
-            c2w[k] = np.linalg.inv(np.vstack([image.cam_from_world().matrix(), [0, 0, 0, 1]]))
-        order = np.array([position[im.name] for im in images]) if position is not None else None
-        points = reconstruction.points3D
-        xyz = np.array([p.xyz for p in points.values()], dtype=float).reshape(-1, 3)
-        tracks = np.array([p.track.length() for p in points.values()], dtype=int)
-        camera = reconstruction.cameras[images[0].camera_id] if images else None
-        kwargs = {}
-        if camera is not None:
-            kwargs = dict(width=camera.width, height=camera.height, fx=camera.focal_length_x, fy=camera.focal_length_y)
-        return cls.from_c2w(c2w, "opencv", points=xyz, track_lengths=tracks, order=order, **kwargs)
-
-
 @dataclass
 class PoseCheck:
     """One check: its measured value against its threshold."""
@@ -205,32 +130,6 @@ def _angles_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.degrees(np.arctan2(np.linalg.norm(np.cross(a, b), axis=-1), np.sum(a * b, axis=-1)))
 
 
-def common_point(cameras: CameraSet) -> np.ndarray:
-    """The least-squares point nearest to every optical axis, regularised towards ``p0`` (module docstring)."""
-    c, d = cameras.centres, cameras.axes
-    n = len(c)
-    projectors = np.eye(3)[None] - d[:, :, None] * d[:, None, :]
-    a = projectors.sum(0)
-    b = np.einsum("nij,nj->i", projectors, c)
-    mean_axis = d.mean(0)
-    mean_axis = mean_axis / max(np.linalg.norm(mean_axis), 1e-12)
-    depth = _median_point_depth(cameras)
-    if depth is None:
-        depth = 2.0 * max(float(np.linalg.norm(c - c.mean(0), axis=1).max()), 1e-9)
-    prior = c.mean(0) + depth * mean_axis
-    return np.linalg.solve(a + PRIOR_WEIGHT * n * np.eye(3), b + PRIOR_WEIGHT * n * prior)
-
-
-def _median_point_depth(cameras: CameraSet) -> Optional[float]:
-    """Median over cameras of the median depth of the (subsampled) points in front of each camera."""
-    if cameras.points is None or len(cameras.points) < 10:
-        return None
-    points = cameras.points[:: max(1, len(cameras.points) // 2000)]
-    depths = np.einsum("nmk,nk->nm", points[None] - cameras.centres[:, None], cameras.axes)
-    per_camera = [np.median(row[row > 0]) for row in depths if (row > 0).any()]
-    return float(np.median(per_camera)) if per_camera else None
-
-
 def check_common_region(cameras: CameraSet, focus: np.ndarray) -> PoseCheck:
     to_focus = focus - cameras.centres
     distance = np.linalg.norm(to_focus, axis=1)
@@ -287,13 +186,9 @@ def check_smooth_motion(cameras: CameraSet, photos: bool = False, focus: Optiona
     :data:`PHOTO_BREAK_ENDS` of the frames is allowed (close-ups before or after the orbit), unless it is a
     spike, a frame off a path that its neighbours continue (``|c_{j+2} - c_j|`` and the rotation
     ``R_j -> R_{j+2}`` per frame within 1.5x the usual step): a wrongly registered view. No fold-back test.
-    Measured on a regular-texture orbit (40 views, plain SIFT, 1 thread): a model folded onto itself by the
-    scene's 4-fold symmetry (rotation errors 45 deg) breaks at frames 8 and 28 of 40 and passes every other check.
     The photos beyond an allowed break are not trusted: they are the check's ``off_path`` frames (those outside the
-    longest unbroken run), which :func:`tomato_nerf.capture.sfm.run_sfm` leaves out. Measured on the benchmark's
-    regular-texture seed 101 (8 copies of the target every 45 deg): the first photo and the last three of 40 were
-    registered onto a look-alike, 90 deg round the orbit (83 deg rotation error, every check passed); the other 36 held 97 % of their
-    views within 1 deg and 1 %.
+    longest unbroken run), which :func:`tomato_nerf.capture.sfm_attempts.run_sfm` leaves out (a repetitive scene can
+    register the photos at the ends onto a look-alike).
 
     A jump in the middle of a photo walk is a gap (deleted photos, a pause) and allowed when its faster step ``j``
     (``s_j = c_{j+1} - c_j``) continues the walk (``p``: :func:`common_point`; ``m``: :data:`GAP_CONTEXT_STEPS`):
@@ -455,34 +350,3 @@ def check_poses(cameras: Union[CameraSet, Any], is_video: bool, names: Optional[
     if central is not None:
         checks.append(central)
     return PoseCheckReport(checks=checks, focus=[float(v) for v in focus])
-
-
-AGREE_ROTATION_DEG = 1.0
-AGREE_POSITION_FRACTION = 0.01
-MIN_AGREEMENT = 0.9
-"""Two mappings of one capture's matches are the same poses when this share of their common views agree within
-``AGREE_ROTATION_DEG`` and ``AGREE_POSITION_FRACTION`` of the orbit radius (issue 13's accuracy, ~90 % of views)."""
-
-
-def pose_agreement(first: CameraSet, second: CameraSet, max_rotation_deg: float = AGREE_ROTATION_DEG,
-                   max_position_fraction: float = AGREE_POSITION_FRACTION) -> Tuple[float, int]:
-    """(share of the views both registered whose poses agree within ``max_rotation_deg`` and ``max_position_fraction`` of
-    the radius, number of such views), after a similarity alignment of ``first``'s centres onto ``second``'s
-    (:func:`tomato_nerf.metrics.capture_scoring.aligned_pose_errors`); the radius is ``second``'s median distance
-    from its cameras to their common point. Both need ``order``."""
-    from tomato_nerf.metrics.capture_scoring import aligned_pose_errors
-
-    common, in_first, in_second = np.intersect1d(first.order, second.order, return_indices=True)
-    if len(common) < 3:
-        return 0.0, len(common)
-
-    def c2w(cameras: CameraSet, index: np.ndarray) -> np.ndarray:
-        matrices = np.tile(np.eye(4), (len(index), 1, 1))
-        matrices[:, :3, :3], matrices[:, :3, 3] = cameras.rotations[index], cameras.centres[index]
-        return matrices
-
-    rotation_deg, distance = aligned_pose_errors(c2w(first, in_first), c2w(second, in_second))
-    radius = float(np.median(np.linalg.norm(second.centres - common_point(second), axis=1)))
-    agree = (rotation_deg < max_rotation_deg) & (distance < max_position_fraction * max(radius, 1e-12))
-    return float(agree.mean()), len(common)
-

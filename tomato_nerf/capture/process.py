@@ -7,7 +7,7 @@ Scene layout (nerfstudio's, plus our extras)::
     SCENE/images/frame_00001.png ...           the registered frames
     SCENE/images_{2,4,8}/ masks/ masks_{2,4,8}/  multiscale copies (nerfstudio's downscale_factor)
     SCENE/sparse_pc.ply          SfM points (``ply_file_path``)
-    SCENE/sparse_depth/*.npy     per-frame SfM depth (see :func:`tomato_nerf.capture.sfm.write_sparse_depth`)
+    SCENE/sparse_depth/*.npy     per-frame SfM depth (see :func:`tomato_nerf.capture.scene_writing.write_sparse_depth`)
     SCENE/masks_preview.png      contact sheet of the masks
     SCENE/colmap/sparse/0/       the chosen COLMAP model
     SCENE/process_data.json      input, options and the summary below
@@ -31,19 +31,15 @@ from tomato_nerf.capture.frames import FrameSet
 from tomato_nerf.progress import CONSOLE
 from tomato_nerf.capture.pyramid import write_pyramid
 from tomato_nerf.capture.scale import ScaleOptions, measure_scale, rescale_reconstruction
-from tomato_nerf.capture.sfm import (
-    SfmOptions,
-    run_sfm,
-    write_sparse_depth,
-    write_transforms,
-)
+from tomato_nerf.capture.scene_writing import sparse_points, transforms_from_model, write_model, write_sparse_depth
+from tomato_nerf.capture.sfm_attempts import run_sfm
+from tomato_nerf.capture.sfm_steps import SfmOptions
 from tomato_nerf.capture.sfm_masks import SfmMaskOptions
 from tomato_nerf.capture.geometry_masks import GeometryMaskOptions
 from tomato_nerf.capture.mask_checks import MaskCheckOptions
 from tomato_nerf.capture.mask_writing import MasksRejected, write_masks
 from tomato_nerf.capture.output_folder import RECORD_NAME
 from tomato_nerf.capture.pose_checks import PoseCheckReport
-from tomato_nerf.point_cloud_io import read_ply
 
 MaskMethod = Literal["geometry", "sfm-colour", "plant", "none"]
 
@@ -107,7 +103,8 @@ class ProcessSummary:
     pose_checks: Optional[Dict[str, Any]] = None
     """The SfM pose checks (:meth:`tomato_nerf.capture.pose_checks.PoseCheckReport.record`)."""
     sfm_attempts: List[str] = field(default_factory=list)
-    """The SfM strategies tried, in order, with why each earlier one was rejected."""
+    """What SfM ran, in order, one line each (:meth:`tomato_nerf.capture.sfm_attempts.Attempt.line`: a model
+    ends ``(kept)`` or ``(not kept)``)."""
     view_graph: Optional[Dict[str, Any]] = None
     """Matched pairs the first passing SfM model contradicted (:class:`tomato_nerf.capture.view_graph.ViewGraphReport`:
     look-alike views, dropped before mapping again); None with --no-pose-checks."""
@@ -150,10 +147,9 @@ class ProcessSummary:
         table.add_row("camera orbit radius", f"{self.camera_orbit_radius:.3f} {self.units}")
         extent = " x ".join(f"{v:.3f}" for v in self.points_extent)
         table.add_row("scene extent (points inside the orbit)", f"{extent} {self.units}")
-        for attempt in self.sfm_attempts[:-1]:
-            table.add_row("SfM attempt not kept", attempt)
         if len(self.sfm_attempts) > 1:
-            table.add_row("SfM model kept", self.sfm_attempts[-1])
+            for attempt in self.sfm_attempts:
+                table.add_row("SfM attempt", attempt)
         for name, text in self.pose_check_rows:
             table.add_row(name, text)
         if self.view_graph is not None:
@@ -236,13 +232,14 @@ def process_frames(
         user_masks = validate_user_masks(scene_options.masks, frames)
     source = Path(record["source"]["data"])
     result = run_sfm(scene_dir / "images", frames.names, scene_dir / "colmap", is_video, sfm_options, source)
-    transforms = write_transforms(result, scene_dir)
+    transforms = transforms_from_model(result.reconstruction)
     metric = measure_scale(scene_dir / "images", transforms, scale_options or ScaleOptions(), point_pixels)
     if metric is not None:
         applied_scale = metric.metres_per_unit
         rescale_reconstruction(result.reconstruction, applied_scale)
-        transforms = write_transforms(result, scene_dir)
+        transforms = transforms_from_model(result.reconstruction)
         transforms["metric_scale"] = metric.record(applied_scale)
+    write_model(result.reconstruction, scene_dir)
     for leftover in ("database.db", "loop_pairs.txt", "models"):  # keep only colmap/sparse/0
         path = scene_dir / "colmap" / leftover
         if path.is_dir():
@@ -263,7 +260,6 @@ def process_frames(
     depth_paths = write_sparse_depth(result.reconstruction, scene_dir) if scene_options.sparse_depth else {}
     for frame in transforms["frames"]:
         name = Path(frame["file_path"]).name
-        frame.pop("colmap_im_id", None)
         if coverage is not None:
             frame["mask_path"] = f"masks/{name}"
         if name in depth_paths:
@@ -273,7 +269,7 @@ def process_frames(
         if coverage is not None:
             write_pyramid(scene_dir, registered, scene_options.pyramid, "masks", is_mask=True)
     write_json(scene_dir / "transforms.json", transforms)
-    points = read_ply(scene_dir / "sparse_pc.ply").points  # nerfstudio writes it as ASCII
+    points = sparse_points(result.reconstruction)
     radius, extent = scene_extent(transforms, points)
     summary = ProcessSummary(
         frames_decoded=frames.num_source_frames,
@@ -296,7 +292,7 @@ def process_frames(
         mask_note=masks.note,
         mask_checks=masks.check_row() if coverage is not None else "",
         pose_checks=result.checks.record() if result.checks.checks else None,
-        sfm_attempts=list(result.attempts),
+        sfm_attempts=[attempt.line() for attempt in result.attempts],
         view_graph=asdict(result.view_graph) if result.view_graph is not None else None,
     )
     record.update(

@@ -1,7 +1,7 @@
 """SfM sparse depth for a depth loss (DS-NeRF style): per-frame observations -> extra rays with a target distance.
 
 ``tomato-nerf process-data`` writes, per registered frame, ``sparse_depth_path`` -> a float32 ``.npy`` of shape
-(K, 4): rows ``u, v, z, error`` (see :func:`tomato_nerf.capture.sfm.write_sparse_depth`):
+(K, 4): rows ``u, v, z, error`` (see :func:`tomato_nerf.capture.scene_writing.write_sparse_depth`):
 
 - ``u, v``: pixel coordinates in the full-resolution ``images/``, (0, 0) = top-left corner of the top-left pixel
   (nerfstudio's convention, whose ray through pixel (i, j) uses (j + 0.5, i + 0.5)). The dataparser's cameras may

@@ -24,6 +24,8 @@ from typing import Dict, List, Optional, Tuple
 import numpy as np
 from jaxtyping import Bool, Float
 
+from tomato_nerf.capture.camera_set import aligned_pose_errors  # noqa: F401  (also part of this module's API)
+
 OK_ROTATION_DEG = 1.0
 OK_POSITION_FRACTION = 0.01
 
@@ -50,26 +52,6 @@ def view_name(source: str) -> str:
 
         return FRAME_FILE.format(view_of_video_source(source))
     return Path(source).name
-
-
-def aligned_pose_errors(
-    estimated: Float[np.ndarray, "n 4 4"], true: Float[np.ndarray, "n 4 4"]
-) -> Tuple[Float[np.ndarray, " n"], Float[np.ndarray, " n"]]:
-    """(rotation error in degrees, centre distance) per view after aligning the estimated camera centres to
-    the true ones by a similarity (Umeyama 1991, scikit-image's ``SimilarityTransform``).
-
-    Both are (n, 4, 4) camera-to-world in the same axis convention; rotations are compared as
-    R_true^T (R_align R_est), so a constant world rotation does not count as error.
-    """
-    from scipy.spatial.transform import Rotation
-    from skimage.transform import SimilarityTransform
-
-    similarity = SimilarityTransform.from_estimate(estimated[:, :3, 3], true[:, :3, 3])
-    scaled_rotation, translation = similarity.params[:3, :3], similarity.params[:3, 3]
-    centres = estimated[:, :3, 3] @ scaled_rotation.T + translation
-    relative = np.swapaxes(true[:, :3, :3], -1, -2) @ (scaled_rotation / similarity.scale) @ estimated[:, :3, :3]
-    rotation_deg = np.degrees(Rotation.from_matrix(relative).magnitude())
-    return rotation_deg, np.linalg.norm(centres - true[:, :3, 3], axis=-1)
 
 
 def score(estimated: np.ndarray, true: np.ndarray, total: int, radius: float) -> dict:
