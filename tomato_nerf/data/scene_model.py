@@ -14,7 +14,7 @@ import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, List, Literal, Optional, Tuple
+from typing import List, Literal, Optional, Protocol, Tuple
 
 import torch
 from jaxtyping import Float
@@ -30,15 +30,25 @@ from tomato_nerf.data.plant_dataset import PlantDataset
 from tomato_nerf.data.sparse_depth import SparseDepthSampler, inside_box, load_sparse_depth
 from tomato_nerf.errors import InputError
 
-if TYPE_CHECKING:
-    from tomato_nerf.data.multiscale_datamanager import TomatoDataManagerConfig
-
 Corner = Tuple[float, float, float]
 PlantBoxSource = Literal["auto", "masks", "sfm", "none"]
 BackgroundModel = Literal["direction", "volume", "none"]
 BACKGROUND_VIEWS = 24
 """Views (evenly spaced) the background test looks at, as thumbnails of at most BACKGROUND_THUMBNAIL px."""
 BACKGROUND_THUMBNAIL = 128
+
+
+class SceneModelSettings(Protocol):
+    """The data manager's settings the scene model is decided with
+    (:class:`~tomato_nerf.data.multiscale_datamanager.TomatoDataManagerConfig` has them all)."""
+
+    data: Optional[Path]
+    plant_box_source: PlantBoxSource
+    plant_box_margin: float
+    hull_resolution: int
+    hull_min_view_fraction: float
+    sfm_depth_rays_per_batch: int
+    sfm_depth_plant_box_only: bool
 
 
 @dataclass(frozen=True)
@@ -161,7 +171,7 @@ def _sfm_box(dataset: PlantDataset) -> Tuple[Optional[Float[Tensor, "2 3"]], str
 
 
 def _sfm_depth_observations(
-    config: "TomatoDataManagerConfig", dataset: PlantDataset, plant_box: Optional[Float[Tensor, "2 3"]]
+    config: SceneModelSettings, dataset: PlantDataset, plant_box: Optional[Float[Tensor, "2 3"]]
 ) -> Tuple[int, str]:
     """How many SfM depth observations the depth term gets, and a sentence saying why."""
     if config.sfm_depth_rays_per_batch <= 0:
@@ -173,7 +183,7 @@ def _sfm_depth_observations(
 
 
 def load_sfm_depth_sampler(
-    config: "TomatoDataManagerConfig",
+    config: SceneModelSettings,
     dataset: PlantDataset,
     plant_box: Optional[Float[Tensor, "2 3"]],
     device: str = "cpu",
@@ -190,7 +200,7 @@ def load_sfm_depth_sampler(
     return sampler if len(sampler) > 0 else None
 
 
-def _masks_disagree(config: "TomatoDataManagerConfig", why: str) -> InputError:
+def _masks_disagree(config: SceneModelSettings, why: str) -> InputError:
     return InputError(
         f"the masks do not agree with the cameras: {why}",
         path=config.data,
@@ -223,7 +233,7 @@ def _decide_background(
     return ("volume" if evidence.kind == "near" else "direction"), evidence.describe()
 
 
-def decide_scene_model(config: "TomatoDataManagerConfig", dataset: PlantDataset) -> SceneModel:
+def decide_scene_model(config: SceneModelSettings, dataset: PlantDataset) -> SceneModel:
     """The plant box (masks' visual hull, else SfM points, as ``plant_box_source`` says), the pixel footprint
     at it, the masks / alpha flags and the usable SfM depth of the training ``dataset``; logged once."""
     source = config.plant_box_source
