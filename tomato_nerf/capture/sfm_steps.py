@@ -46,9 +46,8 @@ class SfmOptions:
     (COLMAP's filter_max_reproj_error); 2 px helps with a near background but not before one at infinity, so
     4 by default and 2 in the strict retry (:data:`STRICT_MAX_REPROJ_PX`)."""
     refine_near_background: bool = True
-    """When the model shows a near background (floor, walls, neighbours: see
-    :func:`tomato_nerf.capture.sfm_attempts.near_background_fraction`),
-    map the same matches again with the 2 px point filter and keep that model if it passes the checks."""
+    """When the model shows a near background (floor, walls, neighbours), map the same matches again with the
+    2 px point filter and keep that model if it passes the checks."""
     strict_remap_tries: int = 2
     """Mapper seeds the 2 px re-map tries (the first whose model passes the checks is kept): with several threads
     COLMAP's incremental mapper is not deterministic, and one try can put a jump in the camera path."""
