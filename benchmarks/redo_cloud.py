@@ -11,13 +11,11 @@ re-exports it (fewer points, longer limit) and writes the cloud metrics into the
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import time
 from pathlib import Path
 
 from benchmarks.results_rows import kept_config, load_rows, replace_row
-from benchmarks.peers import is_peer, peer_registered
 from benchmarks.run_one import cloud_accuracy, time_limit
 from benchmarks.scenes import get_scene
 
@@ -49,8 +47,7 @@ def main() -> None:
         start = time.perf_counter()
         row.setdefault("first_export_error", row["export_error"])
         try:
-            # a nerfacto model is loaded with the single-process data manager it trained with (benchmarks.peers)
-            with time_limit(args.timeout_s), peer_registered(row["method"]) if is_peer(row["method"]) else contextlib.nullcontext():
+            with time_limit(args.timeout_s):
                 reuse = "InputError" in row["export_error"]  # the export finished; its comparison failed
                 row["cloud_metrics"] = cloud_accuracy(config, scene, Path(row["work_dir"]), args.points, row["method"], reuse)
             row.pop("export_error")
@@ -65,15 +62,14 @@ def main() -> None:
 
 
 def redo_evaluation(row: dict, config: Path) -> None:
-    """ns-eval of the kept model again (a peer inside its registry entry), into the row's image_metrics."""
+    """ns-eval of the kept model again, into the row's image_metrics."""
     from tomato_nerf import workflow
 
     print(f"evaluating {row['method']} on {row['scene']} ({row['budget_s']:g} s) again")
     start = time.perf_counter()
     row.setdefault("first_eval_error", row["eval_error"])
     try:
-        with peer_registered(row["method"]) if is_peer(row["method"]) else contextlib.nullcontext():
-            row["image_metrics"] = workflow.evaluate(config)
+        row["image_metrics"] = workflow.evaluate(config)
         row.pop("eval_error")
         row["eval_redone"] = time.strftime("%Y-%m-%dT%H:%M:%S")
     except Exception as error:

@@ -23,16 +23,19 @@ import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Dict, List, Optional, Sequence
+from typing import TYPE_CHECKING, Dict, List, Optional, Sequence, Tuple
 
 import torch
 
 from benchmarks.harness import machine_info
 from benchmarks.run_one_markers import TRAINED_MARKER
-from benchmarks.peers import configure_peer, is_peer, peer_registered
+from benchmarks.peers import configure_peer, is_peer
 from benchmarks.scenes import get_scene
 from benchmarks.yaml_config import Scalar
 from tomato_nerf.errors import InputError, exit_on_user_error
+
+if TYPE_CHECKING:
+    from tomato_nerf.workflow import TrainResult
 
 CURVE_EVERY_S = 5.0  # seconds between two points of the training curve
 
@@ -56,49 +59,31 @@ def apply_overrides(config, overrides: Dict[str, Scalar]) -> None:
         setattr(target, name, value)
 
 
-def train_with_curve(config, curve: List[dict]):
-    """workflow.train, plus (seconds, step, train-batch PSNR) appended to ``curve`` every CURVE_EVERY_S."""
-    from nerfstudio.scripts.train import _set_random_seed
+def train_with_curve(config, curve: List[dict]) -> Tuple["TrainResult", float]:
+    """:func:`tomato_nerf.workflow.train`, appending (seconds, step, train-batch PSNR, loss) to ``curve`` every
+    CURVE_EVERY_S of training and at the step the time budget stops it; returns the result and its set-up seconds.
+    The curve's clock is the time budget's (from the start of ``Trainer.train``)."""
+    from tomato_nerf.workflow import train
 
-    from tomato_nerf.workflow import TrainResult, peak_rss_mib
+    next_point = {"t": 0.0}
 
-    _set_random_seed(config.machine.seed)
-    start = time.perf_counter()
-    config.save_config()
-    trainer = config.setup(local_rank=0, world_size=1)
-    trainer.setup()
-    setup_seconds = time.perf_counter() - start
-    inner = trainer.train_iteration
-    state = {"t0": None, "next": 0.0}
+    def record(step: int, trainer) -> None:
+        elapsed = time.perf_counter() - trainer.train_started_at
+        if elapsed < next_point["t"] and not trainer.stop_training:
+            return
+        psnr = trainer.last_step.metrics_dict.get("psnr")
+        curve.append(
+            {
+                "t": round(elapsed, 2),
+                "step": int(step),
+                "train_psnr": float(psnr.detach()) if isinstance(psnr, torch.Tensor) else psnr,
+                "loss": float(trainer.last_step.loss.detach()),
+            }
+        )
+        next_point["t"] = elapsed + CURVE_EVERY_S
 
-    def train_iteration(step: int):
-        if state["t0"] is None:
-            state["t0"] = time.perf_counter()
-        loss, loss_dict, metrics_dict = inner(step)
-        elapsed = time.perf_counter() - state["t0"]
-        if elapsed >= state["next"] or trainer.stop_training:
-            psnr = metrics_dict.get("psnr")
-            curve.append(
-                {
-                    "t": round(elapsed, 2),
-                    "step": int(step),
-                    "train_psnr": float(psnr.detach()) if isinstance(psnr, torch.Tensor) else psnr,
-                    "loss": float(loss.detach()),
-                }
-            )
-            state["next"] = elapsed + CURVE_EVERY_S
-        return loss, loss_dict, metrics_dict
-
-    trainer.train_iteration = train_iteration  # instance attribute: Trainer.train() calls self.train_iteration
-    trainer.train()
-    result = TrainResult(
-        config_path=config.get_base_dir() / "config.yml",
-        steps=int(trainer.step) + 1,
-        seconds=time.perf_counter() - (state["t0"] or start),
-        skipped_steps=getattr(trainer, "skipped_steps", 0),
-        peak_rss_mib=peak_rss_mib(),
-    )
-    return result, setup_seconds
+    result = train(config, step_callback=record)
+    return result, result.setup_seconds
 
 
 @contextlib.contextmanager
@@ -257,8 +242,8 @@ def run(args: RunOneCommand) -> None:
         row.update(
             {
                 "iterations": trained.steps,
-                "train_seconds": trained.seconds,
-                "rays_per_s": trained.steps * row["rays_per_batch"] / trained.seconds,
+                "train_seconds": trained.train_seconds,
+                "rays_per_s": trained.steps * row["rays_per_batch"] / trained.train_seconds,
                 "peak_rss_train_mib": workflow.peak_rss_mib(),
             }
         )
@@ -266,25 +251,23 @@ def run(args: RunOneCommand) -> None:
         # at a low priority, so they slow down the timed training of a run beside them as little as possible
         torch.set_num_threads(args.eval_threads or os.cpu_count() or 1)
         os.nice(10)
-        # a nerfacto model is loaded with the single-process data manager it trained with (benchmarks.peers)
-        with peer_registered(args.method) if is_peer(args.method) else contextlib.nullcontext():
+        start = time.perf_counter()
+        try:  # a failure after training is recorded; the trained model stays in work_dir to redo it
+            row["image_metrics"] = workflow.evaluate(trained.config_path)
+        except Exception as error:
+            row["eval_error"] = f"{type(error).__name__}: {error}"
+        row["eval_seconds"] = time.perf_counter() - start
+        if scene.truth is not None:
             start = time.perf_counter()
-            try:  # a failure after training is recorded; the trained model stays in work_dir to redo it
-                row["image_metrics"] = workflow.evaluate(trained.config_path)
-            except Exception as error:
-                row["eval_error"] = f"{type(error).__name__}: {error}"
-            row["eval_seconds"] = time.perf_counter() - start
-            if scene.truth is not None:
-                start = time.perf_counter()
-                try:
-                    with time_limit(args.export_timeout_s):
-                        row["cloud_metrics"] = cloud_accuracy(trained.config_path, scene, work, args.export_points, args.method)
-                except Exception as error:  # keep the image metrics of a run whose export fails
-                    row["export_error"] = f"{type(error).__name__}: {error}"
-                row["export_seconds"] = time.perf_counter() - start
-            cloud = work / "export" / "point_cloud.ply"
-            if scene.traits_truth is not None and cloud.exists():
-                row["traits"] = traits_row(cloud, scene, work, trained.config_path.parent)
+            try:
+                with time_limit(args.export_timeout_s):
+                    row["cloud_metrics"] = cloud_accuracy(trained.config_path, scene, work, args.export_points, args.method)
+            except Exception as error:  # keep the image metrics of a run whose export fails
+                row["export_error"] = f"{type(error).__name__}: {error}"
+            row["export_seconds"] = time.perf_counter() - start
+        cloud = work / "export" / "point_cloud.ply"
+        if scene.traits_truth is not None and cloud.exists():
+            row["traits"] = traits_row(cloud, scene, work, trained.config_path.parent)
         row["work_dir"] = str(work)
     row["peak_rss_mib"] = workflow.peak_rss_mib()
     args.output.parent.mkdir(parents=True, exist_ok=True)

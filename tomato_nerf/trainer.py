@@ -15,6 +15,9 @@ kill, a stop on NaN, and a wall-clock budget. The training step itself is nerfst
   steps the optimisers (:class:`GuardedOptimizers`): one host sync per step for all gradients (a NaN loss
   term makes its gradients NaN); only when it fails are the terms and parameters looked at one by one.
 * ``max_train_seconds`` stops training after a wall-clock budget (a training callback, one clock read a step).
+* :attr:`TomatoTrainer.last_step` holds the latest step's loss, loss terms and metrics, and
+  :attr:`TomatoTrainer.train_started_at` when the loop began, for training callbacks that observe the run
+  (:func:`tomato_nerf.workflow.train`'s ``step_callback``).
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Dict, List, Literal, Optional, Type
+from typing import Any, Dict, List, Literal, NamedTuple, Optional, Type
 
 import numpy as np
 import torch
@@ -37,7 +40,7 @@ from nerfstudio.utils.rich_utils import CONSOLE
 from tomato_nerf.errors import TrainingDiverged, nerfstudio_boundary
 from tomato_nerf.staging import staged_file
 
-__all__ = ["GuardedOptimizers", "TomatoTrainer", "TomatoTrainerConfig", "TrainingDiverged", "plain_state"]
+__all__ = ["GuardedOptimizers", "TomatoTrainer", "TomatoTrainerConfig", "TrainStep", "TrainingDiverged", "plain_state"]
 
 
 def plain_state(value: Any) -> Any:
@@ -52,6 +55,14 @@ def plain_state(value: Any) -> Any:
     if type(value) in (list, tuple):
         return type(value)(plain_state(item) for item in value)
     return value
+
+
+class TrainStep(NamedTuple):
+    """What one training step returned (``Trainer.train_iteration``): the summed loss, its terms, the metrics."""
+
+    loss: torch.Tensor
+    loss_dict: Dict[str, torch.Tensor]
+    metrics_dict: Dict[str, Any]
 
 
 class GuardedOptimizers(Optimizers):
@@ -86,7 +97,10 @@ class TomatoTrainer(Trainer):
     config: "TomatoTrainerConfig"
     optimizers: GuardedOptimizers
     skipped_steps: int = 0
-    _train_started_at: float = 0.0
+    train_started_at: float = 0.0
+    """``time.perf_counter()`` when :meth:`train` began (the time budget counts from it)."""
+    last_step: Optional[TrainStep] = None
+    """The latest step's outputs (None before the first); a skipped non-finite step's are zeroed."""
 
     @nerfstudio_boundary
     def setup(self, test_mode: Literal["test", "val", "inference"] = "val") -> None:
@@ -100,12 +114,12 @@ class TomatoTrainer(Trainer):
 
     @nerfstudio_boundary
     def train(self) -> None:
-        self._train_started_at = time.perf_counter()
+        self.train_started_at = time.perf_counter()
         super().train()
 
     def _stop_at_budget(self, step: int) -> None:
         budget = self.config.max_train_seconds
-        if budget is not None and time.perf_counter() - self._train_started_at >= budget:
+        if budget is not None and time.perf_counter() - self.train_started_at >= budget:
             CONSOLE.print(f"time budget of {budget:.0f} s reached at step {step}: stopping")
             self.stop_training = True
 
@@ -115,7 +129,8 @@ class TomatoTrainer(Trainer):
         if self.optimizers.nonfinite:
             problem = self._nonfinite_problem(loss_dict)
             if problem is not None:
-                return self._on_nonfinite(step, problem, loss, loss_dict, metrics_dict)
+                loss, loss_dict, metrics_dict = self._on_nonfinite(step, problem, loss, loss_dict, metrics_dict)
+        self.last_step = TrainStep(loss, loss_dict, metrics_dict)
         return loss, loss_dict, metrics_dict
 
     def _nonfinite_problem(self, loss_dict: Dict[str, torch.Tensor]) -> Optional[str]:

@@ -12,20 +12,30 @@ import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Dict, Optional
+from typing import Callable, Dict, Optional
 
 from nerfstudio.engine.trainer import TrainerConfig
 
-from tomato_nerf.trainer import TomatoTrainerConfig, as_tomato_trainer_config
+from tomato_nerf.trainer import TomatoTrainer, TomatoTrainerConfig, as_tomato_trainer_config
+
+StepCallback = Callable[[int, TomatoTrainer], None]
+"""``step_callback(step, trainer)`` of :func:`train`: called after every training step."""
 
 
 @dataclass
 class TrainResult:
+    """What :func:`train` did: where the run's config is, how many steps, how long."""
+
     config_path: Path
     steps: int
     seconds: float
+    """the whole call: config, set-up and training"""
     skipped_steps: int = 0
     peak_rss_mib: float = 0.0
+    setup_seconds: float = 0.0
+    """saving the config and ``Trainer.setup`` (data loading, model building)"""
+    train_seconds: float = 0.0
+    """``Trainer.train`` alone (the time budget's clock)"""
 
 
 def peak_rss_mib() -> float:
@@ -70,7 +80,8 @@ def method_trainer_config(
 
 
 def seed_everything(seed: int) -> None:
-    """Python's, numpy's and torch's generators, as ``ns-train`` seeds them before training."""
+    """Python's, numpy's and torch's generators, as ``ns-train`` seeds them before training (nerfstudio's own
+    helper for it is private)."""
     import random
 
     import numpy as np
@@ -127,15 +138,31 @@ def close_nerfstudio_writers() -> None:
     writer.GLOBAL_BUFFER.clear()
 
 
-def train(config: TomatoTrainerConfig) -> TrainResult:
-    """Run nerfstudio's training loop in this process, seeded as ns-train seeds it; returns where the config was saved."""
+def train(config: TomatoTrainerConfig, step_callback: Optional[StepCallback] = None) -> TrainResult:
+    """Run nerfstudio's training loop in this process, seeded as ns-train seeds it; returns where the config was saved.
+
+    Args:
+        config: the run, e.g. from :func:`method_trainer_config` (any TrainerConfig of our trainer).
+        step_callback: called as ``step_callback(step, trainer)`` after every step, as one of nerfstudio's
+            training callbacks, after the time budget's check (``trainer.stop_training`` is then set on the last
+            step); ``trainer.last_step`` holds that step's loss, loss terms and metrics.
+
+    nerfstudio's event writers are closed after, whatever happened (:func:`close_nerfstudio_writers`).
+    """
+    from nerfstudio.engine.callbacks import TrainingCallback, TrainingCallbackLocation
+
     seed_everything(config.machine.seed)
     start = time.perf_counter()
     config.save_config()
     trainer = config.setup(local_rank=0, world_size=1)
     try:
         trainer.setup()
+        setup_seconds = time.perf_counter() - start
+        if step_callback is not None:
+            where = [TrainingCallbackLocation.AFTER_TRAIN_ITERATION]
+            trainer.callbacks.append(TrainingCallback(where, lambda step: step_callback(step, trainer)))
         trainer.train()
+        train_seconds = time.perf_counter() - trainer.train_started_at
     finally:
         close_nerfstudio_writers()
     return TrainResult(
@@ -144,6 +171,8 @@ def train(config: TomatoTrainerConfig) -> TrainResult:
         seconds=time.perf_counter() - start,
         skipped_steps=getattr(trainer, "skipped_steps", 0),
         peak_rss_mib=peak_rss_mib(),
+        setup_seconds=setup_seconds,
+        train_seconds=train_seconds,
     )
 
 
