@@ -18,7 +18,6 @@ PACKAGE = "tomato_nerf"
 ROOT = Path(__file__).resolve().parents[1]
 
 KNOWN_CYCLES: List[Set[str]] = [
-    {"tomato_nerf.models.active_parts", "tomato_nerf.models.tomato_nerf"},
     {"tomato_nerf.synth.marker", "tomato_nerf.synth.render", "tomato_nerf.synth.visibility"},
     # compare.py imports outputs.py inside a function; not part of the checks / data / models / synth split
     {"tomato_nerf.geometry.compare", "tomato_nerf.geometry.outputs"},

@@ -2,15 +2,37 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Dict, Optional, Protocol
 
-if TYPE_CHECKING:
-    from tomato_nerf.models.tomato_nerf import TomatoNeRFModel
+from nerfstudio.model_components.renderers import RGBRenderer
+
+from tomato_nerf.data.scene_model import SceneModel
+from tomato_nerf.fields.background_field import DirectionalBackgroundField
+from tomato_nerf.model_components.background_volume import BackgroundVolume
+from tomato_nerf.models.tomato_nerf_settings import TomatoNeRFSettings
 
 LOSS_NEEDS = {"silhouette": "needs plant masks", "sparse_depth": "needs SfM depth"}
 
 
-def background_description(model: "TomatoNeRFModel") -> str:
+class BuiltModel(Protocol):
+    """What is read off a built :class:`~tomato_nerf.models.tomato_nerf.TomatoNeRFModel`."""
+
+    @property
+    def config(self) -> TomatoNeRFSettings: ...
+
+    scene_model: Optional[SceneModel]
+    background_volume: Optional[BackgroundVolume]
+    background_field: Optional[DirectionalBackgroundField]
+    has_alpha: bool
+    renderer_rgb: RGBRenderer
+    uses_plant_box: bool
+    finest_resolution: int
+
+    @property
+    def active_losses(self) -> Dict[str, bool]: ...
+
+
+def background_description(model: BuiltModel) -> str:
     """What holds the background and the reason: the scene model's test, or the background_model flag."""
     choice = model.config.background_model
     reason = model.scene_model.background_reason if model.scene_model is not None else "no scene model"
@@ -23,7 +45,7 @@ def background_description(model: "TomatoNeRFModel") -> str:
     return "random colours (RGBA images)" if model.has_alpha else model.renderer_rgb.background_color
 
 
-def describe_active_parts(model: "TomatoNeRFModel", implementation: str) -> str:
+def describe_active_parts(model: BuiltModel, implementation: str) -> str:
     """Scene model, background, hash grid, samples and every loss term on / off (with why when off)."""
     config = model.config
     box_reason = model.scene_model.plant_box_source if model.scene_model is not None else "no scene model"
