@@ -30,10 +30,21 @@ def test_reads_colmap_points3d_bin(fern_points):
 
 
 def test_fern_against_itself_via_files(fern_points, tmp_path):
+    """The written error cloud is the compared prediction: the points kept after SOR, in the reference's frame
+    (each on a fern point), each with its distance (0 here) -- not just a file (catches a cloud written before
+    the filter or the alignment, or with another cloud's distances)."""
+    from scipy.spatial import cKDTree
+
+    from tomato_nerf.point_cloud_io import read_ply
+
     result = compare_files(FERN_POINTS, FERN_POINTS, tmp_path / "out", CompareOptions())
     assert result.pred_to_ref.max == 0.0 and result.chamfer == 0.0
     assert 0 < result.point_counts["ref_input"] - result.point_counts["ref_after_sor"] < 0.1 * len(fern_points)
-    assert (tmp_path / "out" / "error_cloud.ply").stat().st_size > 0
+    written = read_ply(tmp_path / "out" / "error_cloud.ply")
+    assert len(written.points) == result.point_counts["pred_after_sor"] and written.colors is not None
+    offsets, _ = cKDTree(fern_points).query(written.points)
+    assert offsets.max() < 1e-6 * np.ptp(fern_points, axis=0).max(), offsets.max()
+    np.testing.assert_array_equal(written.attributes["scalar_C2C_distance"], 0.0)
 
 
 def test_icp_scale_recovers_a_similarity_of_a_subset(fern_points):
