@@ -1,13 +1,14 @@
 """Tune the fruit finder on the tuning plants: score each kept run's cloud and say why each fruit was missed or false.
 
     python -m benchmarks --blocks traits-tuning --keep-work                    # train the tuning plants (seed 31), once
-    python -m benchmarks.fruit_finder [--set fruit.MIN_INLIER_SHARE=0.75 ...] [--cloud-sizes] [--save]
+    python -m benchmarks.fruit_finder [--set fruit.min_inlier_share=0.75 ...] [--cloud-sizes] [--save]
 
 For every row of the tuning block (``benchmarks/results/traits_tuning.jsonl``) whose kept work folder holds its
-exported cloud, ``measure_traits`` runs on that cloud (with the constants given by ``--set MODULE.NAME=VALUE``,
-modules of ``tomato_nerf.traits``), with the fruit sized on the kept model's field unless ``--cloud-sizes``
-(``tomato_nerf.traits.field_probe``; ``--set field_probe.SURFACE_FRACTION=0.15`` tries another skin level), and
-is scored against ``traits_truth.json`` (:func:`score_traits`). Printed per plant: count, F1, diameter and height
+exported cloud, ``measure_traits`` runs on that cloud with the default options but those given by ``--set
+STAGE.FIELD=VALUE`` (a stage of :class:`~tomato_nerf.traits.options.TraitsOptions` and one of its fields, as
+``tomato-nerf traits --STAGE.FIELD`` names them; a tuple as 'a,b'), with the fruit sized on the kept model's field
+unless ``--cloud-sizes`` (``--set field_probe.surface_fraction=0.15`` tries another skin level), and is scored
+against ``traits_truth.json`` (:func:`score_traits`). Printed per plant: count, F1, diameter and height
 errors; every false fruit (colour class, diameters, points, distance to the nearest true fruit in its radii) and
 every missed true fruit (diameter, stage, how many fruit-coloured points lie within its radius, and of those how
 many a found fruit took). ``--save`` appends one row per plant to
@@ -17,46 +18,64 @@ many a found fruit took). ``--save`` appends one row per plant to
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime
-import importlib
 import json
 from pathlib import Path
-from typing import Dict, List, Optional
+from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
 from benchmarks.capture_greenhouse import git_commit
 from benchmarks.results_rows import kept_config, load_rows
 from benchmarks.scenes import get_scene
+from tomato_nerf.traits.options import TraitsOptions
 
 REPO = Path(__file__).resolve().parents[1]
 
 
-def apply_settings(settings: List[str]) -> Dict[str, float]:
-    """``MODULE.NAME=VALUE`` -> set ``tomato_nerf.traits.MODULE.NAME`` (a number, or a tuple of numbers 'a,b')."""
-    applied = {}
+def apply_settings(settings: List[str], options: TraitsOptions = TraitsOptions()
+                   ) -> Tuple[TraitsOptions, Dict[str, object]]:
+    """``STAGE.FIELD=VALUE`` -> ``options`` with that field of that stage replaced (``dataclasses.replace``; the value
+    parsed as the field's default is typed, a tuple as 'a,b'), and the settings applied. Field names are
+    case-insensitive, so the rows of the module-constant days (``field_probe.SURFACE_FRACTION``) read as they did."""
+    applied: Dict[str, object] = {}
     for setting in settings:
+        if "=" not in setting or "." not in setting.split("=", 1)[0]:
+            raise SystemExit(f"--set {setting}: give STAGE.FIELD=VALUE, e.g. fruit.min_inlier_share=0.75")
         name, value = setting.split("=", 1)
-        module_name, constant = name.rsplit(".", 1)
-        module = importlib.import_module(f"tomato_nerf.traits.{module_name}")
-        if not hasattr(module, constant):
-            raise SystemExit(f"--set {setting}: tomato_nerf.traits.{module_name} has no {constant}")
-        parsed = tuple(float(v) for v in value.split(",")) if "," in value else float(value)
-        setattr(module, constant, type(getattr(module, constant))(parsed) if not isinstance(parsed, tuple) else parsed)
-        applied[name] = parsed
-    return applied
+        stage_name, field_name = name.split(".", 1)
+        stage_name, field_name = (part.strip().lower().replace("-", "_") for part in (stage_name, field_name))
+        stages = {f.name for f in dataclasses.fields(options)}
+        if stage_name not in stages:
+            raise SystemExit(f"--set {setting}: no stage {stage_name!r} (one of {', '.join(sorted(stages))})")
+        stage = getattr(options, stage_name)
+        names = {f.name for f in dataclasses.fields(stage)}
+        if field_name not in names:
+            raise SystemExit(f"--set {setting}: {type(stage).__name__} has no {field_name!r} "
+                             f"(one of {', '.join(sorted(names))})")
+        default = getattr(stage, field_name)
+        kind = type(default[0]) if isinstance(default, tuple) else type(default)
+        try:
+            parsed = tuple(kind(v) for v in value.split(",")) if isinstance(default, tuple) else kind(value)
+        except ValueError:
+            raise SystemExit(f"--set {setting}: {field_name} takes {kind.__name__} values like {default}") from None
+        options = dataclasses.replace(options, **{stage_name: dataclasses.replace(stage, **{field_name: parsed})})
+        applied[f"{stage_name}.{field_name}"] = parsed
+    return options, applied
 
 
-def diagnose(cloud: Path, scene_dir: Path, run_dir: Optional[Path] = None) -> dict:
-    """Score the traits of ``cloud`` against the scene's truth, with every false and every missed fruit described;
-    a missed fruit's fruit-coloured points (within 1.2 true radii) are judged as if they were one cluster. With
-    ``run_dir`` the fruit are sized on its field, as ``tomato-nerf traits RUN`` does."""
+def diagnose(cloud: Path, scene_dir: Path, run_dir: Optional[Path] = None,
+             options: TraitsOptions = TraitsOptions()) -> dict:
+    """Score the traits of ``cloud`` (measured with ``options``) against the scene's truth, with every false and
+    every missed fruit described; a missed fruit's fruit-coloured points (within 1.2 true radii) are judged as if
+    they were one cluster. With ``run_dir`` the fruit are sized on its field, as ``tomato-nerf traits RUN`` does."""
     from scipy.spatial import cKDTree
 
     from tomato_nerf.point_cloud_io import read_ply
-    from tomato_nerf.traits import fruit as fruit_module
     from tomato_nerf.traits.field_density import scene_density
     from tomato_nerf.traits.frame import read_scene_frame
+    from tomato_nerf.traits.fruit import judge_cluster
     from tomato_nerf.traits.measure import measure_traits
     from tomato_nerf.traits.outputs import traits_dict
     from tomato_nerf.traits.scoring import score_traits
@@ -66,7 +85,7 @@ def diagnose(cloud: Path, scene_dir: Path, run_dir: Optional[Path] = None) -> di
     colours = np.asarray(cloud_data.colors)
     result = measure_traits(np.asarray(cloud_data.points), colours, read_scene_frame(scene_dir / "transforms.json"),
                             normals=cloud_data.attributes.get("normals"),
-                            density=None if run_dir is None else scene_density(run_dir))
+                            density=None if run_dir is None else scene_density(run_dir), options=options)
     data = traits_dict(result, {"input": str(cloud), "kind": "cloud", "cloud": str(cloud)})
     score = score_traits(data, truth)
     metres = float(data["units"]["metric_scale"]["metres_per_unit"])
@@ -100,11 +119,12 @@ def diagnose(cloud: Path, scene_dir: Path, run_dir: Optional[Path] = None) -> di
         colour = masks.green if fruit["usda_stage"] == "green" else masks.ripening
         own = near & colour
         verdict = "too few points"
-        if own.sum() >= fruit_module.MIN_POINTS:
+        if own.sum() >= options.fruit.min_points:
             members = np.flatnonzero(colour)
             context = (result.points[members], cKDTree(result.points[members]))
-            _, verdict = fruit_module.judge_cluster(result.points[own], result.spacing,
-                                                    fruit_module.MAX_RADIUS_OF_HEIGHT * result.shape.height, context)
+            _, verdict = judge_cluster(result.points[own], result.spacing,
+                                       options.fruit.max_radius_of_height * result.shape.height, context,
+                                       options=options.fruit, fitting=options.spheroid)
             if not isinstance(verdict, str):  # a spheroid: only the sectors' test failed (a cap); rows are JSON
                 verdict = f"a cap (only the sectors' test failed), {2000 * verdict.equatorial_radius:.1f} mm"
         missed.append({"diameter_mm": round(1000 * fruit["equatorial_diameter"], 1), "stage": fruit["usda_stage"],
@@ -139,13 +159,14 @@ def table(rows: List[dict]) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--results", type=Path, default=REPO / "benchmarks" / "results" / "traits_tuning.jsonl")
-    parser.add_argument("--set", dest="settings", action="append", default=[], metavar="MODULE.NAME=VALUE")
+    parser.add_argument("--set", dest="settings", action="append", default=[], metavar="STAGE.FIELD=VALUE",
+                        help="override one tuned value, e.g. fruit.min_inlier_share=0.75 (repeatable)")
     parser.add_argument("--budget", type=float, default=600.0, help="only tuning rows of this budget (s)")
     parser.add_argument("--matched", action="store_true", help="list the matched fruit too")
     parser.add_argument("--cloud-sizes", action="store_true", help="size the fruit on the cloud, not on the kept field")
     parser.add_argument("--save", action="store_true", help="append the rows to benchmarks/results/fruit_finder.jsonl")
     args = parser.parse_args()
-    applied = apply_settings(args.settings)
+    options, applied = apply_settings(args.settings)
     rows = [r for r in load_rows(args.results) if r.get("budget_s") == args.budget and r.get("work_dir")]
     for row in rows:
         cloud = Path(row["work_dir"]) / "export" / "point_cloud.ply"
@@ -154,7 +175,7 @@ def main() -> None:
             continue
         config = kept_config(row)
         run_dir = None if args.cloud_sizes or config is None else config.parent
-        result = diagnose(cloud, get_scene(row["scene"]).path, run_dir)
+        result = diagnose(cloud, get_scene(row["scene"]).path, run_dir, options)
         s = result["score"]
         print(f"{row['scene']}: true {s['true_count']} found {s['found_count']} matched {s['matched']} "
               f"F1 {s['f1']:.2f}  diameter eq {s['median_equatorial_diameter_error']} polar "

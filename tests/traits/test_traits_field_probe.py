@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from tomato_nerf.traits import field_probe
 from tomato_nerf.traits.field_probe import refine_spheroid, skin_points
+from tomato_nerf.traits.options import FieldProbeOptions
 from tomato_nerf.traits.spheroid import Spheroid
 
 
@@ -33,9 +33,10 @@ def test_the_skin_lies_where_a_head_on_ray_has_lost_the_chosen_share_of_its_ligh
     radius, sigma = 0.012, 200.0
     density = _ball_density([0.1, -0.2, 0.5], radius, radius, sigma)
     points, free = skin_points(density, _start([0.1, -0.2, 0.5], 0.011, 0.011))
-    expected = radius + math.log1p(-field_probe.SURFACE_FRACTION) / sigma
+    probe = FieldProbeOptions()
+    expected = radius + math.log1p(-probe.surface_fraction) / sigma
     distances = np.linalg.norm(points - np.array([0.1, -0.2, 0.5]), axis=1)
-    step = (field_probe.START - field_probe.END) * 0.011 / (field_probe.STEPS - 1)
+    step = (probe.start - probe.end) * 0.011 / (probe.steps - 1)
     assert free == 1.0
     assert np.all(np.abs(distances - expected) <= step)  # the jump at the skin is spread over one step
 

@@ -76,11 +76,14 @@ def test_only_surfaces_curved_alike_both_ways_within_fruit_sizes_are_round():
     assert not round_surface_mask(np.array([np.nan]), np.array([np.nan]), 0.005, 0.08).any()
 
 
-def test_a_fruit_lit_in_separate_patches_is_found_from_its_caps(monkeypatch):
+def test_a_fruit_lit_in_separate_patches_is_found_from_its_caps():
     """A 60 mm fruit whose fruit-coloured points come in three separate patches (caps of 45 degrees around three
     horizontal directions, 16 mm apart): no patch surrounds its axis, so without the caps' pass nothing is found;
     with it, the fruit is."""
+    from dataclasses import replace
+
     from tomato_nerf.traits import fruit
+    from tomato_nerf.traits.options import FruitFinderOptions
 
     rng = np.random.default_rng(3)
     lights = np.array([[np.cos(a), np.sin(a), 0.0] for a in np.radians([0.0, 120.0, 240.0])])
@@ -90,39 +93,41 @@ def test_a_fruit_lit_in_separate_patches_is_found_from_its_caps(monkeypatch):
     found = fruit.find_fruit(points, spacing, plant_height=0.9)
     assert len(found) == 1
     assert abs(found[0].spheroid.equatorial_radius - 0.03) < 1e-3 and np.linalg.norm(found[0].spheroid.centre - [0, 0, 0.5]) < 1e-3
-    monkeypatch.setattr(fruit, "CAP_REACH", 0.0)
-    assert fruit.find_fruit(points, spacing, plant_height=0.9) == []
+    no_caps = replace(FruitFinderOptions(), cap_reach=0.0)
+    assert fruit.find_fruit(points, spacing, plant_height=0.9, options=no_caps) == []
 
 
 def test_green_fruit_floor_follows_the_ripe_fruit_of_the_plant():
-    from tomato_nerf.traits.measure import GREEN_OF_RIPE, MIN_GREEN_FRUIT_DIAMETER_M, green_fruit_floor
+    from tomato_nerf.traits.measure import green_fruit_floor
+    from tomato_nerf.traits.options import GreenFruitOptions
     from tomato_nerf.traits.spheroid import Spheroid
 
+    green = GreenFruitOptions()
     ripe = [Spheroid(np.zeros(3), r, r, 0.0) for r in (0.030, 0.035, 0.040)]
-    assert green_fruit_floor(ripe, metric=True) == pytest.approx(GREEN_OF_RIPE * 0.070)
-    assert green_fruit_floor(ripe, metric=False) == pytest.approx(GREEN_OF_RIPE * 0.070)  # a ratio: no metres needed
-    assert green_fruit_floor(ripe[:1], metric=True) == MIN_GREEN_FRUIT_DIAMETER_M  # one ripe fruit says too little
+    assert green_fruit_floor(ripe, metric=True) == pytest.approx(green.of_ripe * 0.070)
+    assert green_fruit_floor(ripe, metric=False) == pytest.approx(green.of_ripe * 0.070)  # a ratio: no metres needed
+    assert green_fruit_floor(ripe[:1], metric=True) == green.min_diameter_m  # one ripe fruit says too little
     assert green_fruit_floor([], metric=False) == 0.0
 
 
 def test_a_green_candidate_needs_support_or_a_tight_fit_and_a_whole_one_may_be_smaller():
     """Ripe median 70 mm: a 50 mm green sphere (0.71 of it) passes only when it carries half a whole fruit's points;
     a thinly covered one passes only with a tight fit (a leaf's curl fits loosely)."""
-    from tomato_nerf.traits.measure import (
-        GREEN_LOOSE_FIT, GREEN_MIN_SUPPORT, GREEN_OF_RIPE, GREEN_OF_RIPE_WELL_SUPPORTED, GREEN_WELL_SUPPORTED, green_fruit_kept,
-    )
+    from tomato_nerf.traits.measure import green_fruit_kept
+    from tomato_nerf.traits.options import GreenFruitOptions
     from tomato_nerf.traits.spheroid import Spheroid
 
-    assert GREEN_OF_RIPE_WELL_SUPPORTED < 50 / 70 < GREEN_OF_RIPE
+    o = GreenFruitOptions()
+    assert o.of_ripe_well_supported < 50 / 70 < o.of_ripe
     ripe = [Spheroid(np.zeros(3), r, r, 0.0) for r in (0.030, 0.035, 0.040)]
     small = Spheroid(np.zeros(3), 0.025, 0.025, 0.02 * 0.025)
-    assert green_fruit_kept(small, GREEN_WELL_SUPPORTED, ripe, metric=True)
-    assert not green_fruit_kept(small, GREEN_WELL_SUPPORTED - 0.01, ripe, metric=True)
-    tight = Spheroid(np.zeros(3), 0.035, 0.035, 0.5 * GREEN_LOOSE_FIT * 0.035)
-    loose = Spheroid(np.zeros(3), 0.035, 0.035, 1.5 * GREEN_LOOSE_FIT * 0.035)
-    thin = 0.5 * GREEN_MIN_SUPPORT
+    assert green_fruit_kept(small, o.well_supported, ripe, metric=True)
+    assert not green_fruit_kept(small, o.well_supported - 0.01, ripe, metric=True)
+    tight = Spheroid(np.zeros(3), 0.035, 0.035, 0.5 * o.loose_fit * 0.035)
+    loose = Spheroid(np.zeros(3), 0.035, 0.035, 1.5 * o.loose_fit * 0.035)
+    thin = 0.5 * o.min_support
     assert green_fruit_kept(tight, thin, ripe, metric=True) and not green_fruit_kept(loose, thin, ripe, metric=True)
-    assert green_fruit_kept(loose, GREEN_MIN_SUPPORT, ripe, metric=True)
+    assert green_fruit_kept(loose, o.min_support, ripe, metric=True)
 
 
 def test_a_green_fruit_as_dark_as_the_leaves_is_found_by_its_shape():

@@ -31,11 +31,15 @@ def test_spheroid_fit_recovers_a_fruit_without_its_calyx_cap():
     assert abs(in_mm.equatorial_radius - 1000 * fit.equatorial_radius) < 1e-3 * in_mm.equatorial_radius
 
 
-def test_a_flat_patch_is_not_a_spheroid():
-    rng = np.random.default_rng(1)
+@pytest.mark.parametrize("seed", range(4))
+def test_a_flat_patch_is_not_a_spheroid(seed):
+    """An exactly flat 50 x 30 mm patch has no spheroid through it; with 0.3 mm noise the algebraic fit is a disc
+    (aspect under 0.1, far outside any fruit's 0.6-1.35), whatever the noise made of it."""
+    rng = np.random.default_rng(seed)
     patch = np.stack([rng.uniform(0, 0.05, 500), rng.uniform(0, 0.03, 500), np.zeros(500)], axis=1)
-    fit = fit_spheroid(patch)
-    assert fit is None or fit.equatorial_radius > 0.5 or fit.rms > 0.002
+    assert fit_spheroid(patch) is None
+    noisy = fit_spheroid(patch + rng.normal(scale=0.0003, size=patch.shape), robust=False)
+    assert noisy is not None and noisy.polar_radius / noisy.equatorial_radius < 0.1
 
 
 @pytest.mark.parametrize(
@@ -112,9 +116,11 @@ def test_up_axis_follows_process_datas_applied_transform(tmp_path):
 
 def test_small_light_green_clusters_are_not_fruit_in_a_metric_scene():
     """A 12 mm light-green ball (a sunlit leaf patch on a trained cloud) beside a 60 mm red fruit: in metres it is
-    under MIN_GREEN_FRUIT_DIAMETER_M and dropped; in relative units there is no size to judge, so it stays."""
+    under the green fruit's smallest diameter and dropped; in relative units there is no size to judge, so it
+    stays."""
     from tomato_nerf.traits.frame import RELATIVE, SceneFrame, Units
-    from tomato_nerf.traits.measure import MIN_GREEN_FRUIT_DIAMETER_M, measure_traits
+    from tomato_nerf.traits.measure import measure_traits
+    from tomato_nerf.traits.options import GreenFruitOptions
 
     rng = np.random.default_rng(4)
     stem = np.stack([rng.normal(0, 0.002, 4000), rng.normal(0, 0.002, 4000), rng.uniform(0, 0.8, 4000)], axis=1)
@@ -123,7 +129,7 @@ def test_small_light_green_clusters_are_not_fruit_in_a_metric_scene():
     points = np.concatenate([stem, red, small])
     colours = np.concatenate([np.tile([0.15, 0.35, 0.1], (len(stem), 1)), np.tile([0.8, 0.1, 0.05], (len(red), 1)),
                               np.tile([0.55, 0.8, 0.35], (len(small), 1))])
-    assert 2 * 0.006 < MIN_GREEN_FRUIT_DIAMETER_M
+    assert 2 * 0.006 < GreenFruitOptions().min_diameter_m
     up = np.array([0.0, 0.0, 1.0])
     relative = measure_traits(points, colours, SceneFrame(up, "test", RELATIVE))
     metric = measure_traits(points, colours, SceneFrame(up, "test", Units(1.0, 0.0, "test")))

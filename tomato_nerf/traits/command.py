@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Literal, Optional
 
@@ -10,6 +10,7 @@ import tyro
 from typing_extensions import Annotated
 
 from tomato_nerf.errors import InputError
+from tomato_nerf.traits.options import TraitsOptions
 
 OUTPUT_FILES = ("traits.json", "traits.csv", "traits.png")
 
@@ -41,6 +42,8 @@ class Traits:
     field_sizes: bool = True
     """When the run is known (a run or plant folder, or --scene RUN), size each fruit on its trained density, not on
     the cloud's points (whose depth depends on the angle the camera saw them at)."""
+    options: Annotated[TraitsOptions, tyro.conf.arg(name="")] = field(default_factory=TraitsOptions)
+    """The tuned values of every stage (traits.json records them, and its method text is written from them)."""
 
     def _check_output(self) -> Path:
         from tomato_nerf.checks.output_dir import check_output_dir
@@ -78,16 +81,17 @@ class Traits:
             to_scene = (lambda points: dataparser_to_scene(points, given.run_dir)) if self.cloud_frame == "dataparser" else None
             data = write_traits(cloud_path, scene_frame, staging, source, named, self.source,
                                 progress=lambda message: bar.update(task, description=message), to_scene=to_scene,
-                                run_dir=given.run_dir if self.field_sizes else None)
+                                run_dir=given.run_dir if self.field_sizes else None, options=self.options)
         print_traits(data, target, CONSOLE)
         return data
 
 
 def write_traits(cloud_path: Path, scene_frame, output_dir: Path, source: dict, named: str, title_source,
-                 progress: Optional[Callable[[str], None]] = None, to_scene=None, run_dir: Optional[Path] = None) -> dict:
-    """Measure the cloud at ``cloud_path`` and write traits.json / traits.csv / traits.png into ``output_dir``
-    (a staging folder: the caller renames it); ``to_scene`` maps its points into the scene's frame if needed;
-    with ``run_dir`` (the run the cloud came from) the fruit are sized on its trained field."""
+                 progress: Optional[Callable[[str], None]] = None, to_scene=None, run_dir: Optional[Path] = None,
+                 options: TraitsOptions = TraitsOptions()) -> dict:
+    """Measure the cloud at ``cloud_path`` with ``options`` and write traits.json / traits.csv / traits.png into
+    ``output_dir`` (a staging folder: the caller renames it); ``to_scene`` maps its points into the scene's frame if
+    needed; with ``run_dir`` (the run the cloud came from) the fruit are sized on its trained field."""
     from tomato_nerf.traits import figure, outputs
     from tomato_nerf.traits.measure import measure_traits
 
@@ -102,7 +106,8 @@ def write_traits(cloud_path: Path, scene_frame, output_dir: Path, source: dict, 
 
         say("loading the trained field")
         density = scene_density(run_dir)
-    result = measure_traits(points, colours, scene_frame, source=named, progress=say, normals=normals, density=density)
+    result = measure_traits(points, colours, scene_frame, source=named, progress=say, normals=normals, density=density,
+                            options=options)
     say("writing traits.json, traits.csv, traits.png")
     data = outputs.traits_dict(result, source)
     outputs.write_json(output_dir / "traits.json", data)
@@ -112,7 +117,8 @@ def write_traits(cloud_path: Path, scene_frame, output_dir: Path, source: dict, 
 
 
 def write_scene_traits(cloud: Path, scene: Path, output_dir: Path, title: str,
-                       progress: Optional[Callable[[str], None]] = None, run_dir: Optional[Path] = None) -> dict:
+                       progress: Optional[Callable[[str], None]] = None, run_dir: Optional[Path] = None,
+                       options: TraitsOptions = TraitsOptions()) -> dict:
     """:func:`write_traits` of a cloud in ``scene``'s frame (ns-export --save-world-frame's), with the scene folder's
     transforms.json for the up axis and the units: what the demo, the batch and the benchmarks measure."""
     from tomato_nerf.traits.frame import read_scene_frame
@@ -120,7 +126,7 @@ def write_scene_traits(cloud: Path, scene: Path, output_dir: Path, title: str,
     output_dir.mkdir(parents=True, exist_ok=True)
     source = {"input": str(cloud), "kind": "cloud", "cloud": str(cloud)}
     return write_traits(cloud, read_scene_frame(scene / "transforms.json"), output_dir, source, str(cloud), title,
-                        progress=progress, run_dir=run_dir)
+                        progress=progress, run_dir=run_dir, options=options)
 
 
 def _read_cloud(path: Path):

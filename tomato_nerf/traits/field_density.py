@@ -17,12 +17,12 @@ from tomato_nerf.errors import InputError
 from tomato_nerf.traits.sources import dataparser_transform
 
 SceneDensity = Callable[[Float[np.ndarray, "n 3"]], Float[np.ndarray, " n"]]
-CHUNK = 65536
 
 
-def scene_density(run_dir: Path) -> Optional[SceneDensity]:
+def scene_density(run_dir: Path, chunk: int = 65536) -> Optional[SceneDensity]:
     """sigma per scene unit from the plant field of the run in ``run_dir`` (the folder of its config.yml), or None
-    when its model has no ``density_at`` (tiny-nerf, nerfacto: their fields take rays, not bare points)."""
+    when its model has no ``density_at`` (tiny-nerf, nerfacto: their fields take rays, not bare points). The field
+    is queried ``chunk`` points at a time."""
     import torch
     from nerfstudio.utils.eval_utils import eval_setup
 
@@ -44,9 +44,9 @@ def scene_density(run_dir: Path) -> Optional[SceneDensity]:
         model_points = scale * (np.asarray(points, dtype=np.float64) @ rotation.T + offset)
         out = np.empty(len(model_points))
         with torch.no_grad():
-            for start in range(0, len(model_points), CHUNK):
-                chunk = torch.as_tensor(model_points[start:start + CHUNK], dtype=torch.float32, device=device)
-                out[start:start + CHUNK] = field.density_at(chunk)[..., 0].double().cpu().numpy()
+            for start in range(0, len(model_points), chunk):
+                batch = torch.as_tensor(model_points[start:start + chunk], dtype=torch.float32, device=device)
+                out[start:start + chunk] = field.density_at(batch)[..., 0].double().cpu().numpy()
         return scale * out
 
     return density

@@ -9,49 +9,18 @@ import numpy as np
 from jaxtyping import Float
 
 from tomato_nerf.errors import InputError
-from tomato_nerf.traits.frame import PlantFrame, SceneFrame, plant_frame
 from tomato_nerf.traits.curvature import principal_curvatures
-from tomato_nerf.traits import fruit as fruit_rules
 from tomato_nerf.traits.field_probe import Density, refine_spheroid
-from tomato_nerf.traits.fruit import find_fruit, neighbour_spacing
+from tomato_nerf.traits.frame import PlantFrame, SceneFrame, plant_frame
+from tomato_nerf.traits.fruit import FoundFruit, expected_points, find_fruit, neighbour_spacing
+from tomato_nerf.traits.options import (
+    FieldProbeOptions, GreenFruitOptions, SpheroidFitOptions, TraitsOptions, fmt_number, fmt_share,
+)
 from tomato_nerf.traits.plant_shape import PlantShape, plant_shape
 from tomato_nerf.traits.ripeness import median_hue, usda_stage
 from tomato_nerf.traits.segmentation import FruitColourMasks, fruit_colour_masks, round_surface_mask
 from tomato_nerf.traits.spheroid import Spheroid
 from tomato_nerf.traits.trusses import assign_trusses
-
-MIN_POINTS = 1000
-MIN_FRUIT_COLOURED = 30
-MIN_GREEN_FRUIT_DIAMETER_M = 0.015
-"""Green candidates narrower than this are dropped (metric scenes only): on trained clouds, sunlit light-green leaf
-patches form round 12-14 mm clusters (5 false fruit beside 6 true on a 10-minute tomato run, seed 22), and a
-green fruitlet under 1.5 cm is not yet counted as fruit; ripening colours are not leaf colours, so no limit there."""
-GREEN_OF_RIPE = 0.78
-"""With at least ``MIN_RIPE_FOR_SIZE`` ripening fruit found, green candidates narrower than this share of their
-median diameter are dropped too: the fruit of one plant are of one cultivar, and a green fruit is counted once it
-is near its ripe size (mature green; fruitlets are not yield yet). Tuning plants (seed 31): the false green fruit
-are round light-green leaf bits of 16-20 mm beside ripe fruit of 63-78 mm (tomato) and of 16-17.5 mm beside ripe
-cherries of ~24 mm; the green cherries found are 19-31 mm. On the cherry, 0.75 and 0.8 gave the same (34 of 40
-found, none false, before half fruit were allowed in the caps' pass), 0.7 let 5 leaf bits through, 0.85 lost 2 green
-fruit. Holds in relative units as well."""
-MIN_RIPE_FOR_SIZE = 2
-GREEN_WELL_SUPPORTED = 0.5
-GREEN_OF_RIPE_WELL_SUPPORTED = 0.65
-"""A green candidate carrying at least ``GREEN_WELL_SUPPORTED`` of a whole fruit's points (:func:`fruit_support`) is
-kept down to this share of the ripe median instead of ``GREEN_OF_RIPE``: a near-whole sphere is a fruit even when it
-is still growing. Tuning cherry 32: its green fruit of 20.1 and 21.8 mm (fitted 17.9 / 19.5 mm, support 0.59 / 0.72)
-fell under 0.78 x the ripe 26.4 mm; no false green candidate of the three tuning plants has both a share of
-0.65-0.78 and support >= 0.5 (the two leaf bits in that size band carry 0.17 and 0.33)."""
-GREEN_MIN_SUPPORT = 0.2
-GREEN_LOOSE_FIT = 0.06
-"""A green candidate with under ``GREEN_MIN_SUPPORT`` of a whole fruit's points and a fit RMS over this share of its
-radius is a leaf's curl, not a fruit: on the tuning plants the false green fruit above the size floor carried 0.14-0.18
-with RMS 0.068-0.089 of the radius (6 of 6 dropped), the true ones below 0.2 support 0.15-0.19 with RMS 0.041-0.069
-(1 of 3 kept: the tomato's, seen from one side at 0.041)."""
-CURVATURE_NEIGHBOURS = 32
-"""Neighbours each point's shape operator is fitted over (16 left the tuning cherry's curvatures too noisy: 49 %
-of its green fruit's points round, against 69 % with 32)."""
-SOR_NEIGHBOURS, SOR_STD = 20, 2.0
 
 Progress = Callable[[str], None]
 
@@ -91,6 +60,8 @@ class TraitsResult:
     notes: list[str] = field(default_factory=list)
     candidates: Optional[FruitColourMasks] = None
     """Which points could be ripening / green fruit (colour, and shape when the cloud had normals)."""
+    options: TraitsOptions = field(default_factory=TraitsOptions)
+    """The tuned values the traits were measured with (traits.json writes them and its method text from them)."""
 
 
 def _colours01(colours: np.ndarray) -> np.ndarray:
@@ -106,10 +77,12 @@ def measure_traits(
     progress: Optional[Progress] = None,
     normals: Optional[Float[np.ndarray, "n 3"]] = None,
     density: Optional[Density] = None,
+    options: TraitsOptions = TraitsOptions(),
 ) -> TraitsResult:
     """Traits of the plant in ``points`` (cloud coordinates) with ``colours`` (uint8, or float in [0, 1]) and, when
     the cloud has them, its ``normals`` (they let green fruit be found by shape, :func:`fruit_colour_masks`). With
     the trained run's ``density`` (sigma per cloud unit at cloud points) every fruit's size is refitted on the field.
+    ``options``: every tuned value of every stage.
 
     Raises :class:`InputError` for a cloud with too few points, without colours, or without fruit-coloured points.
     """
@@ -123,11 +96,12 @@ def measure_traits(
     finite = np.isfinite(points).all(axis=1)
     points, colours = points[finite], _colours01(colours)[finite]
     normals = None if normals is None else np.asarray(normals, dtype=np.float64).reshape(-1, 3)[finite]
-    if len(points) < MIN_POINTS:
-        raise InputError(f"the cloud has {len(points)} usable points; traits need at least {MIN_POINTS}", path=source,
+    if len(points) < options.cloud.min_points:
+        raise InputError(f"the cloud has {len(points)} usable points; traits need at least {options.cloud.min_points}",
+                         path=source,
                          fix="export more points (ns-export pointcloud --num-points 200000)")
     say("removing outliers")
-    keep = statistical_outlier_mask(points, SOR_NEIGHBOURS, SOR_STD)
+    keep = statistical_outlier_mask(points, options.cloud.outlier_neighbours, options.cloud.outlier_std)
     cloud_points, colours = points[keep], colours[keep]
     frame = plant_frame(cloud_points, scene)
     plant = frame.apply(cloud_points)
@@ -137,12 +111,14 @@ def measure_traits(
     round_surface = None
     if normals is not None:
         say("curvature from the normals")
-        k1, k2 = principal_curvatures(plant, normals[keep] @ frame.rotation.T, CURVATURE_NEIGHBOURS)
-        round_surface = round_surface_mask(k1, k2, fruit_rules.MIN_RADIUS_SPACINGS * spacing,
-                                           fruit_rules.MAX_RADIUS_OF_HEIGHT * shape.height)
-    masks = fruit_colour_masks(colours, round_surface)
+        k1, k2 = principal_curvatures(plant, normals[keep] @ frame.rotation.T,
+                                      options.segmentation.curvature_neighbours)
+        round_surface = round_surface_mask(k1, k2, options.fruit.min_radius_spacings * spacing,
+                                           options.fruit.max_radius_of_height * shape.height,
+                                           options.segmentation.round_min_ratio)
+    masks = fruit_colour_masks(colours, round_surface, options.segmentation)
     coloured = int(masks.any.sum())
-    if coloured < MIN_FRUIT_COLOURED:
+    if coloured < options.segmentation.min_fruit_coloured:
         raise InputError(
             f"no fruit-coloured points ({coloured} of {len(plant)} points are red/orange/yellow or light green)",
             path=source, fix="give a coloured cloud of a plant with fruit (RGB colours, not shaded or normal-coloured)",
@@ -154,19 +130,19 @@ def measure_traits(
         ripening_found = [s for n, s, _ in found]
         for fruit in find_fruit(plant[indices], spacing, shape.height,
                                 progress=lambda n, name=name: say(f"{name} fruit: {n} clusters judged"),
-                                half_sectors=fruit_rules.MIN_AZIMUTH_BINS_RIPENING if name == "ripening" else None,
-                                ripening=name == "ripening"):
+                                half_sectors=options.fruit.min_azimuth_bins_ripening if name == "ripening" else None,
+                                ripening=name == "ripening", options=options.fruit, fitting=options.spheroid):
             if name == "green" and not green_fruit_kept(fruit.spheroid, fruit_support(fruit, spacing), ripening_found,
-                                                        scene.units.metric):
+                                                        scene.units.metric, options.green):
                 continue
             found.append((name, fruit.spheroid, indices[fruit.indices]))
     found = _without_duplicates(found)
     sources = ["cloud"] * len(found)
     if density is not None and found:
         say(f"sizing {len(found)} fruit on the trained field")
-        found, sources = _refined_on_field(found, _plant_density(density, frame))
+        found, sources = _refined_on_field(found, _plant_density(density, frame), options.field_probe, options.spheroid)
     centres = np.array([s.centre for _, s, _ in found]).reshape(-1, 3)
-    trusses = assign_trusses(centres, np.array([2 * s.equatorial_radius for _, s, _ in found]))
+    trusses = assign_trusses(centres, np.array([2 * s.equatorial_radius for _, s, _ in found]), options.trusses)
     order = np.lexsort((centres[:, 0], centres[:, 2], trusses)) if len(found) else np.zeros(0, dtype=int)
     fruit = []
     for k in order:
@@ -177,7 +153,8 @@ def measure_traits(
             colour_rgb=np.median(colours[members], axis=0), truss=int(trusses[k]), points=len(members), colour_class=name,
             size_source=sources[k],
         ))
-    result = TraitsResult(shape, fruit, frame, scene, plant, colours, len(points), spacing, coloured, candidates=masks)
+    result = TraitsResult(shape, fruit, frame, scene, plant, colours, len(points), spacing, coloured, candidates=masks,
+                          options=options)
     if normals is None:
         result.notes.append("the cloud has no normals: green fruit were found by colour only, and most of a green "
                             "fruit is no lighter than its leaves (ns-export pointcloud writes the model's normals)")
@@ -194,30 +171,46 @@ def measure_traits(
     return result
 
 
-def green_fruit_floor(ripening: list[Spheroid], metric: bool, well_supported: bool = False) -> float:
-    """Smallest green fruit diameter kept: ``MIN_GREEN_FRUIT_DIAMETER_M`` (metric scenes; 0 otherwise), raised to
-    ``GREEN_OF_RIPE`` (``GREEN_OF_RIPE_WELL_SUPPORTED`` for a ``well_supported`` candidate) x the median diameter of
-    the ripening fruit when at least ``MIN_RIPE_FOR_SIZE`` were found."""
-    floor = MIN_GREEN_FRUIT_DIAMETER_M if metric else 0.0
-    if len(ripening) >= MIN_RIPE_FOR_SIZE:
-        share = GREEN_OF_RIPE_WELL_SUPPORTED if well_supported else GREEN_OF_RIPE
+def green_fruit_floor(ripening: list[Spheroid], metric: bool, well_supported: bool = False,
+                      options: GreenFruitOptions = GreenFruitOptions()) -> float:
+    """Smallest green fruit diameter kept: ``options.min_diameter_m`` (metric scenes; 0 otherwise), raised to
+    ``of_ripe`` (``of_ripe_well_supported`` for a ``well_supported`` candidate) x the median diameter of the ripening
+    fruit when at least ``min_ripe_for_size`` were found."""
+    o = options
+    floor = o.min_diameter_m if metric else 0.0
+    if len(ripening) >= o.min_ripe_for_size:
+        share = o.of_ripe_well_supported if well_supported else o.of_ripe
         floor = max(floor, share * float(np.median([2 * s.equatorial_radius for s in ripening])))
     return floor
 
 
-def fruit_support(fruit: fruit_rules.FoundFruit, spacing: float) -> float:
+def fruit_support(fruit: FoundFruit, spacing: float) -> float:
     """The share of a wholly seen fruit's points that a found fruit carries (its points over
     :func:`~tomato_nerf.traits.fruit.expected_points`)."""
-    return len(fruit.indices) / fruit_rules.expected_points(fruit.spheroid, spacing)
+    return len(fruit.indices) / expected_points(fruit.spheroid, spacing)
 
 
-def green_fruit_kept(spheroid: Spheroid, support: float, ripening: list[Spheroid], metric: bool) -> bool:
+def green_fruit_kept(spheroid: Spheroid, support: float, ripening: list[Spheroid], metric: bool,
+                     options: GreenFruitOptions = GreenFruitOptions()) -> bool:
     """A green (leaf-coloured) candidate is a fruit when it is no smaller than :func:`green_fruit_floor` and not a
-    loose, thinly covered fit (``GREEN_MIN_SUPPORT``, ``GREEN_LOOSE_FIT``)."""
-    floor = green_fruit_floor(ripening, metric, well_supported=support >= GREEN_WELL_SUPPORTED)
+    loose, thinly covered fit (``options.min_support``, ``options.loose_fit``)."""
+    o = options
+    floor = green_fruit_floor(ripening, metric, well_supported=support >= o.well_supported, options=o)
     if 2 * spheroid.equatorial_radius < floor:
         return False
-    return not (support < GREEN_MIN_SUPPORT and spheroid.rms > GREEN_LOOSE_FIT * spheroid.equatorial_radius)
+    return not (support < o.min_support and spheroid.rms > o.loose_fit * spheroid.equatorial_radius)
+
+
+def green_method(options: GreenFruitOptions) -> str:
+    """Which green candidates ``options`` keep, for traits.json."""
+    o, n, share = options, fmt_number, fmt_share
+    return (
+        f"green fruit kept from {n(1000 * o.min_diameter_m)} mm (metric) and from {n(o.of_ripe)} of the median "
+        f"ripening fruit's diameter ({o.min_ripe_for_size} or more found; {n(o.of_ripe_well_supported)} for one "
+        f"carrying {share(o.well_supported)} of a whole fruit's points), not when a loose fit (RMS over "
+        f"{share(o.loose_fit)} of the radius) carries under {share(o.min_support)} of them; clusters that are not "
+        "round are dropped"
+    )
 
 
 def _plant_density(density: Density, frame: PlantFrame) -> Density:
@@ -226,12 +219,12 @@ def _plant_density(density: Density, frame: PlantFrame) -> Density:
     return lambda points: np.asarray(density(frame.to_cloud(points))) / frame.scale
 
 
-def _refined_on_field(found: list[tuple[str, Spheroid, np.ndarray]], density: Density
-                      ) -> tuple[list[tuple[str, Spheroid, np.ndarray]], list[str]]:
+def _refined_on_field(found: list[tuple[str, Spheroid, np.ndarray]], density: Density, options: FieldProbeOptions,
+                      fitting: SpheroidFitOptions) -> tuple[list[tuple[str, Spheroid, np.ndarray]], list[str]]:
     """Every fruit's spheroid refitted on the field where :func:`refine_spheroid` gives one."""
     refined, sources = [], []
     for name, spheroid, members in found:
-        on_field, outcome = refine_spheroid(density, spheroid)
+        on_field, outcome = refine_spheroid(density, spheroid, options, fitting)
         refined.append((name, on_field or spheroid, members))
         sources.append(outcome if on_field is not None else f"cloud ({outcome} in the field)")
     return refined, sources

@@ -9,23 +9,34 @@ from __future__ import annotations
 
 import csv
 import json
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any, Dict
 
-from tomato_nerf.traits import field_probe
-from tomato_nerf.traits.fruit import CLUSTER_METHOD
-from tomato_nerf.traits.measure import TraitsResult
+from tomato_nerf.traits.field_probe import field_method
+from tomato_nerf.traits.fruit import cluster_method
+from tomato_nerf.traits.measure import TraitsResult, green_method
+from tomato_nerf.traits.options import TraitsOptions
 from tomato_nerf.traits.plant_shape import HEIGHT_METHOD, HULL_METHOD, WIDTH_METHOD
 from tomato_nerf.traits.ripeness import HUE_METHOD
-from tomato_nerf.traits.segmentation import SEGMENTATION_METHOD
-from tomato_nerf.traits.trusses import TRUSS_METHOD
+from tomato_nerf.traits.segmentation import segmentation_method
+from tomato_nerf.traits.trusses import truss_method
 
-SPHEROID_METHOD = (
-    "spheroid (vertical polar axis) fitted to the fruit's points: equatorial diameter 2a, polar diameter 2c, "
-    "volume 4/3 pi a^2 c; with a trained run, refitted to the skin the field gives along "
-    f"{field_probe.DIRECTIONS} radial lines (where a head-on ray has lost {field_probe.SURFACE_FRACTION:.0%} of its "
-    "light; size_from 'field')"
-)
+
+def estimates(options: TraitsOptions) -> Dict[str, str]:
+    """How every trait was estimated, formatted from the ``options`` that ran (traits.json's ``estimates``)."""
+    return {
+        "all": "every trait is an estimate from the point cloud; none is a manual measurement",
+        "height": HEIGHT_METHOD,
+        "canopy_width": WIDTH_METHOD,
+        "convex_hull_volume": HULL_METHOD,
+        "fruit_segmentation": f"{segmentation_method(options.segmentation)}; {green_method(options.green)}",
+        "fruit_clusters": cluster_method(options.fruit),
+        "fruit_size_and_volume": "spheroid (vertical polar axis) fitted to the fruit's points: equatorial diameter "
+        f"2a, polar diameter 2c, volume 4/3 pi a^2 c; {field_method(options.field_probe)}",
+        "ripeness": HUE_METHOD,
+        "truss": truss_method(options.trusses),
+    }
 
 
 def unit_names(metric: bool) -> Dict[str, str]:
@@ -100,17 +111,8 @@ def traits_dict(result: TraitsResult, source: Dict[str, Any]) -> Dict[str, Any]:
         "truss_count": len({fruit.truss for fruit in result.fruit}),
         "fruit_by_usda_stage": stages,
         "fruit": fruit_rows(result),
-        "estimates": {
-            "all": "every trait is an estimate from the point cloud; none is a manual measurement",
-            "height": HEIGHT_METHOD,
-            "canopy_width": WIDTH_METHOD,
-            "convex_hull_volume": HULL_METHOD,
-            "fruit_segmentation": SEGMENTATION_METHOD,
-            "fruit_clusters": CLUSTER_METHOD,
-            "fruit_size_and_volume": SPHEROID_METHOD,
-            "ripeness": HUE_METHOD,
-            "truss": TRUSS_METHOD,
-        },
+        "estimates": estimates(result.options),
+        "options": asdict(result.options),
         "not_measured": {
             "leaf_area": "not estimated (needs a leaf segmentation and a surface; not done yet)",
             "stem_length": "not estimated (needs a stem skeleton; not done yet)",

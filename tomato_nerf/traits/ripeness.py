@@ -24,7 +24,8 @@ USDA_HUE_BOUNDS: tuple[tuple[float, str], ...] = (
 USDA_STAGES: tuple[str, ...] = tuple(stage for _, stage in USDA_HUE_BOUNDS)
 HUE_METHOD = (
     "USDA colour stage from the median CIELAB hue angle h_ab of the fruit's points (scikit-image rgb2lab, D65); "
-    "stage bounds (deg): green >= 108 > breakers >= 93 > turning >= 76 > pink >= 60 > light red >= 48 > red"
+    "stage bounds (deg): " + " > ".join(f"{stage} >= {bound:g}" for bound, stage in USDA_HUE_BOUNDS[:-1])
+    + f" > {USDA_HUE_BOUNDS[-1][1]}"
 )
 
 

@@ -18,6 +18,7 @@ from typing import Any, Callable, Dict, Optional
 import numpy as np
 
 from tomato_nerf.errors import InputError
+from tomato_nerf.traits.options import TraitsOptions
 
 
 def _matched_pairs(true: np.ndarray, radius: np.ndarray, found: np.ndarray) -> list:
@@ -66,16 +67,17 @@ def score_traits(traits: Dict[str, Any], truth: Dict[str, Any]) -> Dict[str, Any
 
 
 def traits_against_truth(cloud: Path, scene: Path, output_dir: Path, title: str,
-                         progress: Optional[Callable[[str], None]] = None, run_dir: Optional[Path] = None) -> Dict[str, Any]:
+                         progress: Optional[Callable[[str], None]] = None, run_dir: Optional[Path] = None,
+                         options: TraitsOptions = TraitsOptions()) -> Dict[str, Any]:
     """Measure ``cloud`` (in the scene's frame; fruit sized on ``run_dir``'s field when given) into ``output_dir``
-    (traits.json / .csv / .png) and score it against the synth scene's traits_truth.json:
+    (traits.json / .csv / .png) with ``options`` and score it against the synth scene's traits_truth.json:
     ``{"measured": traits, "against_truth": score}``. A cloud the traits cannot
     read (no fruit-coloured points) gives ``{"error": line}``: a reconstruction without fruit is a result, not a crash.
     """
     from tomato_nerf.traits.command import write_scene_traits
 
     try:
-        data = write_scene_traits(cloud, scene, output_dir, title, progress, run_dir)
+        data = write_scene_traits(cloud, scene, output_dir, title, progress, run_dir, options)
     except InputError as error:
         return {"error": str(error)}
     score = score_traits(data, json.loads((scene / "traits_truth.json").read_text()))

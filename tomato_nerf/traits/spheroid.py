@@ -17,6 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 from jaxtyping import Float
 
+from tomato_nerf.traits.options import SpheroidFitOptions
+
 
 @dataclass(frozen=True)
 class Spheroid:
@@ -80,11 +82,12 @@ def _jacobian(params: np.ndarray, points: np.ndarray) -> np.ndarray:
     return jac
 
 
-def fit_spheroid(points: Float[np.ndarray, "n 3"], robust: bool = True, max_points: int = 2000) -> Spheroid | None:
+def fit_spheroid(points: Float[np.ndarray, "n 3"], robust: bool = True,
+                 options: SpheroidFitOptions = SpheroidFitOptions()) -> Spheroid | None:
     """Best spheroid through ``points`` (at least 10), or None when no spheroid fits them.
 
     ``robust=False`` stops at the algebraic fit (cheap: for screening clusters); the robust refinement uses at
-    most ``max_points`` of the points (an even subsample).
+    most ``options.max_points`` of the points (an even subsample).
     """
     from scipy.optimize import least_squares
 
@@ -93,13 +96,14 @@ def fit_spheroid(points: Float[np.ndarray, "n 3"], robust: bool = True, max_poin
         return None
     origin, scale, local = _conditioned(points)
     start = _linear_start(local)
-    if start is None or not np.all(np.isfinite(start)) or max(start[3], start[4]) > 20:
+    if start is None or not np.all(np.isfinite(start)) or max(start[3], start[4]) > options.max_start_radius:
         return None  # no ellipsoid through them (a flat patch, a line)
     params = np.concatenate([start[:3], np.log(start[3:])])
     if robust:
-        sample = local[:: max(1, len(local) // max_points)]
+        sample = local[:: max(1, len(local) // options.max_points)]
         params = least_squares(
-            _residual, params, jac=_jacobian, args=(sample,), loss="soft_l1", f_scale=0.02, max_nfev=50
+            _residual, params, jac=_jacobian, args=(sample,), loss="soft_l1", f_scale=options.loss_scale,
+            max_nfev=options.max_evaluations,
         ).x
     a, c = np.exp(params[3:])
     rms = float(np.sqrt(np.mean(_residual(params, local) ** 2)))
@@ -120,7 +124,7 @@ def _sphere_jacobian(params: np.ndarray, points: np.ndarray) -> np.ndarray:
     return np.concatenate([jac[:, :3], jac[:, 3:4] + jac[:, 4:5]], axis=1)
 
 
-def fit_sphere(points: Float[np.ndarray, "n 3"], max_points: int = 2000) -> Spheroid | None:
+def fit_sphere(points: Float[np.ndarray, "n 3"], options: SpheroidFitOptions = SpheroidFitOptions()) -> Spheroid | None:
     """Best sphere through ``points`` (at least 10) as a :class:`Spheroid` with ``c = a``, or None.
 
     Linear start ``A |x|^2 + C x + D y + E z = 1``; then soft-L1 least squares on the radial residual ``|x - c| - r``
@@ -137,12 +141,12 @@ def fit_sphere(points: Float[np.ndarray, "n 3"], max_points: int = 2000) -> Sphe
         return None
     centre = -coef[1:] / (2 * coef[0])
     squared = (1.0 + coef[0] * float(centre @ centre)) / coef[0]
-    if squared <= 0 or squared > 400:
+    if squared <= 0 or squared > options.max_start_radius**2:
         return None
-    sample = local[:: max(1, len(local) // max_points)]
+    sample = local[:: max(1, len(local) // options.max_points)]
     params = least_squares(
         _sphere_residual, np.concatenate([centre, [0.5 * math.log(squared)]]), jac=_sphere_jacobian,
-        args=(sample,), loss="soft_l1", f_scale=0.02, max_nfev=50,
+        args=(sample,), loss="soft_l1", f_scale=options.loss_scale, max_nfev=options.max_evaluations,
     ).x
     radius = float(np.exp(params[3]))
     rms = float(np.sqrt(np.mean(_sphere_residual(params, local) ** 2)))
