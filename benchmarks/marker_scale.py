@@ -140,7 +140,7 @@ def linear_light_check(output: Path, marker_size: float, error: float) -> Option
     from tomato_nerf.capture.scale import ScaleOptions, marker_scale
     from tomato_nerf.capture.triangulation import frame_cameras
     from tomato_nerf.errors import InputError
-    from tomato_nerf.synth.render import srgb_to_linear
+    from tomato_nerf.synth.lighting import srgb_to_linear
 
     transforms = json.loads((output / "transforms.json").read_text())
     cameras = frame_cameras(transforms)

@@ -1,4 +1,4 @@
-"""No import circle between the files of ``tomato_nerf`` (issue 28).
+"""No import circle between the files of ``tomato_nerf``, and no file over :data:`MAX_LINES` lines (issue 28).
 
 Every module is parsed with :mod:`ast` (nothing is imported), and every import of a project module is an
 edge: at the top, under ``if TYPE_CHECKING:`` and inside functions alike (an import moved into a function
@@ -16,9 +16,10 @@ from typing import Dict, Iterator, List, Optional, Set
 
 PACKAGE = "tomato_nerf"
 ROOT = Path(__file__).resolve().parents[1]
+MAX_LINES = 400
+"""A module longer than this holds more than one job: split it (issue 28)."""
 
 KNOWN_CYCLES: List[Set[str]] = [
-    {"tomato_nerf.synth.marker", "tomato_nerf.synth.render", "tomato_nerf.synth.visibility"},
     # compare.py imports outputs.py inside a function; not part of the checks / data / models / synth split
     {"tomato_nerf.geometry.compare", "tomato_nerf.geometry.outputs"},
 ]
@@ -145,6 +146,12 @@ def test_cycles_are_found() -> None:
 def test_no_import_circle_between_files() -> None:
     found = [component for component in cycles(import_graph()) if component not in KNOWN_CYCLES]
     assert not found, "import circles: " + "; ".join(" <-> ".join(sorted(component)) for component in found)
+
+
+def test_no_module_over_max_lines() -> None:
+    lengths = {module: len(path.read_text(encoding="utf-8").splitlines()) for module, path in modules().items()}
+    long = {module: count for module, count in lengths.items() if count > MAX_LINES}
+    assert not long, f"modules over {MAX_LINES} lines: {long}"
 
 
 def report() -> None:

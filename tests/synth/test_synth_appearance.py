@@ -11,8 +11,9 @@ from PIL import Image
 from tomato_nerf.synth import make_scene
 from tomato_nerf.synth.appearance import specular
 from tomato_nerf.synth.cameras import orbit_cameras
+from tomato_nerf.synth.lighting import srgb_to_linear, sun_direction
 from tomato_nerf.synth.plant import build_plant
-from tomato_nerf.synth.render import PinholeGrid, cast, srgb_to_linear, sun_direction
+from tomato_nerf.synth.raycast import PinholeGrid, cast
 
 SCENE = dict(kind="tomato", views=3, res=32, seed=4, gt_points=2000, supersample=1)
 

@@ -7,7 +7,7 @@ import pytest
 
 from tomato_nerf.synth.cameras import fit_orbit_radius, look_at, PinholeCamera
 from tomato_nerf.synth.plant import KINDS, PART_FRUIT, build_plant
-from tomato_nerf.synth.render import PinholeGrid, cast
+from tomato_nerf.synth.raycast import PinholeGrid, cast
 
 PLANT = build_plant("tomato", seed=2)
 

@@ -76,7 +76,8 @@ def test_marker_is_not_plant_and_is_hidden_by_it(tmp_path, background):
     pixels whose centre ray meets the sheet before any plant surface, and on most of those."""
     from tomato_nerf.synth.cameras import fit_orbit_radius, orbit_cameras
     from tomato_nerf.synth.plant import build_plant
-    from tomato_nerf.synth.render import PinholeGrid, Renderer, cast
+    from tomato_nerf.synth.raycast import PinholeGrid, cast
+    from tomato_nerf.synth.render import Renderer
     from tomato_nerf.synth.surroundings import build_surroundings
 
     plant = build_plant("tomato", SEED)

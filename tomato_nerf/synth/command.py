@@ -9,7 +9,7 @@ from typing import Literal
 import tyro
 from typing_extensions import Annotated
 
-from tomato_nerf.synth.scene import SceneInfo
+from tomato_nerf.synth.scene_folder import SceneInfo
 
 
 @dataclass

@@ -29,7 +29,9 @@ import numpy as np
 from jaxtyping import Float
 
 from tomato_nerf.synth.cameras import PinholeCamera
+from tomato_nerf.synth.lighting import ShadowMap, sun_direction
 from tomato_nerf.synth.plant import Plant
+from tomato_nerf.synth.raycast import PinholeGrid, cast, coarse_camera
 
 MARKER_DICTIONARY = "DICT_4X4_50"  # the default of process-data's --marker-dictionary
 PAPER = np.array([0.86, 0.86, 0.84], dtype=np.float32)  # sRGB albedo of the print's white
@@ -135,17 +137,12 @@ def views_seeing_marker(marker: GroundMarker, plant: Plant, cameras: list[Pinhol
     A view sees it when the sheet's 4 corners project at least 1 px inside the frame and no pixel of it (one
     ray per pixel of a copy of the camera at most ``coarse_res`` px wide) is hidden by the plant.
     """
-    from tomato_nerf.synth.render import PinholeGrid, cast
-    from tomato_nerf.synth.visibility import _coarse
-
-    coarse = [_coarse(c, coarse_res) for c in cameras]
+    coarse = [coarse_camera(c, coarse_res) for c in cameras]
     groups = list(plant.groups().values())
     return _sheet_views(marker, [cast(groups, PinholeGrid(c, 1)).t for c in coarse], coarse)
 
 
 def _sheet_views(marker: GroundMarker, plant_t: list, cameras: list[PinholeCamera]) -> tuple[int, float]:
-    from tomato_nerf.synth.render import PinholeGrid
-
     seen, area = 0, 0.0
     corners = marker.sheet_corners()
     for camera, t_plant in zip(cameras, plant_t):
@@ -177,15 +174,12 @@ def place_marker(
     Candidates: 16 azimuths ``phi`` around the pot's axis (the origin) at two distances
     ``r = R_pot + sheet_half sqrt(2) + g``, ``g = 0.04`` and ``0.08`` m, turned by ``phi + 20 deg``. A
     candidate should lie in sunlight (every point of a 9 x 9 grid over the sheet lit in the plant's
-    :class:`~tomato_nerf.synth.render.ShadowMap`); its score is the number of views in which the whole
+    :class:`~tomato_nerf.synth.lighting.ShadowMap`); its score is the number of views in which the whole
     sheet is in the frame and unhidden (:func:`views_seeing_marker`), ties broken by the larger projected area.
     The scene then frames the cameras on the plant and the sheet together (``make_scene``), so views from the
     marker's side keep it in the frame too.
     """
-    from tomato_nerf.synth.render import PinholeGrid, ShadowMap, cast, sun_direction
-    from tomato_nerf.synth.visibility import _coarse
-
-    coarse = [_coarse(c, coarse_res) for c in cameras]
+    coarse = [coarse_camera(c, coarse_res) for c in cameras]
     groups = list(plant.groups().values())
     plant_t = [cast(groups, PinholeGrid(c, 1)).t for c in coarse]
     shadow = ShadowMap(plant, sun_direction(), 256)

@@ -1,184 +1,35 @@
-"""Exact CPU ray caster for the analytic plant: z-buffer over primitives, culled by projected bounds.
+"""Renders views of the analytic plant: first hits by exact CPU ray casting (:mod:`.raycast`), shaded under
+the scene's sun and sky (:mod:`.lighting`).
 
-For each primitive only the rays inside the image rectangle of its bounding sphere are intersected, so
-the cost grows with the area the plant covers, not with rays x primitives. Shading is Lambertian under
-a fixed sun (with a shadow map rendered once per scene) plus a sky term ``a + b n_z``; leaflets also
-let some sunlight through from behind. Nothing depends on the view except visibility, so a surface point
-has one colour from every camera (sheets: one per side), unless ``specular`` adds highlights on fruit.
-Colour is averaged over ``s x s`` sub-pixel rays in linear light; mask and depth come from the pixel-centre
-ray alone (``s`` odd), so they are exact.
+Nothing depends on the view except visibility, so a surface point has one colour from every camera (sheets:
+one per side), unless ``specular`` adds highlights on fruit. Colour is averaged over ``s x s`` sub-pixel rays
+in linear light; mask and depth come from the pixel-centre ray alone (``s`` odd), so they are exact.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
 from jaxtyping import Bool, Float, UInt8
 
 from tomato_nerf.synth import appearance
 from tomato_nerf.synth.cameras import PinholeCamera
-from tomato_nerf.synth.materials import Materials
+from tomato_nerf.synth.lighting import (
+    LEAF_TRANSMISSION,
+    SKY_BASE,
+    SKY_UP,
+    SUN_STRENGTH,
+    ShadowMap,
+    linear_to_srgb,
+    srgb_to_linear,
+    sun_direction,
+)
 from tomato_nerf.synth.marker import GroundMarker
+from tomato_nerf.synth.materials import Materials
 from tomato_nerf.synth.plant import Plant
+from tomato_nerf.synth.raycast import Hits, OffsetGrid, PinholeGrid, RayGrid, cast
 from tomato_nerf.synth.surroundings import Surroundings
-
-SUN_ELEVATION_DEG, SUN_AZIMUTH_DEG = 50.0, 35.0
-SUN_STRENGTH = 0.85
-SKY_BASE, SKY_UP = 0.30, 0.12
-LEAF_TRANSMISSION = 0.35
-
-
-def sun_direction() -> np.ndarray:
-    el, az = np.radians(SUN_ELEVATION_DEG), np.radians(SUN_AZIMUTH_DEG)
-    return np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
-
-
-def srgb_to_linear(c: np.ndarray) -> np.ndarray:
-    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
-
-
-def linear_to_srgb(c: np.ndarray) -> np.ndarray:
-    c = np.clip(c, 0.0, 1.0)
-    return np.where(c <= 0.0031308, 12.92 * c, 1.055 * c ** (1 / 2.4) - 0.055)
-
-
-class RayGrid(Protocol):
-    shape: tuple[int, int]
-
-    def rects(self, centers: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, ...]: ...
-
-    def rays_at(self, flat: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
-
-
-class PinholeGrid:
-    """Sub-pixel rays of one camera."""
-
-    def __init__(self, camera: PinholeCamera, supersample: int):
-        self.camera, self.s = camera, supersample
-        self.directions = camera.pixel_directions(supersample)
-        self.shape = self.directions.shape[:2]
-        self._flat = self.directions.reshape(-1, 3)
-
-    def rects(self, centers, radii):
-        return self.camera.sphere_rects(centers, radii, self.s)
-
-    def rays_at(self, flat):
-        return self.camera.position, self._flat[flat]
-
-
-class OrthoGrid:
-    """Parallel rays along ``-direction`` covering the disc of radius ``extent`` about ``center``."""
-
-    def __init__(self, center: np.ndarray, extent: float, direction: np.ndarray, size: int):
-        helper = np.array([1.0, 0.0, 0.0]) if abs(direction[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-        self.e1 = np.cross(direction, helper)
-        self.e1 /= np.linalg.norm(self.e1)
-        self.e2 = np.cross(direction, self.e1)
-        self.center, self.extent, self.direction = center, extent, direction
-        self.texel = 2.0 * extent / size
-        self.start = center + direction * (extent + 0.05)  # the plane the rays leave from
-        coord = (np.arange(size) + 0.5) * self.texel - extent
-        xx, yy = np.meshgrid(coord, coord)
-        self._origins = (self.start + xx[..., None] * self.e1 + yy[..., None] * self.e2).reshape(-1, 3)
-        self.shape = (size, size)
-
-    def coords(self, points):
-        """Grid (col, row) as floats and distance from the start plane."""
-        rel = points - self.start
-        x = (rel @ self.e1 + self.extent) / self.texel - 0.5
-        y = (rel @ self.e2 + self.extent) / self.texel - 0.5
-        return x, y, -(rel @ self.direction)
-
-    def rects(self, centers, radii):
-        x, y, _ = self.coords(np.asarray(centers))
-        r = radii / self.texel + 1.0
-        h, w = self.shape
-        c0, c1 = np.maximum(np.floor(x - r), 0), np.minimum(np.ceil(x + r) + 1, w)
-        r0, r1 = np.maximum(np.floor(y - r), 0), np.minimum(np.ceil(y + r) + 1, h)
-        return tuple(v.astype(np.int64) for v in (r0, r1, c0, c1))
-
-    def rays_at(self, flat):
-        return self._origins[flat], np.broadcast_to(-self.direction, (len(flat), 3))
-
-
-@dataclass
-class Hits:
-    t: Float[np.ndarray, "h w"]  # ray parameter of the first hit, inf on background
-    group: np.ndarray  # (h, w) int8 index into the group list, -1 on background
-    index: np.ndarray  # (h, w) int32 primitive within its group
-
-
-def _ray_primitive_pairs(r0, r1, c0, c1, width, prims):
-    """All (flat ray index, primitive) pairs inside the primitives' rectangles, without a Python loop."""
-    cols = np.maximum(c1 - c0, 0)
-    counts = np.maximum(r1 - r0, 0) * cols
-    counts_p = counts[prims]
-    prim = np.repeat(prims, counts_p)
-    start = np.cumsum(counts_p) - counts_p
-    k = np.arange(len(prim)) - np.repeat(start, counts_p)
-    cw = cols[prim]
-    return (r0[prim] + k // cw) * width + (c0[prim] + k % cw), prim
-
-
-def cast(groups: list, grid: RayGrid, budget: int = 2_000_000) -> Hits:
-    """First hit of every ray of ``grid`` with the primitives of ``groups`` (z-buffer).
-
-    Every primitive is tested only against the rays in the image rectangle of its bounding sphere; the
-    (ray, primitive) pairs are intersected in batches of at most ``budget`` and the nearest hit per ray wins.
-    """
-    h, w = grid.shape
-    found_t, found_ray, found_group, found_index = [], [], [], []
-    for gi, group in enumerate(groups):
-        centers, radii = group.bounding_spheres()
-        r0, r1, c0, c1 = grid.rects(centers, radii)
-        counts = np.maximum(r1 - r0, 0) * np.maximum(c1 - c0, 0)
-        prims = np.flatnonzero(counts)
-        # Split the primitives so that each batch holds at most ``budget`` pairs (one primitive at least).
-        batch_of = np.cumsum(counts[prims]) // budget
-        for b in np.unique(batch_of):
-            ray, prim = _ray_primitive_pairs(r0, r1, c0, c1, w, prims[batch_of == b])
-            origin, dirs = grid.rays_at(ray)
-            t = group.intersect(prim, origin, dirs)
-            hit = np.isfinite(t)
-            found_t.append(t[hit])
-            found_ray.append(ray[hit])
-            found_index.append(prim[hit])
-            found_group.append(np.full(int(hit.sum()), gi, dtype=np.int8))
-    t_buf = np.full(h * w, np.inf)
-    g_buf = np.full(h * w, -1, dtype=np.int8)
-    i_buf = np.zeros(h * w, dtype=np.int32)
-    if found_t:
-        t, ray = np.concatenate(found_t), np.concatenate(found_ray)
-        order = np.lexsort((t, ray))  # by ray, nearest first
-        ray_sorted = ray[order]
-        first = order[np.r_[True, ray_sorted[1:] != ray_sorted[:-1]]] if len(ray) else order
-        t_buf[ray[first]] = t[first]
-        g_buf[ray[first]] = np.concatenate(found_group)[first]
-        i_buf[ray[first]] = np.concatenate(found_index)[first]
-    return Hits(t_buf.reshape(h, w), g_buf.reshape(h, w), i_buf.reshape(h, w))
-
-
-class ShadowMap:
-    """Depth map of the plant seen from the sun (orthographic); 3x3 percentage-closer filtering."""
-
-    def __init__(self, plant: Plant, direction: np.ndarray, size: int = 512):
-        center, radius = plant.bounding_sphere()
-        self.grid = OrthoGrid(center, radius, direction, size)
-        self.depth = cast(list(plant.groups().values()), self.grid).t
-        self.bias = 1.5 * self.grid.texel + 0.002
-
-    def visibility(self, points: Float[np.ndarray, "n 3"]) -> Float[np.ndarray, " n"]:
-        x, y, d = self.grid.coords(points)
-        col, row = np.round(x).astype(int), np.round(y).astype(int)
-        h, w = self.depth.shape
-        lit = np.zeros(len(points))
-        for dr in (-1, 0, 1):
-            for dc in (-1, 0, 1):
-                rr, cc = np.clip(row + dr, 0, h - 1), np.clip(col + dc, 0, w - 1)
-                lit += d <= self.depth[rr, cc] + self.bias
-        return lit / 9.0
 
 
 class EnvironmentMap:
@@ -241,22 +92,6 @@ class Render:
     rgb: UInt8[np.ndarray, "h w 3"]
     mask: Bool[np.ndarray, "h w"]
     depth: Float[np.ndarray, "h w"]  # z-depth in metres, 0 on background
-
-
-class OffsetGrid:
-    """The rays of ``grid`` in the frame of a plant standing at ``offset`` (a neighbour): origins shifted by
-    ``-offset``; the ray parameter ``t`` is the same in both frames, so hits compare directly."""
-
-    def __init__(self, grid: RayGrid, offset: np.ndarray):
-        self.grid, self.offset = grid, np.asarray(offset, dtype=float)
-        self.shape = grid.shape
-
-    def rects(self, centers, radii):
-        return self.grid.rects(np.asarray(centers) + self.offset, radii)
-
-    def rays_at(self, flat):
-        origin, dirs = self.grid.rays_at(flat)
-        return origin - self.offset, dirs
 
 
 class PlantShading:

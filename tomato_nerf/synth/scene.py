@@ -16,10 +16,8 @@ Folder layout (written to a temporary folder next to ``output`` and renamed into
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import time
-from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable, Optional
 
@@ -27,103 +25,30 @@ import cv2
 import numpy as np
 from PIL import Image
 
+from tomato_nerf.checks.before_training import check_written_scene
 from tomato_nerf.errors import InputError
 from tomato_nerf.progress import CONSOLE
-from tomato_nerf.checks.before_training import check_written_scene
 from tomato_nerf.staging import staged_dir
 from tomato_nerf.synth.appearance import exposure_gains
-from tomato_nerf.synth.cameras import CameraPath, PinholeCamera, fit_orbit_radius, orbit_cameras, path_cameras
+from tomato_nerf.synth.cameras import CameraPath, fit_orbit_radius, orbit_cameras, path_cameras
 from tomato_nerf.synth.marker import MARKER_DICTIONARY, MAX_MARKER_SIZE, dictionary_size, place_marker, views_seeing_marker
-from tomato_nerf.synth.plant import KINDS, PART_NAMES, Plant, build_plant
-from tomato_nerf.synth.render import Renderer, sun_direction
+from tomato_nerf.synth.plant import KINDS, build_plant
+from tomato_nerf.synth.render import Renderer
+from tomato_nerf.synth.scene_folder import (
+    FRAME_FILE,
+    TEST_EVERY,
+    SceneInfo,
+    read_scene_json,
+    write_preview,
+    write_scene_json,
+    write_transforms,
+)
 from tomato_nerf.synth.surface_points import sample_surface, write_ply
 from tomato_nerf.synth.surroundings import BACKGROUNDS, TEXTURES, build_surroundings
 from tomato_nerf.synth.truth import TRUTH_FILE, write_truth
 from tomato_nerf.synth.video import VIDEO_FILE, VideoWriter
-from tomato_nerf.synth.visibility import neighbour_visibility
 
-GENERATOR = "tomato-nerf synth"
-TEST_EVERY = 8  # every 8th view (0, 8, 16, ...) is a test view, as in the paper's 7/8 : 1/8 split
-FRAME_FILE = "frame_{:05d}.png"
-
-
-@dataclass
-class SceneInfo:
-    """Where a synthetic scene lies and what is in it (also stored in ``scene.json``)."""
-
-    path: Path
-    kind: str
-    seed: int
-    views: int
-    res: int
-    fov_deg: float
-    elevation_deg: float
-    plant_height: float  # m, ground (pot base, z = 0) to the highest point
-    bbox_min: list[float]  # plant and pot, m
-    bbox_max: list[float]
-    orbit_center: list[float]
-    orbit_radius: float  # m, horizontal
-    camera_height: float  # m above the ground
-    fruit_count: int
-    train_indices: list[int] = field(default_factory=list)
-    test_indices: list[int] = field(default_factory=list)
-    seconds: float = 0.0
-    specular: bool = False  # Blinn-Phong highlights on fruit (view-dependent)
-    exposure_drift: bool = False  # per-frame exposure / white-balance gains (scene.json 'exposure_gains')
-    background: str = "infinity"  # 'infinity': direction-only environment; 'near': floor, walls, neighbours
-    background_texture: str = "random"  # near only: 'random' (solid noise) or 'regular' (periodic, copies of the target)
-    wobble: float = 0.0  # m, amplitude of the smooth hand-held height / radius variation (cameras.wobble_offsets)
-    video: bool = False  # video.mp4 written (frame k = view k)
-
-    @property
-    def images_dir(self) -> Path:
-        return self.path / "images"
-
-    @property
-    def masks_dir(self) -> Path:
-        return self.path / "masks"
-
-    @property
-    def depth_dir(self) -> Path:
-        return self.path / "depth"
-
-    @property
-    def transforms(self) -> Path:
-        return self.path / "transforms.json"
-
-    @property
-    def gt_points(self) -> Path:
-        return self.path / "gt_points.ply"
-
-    @property
-    def scene_json(self) -> Path:
-        return self.path / "scene.json"
-
-    @property
-    def preview(self) -> Path:
-        return self.path / "preview.png"
-
-    @property
-    def video_path(self) -> Path:
-        return self.path / VIDEO_FILE
-
-    @classmethod
-    def load(cls, path: Path) -> "SceneInfo":
-        """Read a scene written by :func:`make_scene`."""
-        path = Path(path)
-        meta = _read_marker(path)
-        if meta is None:
-            raise InputError("not a synthetic scene folder (no scene.json written by 'tomato-nerf synth')", path=path)
-        names = cls.__dataclass_fields__
-        return cls(path=path, **{k: v for k, v in meta.items() if k in names and k != "path"})
-
-
-def _read_marker(path: Path) -> Optional[dict]:
-    try:
-        meta = json.loads((path / "scene.json").read_text())
-    except (OSError, ValueError):
-        return None
-    return meta if isinstance(meta, dict) and meta.get("generator") == GENERATOR else None
+__all__ = ["FRAME_FILE", "SceneInfo", "make_scene", "validate"]
 
 
 def validate(
@@ -179,7 +104,7 @@ def validate(
     if output.exists() or output.is_symlink():
         if not output.is_dir():
             raise InputError("output exists and is not a folder", path=output, fix="choose a new folder name")
-        if any(output.iterdir()) and _read_marker(output) is None:
+        if any(output.iterdir()) and read_scene_json(output) is None:
             raise InputError(
                 "output folder exists, is not empty and is not an earlier synth scene",
                 path=output,
@@ -297,12 +222,12 @@ def make_scene(
             writer.close()  # before the folder is renamed into place
         test = [k for k in range(views) if k % TEST_EVERY == 0]
         train = [k for k in range(views) if k % TEST_EVERY != 0]
-        _write_transforms(tmp / "transforms.json", cameras, train, test)
+        write_transforms(tmp / "transforms.json", cameras, train, test)
         # the checks ns-train runs; a scene too small to train (tests use 2-3 views) is written with a warning
         check_written_scene(tmp, output, fatal=False, console=CONSOLE)
         write_ply(tmp / "gt_points.ply", cloud)
         write_truth(tmp / TRUTH_FILE, plant)
-        _write_preview(tmp / "preview.png", [tiles[k] for k in sorted(tiles)])
+        write_preview(tmp / "preview.png", [tiles[k] for k in sorted(tiles)])
         info = SceneInfo(
             path=output,
             kind=kind,
@@ -330,104 +255,7 @@ def make_scene(
         info.seconds = time.perf_counter() - start
         if marker is not None:
             marker = dict(marker.describe(), views_seeing_whole_sheet=views_seeing_marker(marker, plant, cameras)[0])
-        _write_scene_json(tmp / "scene.json", info, plant, cloud, supersample, height_jitter, surroundings, gains, cameras, marker)
+        write_scene_json(tmp / "scene.json", info, plant, cloud, supersample, height_jitter, surroundings, gains, cameras, marker)
     return info
 
 
-def _write_transforms(path: Path, cameras: list[PinholeCamera], train: list[int], test: list[int]) -> None:
-    cam = cameras[0]
-    frames = [
-        {
-            "file_path": f"images/{FRAME_FILE.format(k)}",
-            "mask_path": f"masks/{FRAME_FILE.format(k)}",
-            "depth_file_path": f"depth/{FRAME_FILE.format(k)}",
-            "transform_matrix": c.c2w.tolist(),
-        }
-        for k, c in enumerate(cameras)
-    ]
-    test_files = [frames[k]["file_path"] for k in test]
-    meta = {
-        "camera_model": "OPENCV",
-        "fl_x": cam.fx,
-        "fl_y": cam.fy,
-        "cx": cam.cx,
-        "cy": cam.cy,
-        "w": cam.width,
-        "h": cam.height,
-        "k1": 0.0,
-        "k2": 0.0,
-        "p1": 0.0,
-        "p2": 0.0,
-        "frames": frames,
-        "train_filenames": [frames[k]["file_path"] for k in train],
-        # nerfstudio asks for the "val" split during training and "test" in ns-eval: same views for both.
-        "val_filenames": test_files,
-        "test_filenames": test_files,
-        # synthetic scenes are metric (process-data writes the same field from a marker or a known length;
-        # absent = relative units)
-        "metric_scale": {"metres_per_unit": 1.0, "uncertainty": 0.0, "source": "synthetic"},
-    }
-    path.write_text(json.dumps(meta, indent=2))
-
-
-def _write_scene_json(
-    path: Path,
-    info: SceneInfo,
-    plant: Plant,
-    cloud,
-    supersample: int,
-    height_jitter: float,
-    surroundings=None,
-    gains=None,
-    cameras=(),
-    marker: Optional[dict] = None,
-) -> None:
-    lo, hi = plant.aabb(include_pot=False)
-    meta = {"generator": GENERATOR, "format_version": 1}
-    meta.update({k: v for k, v in asdict(info).items() if k != "path"})
-    radii = np.array([f.radii[0] for f in plant.fruit_info]) if plant.fruit_info else np.zeros(0)
-    meta.update(
-        {
-            "units": "metres",
-            "up": [0.0, 0.0, 1.0],
-            "supersample": supersample,
-            "height_jitter": height_jitter,
-            "stem_top": plant.stem_top,
-            "canopy_bbox_min": lo.tolist(),
-            "canopy_bbox_max": hi.tolist(),
-            "look_at": info.orbit_center,
-            "test_every": TEST_EVERY,
-            "depth": {"file_format": "uint16 png", "unit_scale_factor": 1e-3, "kind": "z-depth along the camera axis"},
-            "gt_points": {"file": "gt_points.ply", "count": int(len(cloud.points)), "colors": "albedo (unlit)", "parts": {str(k): v for k, v in PART_NAMES.items()}},
-            "fruit_radius_mean": float(radii.mean()) if len(radii) else 0.0,
-            "fruit": [asdict(f) for f in plant.fruit_info],
-            "pot": {
-                "height": float(plant.pot.height[0]),
-                "radius_bottom": float(plant.pot.r_bottom[0]),
-                "radius_top": float(plant.pot.r_top[0]),
-                "soil_z": float(plant.soil.centers[0, 2]),
-            },
-            "sun_direction": sun_direction().tolist(),
-        }
-    )
-    if surroundings is not None:
-        meta["surroundings"] = surroundings.describe()
-        meta["surroundings"]["visibility"] = neighbour_visibility(plant, surroundings, list(cameras))
-    if info.video:
-        meta["video_file"] = {"file": VIDEO_FILE, "frames": info.views, "frame_to_view": "frame k (0-based) = view k = images/frame_{k:05d}.png"}
-    if gains is not None:
-        meta["exposure_gains"] = gains.tolist()  # per frame, linear RGB multipliers
-    if marker is not None:
-        meta["marker"] = marker  # the printed marker's true corners (metres, scene frame), see synth/marker.py
-    path.write_text(json.dumps(meta, indent=2))
-
-
-def _write_preview(path: Path, tiles: list[np.ndarray], columns: int = 4) -> None:
-    """Contact sheet: up to 8 views in rows of ``columns``, each tile at least 128 px (nearest upscaling)."""
-    h = tiles[0].shape[0]
-    scale = max(1, int(np.ceil(128 / h)))
-    tiles = [t.repeat(scale, 0).repeat(scale, 1) for t in tiles]
-    while len(tiles) % columns:
-        tiles.append(np.full_like(tiles[0], 255))
-    rows = [np.concatenate(tiles[i : i + columns], axis=1) for i in range(0, len(tiles), columns)]
-    Image.fromarray(np.concatenate(rows, axis=0)).save(path)

@@ -14,16 +14,10 @@ from jaxtyping import Int
 
 from tomato_nerf.synth.cameras import PinholeCamera
 from tomato_nerf.synth.plant import Plant
-from tomato_nerf.synth.render import OffsetGrid, PinholeGrid, cast
+from tomato_nerf.synth.raycast import OffsetGrid, PinholeGrid, cast, coarse_camera
 from tomato_nerf.synth.surroundings import Surroundings
 
 VISIBILITY_RES = 64
-
-
-def _coarse(camera: PinholeCamera, res: int) -> PinholeCamera:
-    scale = min(1.0, res / camera.width)
-    w, h = max(1, round(camera.width * scale)), max(1, round(camera.height * scale))
-    return PinholeCamera(w, h, camera.fx * scale, camera.fy * scale, camera.cx * scale, camera.cy * scale, camera.c2w)
 
 
 def owners(plant: Plant, surroundings: Surroundings, camera: PinholeCamera) -> Int[np.ndarray, "h w"]:
@@ -57,7 +51,7 @@ def neighbour_visibility(
     n = len(surroundings.neighbours)
     visible, behind, largest = np.zeros(n, int), np.zeros(n, int), np.zeros(n)
     for camera in cameras:
-        owner = owners(plant, surroundings, _coarse(camera, res))
+        owner = owners(plant, surroundings, coarse_camera(camera, res))
         fractions = np.bincount(owner.reshape(-1) + 1, minlength=n + 2)[2:] / owner.size
         to_target = centre[:2] - camera.position[:2]
         for k, nb in enumerate(surroundings.neighbours):
