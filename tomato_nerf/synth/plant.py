@@ -14,7 +14,8 @@ from typing import Callable, Literal
 
 import numpy as np
 
-from tomato_nerf.synth.primitives import Capsules, Discs, Ellipsoids, Frustums, Leaflets
+from tomato_nerf.synth.primitives import Capsules, Ellipsoids
+from tomato_nerf.synth.sheets import Discs, Frustums, Leaflets
 
 PlantKind = Literal["tomato", "cherry"]
 
