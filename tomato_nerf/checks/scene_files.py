@@ -156,6 +156,8 @@ def _is_number(value: Any) -> bool:
 
 
 def frame_intrinsics(meta: Dict[str, Any], frame: Dict[str, Any], index: int, transforms: Path) -> Dict[str, float]:
+    """``fl_x fl_y cx cy w h`` of frame ``index`` (its own values over the global ones); InputError when one is
+    missing, not a finite number, or (focal lengths, sizes) not positive."""
     values: Dict[str, float] = {}
     for key in INTRINSIC_KEYS:
         value = frame.get(key, meta.get(key))
