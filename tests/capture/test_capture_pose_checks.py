@@ -332,6 +332,8 @@ def test_greenhouse_capture_gets_right_poses_or_one_error_line(texture: str, gre
         print(greenhouse.path.name, scored.row())
         assert scored.fraction_ok >= 0.9, scored.row()
         assert "SfM attempt" in result.stdout
+        lines = json.loads((output / "process_data.json").read_text())["summary"]["sfm_attempts"]
+        assert sum(line.endswith(" (kept)") for line in lines) == 1, lines  # one line per attempt, the kept one marked
     else:
         assert result.returncode == 2, result.stderr[-2000:]
         lines = result.stderr.strip().splitlines()
