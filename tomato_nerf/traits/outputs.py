@@ -39,6 +39,11 @@ def estimates(options: TraitsOptions) -> Dict[str, str]:
     }
 
 
+def options_dict(options: TraitsOptions) -> Dict[str, Any]:
+    """``options`` as traits.json writes them: a dict per stage, tuples as lists."""
+    return json.loads(json.dumps(asdict(options)))
+
+
 def unit_names(metric: bool) -> Dict[str, str]:
     """Key suffixes / unit names: length (plant), size (fruit), volume (fruit), hull volume."""
     if metric:
@@ -112,7 +117,7 @@ def traits_dict(result: TraitsResult, source: Dict[str, Any]) -> Dict[str, Any]:
         "fruit_by_usda_stage": stages,
         "fruit": fruit_rows(result),
         "estimates": estimates(result.options),
-        "options": asdict(result.options),
+        "options": options_dict(result.options),
         "not_measured": {
             "leaf_area": "not estimated (needs a leaf segmentation and a surface; not done yet)",
             "stem_length": "not estimated (needs a stem skeleton; not done yet)",
