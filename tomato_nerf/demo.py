@@ -16,6 +16,7 @@ from typing import Literal
 
 from rich.table import Table
 
+from tomato_nerf.checks.output_dir import check_output_dir
 from tomato_nerf.errors import InputError
 from tomato_nerf.progress import CONSOLE, progress_bar
 from tomato_nerf.staging import retarget_paths, staged_dir
@@ -53,8 +54,6 @@ class Demo:
                 "--views >= 8, --res >= 16, --iterations >= 1, --rays-per-batch >= 1 and --num-points >= 100 are needed"
             )
         from nerfstudio.configs.method_configs import all_methods
-
-        from tomato_nerf.checks.output_dir import check_output_dir
 
         if self.method not in all_methods:
             raise InputError(f"unknown method {self.method!r}", fix=f"use one of {', '.join(sorted(all_methods))}")

@@ -10,6 +10,7 @@ from typing import Dict, Literal, Optional
 import tyro
 from typing_extensions import Annotated
 
+from tomato_nerf.checks.output_dir import check_output_dir
 from tomato_nerf.errors import InputError
 
 
@@ -56,7 +57,6 @@ class Batch:
         from nerfstudio.configs.method_configs import all_methods
 
         from tomato_nerf.batch.manifest import load_manifest
-        from tomato_nerf.checks.output_dir import check_output_dir
 
         if (self.parallel is not None and self.parallel < 1) or self.num_points < 100 or self.budget_s <= 0:
             raise InputError("--parallel >= 1, --num-points >= 100 and --budget-s > 0 are needed")

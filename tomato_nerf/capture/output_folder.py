@@ -9,6 +9,7 @@ import json
 from pathlib import Path
 from typing import Any, Dict
 
+from tomato_nerf.checks.output_dir import check_output_dir as check_writable
 from tomato_nerf.errors import InputError
 
 RECORD_NAME = "process_data.json"
@@ -21,8 +22,6 @@ def check_output_dir(output_dir: Path, source: Dict[str, Any], overwrite: bool) 
     A folder is reusable when it is absent, empty, or a scene this command made from the same
     ``source`` (same input path and kind): re-running then replaces it.
     """
-    from tomato_nerf.checks.output_dir import check_output_dir as check_writable
-
     if output_dir.exists() and not output_dir.is_dir():
         raise InputError("exists and is not a folder", path=output_dir, fix="choose another --output-dir")
     check_writable(output_dir)  # a file in the way of a parent folder, or no permission: said before any work

@@ -8,6 +8,7 @@ from pathlib import Path
 import tyro
 from typing_extensions import Annotated
 
+from tomato_nerf.checks.output_dir import check_output_dir
 from tomato_nerf.geometry.compare import CompareOptions, ComparisonResult, compare_files
 
 
@@ -30,7 +31,6 @@ class Compare(CompareOptions):
 
     def main(self) -> ComparisonResult:
         from tomato_nerf.progress import spinner
-        from tomato_nerf.checks.output_dir import check_output_dir
 
         check_output_dir(self.output_dir)  # before the (slow) comparison, not after it
 
