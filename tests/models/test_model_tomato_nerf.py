@@ -121,15 +121,24 @@ def test_ns_export_pointcloud_lies_on_the_true_surface_and_holds_no_background(t
 
 @pytest.mark.slow
 def test_ns_eval_reports_metrics_averaged_over_the_four_scales(trained_tomato_nerf, tmp_path):
+    """The mean over the 4 scales, a PSNR that 120 steps reach with margin, and the plant and the background
+    scored apart with the right masks. The full image's MSE is the pixel-weighted mean of the two regions', so
+    its PSNR lies between theirs; the plant, the harder region, scores well below the backdrop at the two finer
+    scales: swapped plant and background masks swap the two and fail, both regions scored on the whole image fail.
+    Measured on the 32 px scene after 120 steps (ns-train's seed): PSNR 25.3 dB; plant / full / background
+    19.5 / 23.2 / 24.3 dB at 1x, 22.4 / 25.2 / 26.1 dB at 2x; plant 23.1 dB over the scales."""
     metrics = ns_eval(trained_tomato_nerf, tmp_path / "eval.json")
     assert {"psnr_1x", "psnr_2x", "psnr_4x", "psnr_8x"} <= set(metrics)
     per_scale = [metrics[f"psnr_{s}x"] for s in (1, 2, 4, 8)]
-    assert metrics["psnr"] == pytest.approx(np.mean(per_scale), rel=1e-4) and metrics["psnr"] > 15.0
+    assert metrics["psnr"] == pytest.approx(np.mean(per_scale), rel=1e-4) and metrics["psnr"] > 20.0, metrics["psnr"]
     # the plant and the background scored apart at every scale (the scene has masks), beside the full image
     for region in ("plant", "background"):
         assert {f"psnr_{region}_{s}x" for s in (1, 2, 4, 8)} <= set(metrics)
         assert f"ssim_{region}" in metrics and f"lpips_{region}_1x" in metrics
-        assert 10.0 < metrics[f"psnr_{region}"] < 60.0
+    for scale in (1, 2):
+        plant, full, background = (metrics[f"psnr{region}_{scale}x"] for region in ("_plant", "", "_background"))
+        assert plant + 2.0 < background and plant < full < background, (scale, plant, full, background)
+    assert metrics["psnr_plant"] > 18.0, metrics["psnr_plant"]
 
 
 @pytest.mark.slow
