@@ -87,12 +87,26 @@ def trained_tiny_nerf(tiny_plant_scene, tmp_path_factory) -> Path:
 
 
 @pytest.mark.slow
-def test_ns_eval_writes_psnr_ssim_lpips(trained_tiny_nerf, tmp_path):
-    """LPIPS is always reported (its weights are fetched at install and a missing file fails loudly), so a
-    missing key fails here instead of being skipped."""
+def test_ns_eval_scores_the_trained_checkpoint_on_the_held_out_views(trained_tiny_nerf, tmp_path):
+    """ns-eval's PSNR is that of the saved checkpoint on the test views: it equals the mean PSNR of rendering them
+    in-process from the same checkpoint (catches ns-eval scoring other images, another background, other cameras
+    or a metric of its own), and lies above 12.5 dB. LPIPS is always reported (its weights are
+    fetched at install and a missing file fails loudly), so a missing key fails here instead of being skipped.
+    Measured: ns-eval 13.54 dB, in-process 13.54 dB (30 ns-train steps stay below the best constant colour,
+    14.2 dB, which the in-process training test above asks for instead)."""
+    from nerfstudio.utils.eval_utils import eval_setup
+
     metrics = ns_eval(trained_tiny_nerf, tmp_path / "eval.json")
-    assert {"psnr", "ssim", "lpips"} <= set(metrics) and 5.0 < metrics["psnr"] < 60.0
-    assert 0.0 < metrics["lpips"] < 1.0
+    assert {"psnr", "ssim", "lpips"} <= set(metrics) and 0.0 < metrics["lpips"] < 1.0
+    _, pipeline, _, _ = eval_setup(trained_tiny_nerf, test_mode="test")
+    held_out = pipeline.datamanager.eval_dataset
+    blend = pipeline.model.renderer_rgb.blend_background
+    images = [blend(held_out[i]["image"])[..., :3] for i in range(len(held_out))]
+    model = pipeline.model
+    with torch.no_grad():  # ns-eval's PSNR: the mean over the views of each view's
+        rendered = [model.get_outputs_for_camera(held_out.cameras[i : i + 1].to(model.device))["rgb"] for i in range(len(held_out))]
+    in_process = float(torch.stack([-10 * torch.log10(torch.mean((rgb - image) ** 2)) for rgb, image in zip(rendered, images)]).mean())
+    assert metrics["psnr"] == pytest.approx(in_process, abs=0.05) and metrics["psnr"] > 12.5, (metrics, in_process)
 
 
 @pytest.mark.slow
