@@ -98,8 +98,7 @@ def measure_traits(
     normals = None if normals is None else np.asarray(normals, dtype=np.float64).reshape(-1, 3)[finite]
     if len(points) < options.cloud.min_points:
         raise InputError(f"the cloud has {len(points)} usable points; traits need at least {options.cloud.min_points}",
-                         path=source,
-                         fix="export more points (ns-export pointcloud --num-points 200000)")
+                         path=source, fix="export more points (ns-export pointcloud --num-points 200000)")
     say("removing outliers")
     keep = statistical_outlier_mask(points, options.cloud.outlier_neighbours, options.cloud.outlier_std)
     cloud_points, colours = points[keep], colours[keep]
