@@ -25,6 +25,9 @@ from tomato_nerf.capture.sfm_steps import SfmOptions
 from tomato_nerf.capture.triangulation import FrameCamera, frame_cameras, triangulate
 from tomato_nerf.errors import InputError
 
+SCALE_TOLERANCE = 0.002
+"""Relative scale error the README claims for one marker (0.2 %); the measured errors here are 0.01 % or less."""
+
 
 @pytest.fixture(scope="module")
 def marker_scene(tmp_path_factory):
@@ -122,11 +125,12 @@ def test_small_markers_sides_are_not_pulled_towards_opencvs_corners(tmp_path: Pa
 
 
 @pytest.mark.parametrize("sfm_scale", [0.21, 3.7])
-def test_markers_give_metres_per_unit_within_1_percent(marker_scene, sfm_scale: float):
+def test_markers_give_metres_per_unit_within_0_2_percent(marker_scene, sfm_scale: float):
+    """The README's 0.2 % (measured here: +0.010 % at both SfM scales)."""
     transforms = as_if_from_sfm(marker_scene.transforms, sfm_scale, seed=int(sfm_scale * 10))
     scale = measure_scale(marker_scene.image_dir, transforms, ScaleOptions(marker_size=0.10))
     assert scale is not None and scale.source == "aruco"
-    assert abs(scale.metres_per_unit * sfm_scale - 1) < 0.01
+    assert abs(scale.metres_per_unit * sfm_scale - 1) < SCALE_TOLERANCE, scale.metres_per_unit * sfm_scale - 1
     assert scale.markers == 2 and scale.observations == 2 * 4 * 8  # every corner of both markers in every view
     assert 0 < scale.uncertainty < 0.005
     assert abs(scale.metres_per_unit * sfm_scale - 1) < 5 * scale.uncertainty + 1e-3  # the uncertainty is honest
@@ -139,7 +143,7 @@ def test_apriltag_36h11(tmp_path: Path):
     transforms = as_if_from_sfm(scene.transforms, 2.0)
     scale = measure_scale(scene.image_dir, transforms, ScaleOptions(marker_size=0.15, marker_dictionary="DICT_APRILTAG_36h11"))
     assert scale.source == "apriltag" and scale.markers == 1
-    assert abs(scale.metres_per_unit * 2.0 - 1) < 0.01
+    assert abs(scale.metres_per_unit * 2.0 - 1) < SCALE_TOLERANCE, scale.metres_per_unit * 2.0 - 1  # measured +0.006 %
 
 
 def test_known_length_between_two_picked_points(marker_scene):
@@ -157,7 +161,7 @@ def test_known_length_between_two_picked_points(marker_scene):
     pixels = resolve_point_pairs(options.known_length_points, names, names, (320, 240), (320, 240))
     scale = measure_scale(marker_scene.image_dir, transforms, options, pixels)
     assert scale.source == "known-length" and scale.uncertainty is not None
-    assert abs(scale.metres_per_unit * 0.5 - 1) < 0.01
+    assert abs(scale.metres_per_unit * 0.5 - 1) < SCALE_TOLERANCE, scale.metres_per_unit * 0.5 - 1  # measured -0.006 %
 
 
 def test_known_length_points_by_source_name_are_resized_with_the_frame():
@@ -233,7 +237,7 @@ def test_known_length_points_naming_no_frame_fail_before_sfm(tmp_path: Path, mar
 
 def test_process_data_writes_a_metric_scene(tmp_path: Path, marker_scene):
     """Real SfM on the 8 views, then --marker-size 0.10: poses, sparse points, sparse depth and the COLMAP
-    model in metres (camera distances and depths as in the metric truth, within 1 %)."""
+    model in metres (camera distances and depths as in the metric truth, within SCALE_TOLERANCE)."""
     import pycolmap
 
     output = tmp_path / "scene"
@@ -255,7 +259,7 @@ def test_process_data_writes_a_metric_scene(tmp_path: Path, marker_scene):
         centres = np.array([poses[name][:3, 3] for name in names])
         return np.linalg.norm(centres[:, None] - centres[None], axis=-1)[np.triu_indices(len(names), 1)]
 
-    assert np.median(distances(recovered) / distances(true)) == pytest.approx(1.0, abs=0.01)
+    assert np.median(distances(recovered) / distances(true)) == pytest.approx(1.0, abs=SCALE_TOLERANCE)
     # sparse depth (z along the optical axis) of one frame against the true ground plane's depth there
     frame = next(f for f in transforms["frames"] if sources[Path(f["file_path"]).name] == names[0])
     table = np.load(output / frame["sparse_depth_path"])
@@ -263,7 +267,7 @@ def test_process_data_writes_a_metric_scene(tmp_path: Path, marker_scene):
     rays = np.c_[camera.normalised(table[:, :2]), np.ones(len(table))]
     c2w = np.linalg.inv(np.r_[camera.cam_from_world, [[0, 0, 0, 1]]])
     true_depth = -c2w[2, 3] / (rays @ c2w[:3, :3].T)[:, 2]  # z-depth where the ray meets z = 0
-    assert np.median(table[:, 2] / true_depth) == pytest.approx(1.0, abs=0.01)
+    assert np.median(table[:, 2] / true_depth) == pytest.approx(1.0, abs=SCALE_TOLERANCE)
     model = pycolmap.Reconstruction(output / "colmap" / "sparse" / "0")
     centres = {image.name: image.projection_center() for image in model.images.values()}
     first, second = (sorted(centres)[k] for k in (0, 1))
@@ -274,7 +278,7 @@ def test_process_data_writes_a_metric_scene(tmp_path: Path, marker_scene):
 
 def test_process_data_known_length_on_resized_frames(tmp_path: Path, marker_scene):
     """--known-length with points picked in 3 source images (320 x 240 pixels) while process-data resizes the
-    frames to 240 x 180: the camera distances come out in metres within 1 %."""
+    frames to 240 x 180: the camera distances come out in metres within SCALE_TOLERANCE."""
     cameras = frame_cameras(marker_scene.transforms)
     ends = np.array([_true_corners(marker_scene.markers[0])[0], _true_corners(marker_scene.markers[1])[2]])
     pairs = []
@@ -295,4 +299,4 @@ def test_process_data_known_length_on_resized_frames(tmp_path: Path, marker_scen
     names = sorted(set(centres) & set(true))
     assert len(names) >= 6
     ratios = [np.linalg.norm(centres[a] - centres[b]) / np.linalg.norm(true[a] - true[b]) for a in names for b in names if a < b]
-    assert np.median(ratios) == pytest.approx(1.0, abs=0.01)
+    assert np.median(ratios) == pytest.approx(1.0, abs=SCALE_TOLERANCE)
