@@ -10,7 +10,9 @@ noise) with whole images (not only masked rays).
 The saved run loads as any nerfacto run does: ``eval_setup`` (ns-eval, ns-export) sets the data manager's class
 from ``all_methods["nerfacto"]`` (ParallelDataManager), not from config.yml, so the data manager's *config* stays
 nerfacto's ParallelDataManagerConfig and only its ``_target`` names VanillaDataManager for the training. Loaded
-for evaluation or export, it runs nerfstudio's one loader process, as ``ns-eval`` on any nerfacto run does.
+for evaluation or export, it runs nerfstudio's one loader process, as ``ns-eval`` on any nerfacto run does; the
+process start method is fixed to Linux's ``fork`` first (:func:`configure_peer`), because ParallelDataManager
+otherwise makes it ``spawn`` for the whole process, and the evaluation's own DataLoader workers then fail.
 
 nerfacto builds torchmetrics' own LPIPS in ``populate_modules``, as our models do: it works offline because
 ``python -m tomato_nerf.metrics.fetch_weights`` put the AlexNet weights in the project's cache folder at install
@@ -36,9 +38,13 @@ def configure_peer(config: TrainerConfig, whole_images: bool = True) -> None:
     from nerfstudio.data.datamanagers.parallel_datamanager import ParallelDataManagerConfig
     from nerfstudio.data.pixel_samplers import PixelSamplerConfig
 
+    import multiprocessing
+
     from tomato_nerf.metrics.fetch_weights import use_own_hub_dir
 
     use_own_hub_dir()
+    if multiprocessing.get_start_method(allow_none=True) is None:  # see the module docstring
+        multiprocessing.set_start_method("fork")
 
     config.pipeline.model.implementation = "torch"
     # memory only (outputs are the same): 32768-ray eval chunks take ~8 GiB in nerfacto on a CPU
