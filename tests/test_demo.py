@@ -42,6 +42,12 @@ def test_demo_trains_a_model_that_renders_held_out_views_and_puts_its_cloud_on_t
         assert path.startswith(str(target.resolve())) and (target / path[len(str(target.resolve())) + 1 :]).exists()
     markdown = (target / "report.md").read_text()
     assert markdown.startswith("# Tomato-NeRF demo") and "## Plant traits" in markdown
-    traits = report["traits"]  # a toy cloud may hold no measurable fruit: then one reason, not a crash
-    assert ("measured" in traits and (target / "traits" / "traits.png").exists()) or traits["error"]
+    # the traits stage measured the cloud (no error line) and scored it against the synthetic truth (measured:
+    # the plant's height 10 % off, no fruit found in the 2000-point toy cloud)
+    traits = report["traits"]
+    assert "measured" in traits, traits.get("error")
+    measured, score = traits["measured"], traits["against_truth"]
+    assert measured["units"]["metric"] and measured["fruit_count"] == score["found_count"] == len(measured["fruit"])
+    assert math.isfinite(measured["plant"]["height_m"]) and score["height_error"] < 0.25, score
+    assert (target / "traits" / "traits.png").exists() and (target / "traits" / "traits.json").exists()
     assert [p.name for p in tmp_path.iterdir()] == ["demo"]  # no staging folder left behind
