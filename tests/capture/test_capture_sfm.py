@@ -114,13 +114,16 @@ def test_scene_layout_and_nerfstudio_loads_it(images_output: Path):
 
     transforms = json.loads((images_output / "transforms.json").read_text())
     assert transforms["camera_model"] == "OPENCV" and transforms["ply_file_path"] == "sparse_pc.ply"
+    assert (transforms["w"], transforms["h"]) == (RES, RES) and len(transforms["frames"]) == VIEWS
+    assert [frame["file_path"] for frame in transforms["frames"]] == sorted(f"images/{name}" for name in _image_names(images_output))
     for frame in transforms["frames"]:
         name = Path(frame["file_path"]).name
         assert frame["mask_path"] == f"masks/{name}" and frame["sparse_depth_path"].startswith("sparse_depth/")
         for folder in ("images", "masks", "images_2", "masks_4", "images_8"):
             assert (images_output / folder / name).exists()
     assert Image.open(images_output / "images_2" / name).size == (RES // 2, RES // 2)
-    assert (images_output / "masks_preview.png").exists()
+    with Image.open(images_output / "masks_preview.png") as preview:
+        assert min(preview.size) >= RES // 4 and preview.getextrema() != ((0, 0), (0, 0), (0, 0))
     assert not list(images_output.parent.glob(".from_images.partial-*"))
     summary = json.loads((images_output / "process_data.json").read_text())["summary"]
     assert summary["frames_kept"] == summary["images_registered"] == VIEWS
@@ -137,6 +140,35 @@ def test_scene_layout_and_nerfstudio_loads_it(images_output: Path):
     assert all(Path(p).exists() for p in outputs.mask_filenames)
     assert int(outputs.cameras.width[0]) == RES // 2
     assert outputs.metadata["points3D_xyz"].shape[0] > 500
+
+
+def _image_names(output: Path) -> list:
+    return sorted(path.name for path in (output / "images").iterdir())
+
+
+def test_transforms_ply_and_colmap_model_hold_the_same_poses_and_points(images_output: Path):
+    """transforms.json (written once, from the model in memory), sparse_pc.ply and colmap/sparse/0 agree: nerfstudio's
+    colmap_to_json run on the written model gives the same frames, and the ply holds the model's points."""
+    import pycolmap
+    from nerfstudio.process_data.colmap_utils import colmap_to_json
+
+    transforms = json.loads((images_output / "transforms.json").read_text())
+    model_dir = images_output / "colmap" / "sparse" / "0"
+    reference_dir = images_output.parent / "colmap_to_json"
+    reference_dir.mkdir(exist_ok=True)
+    colmap_to_json(recon_dir=model_dir, output_dir=reference_dir)
+    reference = json.loads((reference_dir / "transforms.json").read_text())
+    frames = {frame["file_path"]: frame["transform_matrix"] for frame in reference["frames"]}
+    assert {frame["file_path"]: frame["transform_matrix"] for frame in transforms["frames"]} == frames
+    for key in ("camera_model", "fl_x", "fl_y", "cx", "cy", "k1", "k2", "p1", "p2", "applied_transform"):
+        assert transforms[key] == reference[key], key
+    model = pycolmap.Reconstruction(str(model_dir))
+    points = read_ply(images_output / "sparse_pc.ply").points
+    summary = json.loads((images_output / "process_data.json").read_text())["summary"]
+    assert len(points) == len(model.points3D) == summary["num_sparse_points"]
+    xyz = np.array([point.xyz for point in model.points3D.values()])
+    swapped = np.stack([xyz[:, 0], xyz[:, 2], -xyz[:, 1]], axis=1)  # applied_transform
+    assert np.abs(np.sort(points, axis=0) - np.sort(swapped, axis=0)).max() < 1e-5 * np.abs(swapped).max()
 
 
 def test_sparse_depth_back_projects_onto_the_sparse_points(images_output: Path):
@@ -192,9 +224,10 @@ def test_interrupted_run_leaves_no_scene(tmp_path: Path, monkeypatch, scene: Pat
 def test_output_holding_another_scene_is_refused_before_any_work(tmp_path: Path, images_output: Path, scene: Path):
     video = tmp_path / "v.mp4"
     video.write_bytes(b"")
+    before = {name: (images_output / name).read_bytes() for name in ("transforms.json", "process_data.json")}
     with pytest.raises(InputError, match="already holds a scene made from"):
         VideoCommand(data=video, output_dir=images_output).run()
-    assert (images_output / "transforms.json").exists()
+    assert {name: (images_output / name).read_bytes() for name in before} == before  # the scene is left as it was
 
 
 def test_loop_closure_pairs():
