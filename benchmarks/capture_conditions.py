@@ -35,7 +35,7 @@ from benchmarks import capture_greenhouse as greenhouse
 from benchmarks.capture_greenhouse import IOU_MEAN, IOU_MIN, OK_FRACTION, CaptureKind, load_rows
 
 ROOT = Path(__file__).resolve().parents[1]
-SPLITS: Dict[str, tuple] = {"tuning": (301,), "release": (1001,)}
+SPLITS: Dict[str, tuple] = {"tuning": (301, 302, 303, 304, 305), "release": (1001,)}
 """Seeds of each split (release: never looked at while rules are made)."""
 
 BASE = CaptureKind(views=32, res=224, supersample=1)
