@@ -39,6 +39,12 @@ class SfmOptions:
     """Affine-adapted SIFT with domain-size pooling (more and better matches on leaves, ~3x slower
     extraction); None: on for frames up to ``affine_max_size`` px on the long side."""
     affine_max_size: int = 1024
+    first_octave: Optional[int] = None
+    """SIFT's first octave: -1 (COLMAP's default) detects on the frame upsampled 2x, -2 on it upsampled 4x: small
+    frames then give several times more features, which carry the weak links of an orbit (a level orbit at 224 px:
+    a chain of 2-view tracks whose poses drift, against 4x the points and every view within 1 deg / 1 % at -2).
+    None: -2 for frames up to ``small_frame_size`` px on the long side, else -1."""
+    small_frame_size: int = 480
     guided_matching: bool = True
     """Re-match each verified pair guided by its epipolar geometry (more inliers, more accurate poses)."""
     max_reproj_error: float = 4.0
@@ -101,13 +107,25 @@ def colmap_log(verbose: bool) -> Iterator[None]:
         pycolmap.logging.minloglevel = previous
 
 
-def use_affine(image_dir: Path, names: Sequence[str], options: SfmOptions) -> bool:
-    if options.affine_features is not None:
-        return options.affine_features
+def long_side(image_dir: Path, names: Sequence[str]) -> int:
+    """The first frame's long side (px); the frames of a capture share one size."""
     from PIL import Image
 
     with Image.open(image_dir / names[0]) as image:
-        return max(image.size) <= options.affine_max_size
+        return max(image.size)
+
+
+def use_affine(image_dir: Path, names: Sequence[str], options: SfmOptions) -> bool:
+    if options.affine_features is not None:
+        return options.affine_features
+    return long_side(image_dir, names) <= options.affine_max_size
+
+
+def first_octave(image_dir: Path, names: Sequence[str], options: SfmOptions) -> int:
+    """SIFT's first octave (:attr:`SfmOptions.first_octave`)."""
+    if options.first_octave is not None:
+        return options.first_octave
+    return -2 if long_side(image_dir, names) <= options.small_frame_size else -1
 
 
 def extract_features(database: Path, image_dir: Path, names: Sequence[str], options: SfmOptions) -> None:
@@ -120,6 +138,7 @@ def extract_features(database: Path, image_dir: Path, names: Sequence[str], opti
     extraction.num_threads = options.num_threads
     extraction.use_gpu = False
     extraction.sift.max_num_features = options.max_num_features
+    extraction.sift.first_octave = first_octave(image_dir, names, options)
     if use_affine(image_dir, names, options):
         extraction.sift.estimate_affine_shape = True
         extraction.sift.domain_size_pooling = True
