@@ -20,14 +20,14 @@ def _disc(centre, radius, size=SIZE):
     return (rows - centre[0]) ** 2 + (cols - centre[1]) ** 2 <= radius**2
 
 
-def _views(count=6, seed=0):
-    """Keypoints of ``count`` views: 40 target points on a disc (the plant), 200 background points elsewhere."""
+def _views(count=6, seed=0, targets=40):
+    """Keypoints of ``count`` views: ``targets`` target points on a disc (the plant), 200 background points elsewhere."""
     rng = np.random.default_rng(seed)
     xy, target, plants = {}, {}, {}
     for k in range(count):
         centre = (48 + 4 * np.sin(k), 48 + 4 * np.cos(k))
         plant = _disc(centre, 20)
-        angle, radius = rng.uniform(0, 2 * np.pi, 40), 17 * np.sqrt(rng.uniform(0, 1, 40))
+        angle, radius = rng.uniform(0, 2 * np.pi, targets), 17 * np.sqrt(rng.uniform(0, 1, targets))
         inside = np.stack([centre[1] + radius * np.cos(angle), centre[0] + radius * np.sin(angle)], axis=1)
         outside = rng.uniform(0, SIZE, (600, 2))
         outside = outside[~plant[outside[:, 1].astype(int), outside[:, 0].astype(int)]][:200]
@@ -76,11 +76,24 @@ def test_a_mask_no_better_than_chance_has_leak_one():
     assert leak_true == 0.0
 
 
-def test_too_few_keypoints_is_undecided_not_passed():
-    labels, plants = _views(2)
+def test_too_few_keypoints_even_pooled_is_undecided_not_passed():
+    labels, plants = _views(2, targets=6)  # 12 target keypoints in all: fewer than 3 views x 10
     verdict = check_masks(labels, plants)
     assert not verdict.decided and not verdict.passed
-    assert "not checked" in verdict.summary()
+    assert "not checked" in verdict.summary() and "12 SfM keypoints" in verdict.summary()
+
+
+def test_views_too_sparse_alone_are_judged_pooled():
+    """6 target keypoints per view (a plant before a textured floor): no view decides alone, 36 decide together."""
+    labels, plants = _views(6, targets=6)
+    true = check_masks(labels, plants)
+    assert true.decided and true.passed, true.summary()
+    assert "pooled over 6 views: 36 keypoints" in true.summary()
+    floor = check_masks(labels, {name: _disc((85, 20), 10) for name in plants})
+    assert floor.decided and not floor.passed
+    assert {check.name for check in floor.failures()} == {"target_recall", "background_leak"}
+    pot = check_masks(labels, {name: mask & (np.arange(SIZE)[:, None] > 58) for name, mask in plants.items()})
+    assert "target_recall" in {check.name for check in pot.failures()}
 
 
 def _fake_candidates(methods_and_masks):

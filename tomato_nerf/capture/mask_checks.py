@@ -13,7 +13,14 @@ by ``background_margin``, or on / under the ground plane: floor, walls, neighbou
 recall says the plant is in the masks; leak < 1 says the masks pick the plant's points out of the view better
 than chance (the floor seen through the leaves keeps it well above 0 even for true masks). Masks on floor
 patches (leak ~1, recall low), on the pot and a few fruit only (recall low) fail. A view with too few keypoints
-to decide is not scored; too few scored views and the verdict says it could not decide.
+to decide is not scored. When too few views can be scored on their own (a plant in front of a textured floor
+holds few SfM points: SIFT's matches land on the floor), the keypoints of all views are pooled into one recall
+and one density leak
+
+    density leak = (background keypoints per px inside the shrunk masks) / (background keypoints per px of the views)
+
+(the share form above needs target points to compare with; a mask in front of the floor hides the floor's
+keypoints, one on a floor patch does not); too few keypoints even pooled and the verdict says it could not decide.
 """
 
 from __future__ import annotations
@@ -48,7 +55,11 @@ class MaskCheckOptions:
     min_keypoints: int = 10
     """A view with fewer target keypoints than this is not scored (too little evidence)."""
     min_views: int = 3
-    """Fewer scored views: the checks cannot decide (reported, not passed)."""
+    """Fewer scored views: all views' keypoints are pooled, and with fewer than ``min_views x min_keypoints`` target
+    keypoints in all the checks cannot decide (reported, not passed)."""
+    max_pooled_leak: float = 0.6
+    """Most density leak of pooled views (module docstring): masks hiding the floor behind the plant score well
+    below 1 (true masks 0.27 on a 30-degree downward tuning capture), masks on floor patches about 1."""
     max_hull_spill: float = 0.2
     """Most share of the masks' visual hull outside the plant's region (:func:`hull_spill`)."""
 
@@ -135,23 +146,62 @@ def _lookup(mask: Bool[np.ndarray, "h w"], xy: np.ndarray, scale: float) -> np.n
     return mask[rows, cols]
 
 
-def frame_scores(
+@dataclass
+class KeypointCounts:
+    """One view's (or pooled views') keypoint counts behind recall and leak (module docstring)."""
+
+    target: int = 0
+    target_inside: int = 0
+    """Target keypoints inside the mask grown by the tolerance."""
+    background: int = 0
+    inside: int = 0
+    """Keypoints inside the mask shrunk by the tolerance, and of them the background's."""
+    background_inside: int = 0
+    area_inside: int = 0
+    """Pixels of the shrunk mask, and of the view (mask px)."""
+    area: int = 0
+
+    def density_leak(self) -> Optional[float]:
+        """Background keypoints per px inside the shrunk mask over those per px of the view (module docstring)."""
+        if self.area_inside == 0 or self.background == 0:
+            return None
+        return (self.background_inside / self.area_inside) / (self.background / self.area)
+
+    def __add__(self, other: "KeypointCounts") -> "KeypointCounts":
+        return KeypointCounts(*(a + b for a, b in zip(vars(self).values(), vars(other).values())))
+
+    def scores(self, min_keypoints: int) -> Tuple[Optional[float], Optional[float]]:
+        """(recall, leak); None where fewer than ``min_keypoints`` keypoints decide it."""
+        recall = self.target_inside / self.target if self.target >= min_keypoints else None
+        total = self.target + self.background
+        leak = None
+        if self.inside >= min_keypoints and self.background > 0:
+            leak = (self.background_inside / self.inside) / (self.background / total)
+        return recall, leak
+
+
+def keypoint_counts(
     mask: Bool[np.ndarray, "h w"], xy: np.ndarray, target: np.ndarray, options: MaskCheckOptions, scale: float = 1.0
-) -> Tuple[Optional[float], Optional[float]]:
-    """(recall, leak) of one view (module docstring); None where the view has too few keypoints to say.
-    ``scale``: frame px per mask px."""
+) -> KeypointCounts:
+    """The counts of one view; ``scale``: frame px per mask px."""
     radius = max(1, int(round(options.tolerance_px / scale)))
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
     as_u8 = mask.astype(np.uint8)
     grown = cv2.dilate(as_u8, kernel) > 0
     shrunk = cv2.erode(as_u8, kernel) > 0
-    recall = float(_lookup(grown, xy[target], scale).mean()) if target.sum() >= options.min_keypoints else None
     inside = _lookup(shrunk, xy, scale) if len(xy) else np.zeros(0, dtype=bool)
-    chance = float((~target).mean()) if len(target) else 0.0
-    leak = None
-    if inside.sum() >= options.min_keypoints and chance > 0:
-        leak = float((inside & ~target).sum() / inside.sum()) / chance
-    return recall, leak
+    target_inside = int(_lookup(grown, xy[target], scale).sum()) if target.any() else 0
+    return KeypointCounts(target=int(target.sum()), target_inside=target_inside, background=int((~target).sum()),
+                          inside=int(inside.sum()), background_inside=int((inside & ~target).sum()),
+                          area_inside=int(shrunk.sum()), area=int(shrunk.size))
+
+
+def frame_scores(
+    mask: Bool[np.ndarray, "h w"], xy: np.ndarray, target: np.ndarray, options: MaskCheckOptions, scale: float = 1.0
+) -> Tuple[Optional[float], Optional[float]]:
+    """(recall, leak) of one view (module docstring); None where the view has too few keypoints to say.
+    ``scale``: frame px per mask px."""
+    return keypoint_counts(mask, xy, target, options, scale).scores(options.min_keypoints)
 
 
 def check_masks(
@@ -162,18 +212,20 @@ def check_masks(
     options = options or MaskCheckOptions()
     per_frame: Dict[str, Dict[str, float]] = {}
     recalls, leaks = [], []
+    pooled = KeypointCounts()
     for name, mask in masks.items():
         if name not in labels.xy:
             continue
-        recall, leak = frame_scores(mask, labels.xy[name], labels.target[name], options, scale)
+        counts = keypoint_counts(mask, labels.xy[name], labels.target[name], options, scale)
+        pooled = pooled + counts
+        recall, leak = counts.scores(options.min_keypoints)
         per_frame[name] = {key: value for key, value in (("recall", recall), ("leak", leak)) if value is not None}
         if recall is not None:
             recalls.append((recall, name))
         if leak is not None:
             leaks.append((leak, name))
     if len(recalls) < options.min_views:
-        return MaskVerdict(per_frame=per_frame, decided=False,
-                           reason=f"{len(recalls)} views hold >= {options.min_keypoints} SfM points of the target")
+        return _pooled_verdict(pooled, len(masks), per_frame, options)
     recall_values = np.array([r for r, _ in recalls])
     leak_values = np.array([v for v, _ in leaks] or [1.0])  # no view with keypoints inside its mask: no better than chance
     worst_recall = min(recalls)
@@ -188,6 +240,29 @@ def check_masks(
                   leak_values.mean() <= options.max_leak and worst_leak[0] <= options.max_frame_leak,
                   f"floor, walls and neighbours inside the masks {leak_values.mean():.2f} x chance (worst view "
                   f"{worst_leak[0]:.2f}, {worst_leak[1]}; at most {options.max_leak:.2f} / {options.max_frame_leak:.2f})"),
+    ]
+    return MaskVerdict(checks=checks, per_frame=per_frame)
+
+
+def _pooled_verdict(
+    pooled: KeypointCounts, views: int, per_frame: Dict[str, Dict[str, float]], options: MaskCheckOptions
+) -> MaskVerdict:
+    """Recall and density leak over all views' keypoints together (no view is judged on its own)."""
+    recall, _ = pooled.scores(options.min_views * options.min_keypoints)
+    if recall is None:
+        return MaskVerdict(per_frame=per_frame, decided=False,
+                           reason=f"{pooled.target} SfM keypoints of the target in all {views} views, "
+                                  f"{options.min_views * options.min_keypoints} needed")
+    leak = pooled.density_leak()
+    leak = 1.0 if leak is None else leak  # an empty mask hides nothing
+    where = f"pooled over {views} views: {pooled.target} keypoints of the target"
+    checks = [
+        MaskCheck("target_recall", recall, options.min_recall, recall >= options.min_recall,
+                  f"the masks hold {100 * recall:.0f} % of the plant's SfM points ({where}; at least "
+                  f"{100 * options.min_recall:.0f} % needed)"),
+        MaskCheck("background_leak", leak, options.max_pooled_leak, leak <= options.max_pooled_leak,
+                  f"floor, walls and neighbours show through the masks at {leak:.2f} x their density in the views "
+                  f"(pooled; at most {options.max_pooled_leak:.2f})"),
     ]
     return MaskVerdict(checks=checks, per_frame=per_frame)
 

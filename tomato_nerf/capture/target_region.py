@@ -14,6 +14,10 @@ radius r = mean |c_i - c|, axis n = normal of their best-fit plane, see
    rho < ``inner_radius`` r and more than ``ground_clearance`` r above the ground.
 3. The target box: their 1-99 % extent along the frame (e1, e2, up), grown by ``box_margin`` of its
    size, its floor on the ground plane (the pot stands there).
+4. Too few target points but a ground plane (looking down at a plant in front of a textured floor, SIFT's
+   matches land on the floor; measured on a 30-degree downward orbit: 27 points above the floor, 1,100 on it):
+   the box the views frame instead (:func:`viewed_box`) -- ``inner_radius`` r round the axis, from the ground up
+   to where the top edges of the views cross the axis. Stereo and the hull carve the plant out of it.
 
 Rays are tested against the box by the slab method; the ground plane is an occluder, so a floor
 pixel in front of the pot has an empty in-box interval.
@@ -60,7 +64,7 @@ class TargetRegionOptions:
     what a wider box lets in (IoU, tuning videos 3 / 5, with the hull: margin 0.08 0.889 / 0.763, 0.2 0.893 / 0.828,
     0.3 0.894 / 0.836)."""
     min_points: int = 30
-    """Fewer target points than this: no region (the caller falls back to colour)."""
+    """Fewer target points than this: the box the views frame (step 4), or no region without a ground plane."""
     min_turn_deg: float = 120.0
     """The cameras must look from azimuths spanning at least this much, in both where they stand round the axis
     and which way they look (an orbit or arc; a forward-facing capture's cameras stand round their own centroid
@@ -82,6 +86,8 @@ class TargetRegion:
     num_points: int
     clearance: float = 0.0
     """Height above the ground (SfM units) below which nothing counts as inside the box."""
+    framed: bool = False
+    """The box is the one the views frame (too few target points, step 4), not the target points' extent."""
 
     def to_frame(self, points: Float[np.ndarray, "*b 3"]) -> Float[np.ndarray, "*b 3"]:
         return (points - self.origin) @ self.frame.T
@@ -129,6 +135,7 @@ class TargetRegion:
             "box_size_in_orbit_radii": [round(float(v), 3) for v in size],
             "ground_plane": self.ground is not None,
             "target_points": self.num_points,
+            "box_from": "views" if self.framed else "target points",
         }
 
 
@@ -241,16 +248,42 @@ def find_target_region(reconstruction, options: Optional[TargetRegionOptions] = 
         normal, offset = ground
         candidate &= xyz @ normal + offset > options.ground_clearance * radius
     if candidate.sum() < options.min_points:
-        return None
-    local = (xyz[candidate] - centroid) @ frame.T
-    low, high = np.percentile(local, [1, 99], axis=0)
-    grow = options.box_margin * (high - low)
-    low, high = low - grow, high + grow
+        if ground is None:
+            return None
+        low, high = viewed_box(reconstruction, images, centroid, frame, radius, options.inner_radius)
+    else:
+        local = (xyz[candidate] - centroid) @ frame.T
+        low, high = np.percentile(local, [1, 99], axis=0)
+        grow = options.box_margin * (high - low)
+        low, high = low - grow, high + grow
     if ground is not None:  # the box stands on the ground: its floor is where the plane crosses the axis
         normal, offset = ground
         low[2] = -(centroid @ normal + offset) / max(normal @ axis, 1e-6)
     return TargetRegion(
         origin=centroid, frame=frame, box_min=low, box_max=high, ground=ground,
-        orbit_radius=radius, num_points=int(candidate.sum()),
+        orbit_radius=radius, num_points=int(candidate.sum()), framed=bool(candidate.sum() < options.min_points),
         clearance=0.5 * options.ground_clearance * radius if ground is not None else 0.0,
     )
+
+
+def viewed_box(
+    reconstruction, images, origin: np.ndarray, frame: np.ndarray, radius: float, half_width: float
+) -> Tuple[np.ndarray, np.ndarray]:
+    """(low, high) in the orbit frame of what the views frame round the axis: +-``half_width`` r across, up to
+    the height at which the ray through the top centre of each view passes closest to the axis (the highest
+    of them); the floor is the caller's (the ground plane).
+
+    Closest approach of the ray o + t d to the axis p(s) = s a (frame coordinates, a = up): with the components
+    across the axis o', d', t = -o'.d' / |d'|^2, and the height there is o_z + t d_z."""
+    heights = []
+    for image in images:
+        camera = reconstruction.cameras[image.camera_id]
+        ray_cam = np.append(camera.cam_from_img(np.array([[camera.principal_point_x, 0.0]]))[0], 1.0)
+        world_from_cam = image.cam_from_world().rotation.matrix().T
+        o = (np.asarray(image.projection_center()) - origin) @ frame.T
+        d = (world_from_cam @ ray_cam) @ frame.T
+        across = d[:2] @ d[:2]
+        t = max(-(o[:2] @ d[:2]) / across, 0.0) if across > 1e-12 else 0.0
+        heights.append(o[2] + t * d[2])
+    extent = half_width * radius
+    return np.array([-extent, -extent, -np.inf]), np.array([extent, extent, float(np.max(heights))])
