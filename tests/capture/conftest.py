@@ -23,8 +23,9 @@ GREENHOUSE_VIEWS, GREENHOUSE_RES, GREENHOUSE_SEED = 28, 224, 7
 _greenhouse_runs: dict = {}
 
 
-def greenhouse_run(texture: str, folder) -> tuple:
-    """(synth scene, process-data output, completed process) of a greenhouse capture, once per session and texture.
+def greenhouse_run(texture: str, folder, elevation_deg: float = 10.0) -> tuple:
+    """(synth scene, process-data output, completed process) of a greenhouse capture, once per session, texture and
+    camera pitch (degrees down at the plant; 10: make_scene's level-ish orbit).
 
     process-data runs as a user runs it (the CLI in a subprocess): default masks for the random texture (the
     mask tests score them), none for the regular one (it is refused at SfM)."""
@@ -33,12 +34,14 @@ def greenhouse_run(texture: str, folder) -> tuple:
 
     from tomato_nerf.synth import make_scene
 
-    if texture not in _greenhouse_runs:
+    key = (texture, elevation_deg)
+    if key not in _greenhouse_runs:
+        name = texture if elevation_deg == 10.0 else f"{texture}_down{elevation_deg:g}"
         scene = make_scene(
-            folder / texture, kind="tomato", views=GREENHOUSE_VIEWS, res=GREENHOUSE_RES, seed=GREENHOUSE_SEED,
-            supersample=1, gt_points=2000, background="near", background_texture=texture,
+            folder / name, kind="tomato", views=GREENHOUSE_VIEWS, res=GREENHOUSE_RES, seed=GREENHOUSE_SEED,
+            supersample=1, gt_points=2000, background="near", background_texture=texture, elevation_deg=elevation_deg,
         )
-        output = folder / f"{texture}_out"
+        output = folder / f"{name}_out"
         masks = [] if texture == "random" else ["--mask-method", "none"]
         result = subprocess.run(
             [sys.executable, "-m", "tomato_nerf.cli", "process-data", "images", "--data", str(scene.path / "images"),
@@ -46,8 +49,8 @@ def greenhouse_run(texture: str, folder) -> tuple:
              "--num-threads", "1"],
             capture_output=True, text=True, timeout=400,
         )
-        _greenhouse_runs[texture] = (scene, output, result)
-    return _greenhouse_runs[texture]
+        _greenhouse_runs[key] = (scene, output, result)
+    return _greenhouse_runs[key]
 
 
 @pytest.fixture(scope="session")

@@ -69,3 +69,19 @@ def test_contact_sheet_shows_frames_from_all_around_the_orbit():
     spread = np.sort(np.degrees(azimuths[shown]))
     assert np.diff(np.concatenate([spread, spread[:1] + 360])).max() <= 135  # no half of the orbit left out
     assert preview_indices(30, None, tiles=12) == list(range(0, 30, 2))[:12]
+
+
+def test_a_downward_orbit_gets_checked_geometry_masks(greenhouse_folder):
+    """Issue 26's way of filming: looking 30 degrees down at the plant, the textured floor behind it. SIFT's matches
+    land on the floor (a few dozen SfM points on the plant), so the target box is the one the views frame and the
+    checks pool the views' keypoints; the masks must hold the plant, not floor patches (the bug: IoU 0.03), and
+    pass their checks (before the framed box: no masks at all)."""
+    scene, output, result = greenhouse_run("random", greenhouse_folder, elevation_deg=30.0)
+    assert result.returncode == 0, result.stderr[-2000:]
+    scored = score_processed_scene(output, scene.path)
+    print(scored.row())
+    assert scored.fraction_ok >= 0.9, scored.row()
+    assert scored.mask_method == "geometry"
+    assert scored.mask_iou_mean >= 0.85 and scored.mask_iou_min >= 0.75, scored.row()
+    summary = json.loads((output / "process_data.json").read_text())["summary"]
+    assert summary["mask_checks"].startswith("passed"), summary["mask_checks"]

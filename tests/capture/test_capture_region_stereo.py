@@ -242,3 +242,45 @@ def test_an_orbit_has_a_target_region_a_forward_facing_capture_none():
     assert find_target_region(_Model(orbit, plant)) is not None
     facing = [_Image(np.array([0.0, -3.0, 0.6]) + 0.3 * (c - ring.mean(0)) / 2, np.array([0.0, 1.0, 0.0])) for c in ring]
     assert find_target_region(_Model(facing, plant)) is None
+
+
+class _Camera:
+    """A pinhole camera as pycolmap's: principal point and pixel -> normalised image coordinates."""
+
+    camera_id, principal_point_x, principal_point_y, focal = 0, 50.0, 50.0, 100.0
+
+    def cam_from_img(self, pixels):
+        return (np.asarray(pixels, dtype=float) - [self.principal_point_x, self.principal_point_y]) / self.focal
+
+
+def test_few_points_above_a_floor_give_the_box_the_views_frame():
+    """Looking down at a plant before a textured floor, SfM's points land on the floor: the box is then what the
+    views frame round the axis, floor to where the views' top edges cross it (here: the top edge is level with
+    the cameras, 1.5 m, half the 53-degree field of view above the 26.6-degree pitch)."""
+    from tomato_nerf.capture.target_region import TargetRegionOptions, find_target_region
+
+    rng = np.random.default_rng(1)
+    floor = np.c_[rng.uniform(-3, 3, (3000, 2)), np.zeros(3000)]
+    angles = np.linspace(0, 2 * np.pi, 24, endpoint=False)
+    ring = np.stack([2 * np.cos(angles), 2 * np.sin(angles), np.full(24, 1.5)], axis=1)
+    orbit = []
+    for centre in ring:
+        image = _Image(centre, np.array([0.0, 0.0, 0.5]) - centre)
+        image.camera_id = 0
+        orbit.append(image)
+    sparse_plant = rng.normal(0, 0.1, (10, 3)) + [0.0, 0.0, 0.5]
+    model = _Model(orbit, np.concatenate([floor, sparse_plant]))
+    model.cameras = {0: _Camera()}
+    region = find_target_region(model)
+    assert region is not None and region.framed and region.record()["box_from"] == "views"
+    corners = region.origin + np.array([region.box_min, region.box_max]) @ region.frame
+    assert corners[0, 2] == pytest.approx(0.0, abs=0.02) and corners[1, 2] == pytest.approx(1.5, abs=0.02)
+    half_width = TargetRegionOptions().inner_radius * 2.0
+    assert np.allclose(np.abs(region.box_max[:2]), half_width, rtol=0.02)
+
+    dense = _Model(orbit, np.concatenate([floor, rng.normal(0, 0.1, (300, 3)) + [0.0, 0.0, 0.5]]))
+    from_points = find_target_region(dense)
+    assert not from_points.framed and (from_points.box_max - from_points.box_min)[0] < half_width
+    no_floor = _Model(orbit, sparse_plant)
+    no_floor.cameras = model.cameras
+    assert find_target_region(no_floor) is None
