@@ -35,8 +35,12 @@ from benchmarks import capture_greenhouse as greenhouse
 from benchmarks.capture_greenhouse import IOU_MEAN, IOU_MIN, OK_FRACTION, CaptureKind, load_rows
 
 ROOT = Path(__file__).resolve().parents[1]
-SPLITS: Dict[str, tuple] = {"tuning": (301, 302, 303, 304, 305), "release": (1001,)}
+SPLITS: Dict[str, tuple] = {"tuning": (301, 302, 303, 304, 305), "release": (1002, 1003)}
 """Seeds of each split (release: never looked at while rules are made)."""
+RETIRED: Dict[int, str] = {
+    1001: "its level-orbit miss (31 % of the views within 1 deg / 1 %) led to SIFT's first octave -2 on small frames",
+}
+"""Release seeds whose result changed a rule (benchmarks/results/notes.md): their rows stay in the jsonl, off the page."""
 
 BASE = CaptureKind(views=32, res=224, supersample=1)
 CONDITIONS: Dict[str, CaptureKind] = {
@@ -147,7 +151,8 @@ COLOURS = {"pass": "#4caf50", "refused": "#ffb300", "no-masks": "#ffe082", "SILE
 
 def newest_rows(rows: List[dict]) -> List[dict]:
     """The newest row of every condition x seed, in CONDITIONS then seed order."""
-    newest = {(r["condition"], r["seed"]): r for r in rows if r.get("benchmark") == "capture_conditions"}
+    newest = {(r["condition"], r["seed"]): r for r in rows
+              if r.get("benchmark") == "capture_conditions" and r["seed"] not in RETIRED}
     order = {name: k for k, name in enumerate(CONDITIONS)}
     return [newest[key] for key in sorted(newest, key=lambda key: (order.get(key[0], 99), key[1]))]
 
@@ -219,7 +224,9 @@ def write_page(rows: List[dict], page: Path) -> str:
     plot_grid(rows, page.with_suffix(".png"))
     commits = sorted({r["commit"] for r in rows})
     with staged_file(page) as temporary:
-        temporary.write_text(PAGE_HEAD + table + f"\n\nCommits: {', '.join(commits) or '–'}.\n")
+        retired = "; ".join(f"{seed} ({why})" for seed, why in RETIRED.items())
+        temporary.write_text(PAGE_HEAD + table + f"\n\nCommits: {', '.join(commits) or '–'}.\n\nRetired release seeds, "
+                             f"not shown: {retired or 'none'}.\n")
     return table
 
 

@@ -181,10 +181,17 @@ def error_line(stderr: str) -> Optional[str]:
     return lines[-1] if lines and "Traceback" in stderr else None
 
 
+RESULT_PATHS = ("benchmarks/results/", "docs/", "README.md")
+"""Tracked paths that hold results and prose, not code: their changes (rows a running sweep appends, the pages it
+rewrites) do not make a row's commit dirty."""
+
+
 def git_commit() -> str:
+    """HEAD's short hash, "+dirty" when tracked code (anything outside :data:`RESULT_PATHS`) differs from it."""
     try:
         head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
+        status = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT, capture_output=True, text=True).stdout
+        dirty = [line[3:] for line in status.splitlines() if line[3:] and not line[3:].startswith(RESULT_PATHS)]
         return head + ("+dirty" if dirty else "")
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
