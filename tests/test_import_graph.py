@@ -19,10 +19,7 @@ ROOT = Path(__file__).resolve().parents[1]
 MAX_LINES = 400
 """A module longer than this holds more than one job: split it (issue 28)."""
 
-KNOWN_CYCLES: List[Set[str]] = [
-    # compare.py imports outputs.py inside a function; not part of the checks / data / models / synth split
-    {"tomato_nerf.geometry.compare", "tomato_nerf.geometry.outputs"},
-]
+KNOWN_CYCLES: List[Set[str]] = []
 """Circles that are known and owned by another change: listed here, they do not fail the test (remove an
 entry once its circle is broken; a new circle, or a known one that grows, fails)."""
 

@@ -13,7 +13,8 @@ import pytest
 from tests.geometry.conftest import write_ply
 from tomato_nerf.geometry import outputs as report
 from tomato_nerf.geometry.command import run
-from tomato_nerf.geometry.compare import CompareOptions, compare_files
+from tomato_nerf.geometry.compare import CompareOptions
+from tomato_nerf.geometry.compare_files import compare_files
 from tomato_nerf.geometry.outputs import REPORT_FILES
 
 REPO = Path(__file__).resolve().parents[2]

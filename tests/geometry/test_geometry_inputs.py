@@ -7,7 +7,8 @@ import pytest
 
 from tests.geometry.conftest import write_ply
 from tomato_nerf.errors import InputError
-from tomato_nerf.geometry.compare import CompareOptions, compare_clouds, compare_files
+from tomato_nerf.geometry.compare import CompareOptions, compare_clouds
+from tomato_nerf.geometry.compare_files import compare_files
 from tomato_nerf.geometry.io import read_points, write_error_ply
 
 

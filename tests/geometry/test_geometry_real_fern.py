@@ -10,7 +10,8 @@ import pytest
 from tests.geometry.conftest import rotation_matrix
 from tomato_nerf.errors import InputError
 from tomato_nerf.geometry.alignment import rotation_angle_deg
-from tomato_nerf.geometry.compare import CompareOptions, compare_clouds, compare_files
+from tomato_nerf.geometry.compare import CompareOptions, compare_clouds
+from tomato_nerf.geometry.compare_files import compare_files
 from tomato_nerf.geometry.io import read_points
 
 DATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "data"

@@ -4,6 +4,7 @@ API: :func:`compare_clouds` (arrays), :func:`compare_files` (files, writes the r
 :class:`ComparisonResult` (``.to_dict()``).
 """
 
-from tomato_nerf.geometry.compare import CompareOptions, ComparisonResult, compare_clouds, compare_files
+from tomato_nerf.geometry.compare import CompareOptions, ComparisonResult, compare_clouds
+from tomato_nerf.geometry.compare_files import compare_files
 
 __all__ = ["CompareOptions", "ComparisonResult", "compare_clouds", "compare_files"]

@@ -9,7 +9,8 @@ import tyro
 from typing_extensions import Annotated
 
 from tomato_nerf.checks.output_dir import check_output_dir
-from tomato_nerf.geometry.compare import CompareOptions, ComparisonResult, compare_files
+from tomato_nerf.geometry.compare import CompareOptions, ComparisonResult
+from tomato_nerf.geometry.compare_files import compare_files
 
 
 @dataclass(kw_only=True)

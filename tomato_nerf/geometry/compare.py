@@ -5,7 +5,7 @@ Python API::
 
     result = compare_clouds(pred_xyz, ref_xyz, CompareOptions(align="icp", units="m"))
     result.pred_to_ref.mean, result.to_dict()
-    compare_files("pred.ply", "scan.ply", "out/", CompareOptions(...))  # also writes the report files
+    compare_files("pred.ply", "scan.ply", "out/", CompareOptions(...))  # geometry.compare_files: also writes the report
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from tomato_nerf.geometry.alignment import AlignmentResult, AlignMethod, align
 from tomato_nerf.geometry.colouring import colour_scale_max, error_colours
 from tomato_nerf.geometry.distances import nearest_distances
 from tomato_nerf.geometry.filtering import check_crop_box, crop_box_mask, statistical_outlier_mask
-from tomato_nerf.geometry.io import read_points, validate_points
+from tomato_nerf.geometry.io import validate_points
 from tomato_nerf.geometry.metrics import DistanceStats, ThresholdScore, chamfer, threshold_scores
 from tomato_nerf.geometry.normalization import Normalization, bounding_box_diagonal
 
@@ -282,26 +282,3 @@ def compare_clouds(
         pred_to_ref_distances=pred_to_ref,
         ref_to_pred_distances=ref_to_pred,
     )
-
-
-def compare_files(
-    pred_path: Union[str, Path],
-    ref_path: Union[str, Path],
-    output_dir: Optional[Union[str, Path]] = None,
-    options: Optional[CompareOptions] = None,
-    progress: Optional[ProgressCallback] = None,
-) -> ComparisonResult:
-    """Read both files, compare them and (if ``output_dir``) write the report files there atomically."""
-    from tomato_nerf.geometry.outputs import write_report
-
-    options = options or CompareOptions()
-    options.check()
-    step = progress or (lambda _message: None)
-    step("reading point clouds")
-    pred = read_points(pred_path, "prediction")
-    ref = read_points(ref_path, "reference")
-    result = compare_clouds(pred, ref, options, progress=progress, pred_path=pred_path, ref_path=ref_path)
-    if output_dir is not None:
-        step("writing report")
-        write_report(result, Path(output_dir))
-    return result
