@@ -247,7 +247,8 @@ def find_target_region(reconstruction, options: Optional[TargetRegionOptions] = 
     if ground is not None:
         normal, offset = ground
         candidate &= xyz @ normal + offset > options.ground_clearance * radius
-    if candidate.sum() < options.min_points:
+    framed = bool(candidate.sum() < options.min_points)
+    if framed:
         if ground is None:
             return None
         low, high = viewed_box(reconstruction, images, centroid, frame, radius, options.inner_radius)
@@ -261,7 +262,7 @@ def find_target_region(reconstruction, options: Optional[TargetRegionOptions] = 
         low[2] = -(centroid @ normal + offset) / max(normal @ axis, 1e-6)
     return TargetRegion(
         origin=centroid, frame=frame, box_min=low, box_max=high, ground=ground,
-        orbit_radius=radius, num_points=int(candidate.sum()), framed=bool(candidate.sum() < options.min_points),
+        orbit_radius=radius, num_points=int(candidate.sum()), framed=framed,
         clearance=0.5 * options.ground_clearance * radius if ground is not None else 0.0,
     )
 
