@@ -137,3 +137,71 @@ def test_a_report_without_a_model_says_it_was_not_checked():
     report = MaskReport(method="plant")
     assert report.passed and report.check_row().startswith("not checked")
     assert MaskReport(method="geometry", verdict=MaskVerdict(decided=False, reason="x")).passed is False
+
+
+
+def _orbit_views(count=12, size=64, radius=3.0):
+    """A ring of pinhole views (pycolmap cameras and poses) round a plant on the z axis, level at z = 0.5."""
+    import pycolmap
+
+    camera = pycolmap.Camera(model="PINHOLE", width=size, height=size, params=[50.0, 50.0, size / 2, size / 2])
+    images = []
+    for k in range(count):
+        angle = 2 * np.pi * k / count
+        centre = np.array([radius * np.cos(angle), radius * np.sin(angle), 0.5])
+        forward = -centre * np.array([1, 1, 0]) / radius
+        down = np.array([0.0, 0.0, -1.0])
+        right = np.cross(down, forward)
+        rotation = np.stack([right, down, forward])  # cam_from_world rows: x right, y down, z forward
+        pose = pycolmap.Rigid3d(pycolmap.Rotation3d(rotation), -rotation @ centre)
+        images.append(SimpleNamespace(name=f"v{k}.png", has_pose=True, camera=camera, cam_from_world=lambda pose=pose: pose))
+    return SimpleNamespace(images={k: image for k, image in enumerate(images)}), images
+
+
+def _silhouettes(images, points, size=64):
+    """Each view's mask of the projected ``points`` (dense samples of a solid), closed by 3 px."""
+    import cv2
+
+    from tomato_nerf.capture.sfm_masks import project_to_pixels
+
+    masks = {}
+    for image in images:
+        rows, cols, visible = project_to_pixels(image, points, (size, size))
+        drawn = np.zeros((size, size), np.uint8)
+        drawn[rows[visible], cols[visible]] = 1
+        masks[image.name] = cv2.morphologyEx(drawn, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)) > 0
+    return masks
+
+
+def _cylinder(centre_xy, radius, z0, z1, count=20000, seed=0):
+    rng = np.random.default_rng(seed)
+    angle, r = rng.uniform(0, 2 * np.pi, count), radius * np.sqrt(rng.uniform(0, 1, count))
+    return np.stack([centre_xy[0] + r * np.cos(angle), centre_xy[1] + r * np.sin(angle), rng.uniform(z0, z1, count)], 1)
+
+
+def test_masks_without_the_leaves_fail_the_foliage_check_whole_masks_pass():
+    """The two-loop capture of retired release seed 1002: masks on the pot and the fruit, the untextured leaves
+    lost, passed every keypoint check (SfM had no points on those leaves). Here: a pot (z 0-0.3) and a crown of
+    leaves (z 0.3-1.2) on the axis, a neighbour's leaves of the same colour 1.5 away (outside the box, in some views
+    behind the plant); foliage = the leaves of both."""
+    from tomato_nerf.capture.mask_checks import foliage_recall
+    from tomato_nerf.capture.target_region import TargetRegion
+
+    model, images = _orbit_views()
+    pot, leaves = _cylinder((0, 0), 0.25, 0.0, 0.3), _cylinder((0, 0), 0.4, 0.3, 1.2, seed=1)
+    neighbour = _cylinder((1.5, 0.8), 0.4, 0.3, 1.2, seed=2)
+    foliage = _silhouettes(images, np.concatenate([leaves, neighbour]))
+    whole, pot_only = _silhouettes(images, np.concatenate([pot, leaves])), _silhouettes(images, pot)
+    region = TargetRegion(origin=np.zeros(3), frame=np.eye(3), box_min=np.array([-0.5, -0.5, 0.0]),
+                          box_max=np.array([0.5, 0.5, 1.3]), ground=(np.array([0.0, 0.0, 1.0]), 0.0),
+                          orbit_radius=3.0, num_points=100)
+    options = MaskCheckOptions()
+    good, why = foliage_recall(model, whole, foliage, region, options)
+    bad, _ = foliage_recall(model, pot_only, foliage, region, options)
+    assert why == "" and len(good) == len(images)
+    assert min(good.values()) > 0.95, good  # the neighbour's leaves are not the target's: carved away
+    assert max(bad.values()) < 0.3, bad
+    # leaves of plant colour all round (a hedge filling every view): nothing to judge, said so
+    everywhere = {name: np.ones_like(mask) for name, mask in foliage.items()}
+    scores, why = foliage_recall(model, pot_only, everywhere, region, options)
+    assert scores == {} and "lie round the target, not on it" in why

@@ -92,19 +92,12 @@ def _mask_ious(scene: Path, output: Path, source_name) -> np.ndarray:
     return np.array(ious)
 
 
-VIDEO_MASK_REGRESSION = (
-    "known regression since f203e2e (SIFT first octave -2 on frames <= 480 px): on this far-background H.264 video "
-    "the sfm-colour masks now fail their checks and the geometry masks are kept, IoU 0.887 mean / 0.853 min "
-    "(measured 2026-12-23; were sfm-colour 0.932 / 0.926) -- open in issue 26"
-)
-
-
-@pytest.mark.parametrize("kind", ["images", pytest.param("video", marks=pytest.mark.xfail(strict=True, reason=VIDEO_MASK_REGRESSION))])
+@pytest.mark.parametrize("kind", ["images", "video"])
 def test_default_masks_match_the_true_masks(kind: str, scene: Path, request):
     """The default masks against the true masks. Before a background at infinity the sfm-colour candidate
-    agrees better across views than the geometry one (0.57 vs 0.50) and is kept: images mean 0.940, min
-    0.932; video (H.264) mean 0.932, min 0.926 (the geometry masks alone: 0.66 / 0.44 before the ground-plane
-    test). Colour indices alone (plant) reach IoU ~0.3 here (they take the green hedge and miss the pot)."""
+    is kept (the geometry masks only when more consistent by 0.1): measured 2026-12-24, video (H.264) mean 0.928,
+    min 0.919 (the geometry masks alone: 0.66 / 0.44 before the ground-plane test; 0.887 / 0.853 while the
+    consistency score's grid was 80 voxels a side of a box grown with SIFT octave -2). Colour indices alone (plant) reach IoU ~0.3 here (they take the green hedge and miss the pot)."""
     output = request.getfixturevalue(f"{kind}_output")
     record = json.loads((output / "process_data.json").read_text())
     assert record["summary"]["mask_method"] == "sfm-colour"

@@ -21,6 +21,17 @@ and one density leak
 
 (the share form above needs target points to compare with; a mask in front of the floor hides the floor's
 keypoints, one on a floor patch does not); too few keypoints even pooled and the verdict says it could not decide.
+
+The keypoints miss what SfM has no points on (shaded, untextured leaves), so one more check needs no SfM points:
+the target's foliage (:func:`foliage_recall`: the plant-coloured pixels, :func:`tomato_nerf.capture.masks.plant_mask`,
+that all views agree lie in one place round the box -- a neighbour or hedge of plant colour is elsewhere in each view
+and carved away) must be inside the masks,
+
+    foliage recall = |target foliage px inside the mask (grown by 1 px)| / |target foliage px|
+
+Kept and true masks score 0.96-1.00 in every view on fifteen tuning and release captures; masks of the pot and
+the fruit alone, the leaves between them lost, 0.58 mean and 0.37 worst (the two-loop capture of retired release
+seed 1002, whose keypoint checks all passed).
 """
 
 from __future__ import annotations
@@ -30,8 +41,10 @@ from typing import Any, Dict, List, Optional, Tuple
 
 import cv2
 import numpy as np
-from jaxtyping import Bool
+from jaxtyping import Bool, Float
+from skimage.morphology import convex_hull_image
 
+from tomato_nerf.capture.masks import MaskOptions, plant_mask
 from tomato_nerf.capture.sfm_masks import mask_votes, radial_distance
 from tomato_nerf.capture.target_region import TargetRegion
 
@@ -62,6 +75,21 @@ class MaskCheckOptions:
     below 1 (true masks 0.27 on a 30-degree downward tuning capture), masks on floor patches about 1."""
     max_hull_spill: float = 0.2
     """Most share of the masks' visual hull outside the plant's region (:func:`hull_spill`)."""
+    min_foliage_recall: float = 0.8
+    """Mean share of the target's foliage pixels (:func:`foliage_recall`) inside the masks."""
+    min_frame_foliage_recall: float = 0.5
+    """The same in the worst scored view."""
+    foliage_grow: float = 0.5
+    """The target's foliage is carved over the box grown by this times its size on every side (leaves above a box
+    that stops short of the plant's top count too)."""
+    foliage_resolution: int = 64
+    max_foliage_outside: float = 0.5
+    """More of the carved foliage than this outside the box's column (its footprint, any height): the plant colours
+    are round the target, not on it, and the check cannot decide. A hedge at the horizon is plant-coloured in every
+    view at the cameras' height, so a slab through the whole grid survives the carving (0.83 outside on the
+    far-background test orbit); greenhouse captures 0.00-0.07, 0.17 where the leaves reach past a narrow box."""
+    min_foliage_px: int = 20
+    """A view with fewer of the target's foliage pixels (mask px) is not scored."""
 
 
 @dataclass
@@ -82,6 +110,8 @@ class MaskVerdict:
     decided: bool = True
     """False when the SfM model holds too little of the target to judge the masks."""
     reason: str = ""
+    notes: List[str] = field(default_factory=list)
+    """Checks that could not be made (said in the summary, not failed)."""
 
     @property
     def passed(self) -> bool:
@@ -95,7 +125,7 @@ class MaskVerdict:
         if not self.decided:
             return f"not checked ({self.reason})"
         if self.passed:
-            return "passed: " + "; ".join(check.message for check in self.checks)
+            return "passed: " + "; ".join([check.message for check in self.checks] + self.notes)
         return "FAILED: " + "; ".join(check.message for check in self.failures())
 
 
@@ -289,3 +319,39 @@ def hull_spill(
         return 0.0
     in_box = np.all((local >= region.box_min) & (local <= region.box_max), axis=1)
     return float((kept & ~in_box).sum() / kept.sum())
+
+
+
+def foliage_recall(
+    reconstruction: Any, masks: Dict[str, Bool[np.ndarray, "h w"]], foliage: Dict[str, Bool[np.ndarray, "h w"]],
+    region: TargetRegion, options: MaskCheckOptions, scale: float = 1.0,
+) -> Tuple[Dict[str, float], str]:
+    """({frame: share of the target's foliage pixels inside its mask}, "" or why none could be scored).
+
+    The target's foliage: the voxels of the box grown by ``options.foliage_grow`` that project into the
+    plant-coloured pixels (``foliage``) of at least 0.9 of the >= 3 views that see them, above the ground,
+    projected back into each view and met with its plant-coloured pixels. A neighbour or a hedge of plant colour
+    lies elsewhere in each view and is carved; when more than ``options.max_foliage_outside`` of what survives lies
+    outside the box's column (plant colours round the target), no view is scored. ``scale``: frame px per mask px."""
+    local, world = region.voxel_centres(options.foliage_resolution, options.foliage_grow)
+    inside, seen, pixels = mask_votes(reconstruction, foliage, world, scale)
+    kept = (seen >= 3) & (inside >= 0.9 * seen)
+    if region.ground is not None:
+        kept &= world @ region.ground[0] + region.ground[1] > region.clearance
+    if not kept.any():
+        return {}, "no plant-coloured voxels agreed on by the views"
+    column = np.all((local[:, :2] >= region.box_min[:2]) & (local[:, :2] <= region.box_max[:2]), axis=1)
+    outside = float((kept & ~column).sum() / kept.sum())
+    if outside > options.max_foliage_outside:
+        return {}, f"{100 * outside:.0f} % of the plant colours all views agree on lie round the target, not on it"
+    recalls: Dict[str, float] = {}
+    kernel = np.ones((3, 3), np.uint8)
+    for name, (rows, cols, visible) in pixels.items():
+        drawn = np.zeros(foliage[name].shape, dtype=np.uint8)
+        drawn[rows[visible & kept], cols[visible & kept]] = 1
+        target = (cv2.morphologyEx(drawn, cv2.MORPH_CLOSE, kernel) > 0) & foliage[name]
+        if target.sum() < options.min_foliage_px:
+            continue
+        grown = cv2.dilate(masks[name].astype(np.uint8), kernel) > 0
+        recalls[name] = float((target & grown).sum() / target.sum())
+    return recalls, "" if recalls else "too few foliage pixels in every view"

@@ -5,7 +5,7 @@ sfm-colour masks are made beside them and the set that agrees best across views 
 only by :data:`FAR_GEOMETRY_MARGIN`); then sfm-colour alone; then the colour indices (plant). Every set is
 held against the SfM model (:mod:`tomato_nerf.capture.mask_checks`: the plant's SfM points inside the masks,
 the masks better than chance at picking them out, their visual hull inside the plant's region, multi-view
-consistency); a set that fails is not kept and the next method runs. When every candidate fails, :class:`MasksRejected` says which check failed for each
+consistency, the plant-coloured pixels all views place on the target inside the masks); a set that fails is not kept and the next method runs. When every candidate fails, :class:`MasksRejected` says which check failed for each
 and what to do. Without an orbit model (a forward-facing capture, no SfM) masks cannot be checked: the default
 method writes none (training without masks is always safe), and ``--mask-method plant`` still writes the colour
 masks, marked as not checked.
@@ -23,7 +23,9 @@ import numpy as np
 from tomato_nerf.capture import masks as masks_lib
 from tomato_nerf.capture.frames import read_frames
 from tomato_nerf.capture.geometry_masks import GeometryMasker, multiview_consistency
-from tomato_nerf.capture.mask_checks import MaskCheck, MaskCheckOptions, MaskVerdict, KeypointLabels, check_masks, hull_spill
+from tomato_nerf.capture.mask_checks import (
+    KeypointLabels, MaskCheck, MaskCheckOptions, MaskVerdict, check_masks, foliage_recall, hull_spill,
+)
 from tomato_nerf.capture.sfm_attempts import NEAR_BACKGROUND_FRACTION, near_background_fraction
 from tomato_nerf.capture.sfm_masks import orbit_frame, sfm_colour_classifier
 from tomato_nerf.capture.target_region import TargetRegion, camera_azimuths, find_target_region
@@ -40,8 +42,8 @@ views better by this much (the consistency score alone does not separate the two
 THUMBNAIL_SIZE = 320
 """Masks are scored at most this many px on their long side."""
 MIN_CONSISTENCY = 0.4
-"""Mean multi-view consistency a mask set needs (true masks score 0.5-0.6 at the score's 80-voxel grid, masks
-shifted between views or on the floor 0.15-0.3)."""
+"""Mean multi-view consistency a mask set needs (:data:`tomato_nerf.capture.geometry_masks.CONSISTENCY_FOOTPRINT_PX`:
+true masks 0.55-0.79, masks shifted between views 0.07-0.36)."""
 MIN_FRAME_CONSISTENCY = 0.2
 """The same in the worst frame."""
 DESCRIPTIONS = {
@@ -146,7 +148,8 @@ def write_masks(
         region = find_target_region(reconstruction, options.geometry_mask_options.region_options())
     labels = KeypointLabels.from_model(reconstruction, region, options.mask_checks) if region is not None else None
     score = lambda folder, method, maker: _write_mask_folder(  # noqa: E731
-        scene_dir, folder, names, method, maker, reconstruction, region, labels, options.mask_checks)
+        scene_dir, folder, names, method, maker, reconstruction, region, labels, options.mask_checks,
+        options.mask_options)
     if user_masks is not None:
         report, folder = score(scene_dir / "masks", "user",
                                lambda name, image: masks_lib.user_mask(user_masks[name], source_size, frame_size))
@@ -226,11 +229,13 @@ def _more_consistent(pair: List[Tuple[MaskReport, Path]]) -> Tuple[MaskReport, P
 def _write_mask_folder(
     scene_dir: Path, folder: Path, names: Sequence[str], method: str, make_mask: MaskMaker,
     reconstruction: Optional[Any], region: Optional[TargetRegion], labels: Optional[KeypointLabels],
-    check_options: MaskCheckOptions,
+    check_options: MaskCheckOptions, colour_options: Optional[masks_lib.MaskOptions] = None,
 ) -> Tuple[MaskReport, Path]:
-    """Write one method's masks to ``folder`` and check them (coverage, consistency, the SfM keypoints)."""
+    """Write one method's masks to ``folder`` and check them (coverage, consistency, the SfM keypoints, the
+    target's foliage)."""
     folder.mkdir(exist_ok=True)
     masks: Dict[str, np.ndarray] = {}
+    foliage: Dict[str, np.ndarray] = {}
     factor = 1
     with progress_bar() as progress:
         for name, image in progress.track(
@@ -240,6 +245,8 @@ def _write_mask_folder(
             masks_lib.save_mask(folder / name, mask)
             factor = max(1, int(np.ceil(max(mask.shape) / THUMBNAIL_SIZE)))
             masks[name] = mask[factor // 2 :: factor, factor // 2 :: factor]  # nearest downscale for the score
+            if region is not None:
+                foliage[name] = masks_lib.plant_mask(image[factor // 2 :: factor, factor // 2 :: factor], colour_options)
     coverage = {name: float(mask.mean()) for name, mask in masks.items()}
     report = MaskReport(
         method=method,
@@ -253,10 +260,13 @@ def _write_mask_folder(
         consistency = multiview_consistency(reconstruction, masks, region, scale=factor)
         verdict = check_masks(labels, masks, check_options, scale=factor)
         spill = hull_spill(reconstruction, masks, region, scale=factor)
+        held, foliage_why = foliage_recall(reconstruction, masks, foliage, region, check_options, scale=factor)
     for name, value in consistency.items():
         report.per_frame[name]["consistency"] = value
     for name, values in verdict.per_frame.items():
         report.per_frame[name].update(values)
+    for name, value in held.items():
+        report.per_frame[name]["foliage_recall"] = value
     report.consistency = float(np.mean(list(consistency.values())))
     report.consistency_min = float(min(consistency.values()))
     verdict.checks.append(MaskCheck(
@@ -270,8 +280,26 @@ def _write_mask_folder(
         f"{100 * spill:.0f} % of the masks' visual hull lies outside the plant's region (at most "
         f"{100 * check_options.max_hull_spill:.0f} %: more means the masks hold floor, walls or sky in every view)",
     ))
+    if len(held) >= check_options.min_views:
+        verdict.checks.append(_foliage_check(held, len(masks), check_options))
+    else:
+        verdict.notes.append(f"foliage not checked ({foliage_why or f'{len(held)} views scored'})")
     report.verdict = verdict
     return report, folder
+
+
+def _foliage_check(held: Dict[str, float], views: int, options: MaskCheckOptions) -> MaskCheck:
+    """The target's foliage inside the masks (:func:`tomato_nerf.capture.mask_checks.foliage_recall`)."""
+    values = np.array(list(held.values()))
+    worst = min(held, key=held.get)
+    return MaskCheck(
+        "foliage_recall", float(values.mean()), options.min_foliage_recall,
+        values.mean() >= options.min_foliage_recall and held[worst] >= options.min_frame_foliage_recall,
+        f"the masks hold {100 * values.mean():.0f} % of the plant-coloured pixels all views place on the target "
+        f"(worst view {100 * held[worst]:.0f} %, {worst}; {len(held)} of {views} views scored; at least "
+        f"{100 * options.min_foliage_recall:.0f} % / {100 * options.min_frame_foliage_recall:.0f} %: less means "
+        "leaves are missing from the masks)",
+    )
 
 
 def preview_indices(count: int, azimuths: Optional[np.ndarray] = None, tiles: int = 12) -> List[int]:

@@ -43,8 +43,8 @@ def write_pyramid(
     with progress_bar() as progress:
         for name in progress.track(list(names), description=f"Writing {folder}_{{{','.join(map(str, factors))}}}"):
             with Image.open(scene_dir / folder / name) as source:
-                array = np.asarray(source.convert("L") if is_mask else source)
-            pixels = torch.from_numpy(np.ascontiguousarray(array))
+                array = np.array(source.convert("L") if is_mask else source)  # a writable copy: torch warns on PIL's buffer
+            pixels = torch.from_numpy(array)
             for factor, output in zip(factors, outputs):
                 if is_mask:
                     small = downscale_mask(pixels > 127, factor).numpy().astype(np.uint8) * 255

@@ -163,6 +163,7 @@ def project_to_pixels(image, points: Float[np.ndarray, "m 3"], shape: Tuple[int,
     uv = np.full((len(points), 2), -1.0)
     if front.any():
         uv[front] = image.camera.img_from_cam(in_camera[front])
+    uv = np.where(np.isfinite(uv), np.clip(uv, -1.0, 1e9), -1.0)  # points grazing the camera plane project far off
     cols, rows = np.floor(uv[:, 0] / scale).astype(np.int64), np.floor(uv[:, 1] / scale).astype(np.int64)
     visible = front & (cols >= 0) & (cols < shape[1]) & (rows >= 0) & (rows < shape[0])
     return np.where(visible, rows, 0), np.where(visible, cols, 0), visible

@@ -129,6 +129,15 @@ class TargetRegion:
         local = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
         return local, self.origin + local @ self.frame
 
+    def voxel_grid(self, edge: float, max_count: int = 128, min_count: int = 16) -> Tuple[np.ndarray, np.ndarray]:
+        """(frame, world) centres of a grid over the box whose voxels are about ``edge`` (SfM units) on a side,
+        ``min_count``-``max_count`` voxels along each axis."""
+        size = self.box_max - self.box_min
+        counts = np.clip(np.ceil(size / max(edge, 1e-12)), min_count, max_count).astype(int)
+        axes = [self.box_min[k] + size[k] * (np.arange(counts[k]) + 0.5) / counts[k] for k in range(3)]
+        local = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+        return local, self.origin + local @ self.frame
+
     def record(self) -> dict:
         size = (self.box_max - self.box_min) / self.orbit_radius
         return {
