@@ -215,15 +215,16 @@ class _Image:
 
 
 class _Point:
-    def __init__(self, xyz):
+    def __init__(self, xyz, views=4):
         self.xyz, self.error = xyz, 0.5
-        self.track = type("Track", (), {"length": lambda self: 4})()
+        self.track = type("Track", (), {"length": lambda self: views})()
 
 
 class _Model:
-    def __init__(self, images, points):
+    def __init__(self, images, points, views=None):
         self.images = dict(enumerate(images))
-        self.points3D = {k: _Point(p) for k, p in enumerate(points)}
+        views = [4] * len(points) if views is None else views
+        self.points3D = {k: _Point(p, v) for k, (p, v) in enumerate(zip(points, views))}
 
     def num_points3D(self):
         return len(self.points3D)
@@ -284,3 +285,25 @@ def test_few_points_above_a_floor_give_the_box_the_views_frame():
     no_floor = _Model(orbit, sparse_plant)
     no_floor.cameras = model.cameras
     assert find_target_region(no_floor) is None
+
+
+def test_the_box_reaches_the_upper_leaves_seen_in_pairs_of_views():
+    """Two loops at two heights (tuning seed 303): the pot's points are seen by many views, the thin upper leaves'
+    by two, and a box from the points of >= 3 views stopped at half the plant's height. Its top now covers the
+    points of 2 views above its footprint; their spread across does not widen it."""
+    from tomato_nerf.capture.target_region import TargetRegionOptions, find_target_region
+
+    rng = np.random.default_rng(2)
+    floor = np.c_[rng.uniform(-3, 3, (1500, 2)), np.zeros(1500)]
+    pot = np.c_[rng.normal(0, 0.08, (300, 2)), rng.uniform(0.05, 0.3, 300)]
+    leaves = np.c_[rng.normal(0, 0.15, (120, 2)), rng.uniform(0.3, 1.0, 120)]
+    noise = np.c_[rng.uniform(-1.0, 1.0, (40, 2)), rng.uniform(0.05, 0.2, 40)]  # two-view mismatches near the floor
+    angles = np.linspace(0, 2 * np.pi, 24, endpoint=False)
+    ring = np.stack([2 * np.cos(angles), 2 * np.sin(angles), np.full(24, 0.6)], axis=1)
+    orbit = [_Image(c, np.array([0.0, 0.0, 0.5]) - c) for c in ring]
+    model = _Model(orbit, np.concatenate([floor, pot, leaves, noise]), [4] * 1800 + [2] * 160)
+    height = lambda region: (region.origin + region.box_max @ region.frame)[2]  # noqa: E731
+    short = find_target_region(model, TargetRegionOptions(extent_min_track=3))
+    tall = find_target_region(model)
+    assert height(short) < 0.5 and height(tall) > 1.0, (height(short), height(tall))
+    assert np.allclose(tall.box_max[:2], short.box_max[:2]) and np.allclose(tall.box_min[:2], short.box_min[:2])

@@ -29,9 +29,9 @@ and carved away) must be inside the masks,
 
     foliage recall = |target foliage px inside the mask (grown by 1 px)| / |target foliage px|
 
-Kept and true masks score 0.96-1.00 in every view on fifteen tuning and release captures; masks of the pot and
-the fruit alone, the leaves between them lost, 0.58 mean and 0.37 worst (the two-loop capture of retired release
-seed 1002, whose keypoint checks all passed).
+Kept and true masks score 0.985-1.00 mean (0.955 worst view) on fifteen tuning and release captures; masks of the
+pot and the fruit alone, the leaves between them lost, 0.58 mean and 0.37 worst (the two-loop capture of retired
+release seed 1002, whose keypoint checks all passed); masks whose box stopped at half the plant's height 0.82.
 """
 
 from __future__ import annotations
@@ -75,9 +75,11 @@ class MaskCheckOptions:
     below 1 (true masks 0.27 on a 30-degree downward tuning capture), masks on floor patches about 1."""
     max_hull_spill: float = 0.2
     """Most share of the masks' visual hull outside the plant's region (:func:`hull_spill`)."""
-    min_foliage_recall: float = 0.8
-    """Mean share of the target's foliage pixels (:func:`foliage_recall`) inside the masks."""
-    min_frame_foliage_recall: float = 0.5
+    min_foliage_recall: float = 0.9
+    """Mean share of the target's foliage pixels (:func:`foliage_recall`) inside the masks (kept and true masks of
+    fifteen captures 0.985-1.00; masks cut off at half the plant's height by a short box, tuning seed 303 two
+    loops, IoU 0.705, 0.82)."""
+    min_frame_foliage_recall: float = 0.6
     """The same in the worst scored view."""
     foliage_grow: float = 0.5
     """The target's foliage is carved over the box grown by this times its size on every side (leaves above a box

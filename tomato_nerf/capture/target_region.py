@@ -13,7 +13,9 @@ radius r = mean |c_i - c|, axis n = normal of their best-fit plane, see
 2. The target's points: reliable SfM points (track >= 3, error <= 3 x median) with radial distance
    rho < ``inner_radius`` r and more than ``ground_clearance`` r above the ground.
 3. The target box: their 1-99 % extent along the frame (e1, e2, up), grown by ``box_margin`` of its
-   size, its floor on the ground plane (the pot stands there).
+   size, its floor on the ground plane (the pot stands there); its top raised, when they reach higher, to the
+   99th percentile of the points of ``extent_min_track`` views above the grown box's footprint (plus the margin):
+   a plant's thin upper leaves are matched in pairs of views.
 4. Too few target points but a ground plane (looking down at a plant in front of a textured floor, SIFT's
    matches land on the floor; measured on a 30-degree downward orbit: 27 points above the floor, 1,100 on it):
    the box the views frame instead (:func:`viewed_box`) -- ``inner_radius`` r round the axis, from the ground up
@@ -63,6 +65,11 @@ class TargetRegionOptions:
     true mask's pixels, 14 % on the worst frame, on rays missing the box with 0.08). The geometry masks' hull carves
     what a wider box lets in (IoU, tuning videos 3 / 5, with the hull: margin 0.08 0.889 / 0.763, 0.2 0.893 / 0.828,
     0.3 0.894 / 0.836)."""
+    extent_min_track: int = 2
+    """The box's top also covers the points of this many views or more above its footprint (step 3). On two loops
+    at two heights (tuning seed 303) 2 of 44 points above 0.4 r had tracks of 3 views, 90 % of the track-3 points
+    lay on the pot, and the box stopped at half the plant's height (masks IoU 0.705 / 0.625). Every point of 2
+    views for the whole extent widened the box 3-4x (two-view noise; masks then failed), so only the top."""
     min_points: int = 30
     """Fewer target points than this: the box the views frame (step 4), or no region without a ground plane."""
     min_turn_deg: float = 120.0
@@ -252,10 +259,11 @@ def find_target_region(reconstruction, options: Optional[TargetRegionOptions] = 
     rho = radial_distance(xyz, centroid, axis, radius)
     near_axis = reliable & (rho < options.ground_search)
     ground = _ground_plane(xyz[near_axis], rho[near_axis], axis, centres, radius, options)
-    candidate = reliable & (rho < options.inner_radius)
+    above = np.ones(len(xyz), dtype=bool)
     if ground is not None:
         normal, offset = ground
-        candidate &= xyz @ normal + offset > options.ground_clearance * radius
+        above = xyz @ normal + offset > options.ground_clearance * radius
+    candidate = reliable & (rho < options.inner_radius) & above
     framed = bool(candidate.sum() < options.min_points)
     if framed:
         if ground is None:
@@ -266,6 +274,11 @@ def find_target_region(reconstruction, options: Optional[TargetRegionOptions] = 
         low, high = np.percentile(local, [1, 99], axis=0)
         grow = options.box_margin * (high - low)
         low, high = low - grow, high + grow
+        across = (xyz - centroid) @ frame[:2].T
+        paired = ((tracks >= options.extent_min_track) & (errors <= 3.0 * np.median(errors)) & above
+                  & np.all((across >= low[:2]) & (across <= high[:2]), axis=1))
+        if paired.sum() >= options.min_points:
+            high[2] = max(high[2], float(np.percentile((xyz[paired] - centroid) @ axis, 99)) + grow[2])
     if ground is not None:  # the box stands on the ground: its floor is where the plane crosses the axis
         normal, offset = ground
         low[2] = -(centroid @ normal + offset) / max(normal @ axis, 1e-6)
