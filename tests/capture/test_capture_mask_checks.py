@@ -96,6 +96,46 @@ def test_views_too_sparse_alone_are_judged_pooled():
     assert "target_recall" in {check.name for check in pot.failures()}
 
 
+def test_too_few_target_keypoints_leave_the_recall_to_the_foliage_check():
+    """Looking down at a plant before a textured floor, SfM puts almost no points on the plant (12 here): the floor's
+    keypoints still say whether the masks hide it, and the foliage check stands in for the recall."""
+    from tomato_nerf.capture.mask_checks import MaskCheck
+
+    labels, plants = _views(6, targets=2)
+    foliage_ok = MaskCheck("foliage_recall", 0.99, 0.9, True, "foliage held")
+    true = check_masks(labels, plants)
+    assert true.awaits_foliage and not true.passed and "12 SfM keypoints" in true.summary()
+    true.add_foliage(foliage_ok)
+    assert true.decided and true.passed, true.summary()
+    assert "foliage check stands in" in true.summary()
+    floor = check_masks(labels, {name: _disc((85, 20), 10) for name in plants})
+    floor.add_foliage(foliage_ok)
+    assert not floor.passed and {check.name for check in floor.failures()} == {"background_leak"}
+    leafless = check_masks(labels, plants)
+    leafless.add_foliage(MaskCheck("foliage_recall", 0.4, 0.9, False, "foliage missing"))
+    assert not leafless.passed and [check.name for check in leafless.failures()] == ["foliage_recall"]
+
+
+def test_points_just_above_the_floor_are_neither_target_nor_background():
+    """Leaf edges matched with the floor behind them triangulate a little above the floor, away from the plant:
+    they must not count as the plant's points (the true masks of a downward orbit then missed 39 % of them)."""
+    from tomato_nerf.capture.target_region import TargetRegion
+
+    heights = {1: 0.6, 2: 0.9, 3: 0.1, 4: 0.2, 5: 0.0}  # plant, plant, floor band (0.03 r and 0.07 r), floor
+    positions = {1: (0.1, 0.0), 2: (0.0, 0.1), 3: (0.4, 0.3), 4: (-0.3, 0.4), 5: (1.5, 0.0)}
+    points = {i: SimpleNamespace(xyz=np.array([*positions[i], z]), error=0.5, track=SimpleNamespace(length=lambda: 4))
+              for i, z in heights.items()}
+    keypoints = [SimpleNamespace(xy=np.array([float(i), 0.0]), has_point3D=lambda: True, point3D_id=i) for i in heights]
+    image = SimpleNamespace(name="v0.png", has_pose=True, points2D=keypoints)
+    model = SimpleNamespace(points3D=points, images={0: image})
+    region = TargetRegion(origin=np.zeros(3), frame=np.eye(3), box_min=np.array([-0.5, -0.5, 0.0]),
+                          box_max=np.array([0.5, 0.5, 1.3]), ground=(np.array([0.0, 0.0, 1.0]), 0.0),
+                          orbit_radius=3.0, num_points=2, clearance=0.03)
+    labels = KeypointLabels.from_model(model, region, MaskCheckOptions())
+    by_point = dict(zip(labels.xy["v0.png"][:, 0].astype(int), labels.target["v0.png"]))
+    assert by_point == {1: True, 2: True, 5: False}  # 3 and 4 are in the floor band: not labelled
+
+
 def _fake_candidates(methods_and_masks):
     def candidates(scene_dir, names, method, options, reconstruction, region):
         return [(name, (lambda masks=masks: ((lambda frame, image: masks[frame]), ""))) for name, masks in methods_and_masks], False

@@ -20,7 +20,10 @@ and one density leak
     density leak = (background keypoints per px inside the shrunk masks) / (background keypoints per px of the views)
 
 (the share form above needs target points to compare with; a mask in front of the floor hides the floor's
-keypoints, one on a floor patch does not); too few keypoints even pooled and the verdict says it could not decide.
+keypoints, one on a floor patch does not). With too few target keypoints even pooled, the density leak is still
+scored and the foliage check below stands in for the recall; without that either, the verdict says it could not
+decide. Target points stand ``min_target_height`` above the floor: lower ones are the floor's own noise and leaf
+edges matched with the floor behind them.
 
 The keypoints miss what SfM has no points on (shaded, untextured leaves), so one more check needs no SfM points:
 the target's foliage (:func:`foliage_recall`: the plant-coloured pixels, :func:`tomato_nerf.capture.masks.plant_mask`,
@@ -65,6 +68,12 @@ class MaskCheckOptions:
     """Keypoints are this close to the mask's edge at best (at the frame's resolution)."""
     background_margin: float = 0.1
     """Background points lie outside the target box grown by this fraction of its size."""
+    min_target_height: float = 0.1
+    """Target points stand at least this high above the ground (orbit radii); lower ones are neither target nor
+    background. Looking down at the plant, SfM matches leaf edges with the floor behind them: those points lie
+    between the two, up to 0.1 r above the floor (30-degree downward orbit, tuning seed 303: 36 of 89 target
+    points at 0.02-0.11 r, 0.24-0.91 r from the axis, outside the true masks, which then held 61 % of the target
+    points; 4 target points above 0.1 r)."""
     min_keypoints: int = 10
     """A view with fewer target keypoints than this is not scored (too little evidence)."""
     min_views: int = 3
@@ -111,6 +120,10 @@ class MaskVerdict:
     per_frame: Dict[str, Dict[str, float]] = field(default_factory=dict)
     decided: bool = True
     """False when the SfM model holds too little of the target to judge the masks."""
+    awaits_foliage: bool = False
+    """Too few of the target's keypoints to count, but the background's keypoints judged (pooled density leak):
+    the verdict decides once the foliage check (:func:`foliage_recall`) stands in for the keypoint recall
+    (:meth:`add_foliage`)."""
     reason: str = ""
     notes: List[str] = field(default_factory=list)
     """Checks that could not be made (said in the summary, not failed)."""
@@ -118,6 +131,13 @@ class MaskVerdict:
     @property
     def passed(self) -> bool:
         return self.decided and all(check.passed for check in self.checks)
+
+    def add_foliage(self, check: MaskCheck) -> None:
+        """Add the foliage check; it decides a verdict that :attr:`awaits_foliage`."""
+        self.checks.append(check)
+        if self.awaits_foliage:
+            self.decided, self.awaits_foliage = True, False
+            self.notes.append(f"the plant's SfM points not counted ({self.reason}): the foliage check stands in")
 
     def failures(self) -> List[MaskCheck]:
         return [check for check in self.checks if not check.passed]
@@ -157,7 +177,7 @@ class KeypointLabels:
         axis = region.frame[2]
         rho = radial_distance(xyz, region.origin, axis, region.orbit_radius)
         inner = max(0.5 * float(np.max(np.abs(size[:2]))) / region.orbit_radius, 1e-6)
-        above = height > 2.0 * region.clearance
+        above = height > max(2.0 * region.clearance, options.min_target_height * region.orbit_radius)
         target = reliable & in_box & above & (rho < inner)
         background = reliable & (~grown | (height < region.clearance))
         label = {int(i): bool(t) for i, t, b in zip(ids, target, background) if t or b}
@@ -279,22 +299,27 @@ def check_masks(
 def _pooled_verdict(
     pooled: KeypointCounts, views: int, per_frame: Dict[str, Dict[str, float]], options: MaskCheckOptions
 ) -> MaskVerdict:
-    """Recall and density leak over all views' keypoints together (no view is judged on its own)."""
-    recall, _ = pooled.scores(options.min_views * options.min_keypoints)
-    if recall is None:
-        return MaskVerdict(per_frame=per_frame, decided=False,
-                           reason=f"{pooled.target} SfM keypoints of the target in all {views} views, "
-                                  f"{options.min_views * options.min_keypoints} needed")
+    """Recall and density leak over all views' keypoints together (no view is judged on its own). With too few
+    target keypoints even pooled, the density leak alone, and the verdict waits for the foliage check."""
+    needed = options.min_views * options.min_keypoints
+    recall, _ = pooled.scores(needed)
     leak = pooled.density_leak()
-    leak = 1.0 if leak is None else leak  # an empty mask hides nothing
+    leak_check = MaskCheck("background_leak", 1.0 if leak is None else leak, options.max_pooled_leak,
+                           leak is not None and leak <= options.max_pooled_leak,
+                           f"floor, walls and neighbours show through the masks at "
+                           f"{'–' if leak is None else format(leak, '.2f')} x their density in the views "
+                           f"(pooled; at most {options.max_pooled_leak:.2f})")
+    if recall is None:
+        reason = f"{pooled.target} SfM keypoints of the target in all {views} views, {needed} needed"
+        if pooled.background < needed:  # nothing to say that the masks hide the floor
+            return MaskVerdict(per_frame=per_frame, decided=False, reason=reason)
+        return MaskVerdict(checks=[leak_check], per_frame=per_frame, decided=False, awaits_foliage=True, reason=reason)
     where = f"pooled over {views} views: {pooled.target} keypoints of the target"
     checks = [
         MaskCheck("target_recall", recall, options.min_recall, recall >= options.min_recall,
                   f"the masks hold {100 * recall:.0f} % of the plant's SfM points ({where}; at least "
                   f"{100 * options.min_recall:.0f} % needed)"),
-        MaskCheck("background_leak", leak, options.max_pooled_leak, leak <= options.max_pooled_leak,
-                  f"floor, walls and neighbours show through the masks at {leak:.2f} x their density in the views "
-                  f"(pooled; at most {options.max_pooled_leak:.2f})"),
+        leak_check,
     ]
     return MaskVerdict(checks=checks, per_frame=per_frame)
 

@@ -281,7 +281,7 @@ def _write_mask_folder(
         f"{100 * check_options.max_hull_spill:.0f} %: more means the masks hold floor, walls or sky in every view)",
     ))
     if len(held) >= check_options.min_views:
-        verdict.checks.append(_foliage_check(held, len(masks), check_options))
+        verdict.add_foliage(_foliage_check(held, len(masks), check_options))
     else:
         verdict.notes.append(f"foliage not checked ({foliage_why or f'{len(held)} views scored'})")
     report.verdict = verdict
