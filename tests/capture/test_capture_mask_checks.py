@@ -130,7 +130,7 @@ def test_points_just_above_the_floor_are_neither_target_nor_background():
     model = SimpleNamespace(points3D=points, images={0: image})
     region = TargetRegion(origin=np.zeros(3), frame=np.eye(3), box_min=np.array([-0.5, -0.5, 0.0]),
                           box_max=np.array([0.5, 0.5, 1.3]), ground=(np.array([0.0, 0.0, 1.0]), 0.0),
-                          orbit_radius=3.0, num_points=2, clearance=0.03)
+                          orbit_radius=3.0, num_points=2, clearance=0.03, target_height=0.3)
     labels = KeypointLabels.from_model(model, region, MaskCheckOptions())
     by_point = dict(zip(labels.xy["v0.png"][:, 0].astype(int), labels.target["v0.png"]))
     assert by_point == {1: True, 2: True, 5: False}  # 3 and 4 are in the floor band: not labelled

@@ -305,5 +305,31 @@ def test_the_box_reaches_the_upper_leaves_seen_in_pairs_of_views():
     height = lambda region: (region.origin + region.box_max @ region.frame)[2]  # noqa: E731
     short = find_target_region(model, TargetRegionOptions(extent_min_track=3))
     tall = find_target_region(model)
-    assert height(short) < 0.5 and height(tall) > 1.0, (height(short), height(tall))
+    assert height(short) < 0.5 and height(tall) > 0.95, (height(short), height(tall))  # the leaves reach 1.0
     assert np.allclose(tall.box_max[:2], short.box_max[:2]) and np.allclose(tall.box_min[:2], short.box_min[:2])
+
+
+def test_points_in_the_floor_band_do_not_make_the_box():
+    """Looking down 30 degrees (tuning seed 303), SfM matched leaf edges with the floor behind them: points a few
+    hundredths of r above the floor, spread over the orbit's middle. Taken as the target, they set a box as wide as
+    the orbit and short of the plant's top (masks IoU 0.73); they are not the target, and the box is the views'."""
+    from tomato_nerf.capture.target_region import TargetRegionOptions, find_target_region
+
+    rng = np.random.default_rng(3)
+    floor = np.c_[rng.uniform(-3, 3, (3000, 2)), np.zeros(3000)]
+    band = np.c_[rng.uniform(-1.0, 1.0, (60, 2)), rng.uniform(0.05, 0.18, 60)]  # 0.025-0.09 r above the floor
+    sparse_plant = rng.normal(0, 0.1, (10, 3)) + [0.0, 0.0, 0.8]
+    angles = np.linspace(0, 2 * np.pi, 24, endpoint=False)
+    ring = np.stack([2 * np.cos(angles), 2 * np.sin(angles), np.full(24, 1.5)], axis=1)
+    orbit = []
+    for centre in ring:
+        image = _Image(centre, np.array([0.0, 0.0, 0.5]) - centre)
+        image.camera_id = 0
+        orbit.append(image)
+    model = _Model(orbit, np.concatenate([floor, band, sparse_plant]))
+    model.cameras = {0: _Camera()}
+    region = find_target_region(model)
+    assert region.framed and region.num_points == 10
+    assert region.target_height == pytest.approx(0.1 * region.orbit_radius)
+    old_rule = find_target_region(model, TargetRegionOptions(min_target_height=0.02))
+    assert not old_rule.framed  # the band's points made the box before

@@ -22,8 +22,8 @@ and one density leak
 (the share form above needs target points to compare with; a mask in front of the floor hides the floor's
 keypoints, one on a floor patch does not). With too few target keypoints even pooled, the density leak is still
 scored and the foliage check below stands in for the recall; without that either, the verdict says it could not
-decide. Target points stand ``min_target_height`` above the floor: lower ones are the floor's own noise and leaf
-edges matched with the floor behind them.
+decide. Target points stand the region's ``target_height`` above the floor: lower ones are the floor's own noise and
+leaf edges matched with the floor behind them.
 
 The keypoints miss what SfM has no points on (shaded, untextured leaves), so one more check needs no SfM points:
 the target's foliage (:func:`foliage_recall`: the plant-coloured pixels, :func:`tomato_nerf.capture.masks.plant_mask`,
@@ -68,12 +68,6 @@ class MaskCheckOptions:
     """Keypoints are this close to the mask's edge at best (at the frame's resolution)."""
     background_margin: float = 0.1
     """Background points lie outside the target box grown by this fraction of its size."""
-    min_target_height: float = 0.1
-    """Target points stand at least this high above the ground (orbit radii); lower ones are neither target nor
-    background. Looking down at the plant, SfM matches leaf edges with the floor behind them: those points lie
-    between the two, up to 0.1 r above the floor (30-degree downward orbit, tuning seed 303: 36 of 89 target
-    points at 0.02-0.11 r, 0.24-0.91 r from the axis, outside the true masks, which then held 61 % of the target
-    points; 4 target points above 0.1 r)."""
     min_keypoints: int = 10
     """A view with fewer target keypoints than this is not scored (too little evidence)."""
     min_views: int = 3
@@ -177,7 +171,7 @@ class KeypointLabels:
         axis = region.frame[2]
         rho = radial_distance(xyz, region.origin, axis, region.orbit_radius)
         inner = max(0.5 * float(np.max(np.abs(size[:2]))) / region.orbit_radius, 1e-6)
-        above = height > max(2.0 * region.clearance, options.min_target_height * region.orbit_radius)
+        above = height > max(2.0 * region.clearance, region.target_height)
         target = reliable & in_box & above & (rho < inner)
         background = reliable & (~grown | (height < region.clearance))
         label = {int(i): bool(t) for i, t, b in zip(ids, target, background) if t or b}

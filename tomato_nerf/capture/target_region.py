@@ -11,7 +11,7 @@ radius r = mean |c_i - c|, axis n = normal of their best-fit plane, see
    ``min_ground_spread`` r from the axis and 90 % of the other points near the axis lie above it (the soil
    surface in the pot is a plane too, with the pot's sides below it).
 2. The target's points: reliable SfM points (track >= 3, error <= 3 x median) with radial distance
-   rho < ``inner_radius`` r and more than ``ground_clearance`` r above the ground.
+   rho < ``inner_radius`` r and more than ``min_target_height`` r above the ground.
 3. The target box: their 1-99 % extent along the frame (e1, e2, up), grown by ``box_margin`` of its
    size, its floor on the ground plane (the pot stands there); its top raised, when they reach higher, to the
    99th percentile of the points of ``extent_min_track`` views above the grown box's footprint (plus the margin):
@@ -48,8 +48,11 @@ class TargetRegionOptions:
     ground_tolerance: float = 0.01
     """RANSAC inlier distance of the ground plane."""
     ground_clearance: float = 0.02
-    """Target points must lie this far above the ground (floor texture is not the plant); the box's inside
-    starts at half of it."""
+    """The box's inside starts at half of this above the ground (floor texture is not the plant)."""
+    min_target_height: float = 0.1
+    """SfM points count as the target's from this height above the ground: lower ones are the floor's own noise
+    and, looking down, leaf edges matched with the floor behind them (up to about 0.1 r above it). The box still
+    stands on the ground, so the pot's foot is inside it."""
     max_ground_tilt_deg: float = 25.0
     min_ground_fraction: float = 0.15
     min_ground_spread: float = 0.3
@@ -95,6 +98,8 @@ class TargetRegion:
     """Height above the ground (SfM units) below which nothing counts as inside the box."""
     framed: bool = False
     """The box is the one the views frame (too few target points, step 4), not the target points' extent."""
+    target_height: float = 0.0
+    """Height above the ground (SfM units) from which SfM points count as the target's."""
 
     def to_frame(self, points: Float[np.ndarray, "*b 3"]) -> Float[np.ndarray, "*b 3"]:
         return (points - self.origin) @ self.frame.T
@@ -262,7 +267,7 @@ def find_target_region(reconstruction, options: Optional[TargetRegionOptions] = 
     above = np.ones(len(xyz), dtype=bool)
     if ground is not None:
         normal, offset = ground
-        above = xyz @ normal + offset > options.ground_clearance * radius
+        above = xyz @ normal + offset > max(options.ground_clearance, options.min_target_height) * radius
     candidate = reliable & (rho < options.inner_radius) & above
     framed = bool(candidate.sum() < options.min_points)
     if framed:
@@ -286,6 +291,7 @@ def find_target_region(reconstruction, options: Optional[TargetRegionOptions] = 
         origin=centroid, frame=frame, box_min=low, box_max=high, ground=ground,
         orbit_radius=radius, num_points=int(candidate.sum()), framed=framed,
         clearance=0.5 * options.ground_clearance * radius if ground is not None else 0.0,
+        target_height=max(options.ground_clearance, options.min_target_height) * radius if ground is not None else 0.0,
     )
 
 
