@@ -18,11 +18,9 @@
 5. Parts: specks under ``speck_fraction`` of the image are dropped. Without the hull, so are connected parts of
    the mask whose mean stereo score is below ``min_component_score`` (stereo puts them behind the box: a
    neighbour's pot of the target's colours) -- except the part holding the most stereo-sure plant pixels, which
-   is the plant even when floor joins it (chosen, before the hull, on two tuning captures, seeds 3 and 5, and the
-   benchmark's regular-texture seed 101: IoU 0.916 / 0.877 / 0.862 mean with it, 0.875 / 0.877 / 0.771 without). The vote's own edge
-   refinement (:func:`tomato_nerf.capture.masks.refine_edges`) places the edges. GrabCut (OpenCV) after the
-   vote was measured worse on a greenhouse capture (IoU 0.82 / 0.63 worst frame vs 0.875 / 0.80): its
-   per-frame colour models drop whole leaves seen against the wall, so it is not used.
+   is the plant even when floor joins it. The vote's own edge refinement
+   (:func:`tomato_nerf.capture.masks.refine_edges`) places the edges; no GrabCut after the vote: its per-frame
+   colour models drop whole leaves seen against the wall.
 
 The score of each mask's agreement with the others is :func:`multiview_consistency`.
 """
@@ -47,10 +45,8 @@ from tomato_nerf.progress import progress_bar
 
 MASK_HOLE_FRACTION = 0.0001
 """Holes of the geometry masks smaller than this fraction of the frame are filled (6 px at 256 x 256: specular
-spots); the sfm-colour masks fill up to 0.0005. Larger fills close the true gaps between leaflets, where the
-wall or a neighbour shows through (84 % of the tuning video 5's false plant pixels lie within 2 px of the true
-edge, with 3 px of hull growth). 0.0005 -> 0.0001 on top of the 1 px hull growth: IoU mean 0.853 -> 0.856 on
-video 5 (0: 0.860; kept at 0.0001 so a glint on a leaf does not punch a hole through it)."""
+spots; the sfm-colour masks fill up to 0.0005). Larger fills close the true gaps between leaflets, where the wall
+or a neighbour shows through; 0 lets a glint on a leaf punch a hole through it."""
 
 
 @dataclass
@@ -67,39 +63,27 @@ class GeometryMaskOptions:
     min_component_score: float = 0.05
     """Without the hull (``hull_agreement`` 0), connected parts of a mask whose mean stereo score is below this are
     dropped (a neighbour's pot of the target's colours, seen beside it). With the hull they are not: it removes what
-    lies behind the box, and the parts' mean score also dropped the plant's upper leaves seen against a compressed
-    wall (tuning videos 3 / 5 with the hull: 0.895 / 0.854 and 0.825 / 0.662 with the parts' test, 0.899 / 0.862 and
-    0.842 / 0.805 without)."""
+    lies behind the box, and the parts' mean score would also drop the plant's upper leaves seen against a
+    compressed wall."""
     speck_fraction: float = 0.0005
     """Connected parts smaller than this fraction of the image are dropped (glass panes' glints of leaf colour)."""
     samples_per_view: int = 1000
     hull_agreement: float = 0.8
     """A voxel of the box is the target's when this share of the views that see it have it inside their colour
-    vote's mask (0: no hull). Tuning videos (H.264, seeds 3 and 5; the benchmark's are others), IoU mean / worst
-    frame without -> with the hull (agreement 0.8, 128 voxels, 3 px; box margin 0.3; no parts' test): 0.879 / 0.808
-    -> 0.899 / 0.862 and 0.805 / 0.661 -> 0.842 / 0.805. Other settings, by an exploratory script on the same SfM
-    models (mask and hull only): agreement 0.7 0.889 / 0.846 and 0.830 / 0.788 against 0.894 / 0.854 and 0.836 /
-    0.797 with 0.8; 0.9 carves thin leaves (seed 5, box margin 0.08: 0.757 / 0.702 against 0.763 / 0.710); 5 px of
-    growth 0.885 / 0.841, 0.825 / 0.786. Cost: the vote is run once more per frame and 128^3 voxels are projected
-    into every view (the benchmark's 40-frame 256 px captures: process-data 9-29 s longer, 74-106 s in all)."""
+    vote's mask (0: no hull). Lower keeps more of the floor and neighbours some views mistake for the plant; higher
+    carves thin leaves. Cost: the vote is run once more per frame and ``hull_resolution``^3 voxels are projected
+    into every view (measured: benchmarks/results/notes.md, 'Option measurements')."""
     hull_resolution: int = 128
     """Voxels per side of the box."""
     hull_dilation: int = 1
     """The hull's silhouette is closed by 3 px and grown by this many px (at a grid of at most
     ``HULL_GRID`` px on the long side) before it cuts the mask: voxels are coarser than leaf edges. Grown more, it
-    keeps what is seen through the gaps between the target's leaves (a neighbour straight behind, the wall): with
-    ``MASK_HOLE_FRACTION``, 3 px -> 1 px took the tuning captures (video 5, video 3, random images 5, regular images
-    3; the benchmark's are others) from 0.842 / 0.808, 0.899 / 0.862, 0.910 / 0.884, 0.919 / 0.897 IoU mean / worst
-    frame to 0.856 / 0.824, 0.906 / 0.879, 0.919 / 0.905, 0.921 / 0.907 (2 px: 0.847 on video 5, hull alone)."""
+    keeps what is seen through the gaps between the target's leaves (a neighbour straight behind, the wall)."""
     plant_sample_agreement: float = 0.8
     """The vote is fitted twice: the second time a plant sample is kept only where the first vote's plant fraction
     is at least this (0: one fit). Stereo's plant samples include a halo of wall and floor around leaves and fruit
-    (measured: 40 % of them outside the true masks on a 224 px capture), which makes wall colours a coin toss.
-    IoU mean / worst frame, one fit -> two, on the tuning captures (seeds 3, 5, 7; the benchmark's are others):
-    regular 3 0.813 / 0.739 -> 0.895 / 0.829, regular 5 0.823 / 0.715 -> 0.891 / 0.825, random 7 0.830 / 0.673
-    -> 0.892 / 0.816, video 3 0.806 / 0.706 -> 0.884 / 0.788, video 5 0.711 / 0.538 -> 0.729 / 0.616; random 5
-    0.866 / 0.804 -> 0.860 / 0.754 (lit top leaves the first vote doubts are lost). 0.5 helps less (0.848 / 0.702
-    on regular 5); a pure stereo x colour vote, stereo deciding the doubtful colours: worse."""
+    (its windows straddle their edges), which makes wall colours a coin toss; lower keeps more of that halo. The
+    cost: lit top leaves the first vote doubts can be lost."""
     region: tyro.conf.Suppress[TargetRegionOptions] = field(default_factory=TargetRegionOptions)
     stereo: tyro.conf.Suppress[RegionStereoOptions] = field(default_factory=RegionStereoOptions)
     colour: tyro.conf.Suppress[SfmMaskOptions] = field(default_factory=lambda: SfmMaskOptions(hole_fraction=MASK_HOLE_FRACTION))
@@ -188,12 +172,9 @@ class GeometryMasker:
 
 
 CONSISTENCY_FOOTPRINT_PX = 2.0
-"""Voxel size of :func:`multiview_consistency`, in mask pixels at the orbit's axis. A fixed 80 voxels per box
-side made the score depend on the box: the far-background test orbit's box (0.83 x 0.96 x 1.12 r, no floor)
-gave its true masks 0.39 and its kept sfm-colour masks 0.39 -- under the 0.4 bound. At 2 px, on ten tuning and
-retired-release captures and both far-background test orbits: true masks 0.55-0.79 mean (worst frame 0.48-0.76),
-the same masks shifted by up to 3 % of the frame between views 0.07-0.36 (1.5 px: the same order, 3 px: true
-masks down to 0.37)."""
+"""Voxel size of :func:`multiview_consistency`, in mask pixels at the orbit's axis, so the score does not depend
+on the box's size (a fixed voxel count per side does). Coarser voxels lower the score of true masks towards that of
+masks misaligned between views."""
 
 HULL_GRID = 256
 """Long side (px) of the grid the hull is carved and drawn on (frames larger than this are read every k-th pixel)."""

@@ -77,8 +77,8 @@ def detect_markers(
 def linear_luminance(image: np.ndarray) -> Float[np.ndarray, "h w"]:
     """Relative luminance Y = 0.2126 R + 0.7152 G + 0.0722 B of an sRGB uint8 image, in linear light (IEC 61966-2-1
     decoding: c / 12.92 below 0.04045, ((c + 0.055) / 1.055)^2.4 above). Lens blur and pixel area mix light
-    linearly, so an edge's mid-level crossing is unbiased there; in sRGB values it lies towards the dark side
-    (measured on 256 px synth frames: marker sides found 2.2 % short in sRGB, ~1 % in linear light)."""
+    linearly, so an edge's mid-level crossing is unbiased there; in sRGB values it lies towards the dark side (a
+    marker's sides are found short)."""
     values = np.asarray(image, dtype=np.float64) / 255.0
     linear = np.where(values <= 0.04045, values / 12.92, ((values + 0.055) / 1.055) ** 2.4)
     return linear @ np.array([0.2126, 0.7152, 0.0722]) if linear.ndim == 3 else linear
@@ -94,9 +94,8 @@ def refine_edges(
     """Corners from the sides' edges (:func:`edge_corners`), re-read around the corners found until they move less
     than ``EDGE_SETTLED_PX`` (at most ``EDGE_PASSES`` readings). One reading keeps part of its starting corners'
     error: a profile window off the edge by d reads its dark level deeper in the border and its bright level inside
-    the blur, so the mid level, and the crossing, move towards d. Measured on the marker benchmark's seed 201 (true
-    cameras, 25 views of a 15 px marker): sides found 0.068 px inside after one reading (the square 1.1 % small),
-    0.012 px after two, 0.006 px outside after three. None when a reading fails before any succeeded."""
+    the blur, so the mid level, and the crossing, move towards d; each re-reading starts closer to the edge. None
+    when a reading fails before any succeeded."""
     refined = None
     for _ in range(EDGE_PASSES):
         reading = edge_corners(grey, corners if refined is None else refined, camera, cells)
@@ -114,8 +113,8 @@ def edge_corners(
 ) -> Optional[Float[np.ndarray, "4 2"]]:
     """Corners as the intersections of the 4 sides' lines, each fitted through sub-pixel edge points.
 
-    cornerSubPix is biased inwards on a blurred, perspective-distorted corner (-0.18 px on the test renders,
-    0.8 % of a 45 px marker's side); the mid-level crossing of a straight edge is not, for any symmetric blur.
+    cornerSubPix is biased inwards on a blurred, perspective-distorted corner; the mid-level crossing of a
+    straight edge is not, for any symmetric blur.
     Along each side (the middle 70 %, away from the corners) the intensity profile across it is read with
     bilinear interpolation within 0.45 cell (measured across that side) of the edge, in linear light (inside
     lies the marker's black border, one cell wide; outside its white margin), the crossing of (dark + bright) / 2 located, the points undistorted to

@@ -32,9 +32,8 @@ and carved away) must be inside the masks,
 
     foliage recall = |target foliage px inside the mask (grown by 1 px)| / |target foliage px|
 
-Kept and true masks score 0.985-1.00 mean (0.955 worst view) on fifteen tuning and release captures; masks of the
-pot and the fruit alone, the leaves between them lost, 0.58 mean and 0.37 worst (the two-loop capture of retired
-release seed 1002, whose keypoint checks all passed); masks whose box stopped at half the plant's height 0.82.
+True masks score close to 1. Masks of the pot and the fruit alone, the leaves between them lost, score far lower,
+even where the keypoint checks all pass; so do masks whose box stopped short of the plant's top.
 """
 
 from __future__ import annotations
@@ -71,9 +70,7 @@ class MaskCheckOptions:
     min_target_height: float = 0.1
     """Target points stand at least this high above the ground (orbit radii); lower ones are neither target nor
     background. Looking down at the plant, SfM matches leaf edges with the floor behind them: those points lie
-    between the two, up to 0.1 r above the floor (30-degree downward orbit, tuning seed 303: 36 of 89 target
-    points at 0.02-0.11 r, 0.24-0.91 r from the axis, outside the true masks, which then held 61 % of the target
-    points; 4 target points above 0.1 r)."""
+    between the two, up to about 0.1 r above the floor, outside the true masks."""
     min_keypoints: int = 10
     """A view with fewer target keypoints than this is not scored (too little evidence)."""
     min_views: int = 3
@@ -81,13 +78,12 @@ class MaskCheckOptions:
     keypoints in all the checks cannot decide (reported, not passed)."""
     max_pooled_leak: float = 0.6
     """Most density leak of pooled views (module docstring): masks hiding the floor behind the plant score well
-    below 1 (true masks 0.27 on a 30-degree downward tuning capture), masks on floor patches about 1."""
+    below 1, masks on floor patches about 1."""
     max_hull_spill: float = 0.2
     """Most share of the masks' visual hull outside the plant's region (:func:`hull_spill`)."""
     min_foliage_recall: float = 0.9
-    """Mean share of the target's foliage pixels (:func:`foliage_recall`) inside the masks (kept and true masks of
-    fifteen captures 0.985-1.00; masks cut off at half the plant's height by a short box, tuning seed 303 two
-    loops, IoU 0.705, 0.82)."""
+    """Mean share of the target's foliage pixels (:func:`foliage_recall`) inside the masks: true masks hold nearly
+    all of it, masks cut off at half the plant's height by a short box clearly less."""
     min_frame_foliage_recall: float = 0.6
     """The same in the worst scored view."""
     foliage_grow: float = 0.5
@@ -97,8 +93,8 @@ class MaskCheckOptions:
     max_foliage_outside: float = 0.5
     """More of the carved foliage than this outside the box's column (its footprint, any height): the plant colours
     are round the target, not on it, and the check cannot decide. A hedge at the horizon is plant-coloured in every
-    view at the cameras' height, so a slab through the whole grid survives the carving (0.83 outside on the
-    far-background test orbit); greenhouse captures 0.00-0.07, 0.17 where the leaves reach past a narrow box."""
+    view at the cameras' height, so a slab through the whole grid survives the carving; leaves reaching past a
+    narrow box put only a small share outside."""
     min_foliage_px: int = 20
     """A view with fewer of the target's foliage pixels (mask px) is not scored."""
 

@@ -17,9 +17,9 @@ radius r = mean |c_i - c|, axis n = normal of their best-fit plane, see
    99th percentile of the points of ``extent_min_track`` views above the grown box's footprint (plus the margin):
    a plant's thin upper leaves are matched in pairs of views.
 4. Too few target points but a ground plane (looking down at a plant in front of a textured floor, SIFT's
-   matches land on the floor; measured on a 30-degree downward orbit: 27 points above the floor, 1,100 on it):
-   the box the views frame instead (:func:`viewed_box`) -- ``inner_radius`` r round the axis, from the ground up
-   to where the top edges of the views cross the axis. Stereo and the hull carve the plant out of it.
+   matches land on the floor): the box the views frame instead (:func:`viewed_box`) -- ``inner_radius`` r round
+   the axis, from the ground up to where the top edges of the views cross the axis. Stereo and the hull carve the
+   plant out of it.
 
 Rays are tested against the box by the slab method; the ground plane is an occluder, so a floor
 pixel in front of the pot has an empty in-box interval.
@@ -61,15 +61,12 @@ class TargetRegionOptions:
     orbit sees the floor round the pot at a few tolerances of SfM noise)."""
     box_margin: float = 0.3
     """Grow the target box by this fraction of its size on every side: thin leaves have few SfM points, fewest in a
-    compressed video (tuning video seed 5: 276 target points, a box 0.39 x 0.47 x 0.70 orbit radii, and 5 % of the
-    true mask's pixels, 14 % on the worst frame, on rays missing the box with 0.08). The geometry masks' hull carves
-    what a wider box lets in (IoU, tuning videos 3 / 5, with the hull: margin 0.08 0.889 / 0.763, 0.2 0.893 / 0.828,
-    0.3 0.894 / 0.836)."""
+    compressed video, so a tight box misses part of the plant. The geometry masks' hull carves what a wider box lets
+    in."""
     extent_min_track: int = 2
-    """The box's top also covers the points of this many views or more above its footprint (step 3). On two loops
-    at two heights (tuning seed 303) 2 of 44 points above 0.4 r had tracks of 3 views, 90 % of the track-3 points
-    lay on the pot, and the box stopped at half the plant's height (masks IoU 0.705 / 0.625). Every point of 2
-    views for the whole extent widened the box 3-4x (two-view noise; masks then failed), so only the top."""
+    """The box's top also covers the points of this many views or more above its footprint (step 3): a plant's thin
+    upper leaves are often matched in pairs of views only, and a box of the track-3 points can stop at half the
+    plant's height. Only the top: two-view points over the whole extent are noise that widens the box."""
     min_points: int = 30
     """Fewer target points than this: the box the views frame (step 4), or no region without a ground plane."""
     min_turn_deg: float = 120.0
@@ -183,8 +180,7 @@ def refine_plane(
     of n . x + d = 0, refitted ``rounds`` times (normal: the centred inliers' smallest singular vector).
 
     RANSAC's plane is the one through its luckiest three points: another sample moves it by a fraction of the
-    tolerance, and the masks with it (measured: worst-frame IoU 0.79 -> 0.63 on one capture between runs); the
-    fit over all its inliers is the same whichever sample found them."""
+    tolerance, and the masks with it; the fit over all its inliers is the same whichever sample found them."""
     inliers = np.flatnonzero(np.abs(points @ normal + offset) < tolerance)
     for _ in range(rounds):
         if len(inliers) < 3:
