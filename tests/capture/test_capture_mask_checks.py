@@ -198,8 +198,8 @@ def _orbit_views(count=12, size=64, radius=3.0):
     return SimpleNamespace(images={k: image for k, image in enumerate(images)}), images
 
 
-def _silhouettes(images, points, size=64):
-    """Each view's mask of the projected ``points`` (dense samples of a solid), closed by 3 px."""
+def _silhouettes(images, points, size=64, close=True):
+    """Each view's mask of the projected ``points`` (dense samples of a solid), closed by 3 px (``close``)."""
     import cv2
 
     from tomato_nerf.capture.sfm_masks import project_to_pixels
@@ -209,7 +209,7 @@ def _silhouettes(images, points, size=64):
         rows, cols, visible = project_to_pixels(image, points, (size, size))
         drawn = np.zeros((size, size), np.uint8)
         drawn[rows[visible], cols[visible]] = 1
-        masks[image.name] = cv2.morphologyEx(drawn, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)) > 0
+        masks[image.name] = (cv2.morphologyEx(drawn, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)) if close else drawn) > 0
     return masks
 
 
@@ -245,3 +245,23 @@ def test_masks_without_the_leaves_fail_the_foliage_check_whole_masks_pass():
     everywhere = {name: np.ones_like(mask) for name, mask in foliage.items()}
     scores, why = foliage_recall(model, pot_only, everywhere, region, options)
     assert scores == {} and "lie round the target, not on it" in why
+
+
+def test_the_box_grows_to_the_targets_foliage_not_to_a_neighbour_beside_it():
+    """Leaf tips have no SfM points, so the box from the points stops short of them (two loops, tuning seed 301:
+    masks IoU 0.853 / 0.782 with that box, 0.894 / 0.835 with the box grown to the foliage). A neighbour standing
+    inside the carving's grid is a part of its own and neither widens the box nor counts as the target's."""
+    from tomato_nerf.capture.mask_checks import carve_foliage
+    from tomato_nerf.capture.target_region import TargetRegion
+
+    model, images = _orbit_views()
+    leaves, neighbour = _cylinder((0, 0), 0.4, 0.3, 1.2, seed=1), _cylinder((0.62, 0.0), 0.03, 0.3, 1.2, seed=2)
+    foliage = _silhouettes(images, np.concatenate([leaves, neighbour]), close=False)
+    region = TargetRegion(origin=np.zeros(3), frame=np.eye(3), box_min=np.array([-0.3, -0.3, 0.0]),
+                          box_max=np.array([0.3, 0.3, 1.3]), ground=(np.array([0.0, 0.0, 1.0]), 0.0),
+                          orbit_radius=3.0, num_points=100)
+    carved, why = carve_foliage(model, foliage, region, MaskCheckOptions())
+    assert why == "" and carved.local[:, 0].max() < 0.5  # the neighbour's voxels (x > 0.59) are not the target's
+    wide = region.covering(carved.local)
+    assert wide.widened and 0.33 < wide.box_max[0] < 0.5 and -0.5 < wide.box_min[1] < -0.33, (wide.box_min, wide.box_max)
+    assert wide.box_min[2] == region.box_min[2] and wide.box_max[2] == region.box_max[2]  # up only, and no higher

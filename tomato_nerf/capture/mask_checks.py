@@ -7,23 +7,17 @@ axis, above the ground: the plant and its pot) and *background* points (reliable
 by ``background_margin``, or on / under the ground plane: floor, walls, neighbours). For every view
 
     recall = |target keypoints inside the mask (grown by ``tolerance_px``)| / |target keypoints|
-    leak   = (share of background keypoints inside the mask, shrunk by ``tolerance_px``)
-             / (share of background keypoints in the whole view)
+    leak   = (background keypoints per px inside the mask, shrunk by ``tolerance_px``)
+             / (background keypoints per px of the view)
 
-recall says the plant is in the masks; leak < 1 says the masks pick the plant's points out of the view better
-than chance (the floor seen through the leaves keeps it well above 0 even for true masks). Masks on floor
-patches (leak ~1, recall low), on the pot and a few fruit only (recall low) fail. A view with too few keypoints
-to decide is not scored. When too few views can be scored on their own (a plant in front of a textured floor
-holds few SfM points: SIFT's matches land on the floor), the keypoints of all views are pooled into one recall
-and one density leak
-
-    density leak = (background keypoints per px inside the shrunk masks) / (background keypoints per px of the views)
-
-(the share form above needs target points to compare with; a mask in front of the floor hides the floor's
-keypoints, one on a floor patch does not). With too few target keypoints even pooled, the density leak is still
-scored and the foliage check below stands in for the recall; without that either, the verdict says it could not
-decide. Target points stand the region's ``target_height`` above the floor: lower ones are the floor's own noise and
-leaf edges matched with the floor behind them.
+recall says the plant is in the masks; leak says the masks hide what lies behind the plant (true masks well below
+1: the floor and wall seen through the leaves keep it above 0), masks on floor patches score about 1 or more. A
+view with too few keypoints to decide is not scored. When too few views can be scored on their own (a plant in
+front of a textured floor holds few SfM points: SIFT's matches land on the floor), the keypoints of all views are
+pooled into one recall and one leak. With too few target keypoints even pooled, the leak is still scored and the
+foliage check below stands in for the recall; without that either, the verdict says it could not decide. Target
+points stand the region's ``target_height`` above the floor: lower ones are the floor's own noise and leaf edges
+matched with the floor behind them.
 
 The keypoints miss what SfM has no points on (shaded, untextured leaves), so one more check needs no SfM points:
 the target's foliage (:func:`foliage_recall`: the plant-coloured pixels, :func:`tomato_nerf.capture.masks.plant_mask`,
@@ -44,9 +38,8 @@ from typing import Any, Dict, List, Optional, Tuple
 import cv2
 import numpy as np
 from jaxtyping import Bool, Float
-from skimage.morphology import convex_hull_image
+from scipy import ndimage
 
-from tomato_nerf.capture.masks import MaskOptions, plant_mask
 from tomato_nerf.capture.sfm_masks import mask_votes, radial_distance
 from tomato_nerf.capture.target_region import TargetRegion
 
@@ -59,10 +52,12 @@ class MaskCheckOptions:
     """Mean share of the target's keypoints inside the masks (the plant is in the masks)."""
     min_frame_recall: float = 0.5
     """The same in the worst view (no view misses most of the plant)."""
-    max_leak: float = 0.85
-    """Mean leak (module docstring): the masks must be clearly better than chance at holding the plant's points."""
+    max_leak: float = 0.6
+    """Mean leak (module docstring): the masks must hide most of what lies behind the plant. (A share form, the
+    background's share of the keypoints inside the masks over its share in the view, read about 1 for good masks
+    once the target held a few keypoints among hundreds of the floor's.)"""
     max_frame_leak: float = 1.5
-    """The worst view's leak (a view holds only ~10-50 of the plant's points: one view's ratio is noisy)."""
+    """The worst view's leak (one view's count is noisy)."""
     tolerance_px: int = 2
     """Keypoints are this close to the mask's edge at best (at the frame's resolution)."""
     background_margin: float = 0.1
@@ -72,9 +67,6 @@ class MaskCheckOptions:
     min_views: int = 3
     """Fewer scored views: all views' keypoints are pooled, and with fewer than ``min_views x min_keypoints`` target
     keypoints in all the checks cannot decide (reported, not passed)."""
-    max_pooled_leak: float = 0.6
-    """Most density leak of pooled views (module docstring): masks hiding the floor behind the plant score well
-    below 1, masks on floor patches about 1."""
     max_hull_spill: float = 0.2
     """Most share of the masks' visual hull outside the plant's region (:func:`hull_spill`)."""
     min_foliage_recall: float = 0.9
@@ -217,10 +209,7 @@ class KeypointCounts:
     def scores(self, min_keypoints: int) -> Tuple[Optional[float], Optional[float]]:
         """(recall, leak); None where fewer than ``min_keypoints`` keypoints decide it."""
         recall = self.target_inside / self.target if self.target >= min_keypoints else None
-        total = self.target + self.background
-        leak = None
-        if self.inside >= min_keypoints and self.background > 0:
-            leak = (self.background_inside / self.inside) / (self.background / total)
+        leak = self.density_leak() if self.background >= min_keypoints else None
         return recall, leak
 
 
@@ -282,8 +271,9 @@ def check_masks(
                   f"{100 * options.min_frame_recall:.0f} % needed)"),
         MaskCheck("background_leak", float(leak_values.mean()), options.max_leak,
                   leak_values.mean() <= options.max_leak and worst_leak[0] <= options.max_frame_leak,
-                  f"floor, walls and neighbours inside the masks {leak_values.mean():.2f} x chance (worst view "
-                  f"{worst_leak[0]:.2f}, {worst_leak[1]}; at most {options.max_leak:.2f} / {options.max_frame_leak:.2f})"),
+                  f"floor, walls and neighbours show through the masks at {leak_values.mean():.2f} x their density "
+                  f"in the views (worst view {worst_leak[0]:.2f}, {worst_leak[1]}; at most {options.max_leak:.2f} / "
+                  f"{options.max_frame_leak:.2f})"),
     ]
     return MaskVerdict(checks=checks, per_frame=per_frame)
 
@@ -296,11 +286,11 @@ def _pooled_verdict(
     needed = options.min_views * options.min_keypoints
     recall, _ = pooled.scores(needed)
     leak = pooled.density_leak()
-    leak_check = MaskCheck("background_leak", 1.0 if leak is None else leak, options.max_pooled_leak,
-                           leak is not None and leak <= options.max_pooled_leak,
+    leak_check = MaskCheck("background_leak", 1.0 if leak is None else leak, options.max_leak,
+                           leak is not None and leak <= options.max_leak,
                            f"floor, walls and neighbours show through the masks at "
                            f"{'–' if leak is None else format(leak, '.2f')} x their density in the views "
-                           f"(pooled; at most {options.max_pooled_leak:.2f})")
+                           f"(pooled; at most {options.max_leak:.2f})")
     if recall is None:
         reason = f"{pooled.target} SfM keypoints of the target in all {views} views, {needed} needed"
         if pooled.background < needed:  # nothing to say that the masks hide the floor
@@ -341,33 +331,66 @@ def hull_spill(
 
 
 
+@dataclass
+class TargetFoliage:
+    """The target's foliage carved in 3-D (:func:`carve_foliage`)."""
+
+    local: Float[np.ndarray, "m 3"]
+    """Orbit-frame centres of the kept voxels."""
+    world: Float[np.ndarray, "m 3"]
+    pixels: Dict[str, tuple]
+    """Per view, (rows, cols, visible) of every voxel of the grid (:func:`tomato_nerf.capture.sfm_masks.mask_votes`)."""
+    kept: Bool[np.ndarray, "n"]
+    """Which voxels of the grid are the target's foliage."""
+
+
+def carve_foliage(
+    reconstruction: Any, foliage: Dict[str, Bool[np.ndarray, "h w"]], region: TargetRegion, options: MaskCheckOptions,
+    scale: float = 1.0,
+) -> Tuple[Optional[TargetFoliage], str]:
+    """(the target's foliage, "") or (None, why there is none to judge by).
+
+    Voxels of the box grown by ``options.foliage_grow`` that project into the plant-coloured pixels (``foliage``) of
+    at least 0.9 of the >= 3 views that see them, above the ground, in 26-connected parts that reach into the box
+    (a neighbour of plant colour is elsewhere in each view and carved; one standing inside the grid is a part of
+    its own). More than ``options.max_foliage_outside`` of them outside the box's column: plant colours round the
+    target (a hedge), nothing to judge by. ``scale``: frame px per mask px."""
+    n = options.foliage_resolution
+    local, world = region.voxel_centres(n, options.foliage_grow)
+    inside, seen, pixels = mask_votes(reconstruction, foliage, world, scale)
+    kept = (seen >= 3) & (inside >= 0.9 * seen)
+    if region.ground is not None:
+        kept &= world @ region.ground[0] + region.ground[1] > region.clearance
+    in_box = np.all((local >= region.box_min) & (local <= region.box_max), axis=1)
+    parts, _ = ndimage.label(kept.reshape(n, n, n), structure=np.ones((3, 3, 3), dtype=bool))
+    parts = parts.ravel()
+    touching = np.unique(parts[kept & in_box])
+    kept &= np.isin(parts, touching[touching > 0])
+    if not kept.any():
+        return None, "no plant-coloured voxels agreed on by the views"
+    column = np.all((local[:, :2] >= region.box_min[:2]) & (local[:, :2] <= region.box_max[:2]), axis=1)
+    outside = float((kept & ~column).sum() / kept.sum())
+    if outside > options.max_foliage_outside:
+        return None, f"{100 * outside:.0f} % of the plant colours all views agree on lie round the target, not on it"
+    return TargetFoliage(local=local[kept], world=world[kept], pixels=pixels, kept=kept), ""
+
+
 def foliage_recall(
     reconstruction: Any, masks: Dict[str, Bool[np.ndarray, "h w"]], foliage: Dict[str, Bool[np.ndarray, "h w"]],
     region: TargetRegion, options: MaskCheckOptions, scale: float = 1.0,
 ) -> Tuple[Dict[str, float], str]:
     """({frame: share of the target's foliage pixels inside its mask}, "" or why none could be scored).
 
-    The target's foliage: the voxels of the box grown by ``options.foliage_grow`` that project into the
-    plant-coloured pixels (``foliage``) of at least 0.9 of the >= 3 views that see them, above the ground,
-    projected back into each view and met with its plant-coloured pixels. A neighbour or a hedge of plant colour
-    lies elsewhere in each view and is carved; when more than ``options.max_foliage_outside`` of what survives lies
-    outside the box's column (plant colours round the target), no view is scored. ``scale``: frame px per mask px."""
-    local, world = region.voxel_centres(options.foliage_resolution, options.foliage_grow)
-    inside, seen, pixels = mask_votes(reconstruction, foliage, world, scale)
-    kept = (seen >= 3) & (inside >= 0.9 * seen)
-    if region.ground is not None:
-        kept &= world @ region.ground[0] + region.ground[1] > region.clearance
-    if not kept.any():
-        return {}, "no plant-coloured voxels agreed on by the views"
-    column = np.all((local[:, :2] >= region.box_min[:2]) & (local[:, :2] <= region.box_max[:2]), axis=1)
-    outside = float((kept & ~column).sum() / kept.sum())
-    if outside > options.max_foliage_outside:
-        return {}, f"{100 * outside:.0f} % of the plant colours all views agree on lie round the target, not on it"
+    The target's foliage (:func:`carve_foliage`) projected back into each view and met with its plant-coloured
+    pixels; a view with fewer than ``options.min_foliage_px`` of them is not scored. ``scale``: frame px per mask px."""
+    carved, why = carve_foliage(reconstruction, foliage, region, options, scale)
+    if carved is None:
+        return {}, why
     recalls: Dict[str, float] = {}
     kernel = np.ones((3, 3), np.uint8)
-    for name, (rows, cols, visible) in pixels.items():
+    for name, (rows, cols, visible) in carved.pixels.items():
         drawn = np.zeros(foliage[name].shape, dtype=np.uint8)
-        drawn[rows[visible & kept], cols[visible & kept]] = 1
+        drawn[rows[visible & carved.kept], cols[visible & carved.kept]] = 1
         target = (cv2.morphologyEx(drawn, cv2.MORPH_CLOSE, kernel) > 0) & foliage[name]
         if target.sum() < options.min_foliage_px:
             continue

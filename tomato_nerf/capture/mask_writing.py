@@ -1,5 +1,9 @@
 """Writing a capture's masks: candidate methods in order, each checked, the first good set kept.
 
+The target region (:func:`tomato_nerf.capture.target_region.find_target_region`) is found once and, when it comes
+from the target's SfM points, grown to the target's foliage carved in 3-D
+(:func:`tomato_nerf.capture.mask_checks.carve_foliage`): leaf tips have no SfM points.
+
 Order: the geometry masks (:mod:`tomato_nerf.capture.geometry_masks`); before a far background the
 sfm-colour masks are made beside them and the set that agrees best across views is kept (the geometry masks
 only by :data:`FAR_GEOMETRY_MARGIN`); then sfm-colour alone; then the colour indices (plant). Every set is
@@ -24,7 +28,7 @@ from tomato_nerf.capture import masks as masks_lib
 from tomato_nerf.capture.frames import read_frames
 from tomato_nerf.capture.geometry_masks import GeometryMasker, multiview_consistency
 from tomato_nerf.capture.mask_checks import (
-    KeypointLabels, MaskCheck, MaskCheckOptions, MaskVerdict, check_masks, foliage_recall, hull_spill,
+    KeypointLabels, MaskCheck, MaskCheckOptions, MaskVerdict, carve_foliage, check_masks, foliage_recall, hull_spill,
 )
 from tomato_nerf.capture.sfm_attempts import NEAR_BACKGROUND_FRACTION, near_background_fraction
 from tomato_nerf.capture.sfm_masks import orbit_frame, sfm_colour_classifier
@@ -146,10 +150,14 @@ def write_masks(
     region = None
     if reconstruction is not None:
         region = find_target_region(reconstruction, options.geometry_mask_options.region_options())
+    foliage = _foliage_masks(scene_dir, names, options.mask_options) if region is not None else {}
+    if region is not None and not region.framed:
+        carved, _ = carve_foliage(reconstruction, foliage, region, options.mask_checks, _thumbnail_factor(frame_size))
+        if carved is not None:
+            region = region.covering(carved.local)
     labels = KeypointLabels.from_model(reconstruction, region, options.mask_checks) if region is not None else None
     score = lambda folder, method, maker: _write_mask_folder(  # noqa: E731
-        scene_dir, folder, names, method, maker, reconstruction, region, labels, options.mask_checks,
-        options.mask_options)
+        scene_dir, folder, names, method, maker, reconstruction, region, labels, options.mask_checks, foliage)
     if user_masks is not None:
         report, folder = score(scene_dir / "masks", "user",
                                lambda name, image: masks_lib.user_mask(user_masks[name], source_size, frame_size))
@@ -226,16 +234,35 @@ def _more_consistent(pair: List[Tuple[MaskReport, Path]]) -> Tuple[MaskReport, P
     return max(passing, key=lambda entry: (entry[0].consistency or 0.0) - handicap(entry[0]))
 
 
+def _thumbnail_factor(shape: Tuple[int, ...]) -> int:
+    """Every k-th pixel of a frame of ``shape`` makes its scoring thumbnail (<= :data:`THUMBNAIL_SIZE` px)."""
+    return max(1, int(np.ceil(max(shape[:2]) / THUMBNAIL_SIZE)))
+
+
+def _thumbnail(image: np.ndarray) -> np.ndarray:
+    """Nearest downscale of a frame or mask for scoring."""
+    factor = _thumbnail_factor(image.shape)
+    return image[factor // 2 :: factor, factor // 2 :: factor]
+
+
+def _foliage_masks(
+    scene_dir: Path, names: Sequence[str], colour_options: Optional[masks_lib.MaskOptions]
+) -> Dict[str, np.ndarray]:
+    """Every frame's plant-coloured pixels (:func:`tomato_nerf.capture.masks.plant_mask`) at scoring size."""
+    with step("Finding the plant-coloured pixels of every frame"):
+        return {name: masks_lib.plant_mask(_thumbnail(image), colour_options)
+                for name, image in zip(names, read_frames(scene_dir / "images", names))}
+
+
 def _write_mask_folder(
     scene_dir: Path, folder: Path, names: Sequence[str], method: str, make_mask: MaskMaker,
     reconstruction: Optional[Any], region: Optional[TargetRegion], labels: Optional[KeypointLabels],
-    check_options: MaskCheckOptions, colour_options: Optional[masks_lib.MaskOptions] = None,
+    check_options: MaskCheckOptions, foliage: Dict[str, np.ndarray],
 ) -> Tuple[MaskReport, Path]:
     """Write one method's masks to ``folder`` and check them (coverage, consistency, the SfM keypoints, the
-    target's foliage)."""
+    target's foliage: ``foliage``, :func:`_foliage_masks`)."""
     folder.mkdir(exist_ok=True)
     masks: Dict[str, np.ndarray] = {}
-    foliage: Dict[str, np.ndarray] = {}
     factor = 1
     with progress_bar() as progress:
         for name, image in progress.track(
@@ -243,10 +270,8 @@ def _write_mask_folder(
         ):
             mask = make_mask(name, image)
             masks_lib.save_mask(folder / name, mask)
-            factor = max(1, int(np.ceil(max(mask.shape) / THUMBNAIL_SIZE)))
-            masks[name] = mask[factor // 2 :: factor, factor // 2 :: factor]  # nearest downscale for the score
-            if region is not None:
-                foliage[name] = masks_lib.plant_mask(image[factor // 2 :: factor, factor // 2 :: factor], colour_options)
+            factor = _thumbnail_factor(mask.shape)
+            masks[name] = _thumbnail(mask)
     coverage = {name: float(mask.mean()) for name, mask in masks.items()}
     report = MaskReport(
         method=method,

@@ -27,7 +27,7 @@ pixel in front of the pot has an empty in-box interval.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Optional, Tuple
 
 import numpy as np
@@ -97,6 +97,8 @@ class TargetRegion:
     """The box is the one the views frame (too few target points, step 4), not the target points' extent."""
     target_height: float = 0.0
     """Height above the ground (SfM units) from which SfM points count as the target's."""
+    widened: bool = False
+    """The box was grown to the target's foliage (:meth:`covering`)."""
 
     def to_frame(self, points: Float[np.ndarray, "*b 3"]) -> Float[np.ndarray, "*b 3"]:
         return (points - self.origin) @ self.frame.T
@@ -147,13 +149,23 @@ class TargetRegion:
         local = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
         return local, self.origin + local @ self.frame
 
+    def covering(self, points: Float[np.ndarray, "m 3"]) -> "TargetRegion":
+        """The box grown, across and up, to the 1-99 % extent of ``points`` (orbit frame): the target's foliage
+        reaches past its SfM points (leaf tips have none). No margin beyond it: a box wider than the plant lets
+        in floor the pot's colours are then confused with."""
+        low, high = np.percentile(points, [1, 99], axis=0)
+        box_min, box_max = self.box_min.copy(), self.box_max.copy()
+        box_min[:2] = np.minimum(box_min[:2], low[:2])
+        box_max = np.maximum(box_max, high)
+        return replace(self, box_min=box_min, box_max=box_max, widened=True)
+
     def record(self) -> dict:
         size = (self.box_max - self.box_min) / self.orbit_radius
         return {
             "box_size_in_orbit_radii": [round(float(v), 3) for v in size],
             "ground_plane": self.ground is not None,
             "target_points": self.num_points,
-            "box_from": "views" if self.framed else "target points",
+            "box_from": "views" if self.framed else "target points and foliage" if self.widened else "target points",
         }
 
 
