@@ -265,3 +265,22 @@ def test_the_box_grows_to_the_targets_foliage_not_to_a_neighbour_beside_it():
     wide = region.covering(carved.local)
     assert wide.widened and 0.33 < wide.box_max[0] < 0.5 and -0.5 < wide.box_min[1] < -0.33, (wide.box_min, wide.box_max)
     assert wide.box_min[2] == region.box_min[2] and wide.box_max[2] == region.box_max[2]  # up only, and no higher
+
+
+def test_mask_pixels_no_other_view_confirms_are_not_explained_by_the_hull():
+    """Colour-index masks hold the neighbours each view sees beside the plant, in a different place in every view:
+    the masks' visual hull does not explain them (two loops, tuning seed 303: those masks passed every other check
+    at IoU 0.76). Here: each view's mask is the plant's silhouette plus a blob of its own."""
+    from tomato_nerf.capture.geometry_masks import multiview_consistency
+    from tomato_nerf.capture.target_region import TargetRegion
+
+    model, images = _orbit_views()
+    plant = _silhouettes(images, np.concatenate([_cylinder((0, 0), 0.25, 0.0, 0.3), _cylinder((0, 0), 0.4, 0.3, 1.2, seed=1)]))
+    region = TargetRegion(origin=np.zeros(3), frame=np.eye(3), box_min=np.array([-0.5, -0.5, 0.0]),
+                          box_max=np.array([0.5, 0.5, 1.3]), ground=(np.array([0.0, 0.0, 1.0]), 0.0),
+                          orbit_radius=3.0, num_points=100)
+    rng = np.random.default_rng(0)
+    blobs = {name: mask | _disc((rng.integers(8, 20), rng.integers(8, 56)), 7, size=64) for name, mask in plant.items()}
+    true = np.array(list(multiview_consistency(model, plant, region).values()))
+    spotted = np.array(list(multiview_consistency(model, blobs, region).values()))
+    assert true[:, 1].mean() > 0.9 and spotted[:, 1].mean() < 0.8, (true.mean(0), spotted.mean(0))

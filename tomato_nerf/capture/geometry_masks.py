@@ -28,7 +28,7 @@ The score of each mask's agreement with the others is :func:`multiview_consisten
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Callable, Dict, List, Optional, Sequence
+from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import cv2
 import numpy as np
@@ -298,8 +298,9 @@ def multiview_consistency(
     footprint_px: float = CONSISTENCY_FOOTPRINT_PX,
     agree: float = 0.9,
     scale: float = 1.0,
-) -> Dict[str, float]:
-    """Per frame, IoU of its mask with the silhouette of the others' robust visual hull.
+) -> Dict[str, Tuple[float, float]]:
+    """Per frame, (IoU of its mask with the silhouette of the masks' robust visual hull, share of the mask's pixels
+    within 1 px of that silhouette).
 
     ``scale``: frame px per mask px (masks may be downscaled copies).
 
@@ -307,19 +308,23 @@ def multiview_consistency(
     (edge = footprint_px x scale x r / f, r the orbit radius, f the focal length in frame px; at most 128 per
     axis). A voxel is kept when it projects inside the masks of at least ``agree`` of the views that see it; the
     kept voxels are projected back into each frame (closed by 3 px). 1 = the masks describe one 3-D object; a
-    frame whose mask holds something the others do not see there scores lower.
+    frame whose mask holds something the others do not see there (a neighbour, a patch of floor, a shifted
+    outline) scores lower on both.
     """
     focal = next(image.camera for image in reconstruction.images.values() if image.has_pose).mean_focal_length()
     _, world = region.voxel_grid(footprint_px * scale * region.orbit_radius / focal)
     inside, seen, pixels = mask_votes(reconstruction, masks, world, scale)
     kept = (seen >= 3) & (inside >= agree * seen)
     scores = {}
+    kernel = np.ones((3, 3), np.uint8)
     for name, (rows, cols, visible) in pixels.items():
         mask = masks[name]
         hull = np.zeros(mask.shape, dtype=np.uint8)
         hull[rows[visible & kept], cols[visible & kept]] = 1
-        hull = cv2.morphologyEx(hull, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)) > 0
-        union = (hull | mask).sum()
-        scores[name] = 1.0 if union == 0 else float((hull & mask).sum() / union)
+        hull = cv2.morphologyEx(hull, cv2.MORPH_CLOSE, kernel)
+        near_hull = cv2.dilate(hull, kernel) > 0
+        hull = hull > 0
+        union, area = (hull | mask).sum(), mask.sum()
+        scores[name] = (1.0 if union == 0 else float((hull & mask).sum() / union),
+                        1.0 if area == 0 else float((near_hull & mask).sum() / area))
     return scores
-

@@ -50,6 +50,12 @@ MIN_CONSISTENCY = 0.4
 true masks 0.55-0.79, masks shifted between views 0.07-0.36)."""
 MIN_FRAME_CONSISTENCY = 0.2
 """The same in the worst frame."""
+MIN_HULL_EXPLAINED = 0.8
+"""Mean share of a mask's pixels the masks' visual hull explains (within 1 px of its silhouette): what one view
+marks and the others do not confirm is a neighbour, floor or a misplaced outline. True masks 0.87-0.96, kept
+geometry and sfm-colour masks 0.83-0.92; colour-index masks with the neighbours in them 0.71-0.76."""
+MIN_FRAME_HULL_EXPLAINED = 0.6
+"""The same in the worst frame."""
 DESCRIPTIONS = {
     "user": "Loading user masks",
     "geometry": "Computing target masks (stereo-labelled colours)",
@@ -286,19 +292,27 @@ def _write_mask_folder(
         verdict = check_masks(labels, masks, check_options, scale=factor)
         spill = hull_spill(reconstruction, masks, region, scale=factor)
         held, foliage_why = foliage_recall(reconstruction, masks, foliage, region, check_options, scale=factor)
-    for name, value in consistency.items():
-        report.per_frame[name]["consistency"] = value
+    for name, (value, explained) in consistency.items():
+        report.per_frame[name].update(consistency=value, hull_explained=explained)
     for name, values in verdict.per_frame.items():
         report.per_frame[name].update(values)
     for name, value in held.items():
         report.per_frame[name]["foliage_recall"] = value
-    report.consistency = float(np.mean(list(consistency.values())))
-    report.consistency_min = float(min(consistency.values()))
+    values = np.array(list(consistency.values()))
+    report.consistency, report.consistency_min = float(values[:, 0].mean()), float(values[:, 0].min())
+    explained, worst_explained = float(values[:, 1].mean()), float(values[:, 1].min())
     verdict.checks.append(MaskCheck(
         "multiview_consistency", report.consistency, MIN_CONSISTENCY,
         report.consistency >= MIN_CONSISTENCY and report.consistency_min >= MIN_FRAME_CONSISTENCY,
         f"multi-view consistency {report.consistency:.2f} mean, {report.consistency_min:.2f} worst frame (at least "
         f"{MIN_CONSISTENCY:.2f} / {MIN_FRAME_CONSISTENCY:.2f})",
+    ))
+    verdict.checks.append(MaskCheck(
+        "hull_explained", explained, MIN_HULL_EXPLAINED,
+        explained >= MIN_HULL_EXPLAINED and worst_explained >= MIN_FRAME_HULL_EXPLAINED,
+        f"{100 * explained:.0f} % of the masks' pixels lie on the visual hull of all views' masks (worst frame "
+        f"{100 * worst_explained:.0f} %; at least {100 * MIN_HULL_EXPLAINED:.0f} % / {100 * MIN_FRAME_HULL_EXPLAINED:.0f} "
+        "%: less means one view marks what the others do not, a neighbour or floor)",
     ))
     verdict.checks.append(MaskCheck(
         "hull_spill", spill, check_options.max_hull_spill, spill <= check_options.max_hull_spill,
