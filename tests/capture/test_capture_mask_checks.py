@@ -284,3 +284,25 @@ def test_mask_pixels_no_other_view_confirms_are_not_explained_by_the_hull():
     true = np.array(list(multiview_consistency(model, plant, region).values()))
     spotted = np.array(list(multiview_consistency(model, blobs, region).values()))
     assert true[:, 1].mean() > 0.9 and spotted[:, 1].mean() < 0.8, (true.mean(0), spotted.mean(0))
+
+
+def test_slivers_too_thin_for_the_voxels_count_as_explained():
+    """Leaf edges and petioles a pixel wide fall between the hull's voxels (radius 2.5 m, tuning seed 301: true
+    masks explained 0.78 before): 1-px lines of each view's own are explained, a 7-px blob of its own is not."""
+    from tomato_nerf.capture.geometry_masks import multiview_consistency
+    from tomato_nerf.capture.target_region import TargetRegion
+
+    model, images = _orbit_views()
+    plant = _silhouettes(images, np.concatenate([_cylinder((0, 0), 0.25, 0.0, 0.3), _cylinder((0, 0), 0.4, 0.3, 1.2, seed=1)]))
+    region = TargetRegion(origin=np.zeros(3), frame=np.eye(3), box_min=np.array([-0.5, -0.5, 0.0]),
+                          box_max=np.array([0.5, 0.5, 1.3]), ground=(np.array([0.0, 0.0, 1.0]), 0.0),
+                          orbit_radius=3.0, num_points=100)
+    rng = np.random.default_rng(0)
+    lined = {}
+    for name, mask in plant.items():
+        lined[name] = mask.copy()
+        for row in rng.choice(np.arange(4, 60, 3), size=6, replace=False):
+            lined[name][row, rng.integers(0, 8) : rng.integers(40, 64)] = True
+    added = np.mean([(lined[name] & ~plant[name]).sum() / lined[name].sum() for name in plant])
+    explained = np.array(list(multiview_consistency(model, lined, region).values()))[:, 1]
+    assert added > 0.3 and explained.mean() > 0.9, (added, explained.mean())

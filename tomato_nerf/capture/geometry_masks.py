@@ -300,7 +300,8 @@ def multiview_consistency(
     scale: float = 1.0,
 ) -> Dict[str, Tuple[float, float]]:
     """Per frame, (IoU of its mask with the silhouette of the masks' robust visual hull, share of the mask's pixels
-    within 1 px of that silhouette).
+    the silhouette explains: all but those farther than 1 px from it in parts at least 3 px wide -- slivers thinner
+    than that are leaf edges and petioles too thin for the voxels, a neighbour or a shifted outline is wider).
 
     ``scale``: frame px per mask px (masks may be downscaled copies).
 
@@ -322,9 +323,10 @@ def multiview_consistency(
         hull = np.zeros(mask.shape, dtype=np.uint8)
         hull[rows[visible & kept], cols[visible & kept]] = 1
         hull = cv2.morphologyEx(hull, cv2.MORPH_CLOSE, kernel)
-        near_hull = cv2.dilate(hull, kernel) > 0
+        unexplained = (mask & (cv2.dilate(hull, kernel) == 0)).astype(np.uint8)
+        unexplained = cv2.morphologyEx(unexplained, cv2.MORPH_OPEN, kernel) > 0
         hull = hull > 0
         union, area = (hull | mask).sum(), mask.sum()
         scores[name] = (1.0 if union == 0 else float((hull & mask).sum() / union),
-                        1.0 if area == 0 else float((near_hull & mask).sum() / area))
+                        1.0 if area == 0 else 1.0 - float(unexplained.sum() / area))
     return scores
