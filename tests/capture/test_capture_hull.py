@@ -99,7 +99,7 @@ def test_a_mask_set_holding_what_lies_behind_the_plant_in_every_view_spills_out_
     every frame (the floor behind, in every view: consistent, yet not the plant) keep empty space outside it."""
     from types import SimpleNamespace
 
-    from tomato_nerf.capture.mask_checks import hull_spill
+    from tomato_nerf.capture.hull_checks import hull_spill
 
     region = TargetRegion(origin=np.zeros(3), frame=np.eye(3), box_min=np.array([-0.6, -0.6, 0.0]),
                           box_max=np.array([0.6, 0.6, 1.2]), ground=None, orbit_radius=3.0, num_points=100)

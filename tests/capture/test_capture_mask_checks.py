@@ -224,7 +224,7 @@ def test_masks_without_the_leaves_fail_the_foliage_check_whole_masks_pass():
     lost, passed every keypoint check (SfM had no points on those leaves). Here: a pot (z 0-0.3) and a crown of
     leaves (z 0.3-1.2) on the axis, a neighbour's leaves of the same colour 1.5 away (outside the box, in some views
     behind the plant); foliage = the leaves of both."""
-    from tomato_nerf.capture.mask_checks import foliage_recall
+    from tomato_nerf.capture.hull_checks import foliage_recall
     from tomato_nerf.capture.target_region import TargetRegion
 
     model, images = _orbit_views()
@@ -251,7 +251,7 @@ def test_the_box_grows_to_the_targets_foliage_not_to_a_neighbour_beside_it():
     """Leaf tips have no SfM points, so the box from the points stops short of them (two loops, tuning seed 301:
     masks IoU 0.853 / 0.782 with that box, 0.894 / 0.835 with the box grown to the foliage). A neighbour standing
     inside the carving's grid is a part of its own and neither widens the box nor counts as the target's."""
-    from tomato_nerf.capture.mask_checks import carve_foliage
+    from tomato_nerf.capture.hull_checks import carve_foliage
     from tomato_nerf.capture.target_region import TargetRegion
 
     model, images = _orbit_views()
@@ -271,7 +271,7 @@ def test_mask_pixels_no_other_view_confirms_are_not_explained_by_the_hull():
     """Colour-index masks hold the neighbours each view sees beside the plant, in a different place in every view:
     the masks' visual hull does not explain them (two loops, tuning seed 303: those masks passed every other check
     at IoU 0.76). Here: each view's mask is the plant's silhouette plus a blob of its own."""
-    from tomato_nerf.capture.geometry_masks import multiview_consistency
+    from tomato_nerf.capture.hull_checks import multiview_consistency
     from tomato_nerf.capture.target_region import TargetRegion
 
     model, images = _orbit_views()
@@ -289,7 +289,7 @@ def test_mask_pixels_no_other_view_confirms_are_not_explained_by_the_hull():
 def test_slivers_too_thin_for_the_voxels_count_as_explained():
     """Leaf edges and petioles a pixel wide fall between the hull's voxels (radius 2.5 m, tuning seed 301: true
     masks explained 0.78 before): 1-px lines of each view's own are explained, a 7-px blob of its own is not."""
-    from tomato_nerf.capture.geometry_masks import multiview_consistency
+    from tomato_nerf.capture.hull_checks import multiview_consistency
     from tomato_nerf.capture.target_region import TargetRegion
 
     model, images = _orbit_views()

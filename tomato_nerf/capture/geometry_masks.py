@@ -22,13 +22,13 @@
    (:func:`tomato_nerf.capture.masks.refine_edges`) places the edges; no GrabCut after the vote: its per-frame
    colour models drop whole leaves seen against the wall.
 
-The score of each mask's agreement with the others is :func:`multiview_consistency`.
+The score of each mask's agreement with the others is :func:`tomato_nerf.capture.hull_checks.multiview_consistency`.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Callable, Dict, List, Optional, Sequence, Tuple
+from typing import Callable, Dict, List, Optional, Sequence
 
 import cv2
 import numpy as np
@@ -38,7 +38,7 @@ from jaxtyping import Bool, Float
 from skimage import measure, morphology
 
 from tomato_nerf.capture.region_stereo import RegionStereoOptions, StereoView, grey_at, region_scores
-from tomato_nerf.capture.sfm_masks import ColourVote, SfmMaskOptions, mask_votes, project_to_pixels, rgb_to_lab
+from tomato_nerf.capture.sfm_masks import ColourVote, SfmMaskOptions, project_to_pixels, rgb_to_lab
 from tomato_nerf.capture.target_region import TargetRegion, TargetRegionOptions, find_target_region
 from tomato_nerf.progress import progress_bar
 
@@ -171,11 +171,6 @@ class GeometryMasker:
         return morphology.remove_small_holes(mask, max_size=int(self.options.colour.hole_fraction * mask.size) + 1)
 
 
-CONSISTENCY_FOOTPRINT_PX = 2.0
-"""Voxel size of :func:`multiview_consistency`, in mask pixels at the orbit's axis, so the score does not depend
-on the box's size (a fixed voxel count per side does). Coarser voxels lower the score of true masks towards that of
-masks misaligned between views."""
-
 HULL_GRID = 256
 """Long side (px) of the grid the hull is carved and drawn on (frames larger than this are read every k-th pixel)."""
 
@@ -289,44 +284,3 @@ def _colour_samples(
         return None, None
     rgb = np.clip(np.round(np.concatenate(colours) * 255.0), 0, 255).astype(np.uint8)
     return rgb_to_lab(rgb), np.concatenate(labels)
-
-
-def multiview_consistency(
-    reconstruction,
-    masks: Dict[str, Bool[np.ndarray, "h w"]],
-    region: TargetRegion,
-    footprint_px: float = CONSISTENCY_FOOTPRINT_PX,
-    agree: float = 0.9,
-    scale: float = 1.0,
-) -> Dict[str, Tuple[float, float]]:
-    """Per frame, (IoU of its mask with the silhouette of the masks' robust visual hull, share of the mask's pixels
-    the silhouette explains: all but those farther than 1 px from it in parts at least 3 px wide -- slivers thinner
-    than that are leaf edges and petioles too thin for the voxels, a neighbour or a shifted outline is wider).
-
-    ``scale``: frame px per mask px (masks may be downscaled copies).
-
-    The region's box is cut into voxels ``footprint_px`` mask pixels wide where the cameras see the axis
-    (edge = footprint_px x scale x r / f, r the orbit radius, f the focal length in frame px; at most 128 per
-    axis). A voxel is kept when it projects inside the masks of at least ``agree`` of the views that see it; the
-    kept voxels are projected back into each frame (closed by 3 px). 1 = the masks describe one 3-D object; a
-    frame whose mask holds something the others do not see there (a neighbour, a patch of floor, a shifted
-    outline) scores lower on both.
-    """
-    focal = next(image.camera for image in reconstruction.images.values() if image.has_pose).mean_focal_length()
-    _, world = region.voxel_grid(footprint_px * scale * region.orbit_radius / focal)
-    inside, seen, pixels = mask_votes(reconstruction, masks, world, scale)
-    kept = (seen >= 3) & (inside >= agree * seen)
-    scores = {}
-    kernel = np.ones((3, 3), np.uint8)
-    for name, (rows, cols, visible) in pixels.items():
-        mask = masks[name]
-        hull = np.zeros(mask.shape, dtype=np.uint8)
-        hull[rows[visible & kept], cols[visible & kept]] = 1
-        hull = cv2.morphologyEx(hull, cv2.MORPH_CLOSE, kernel)
-        unexplained = (mask & (cv2.dilate(hull, kernel) == 0)).astype(np.uint8)
-        unexplained = cv2.morphologyEx(unexplained, cv2.MORPH_OPEN, kernel) > 0
-        hull = hull > 0
-        union, area = (hull | mask).sum(), mask.sum()
-        scores[name] = (1.0 if union == 0 else float((hull & mask).sum() / union),
-                        1.0 if area == 0 else 1.0 - float(unexplained.sum() / area))
-    return scores

@@ -19,15 +19,8 @@ foliage check below stands in for the recall; without that either, the verdict s
 points stand the region's ``target_height`` above the floor: lower ones are the floor's own noise and leaf edges
 matched with the floor behind them.
 
-The keypoints miss what SfM has no points on (shaded, untextured leaves), so one more check needs no SfM points:
-the target's foliage (:func:`foliage_recall`: the plant-coloured pixels, :func:`tomato_nerf.capture.masks.plant_mask`,
-that all views agree lie in one place round the box -- a neighbour or hedge of plant colour is elsewhere in each view
-and carved away) must be inside the masks,
-
-    foliage recall = |target foliage px inside the mask (grown by 1 px)| / |target foliage px|
-
-True masks score close to 1. Masks of the pot and the fruit alone, the leaves between them lost, score far lower,
-even where the keypoint checks all pass; so do masks whose box stopped short of the plant's top.
+The keypoints miss what SfM has no points on (shaded, untextured leaves): the checks that need no SfM points, on the
+masks' visual hull and the target's foliage, are in :mod:`tomato_nerf.capture.hull_checks`.
 """
 
 from __future__ import annotations
@@ -37,10 +30,9 @@ from typing import Any, Dict, List, Optional, Tuple
 
 import cv2
 import numpy as np
-from jaxtyping import Bool, Float
-from scipy import ndimage
+from jaxtyping import Bool
 
-from tomato_nerf.capture.sfm_masks import mask_votes, radial_distance
+from tomato_nerf.capture.sfm_masks import radial_distance
 from tomato_nerf.capture.target_region import TargetRegion
 
 
@@ -304,96 +296,3 @@ def _pooled_verdict(
         leak_check,
     ]
     return MaskVerdict(checks=checks, per_frame=per_frame)
-
-
-def hull_spill(
-    reconstruction: Any, masks: Dict[str, Bool[np.ndarray, "h w"]], region: TargetRegion, grow: float = 1.0,
-    resolution: int = 64, agree: float = 0.9, scale: float = 1.0,
-) -> float:
-    """Share of the masks' robust visual hull that lies outside the target box.
-
-    The hull is carved over the box grown by ``grow`` times its size on every side: a voxel is kept when it
-    projects inside the masks of at least ``agree`` of the (>= 3) views that see it. Masks of the plant alone
-    carve a hull inside the box (share ~0); masks that also hold the floor, a wall or the sky in every view keep
-    the empty space in front of them too (share well above 0), however consistent they are across views.
-    Voxels under the ground plane are left out (the pot's silhouette cone goes on below the floor).
-    ``scale``: frame px per mask px.
-    """
-    local, world = region.voxel_centres(resolution, grow)
-    inside, seen, _ = mask_votes(reconstruction, masks, world, scale)
-    kept = (seen >= 3) & (inside >= agree * seen)
-    if region.ground is not None:  # nothing under the floor is seen: the silhouettes' cones go on below it
-        kept &= world @ region.ground[0] + region.ground[1] > 0.0
-    if not kept.any():
-        return 0.0
-    in_box = np.all((local >= region.box_min) & (local <= region.box_max), axis=1)
-    return float((kept & ~in_box).sum() / kept.sum())
-
-
-
-@dataclass
-class TargetFoliage:
-    """The target's foliage carved in 3-D (:func:`carve_foliage`)."""
-
-    local: Float[np.ndarray, "m 3"]
-    """Orbit-frame centres of the kept voxels."""
-    world: Float[np.ndarray, "m 3"]
-    pixels: Dict[str, tuple]
-    """Per view, (rows, cols, visible) of every voxel of the grid (:func:`tomato_nerf.capture.sfm_masks.mask_votes`)."""
-    kept: Bool[np.ndarray, "n"]
-    """Which voxels of the grid are the target's foliage."""
-
-
-def carve_foliage(
-    reconstruction: Any, foliage: Dict[str, Bool[np.ndarray, "h w"]], region: TargetRegion, options: MaskCheckOptions,
-    scale: float = 1.0,
-) -> Tuple[Optional[TargetFoliage], str]:
-    """(the target's foliage, "") or (None, why there is none to judge by).
-
-    Voxels of the box grown by ``options.foliage_grow`` that project into the plant-coloured pixels (``foliage``) of
-    at least 0.9 of the >= 3 views that see them, above the ground, in 26-connected parts that reach into the box
-    (a neighbour of plant colour is elsewhere in each view and carved; one standing inside the grid is a part of
-    its own). More than ``options.max_foliage_outside`` of them outside the box's column: plant colours round the
-    target (a hedge), nothing to judge by. ``scale``: frame px per mask px."""
-    n = options.foliage_resolution
-    local, world = region.voxel_centres(n, options.foliage_grow)
-    inside, seen, pixels = mask_votes(reconstruction, foliage, world, scale)
-    kept = (seen >= 3) & (inside >= 0.9 * seen)
-    if region.ground is not None:
-        kept &= world @ region.ground[0] + region.ground[1] > region.clearance
-    in_box = np.all((local >= region.box_min) & (local <= region.box_max), axis=1)
-    parts, _ = ndimage.label(kept.reshape(n, n, n), structure=np.ones((3, 3, 3), dtype=bool))
-    parts = parts.ravel()
-    touching = np.unique(parts[kept & in_box])
-    kept &= np.isin(parts, touching[touching > 0])
-    if not kept.any():
-        return None, "no plant-coloured voxels agreed on by the views"
-    column = np.all((local[:, :2] >= region.box_min[:2]) & (local[:, :2] <= region.box_max[:2]), axis=1)
-    outside = float((kept & ~column).sum() / kept.sum())
-    if outside > options.max_foliage_outside:
-        return None, f"{100 * outside:.0f} % of the plant colours all views agree on lie round the target, not on it"
-    return TargetFoliage(local=local[kept], world=world[kept], pixels=pixels, kept=kept), ""
-
-
-def foliage_recall(
-    reconstruction: Any, masks: Dict[str, Bool[np.ndarray, "h w"]], foliage: Dict[str, Bool[np.ndarray, "h w"]],
-    region: TargetRegion, options: MaskCheckOptions, scale: float = 1.0,
-) -> Tuple[Dict[str, float], str]:
-    """({frame: share of the target's foliage pixels inside its mask}, "" or why none could be scored).
-
-    The target's foliage (:func:`carve_foliage`) projected back into each view and met with its plant-coloured
-    pixels; a view with fewer than ``options.min_foliage_px`` of them is not scored. ``scale``: frame px per mask px."""
-    carved, why = carve_foliage(reconstruction, foliage, region, options, scale)
-    if carved is None:
-        return {}, why
-    recalls: Dict[str, float] = {}
-    kernel = np.ones((3, 3), np.uint8)
-    for name, (rows, cols, visible) in carved.pixels.items():
-        drawn = np.zeros(foliage[name].shape, dtype=np.uint8)
-        drawn[rows[visible & carved.kept], cols[visible & carved.kept]] = 1
-        target = (cv2.morphologyEx(drawn, cv2.MORPH_CLOSE, kernel) > 0) & foliage[name]
-        if target.sum() < options.min_foliage_px:
-            continue
-        grown = cv2.dilate(masks[name].astype(np.uint8), kernel) > 0
-        recalls[name] = float((target & grown).sum() / target.sum())
-    return recalls, "" if recalls else "too few foliage pixels in every view"

@@ -2,7 +2,7 @@
 
 The target region (:func:`tomato_nerf.capture.target_region.find_target_region`) is found once and, when it comes
 from the target's SfM points, grown to the target's foliage carved in 3-D
-(:func:`tomato_nerf.capture.mask_checks.carve_foliage`): leaf tips have no SfM points.
+(:func:`tomato_nerf.capture.hull_checks.carve_foliage`): leaf tips have no SfM points.
 
 Order: the geometry masks (:mod:`tomato_nerf.capture.geometry_masks`); before a far background the
 sfm-colour masks are made beside them and the set that agrees best across views is kept (the geometry masks
@@ -26,10 +26,9 @@ import numpy as np
 
 from tomato_nerf.capture import masks as masks_lib
 from tomato_nerf.capture.frames import read_frames
-from tomato_nerf.capture.geometry_masks import GeometryMasker, multiview_consistency
-from tomato_nerf.capture.mask_checks import (
-    KeypointLabels, MaskCheck, MaskCheckOptions, MaskVerdict, carve_foliage, check_masks, foliage_recall, hull_spill,
-)
+from tomato_nerf.capture.geometry_masks import GeometryMasker
+from tomato_nerf.capture.hull_checks import carve_foliage, foliage_recall, hull_spill, multiview_consistency
+from tomato_nerf.capture.mask_checks import KeypointLabels, MaskCheck, MaskCheckOptions, MaskVerdict, check_masks
 from tomato_nerf.capture.sfm_attempts import NEAR_BACKGROUND_FRACTION, near_background_fraction
 from tomato_nerf.capture.sfm_masks import orbit_frame, sfm_colour_classifier
 from tomato_nerf.capture.target_region import TargetRegion, camera_azimuths, find_target_region
@@ -46,7 +45,7 @@ views better by this much (the consistency score alone does not separate the two
 THUMBNAIL_SIZE = 320
 """Masks are scored at most this many px on their long side."""
 MIN_CONSISTENCY = 0.4
-"""Mean multi-view consistency a mask set needs (:data:`tomato_nerf.capture.geometry_masks.CONSISTENCY_FOOTPRINT_PX`:
+"""Mean multi-view consistency a mask set needs (:data:`tomato_nerf.capture.hull_checks.CONSISTENCY_FOOTPRINT_PX`:
 true masks 0.55-0.79, masks shifted between views 0.07-0.36)."""
 MIN_FRAME_CONSISTENCY = 0.2
 """The same in the worst frame."""
@@ -74,7 +73,7 @@ class MaskReport:
     """Mean fraction of image pixels inside the masks."""
     coverage_range: Optional[Tuple[float, float]] = None
     consistency: Optional[float] = None
-    """Mean multi-view consistency (:func:`tomato_nerf.capture.geometry_masks.multiview_consistency`)."""
+    """Mean multi-view consistency (:func:`tomato_nerf.capture.hull_checks.multiview_consistency`)."""
     consistency_min: Optional[float] = None
     note: str = ""
     """Why a fallback was taken ("" when the requested method ran)."""
@@ -328,7 +327,7 @@ def _write_mask_folder(
 
 
 def _foliage_check(held: Dict[str, float], views: int, options: MaskCheckOptions) -> MaskCheck:
-    """The target's foliage inside the masks (:func:`tomato_nerf.capture.mask_checks.foliage_recall`)."""
+    """The target's foliage inside the masks (:func:`tomato_nerf.capture.hull_checks.foliage_recall`)."""
     values = np.array(list(held.values()))
     worst = min(held, key=held.get)
     return MaskCheck(
