@@ -56,6 +56,9 @@ CONDITIONS: Dict[str, CaptureKind] = {
     "arc180": replace(BASE, elevation=15.0, arc_deg=180.0),
     "two-loops": replace(BASE, views=40, elevation=0.0, second_elevation=35.0),
     "neighbours-2.5m": replace(BASE, elevation=15.0, neighbour_distance=2.5),
+    "neighbours-0.6m": replace(BASE, elevation=15.0, neighbour_distance=0.6),
+    "seedling-0.3m": replace(BASE, elevation=30.0, stem_top=0.3),
+    "tall-1.8m": replace(BASE, elevation=0.0, stem_top=1.8),
     "marker-down20": replace(BASE, views=48, res=288, elevation=20.0, marker_size=0.15),  # as the user capture of issue 26
     "video-drift": replace(BASE, views=64, video=True, every=2, wobble=0.03, elevation=20.0, exposure_drift=True,
                            specular=True),

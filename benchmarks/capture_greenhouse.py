@@ -71,6 +71,8 @@ class CaptureKind:
     marker_size: float = 0.0
     exposure_drift: bool = False
     specular: bool = False
+    stem_top: float = 0.0
+    """Top of the stem, m above the floor (0: the kind's 0.7-0.9 m)."""
 
     def scene_args(self, seed: int) -> Dict[str, object]:
         """make_scene's keyword arguments (the sweep's settings only where they differ from the default capture,
@@ -94,7 +96,7 @@ class CaptureKind:
         if (self.orbit_radius, self.arc_deg, self.second_elevation) != (0.0, 360.0, None):
             args["path"] = CameraPath(radius=self.orbit_radius, arc_deg=self.arc_deg, second_elevation_deg=self.second_elevation)
         optional = dict(neighbour_distance=self.neighbour_distance, marker_size=self.marker_size,
-                        exposure_drift=self.exposure_drift, specular=self.specular)
+                        exposure_drift=self.exposure_drift, specular=self.specular, stem_top=self.stem_top)
         args.update({key: value for key, value in optional.items() if value})
         return args
 
@@ -103,7 +105,7 @@ class CaptureKind:
         name = f"{self.background}-{self.texture}-v{self.views}-r{self.res}-s{seed}" + ("-video" if self.video else "")
         extra = {"el": self.elevation, "rad": self.orbit_radius or None, "arc": None if self.arc_deg >= 360 else self.arc_deg,
                  "el2": self.second_elevation, "nb": self.neighbour_distance or None, "mk": self.marker_size or None,
-                 "drift": self.exposure_drift or None, "spec": self.specular or None}
+                 "drift": self.exposure_drift or None, "spec": self.specular or None, "st": self.stem_top or None}
         return name + "".join(f"-{key}{'' if value is True else f'{value:g}'}" for key, value in extra.items() if value is not None)
 
     @property

@@ -121,3 +121,17 @@ def test_fruit_do_not_overlap_each_other_or_the_pot():
         assert np.all(d >= (r[:, None] + r[None]) * (1 - np.eye(len(c)))), kind
         low = c[:, 2] - plant.fruit.radii[:, 2] < plant.pot.height[0]
         assert np.all(np.linalg.norm(c[low, :2], axis=1) > plant.pot.r_top[0] + r[low])
+
+
+def test_stem_top_makes_a_seedling_or_a_tall_plant_and_leaves_the_default_alone():
+    """A 0.3 m seedling has leaves only; a 1.8 m plant has more leaves and trusses; the kind's own plant does
+    not change when no height is asked for."""
+    default, same = build_plant("tomato", 7), build_plant("tomato", 7, None)
+    seedling, tall = build_plant("tomato", 7, 0.3), build_plant("tomato", 7, 1.8)
+    assert np.array_equal(default.leaflets.centers, same.leaflets.centers)
+    assert seedling.fruit.n == 0 and 0.28 < seedling.aabb()[1][2] < 0.4
+    assert 1.75 < tall.aabb()[1][2] < 1.95
+    assert len(tall.leaflets.centers) > 2 * len(default.leaflets.centers) > 4 * len(seedling.leaflets.centers)
+    assert len(tall.fruit_info) > len(default.fruit_info)
+    with pytest.raises(ValueError, match="stem"):
+        build_plant("tomato", 7, 0.2)

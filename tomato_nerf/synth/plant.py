@@ -10,7 +10,7 @@ follows from ``numpy.random.default_rng(seed)`` and the kind's parameters.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable, Literal
+from typing import Callable, Literal, Optional
 
 import numpy as np
 
@@ -267,32 +267,49 @@ def _fits(center, r, rz, placed, obstacles) -> bool:
     return center[2] - rz > 0.02
 
 
-def build_plant(kind: PlantKind = "tomato", seed: int = 0) -> Plant:
-    """Generate the plant for ``kind`` and ``seed`` (same inputs, same plant)."""
+SEEDLING_STEM = 0.3
+"""Stems shorter than this (m above the soil) make a seedling: leaves only, no trusses."""
+
+
+def build_plant(kind: PlantKind = "tomato", seed: int = 0, stem_top: Optional[float] = None) -> Plant:
+    """Generate the plant for ``kind`` and ``seed`` (same inputs, same plant).
+
+    ``stem_top`` (m above the floor; None = the kind's range): a seedling or a tall plant. With s = stem length /
+    the kind's mean stem length, the leaf and truss counts scale with s and the leaves with min(1, sqrt(s)); the
+    first node stands a fifth of the stem above the soil.
+    """
     params = KINDS[kind]
     rng = np.random.default_rng([seed, list(KINDS).index(kind)])
     b = _Builder(rng)
     soil_z = POT_HEIGHT - SOIL_BELOW_RIM
-    top = rng.uniform(*params.stem_top)
+    top = rng.uniform(*params.stem_top) if stem_top is None else float(stem_top)
+    stretch = 1.0 if stem_top is None else (top - soil_z) / (float(np.mean(params.stem_top)) - soil_z)
+    if top - soil_z < 0.08:
+        raise ValueError(f"stem_top {top:.2f} m leaves less than 8 cm of stem above the soil at {soil_z:.2f} m")
     stem_points, stem_at = _stem_path(rng, soil_z, top)
-    b.polyline(stem_points, 0.0075, 0.0035, ROLE_MAIN_STEM)
+    b.polyline(stem_points, 0.0075 * min(1.0, np.sqrt(stretch)), 0.0035, ROLE_MAIN_STEM)
 
-    n_leaves = int(rng.integers(params.leaves[0], params.leaves[1] + 1))
-    node_z = np.linspace(0.28, top - 0.05, n_leaves) + rng.uniform(-0.012, 0.012, size=n_leaves)
+    n_leaves = max(3, int(round(rng.integers(params.leaves[0], params.leaves[1] + 1) * stretch)))
+    leaf_size = min(1.0, float(np.sqrt(stretch)))
+    first_node = soil_z + 0.2 * (top - soil_z) if stem_top is not None else 0.28
+    node_z = np.linspace(first_node, top - 0.05 * leaf_size, n_leaves) + rng.uniform(-0.012, 0.012, size=n_leaves) * leaf_size
     azimuth0 = rng.uniform(0, 2 * np.pi)
     leaf_az = azimuth0 + np.radians(137.5) * np.arange(n_leaves)
     for k, (z, az) in enumerate(zip(node_z, leaf_az)):
         rel = k / max(n_leaves - 1, 1)
-        length = rng.uniform(*params.rachis_length) * (1.0 - 0.4 * rel)
-        leaflet_half = 0.5 * rng.uniform(*params.leaflet_length) * (1.0 - 0.3 * rel)
+        length = rng.uniform(*params.rachis_length) * (1.0 - 0.4 * rel) * leaf_size
+        leaflet_half = 0.5 * rng.uniform(*params.leaflet_length) * (1.0 - 0.3 * rel) * leaf_size
         _leaf(b, stem_at(z), az, length, leaflet_half)
 
     # Trusses sit between leaves, on the far side of the leaf below them; lowest first.
     n_trusses = int(rng.integers(params.trusses[0], params.trusses[1] + 1))
-    slots = np.linspace(1, n_leaves - 2, n_trusses).round().astype(int)
     target = int(rng.integers(params.fruit_count[0], params.fruit_count[1] + 1))
-    per_truss = np.full(n_trusses, target // n_trusses)
-    per_truss[: target % n_trusses] += 1
+    if stem_top is not None:
+        n_trusses = 0 if top - soil_z < SEEDLING_STEM else max(1, int(round(n_trusses * stretch)))
+        target = max(n_trusses, int(round(target * stretch)))
+    slots = np.linspace(1, n_leaves - 2, n_trusses).round().astype(int)
+    per_truss = np.full(n_trusses, target // max(n_trusses, 1))
+    per_truss[: target % max(n_trusses, 1)] += 1
     obstacles = {"fruit": [], "stem_at": stem_at}
     fruit_info: list[Fruit] = []
     centers, radii_all = [], []

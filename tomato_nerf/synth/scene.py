@@ -142,6 +142,7 @@ def make_scene(
     marker_id: int = 0,
     path: CameraPath = CameraPath(),
     neighbour_distance: float = 0.0,
+    stem_top: float = 0.0,
 ) -> SceneInfo:
     """Build the ``kind`` plant for ``seed``, render ``views`` orbit views of ``res x res`` and write the folder.
 
@@ -159,7 +160,9 @@ def make_scene(
     DICT_4X4_50 ArUco marker flat on the ground beside the pot (:mod:`tomato_nerf.synth.marker`); not part
     of the plant's masks or truth; its true corners go to ``scene.json`` ('marker'). ``path``: orbit radius, partial
     orbit, a second loop (:class:`tomato_nerf.synth.cameras.CameraPath`). ``neighbour_distance`` (m, near random
-    only, 0 = 1.6-1.9 m): how far the rows of neighbouring plants stand from the target.
+    only, 0 = 1.6-1.9 m): how far the rows of neighbouring plants stand from the target. ``stem_top`` (m above the
+    floor, 0 = the kind's 0.7-0.9 m): a seedling (under 0.45 m: leaves only) or a tall plant
+    (:func:`tomato_nerf.synth.plant.build_plant`).
     """
     start = time.perf_counter()
     output = Path(output).expanduser().absolute()
@@ -167,7 +170,7 @@ def make_scene(
         output, kind, views, res, fov_deg, supersample, gt_points, height_jitter, background, background_texture, wobble, marker_size, marker_id
     )
 
-    plant = build_plant(kind, seed)
+    plant = build_plant(kind, seed, stem_top or None)
     lo, hi = plant.aabb()
     center = 0.5 * (lo + hi)
     cloud = sample_surface(plant, gt_points, seed)
