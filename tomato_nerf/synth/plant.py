@@ -122,7 +122,8 @@ class Plant:
         radius = 0.0
         for g in self.groups().values():
             c, r = g.bounding_spheres()
-            radius = max(radius, float(np.max(np.linalg.norm(c - center, axis=1) + r)))
+            if len(r):
+                radius = max(radius, float(np.max(np.linalg.norm(c - center, axis=1) + r)))
         return center, radius
 
 
