@@ -98,7 +98,7 @@ class MaskVerdict:
     """False when the SfM model holds too little of the target to judge the masks."""
     awaits_foliage: bool = False
     """Too few of the target's keypoints to count, but the background's keypoints judged (pooled density leak):
-    the verdict decides once the foliage check (:func:`foliage_recall`) stands in for the keypoint recall
+    the verdict decides once the foliage check (:func:`tomato_nerf.capture.hull_checks.foliage_recall`) stands in for the keypoint recall
     (:meth:`add_foliage`)."""
     reason: str = ""
     notes: List[str] = field(default_factory=list)
