@@ -245,9 +245,19 @@ def markdown_table(rows: List[dict]) -> str:
             f"| {row['condition']} | {row['split']} | {row['seed']} | {row['verdict']} | {row['exit_code']} | {fmt(row.get('fraction_ok'), '.0%')} | "
             f"{fmt(row.get('mask_iou_mean'), '.3f')} / {fmt(row.get('mask_iou_min'), '.3f')} | {row.get('mask_method') or '–'} | "
             f"{fmt(row.get('scale_error'), '+.2f', 100.0)}{' %' if row.get('scale_error') is not None else ''} | "
-            f"{(row.get('error') or '')[:140]} |"
+            f"{problem(row.get('error'))} |"
         )
     return "\n".join(lines)
+
+
+def problem(error: Optional[str], width: int = 160) -> str:
+    """What an ``error: PATH: problem -- fix`` line says is wrong, without the path and the fix, cut to ``width``."""
+    if not error:
+        return ""
+    text = error.removeprefix("error: ").split(" -- ")[0]
+    head, _, rest = text.partition(": ")
+    text = rest if rest and "/" in head else text
+    return text if len(text) <= width else text[: width - 1] + "…"
 
 
 if __name__ == "__main__":
