@@ -267,11 +267,8 @@ def test_the_box_grows_to_the_targets_foliage_not_to_a_neighbour_beside_it():
     assert wide.box_min[2] == region.box_min[2] and wide.box_max[2] == region.box_max[2]  # up only, and no higher
 
 
-def test_mask_pixels_no_other_view_confirms_are_not_explained_by_the_hull():
-    """Colour-index masks hold the neighbours each view sees beside the plant, in a different place in every view:
-    the masks' visual hull does not explain them (two loops, tuning seed 303: those masks passed every other check
-    at IoU 0.76). Here: each view's mask is the plant's silhouette plus a blob of its own."""
-    from tomato_nerf.capture.hull_checks import multiview_consistency
+def _plant_in_its_box():
+    """(model, each view's silhouette of a pot and a column of leaves, the target box round them)."""
     from tomato_nerf.capture.target_region import TargetRegion
 
     model, images = _orbit_views()
@@ -279,6 +276,16 @@ def test_mask_pixels_no_other_view_confirms_are_not_explained_by_the_hull():
     region = TargetRegion(origin=np.zeros(3), frame=np.eye(3), box_min=np.array([-0.5, -0.5, 0.0]),
                           box_max=np.array([0.5, 0.5, 1.3]), ground=(np.array([0.0, 0.0, 1.0]), 0.0),
                           orbit_radius=3.0, num_points=100)
+    return model, plant, region
+
+
+def test_mask_pixels_no_other_view_confirms_are_not_explained_by_the_hull():
+    """Colour-index masks hold the neighbours each view sees beside the plant, in a different place in every view:
+    the masks' visual hull does not explain them (two loops, tuning seed 303: those masks passed every other check
+    at IoU 0.76). Here: each view's mask is the plant's silhouette plus a blob of its own."""
+    from tomato_nerf.capture.hull_checks import multiview_consistency
+
+    model, plant, region = _plant_in_its_box()
     rng = np.random.default_rng(0)
     blobs = {name: mask | _disc((rng.integers(8, 20), rng.integers(8, 56)), 7, size=64) for name, mask in plant.items()}
     true = np.array(list(multiview_consistency(model, plant, region).values()))
@@ -287,16 +294,12 @@ def test_mask_pixels_no_other_view_confirms_are_not_explained_by_the_hull():
 
 
 def test_slivers_too_thin_for_the_voxels_count_as_explained():
-    """Leaf edges and petioles a pixel wide fall between the hull's voxels (radius 2.5 m, tuning seed 301: true
-    masks explained 0.78 before): 1-px lines of each view's own are explained, a 7-px blob of its own is not."""
+    """Leaf edges and petioles a pixel wide fall between the hull's voxels (radius 2.5 m, tuning seed 301: geometry
+    masks of IoU 0.87 / 0.78 were 73-76 % explained and refused): 1-px lines of each view's own count as explained
+    (a blob of each view's own does not: the test above)."""
     from tomato_nerf.capture.hull_checks import multiview_consistency
-    from tomato_nerf.capture.target_region import TargetRegion
 
-    model, images = _orbit_views()
-    plant = _silhouettes(images, np.concatenate([_cylinder((0, 0), 0.25, 0.0, 0.3), _cylinder((0, 0), 0.4, 0.3, 1.2, seed=1)]))
-    region = TargetRegion(origin=np.zeros(3), frame=np.eye(3), box_min=np.array([-0.5, -0.5, 0.0]),
-                          box_max=np.array([0.5, 0.5, 1.3]), ground=(np.array([0.0, 0.0, 1.0]), 0.0),
-                          orbit_radius=3.0, num_points=100)
+    model, plant, region = _plant_in_its_box()
     rng = np.random.default_rng(0)
     lined = {}
     for name, mask in plant.items():
