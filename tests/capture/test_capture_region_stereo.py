@@ -230,6 +230,20 @@ class _Model:
         return len(self.points3D)
 
 
+def _downward_orbit(points: np.ndarray) -> "_Model":
+    """24 views on a 2 m ring at 1.5 m, looking down at (0, 0, 0.5), with these SfM points."""
+    angles = np.linspace(0, 2 * np.pi, 24, endpoint=False)
+    ring = np.stack([2 * np.cos(angles), 2 * np.sin(angles), np.full(24, 1.5)], axis=1)
+    orbit = []
+    for centre in ring:
+        image = _Image(centre, np.array([0.0, 0.0, 0.5]) - centre)
+        image.camera_id = 0
+        orbit.append(image)
+    model = _Model(orbit, points)
+    model.cameras = {0: _Camera()}
+    return model
+
+
 def test_an_orbit_has_a_target_region_a_forward_facing_capture_none():
     """Cameras of a forward-facing capture stand round their own centroid (so their positions span every azimuth)
     but all look one way: no orbit, no target region, whatever the points."""
@@ -262,16 +276,9 @@ def test_few_points_above_a_floor_give_the_box_the_views_frame():
 
     rng = np.random.default_rng(1)
     floor = np.c_[rng.uniform(-3, 3, (3000, 2)), np.zeros(3000)]
-    angles = np.linspace(0, 2 * np.pi, 24, endpoint=False)
-    ring = np.stack([2 * np.cos(angles), 2 * np.sin(angles), np.full(24, 1.5)], axis=1)
-    orbit = []
-    for centre in ring:
-        image = _Image(centre, np.array([0.0, 0.0, 0.5]) - centre)
-        image.camera_id = 0
-        orbit.append(image)
     sparse_plant = rng.normal(0, 0.1, (10, 3)) + [0.0, 0.0, 0.5]
-    model = _Model(orbit, np.concatenate([floor, sparse_plant]))
-    model.cameras = {0: _Camera()}
+    model = _downward_orbit(np.concatenate([floor, sparse_plant]))
+    orbit = list(model.images.values())
     region = find_target_region(model)
     assert region is not None and region.framed and region.record()["box_from"] == "views"
     corners = region.origin + np.array([region.box_min, region.box_max]) @ region.frame
@@ -319,15 +326,7 @@ def test_points_in_the_floor_band_do_not_make_the_box():
     floor = np.c_[rng.uniform(-3, 3, (3000, 2)), np.zeros(3000)]
     band = np.c_[rng.uniform(-1.0, 1.0, (60, 2)), rng.uniform(0.05, 0.18, 60)]  # 0.025-0.09 r above the floor
     sparse_plant = rng.normal(0, 0.1, (10, 3)) + [0.0, 0.0, 0.8]
-    angles = np.linspace(0, 2 * np.pi, 24, endpoint=False)
-    ring = np.stack([2 * np.cos(angles), 2 * np.sin(angles), np.full(24, 1.5)], axis=1)
-    orbit = []
-    for centre in ring:
-        image = _Image(centre, np.array([0.0, 0.0, 0.5]) - centre)
-        image.camera_id = 0
-        orbit.append(image)
-    model = _Model(orbit, np.concatenate([floor, band, sparse_plant]))
-    model.cameras = {0: _Camera()}
+    model = _downward_orbit(np.concatenate([floor, band, sparse_plant]))
     region = find_target_region(model)
     assert region.framed and region.num_points == 10
     assert region.target_height == pytest.approx(0.1 * region.orbit_radius)
