@@ -14,7 +14,10 @@
    (step 3, before step 5) of at least ``hull_agreement`` of the views that see it; each frame's mask keeps only
    what lies within ``hull_dilation`` px of the occupied voxels' silhouette. The floor, the walls and the
    neighbours seen behind the box are the target's colours in one view but a different place in the next, so the
-   space they would fill is carved; the plant is where every view puts it.
+   space they would fill is carved; the plant is where every view puts it. A neighbour standing inside the box
+   is where every view puts it too: the hull's voxels that grow from another base than the one on the orbit's
+   axis are the neighbour's (:mod:`tomato_nerf.capture.plant_parts`), off the masks, and hide the target where
+   they stand in front of it.
 5. Parts: specks under ``speck_fraction`` of the image are dropped. Without the hull, so are connected parts of
    the mask whose mean stereo score is below ``min_component_score`` (stereo puts them behind the box: a
    neighbour's pot of the target's colours) -- except the part holding the most stereo-sure plant pixels, which
@@ -37,6 +40,7 @@ import torch  # noqa: F401  (before pycolmap: pycolmap first, then torch, breaks
 from jaxtyping import Bool, Float
 from skimage import measure, morphology
 
+from tomato_nerf.capture.plant_parts import BaseOptions, target_voxels
 from tomato_nerf.capture.region_stereo import RegionStereoOptions, StereoView, grey_at, region_scores
 from tomato_nerf.capture.sfm_masks import ColourVote, SfmMaskOptions, project_to_pixels, rgb_to_lab
 from tomato_nerf.capture.target_region import TargetRegion, TargetRegionOptions, find_target_region
@@ -84,6 +88,14 @@ class GeometryMaskOptions:
     is at least this (0: one fit). Stereo's plant samples include a halo of wall and floor around leaves and fruit
     (its windows straddle their edges), which makes wall colours a coin toss; lower keeps more of that halo. The
     cost: lit top leaves the first vote doubts can be lost."""
+    front_score: Optional[float] = 0.2
+    """Pixels whose stereo 'in front' score (:mod:`tomato_nerf.capture.region_stereo`) is above this show what stands
+    between the camera and the box (a neighbour in front of the plant): they are off the mask and never plant
+    samples (None: off)."""
+    split_neighbours: bool = True
+    """Keep only the hull's voxels that grow from the base on the orbit's axis (:mod:`tomato_nerf.capture.plant_parts`):
+    a neighbour standing inside the box is not the target, and hides it where it stands in front."""
+    bases: tyro.conf.Suppress[BaseOptions] = field(default_factory=BaseOptions)
     region: tyro.conf.Suppress[TargetRegionOptions] = field(default_factory=TargetRegionOptions)
     stereo: tyro.conf.Suppress[RegionStereoOptions] = field(default_factory=RegionStereoOptions)
     colour: tyro.conf.Suppress[SfmMaskOptions] = field(default_factory=lambda: SfmMaskOptions(hole_fraction=MASK_HOLE_FRACTION))
@@ -100,12 +112,20 @@ class ViewEvidence:
     score: Float[np.ndarray, "h w"]
     """0 where stereo has no decision."""
     hits: Bool[np.ndarray, "h w"]
+    front: Optional[Float[np.ndarray, "h w"]] = None
+    """Stereo's 'in front of the box' score (:func:`tomato_nerf.capture.region_stereo.region_scores`; 0: no decision)."""
 
     def at(self, height: int, width: int) -> tuple:
         """(score, hits) resized to a frame of ``height x width`` (bilinear / nearest)."""
         score = cv2.resize(self.score, (width, height), interpolation=cv2.INTER_LINEAR)
         hits = cv2.resize(self.hits.astype(np.uint8), (width, height), interpolation=cv2.INTER_NEAREST) > 0
         return score, hits
+
+    def in_front(self, height: int, width: int, threshold: float) -> Bool[np.ndarray, "h w"]:
+        """Pixels whose surface stereo puts in front of the box by more than ``threshold``, at frame size."""
+        if self.front is None:
+            return np.zeros((height, width), dtype=bool)
+        return cv2.resize(self.front, (width, height), interpolation=cv2.INTER_LINEAR) > threshold
 
 
 class GeometryMasker:
@@ -140,8 +160,9 @@ class GeometryMasker:
         evidence: Dict[str, ViewEvidence] = {}
         with progress_bar() as progress:
             for index in progress.track(range(len(views)), description="Stereo: plant in front of its surroundings"):
-                score, hits = region_scores(views, region, index, options.stereo)
-                evidence[names[index]] = ViewEvidence(score=np.nan_to_num(score, nan=0.0).astype(np.float32), hits=hits)
+                score, hits, front = region_scores(views, region, index, options.stereo)
+                evidence[names[index]] = ViewEvidence(score=np.nan_to_num(score, nan=0.0).astype(np.float32), hits=hits,
+                                                      front=np.nan_to_num(front, nan=0.0).astype(np.float32))
         vote = ColourVote.fit(*_colour_samples(names, load, evidence, options), options.colour)
         if vote is not None and options.plant_sample_agreement > 0:
             vote = ColourVote.fit(*_colour_samples(names, load, evidence, options, vote), options.colour)
@@ -164,6 +185,8 @@ class GeometryMasker:
         mask = self.voted(name, image)
         if self.hull is not None:
             mask &= self.hull.silhouette(name, mask.shape)
+        if self.options.front_score is not None:
+            mask &= ~self.evidence[name].in_front(*mask.shape, self.options.front_score)
         else:
             score, _ = self.evidence[name].at(*image.shape[:2])
             mask = drop_components_behind(mask, score, self.options.min_component_score, self.options.plant_score)
@@ -180,17 +203,23 @@ class TargetHull:
     """The occupied voxels of the target box (:meth:`carve`, step 4 of the module docstring)."""
 
     voxels: Float[np.ndarray, "m 3"]
-    """World centres of the occupied voxels."""
+    """World centres of the target's occupied voxels."""
     images: Dict[str, object]
     """The pycolmap images, by frame name."""
     dilation: int
+    others: Float[np.ndarray, "k 3"] = field(default_factory=lambda: np.zeros((0, 3), dtype=np.float32))
+    """World centres of the occupied voxels that are a neighbour's (they hide the target where they stand in front)."""
+    cell: float = 0.0
+    """A voxel's longest edge (SfM units)."""
 
     @classmethod
     def carve(cls, region: TargetRegion, images: Sequence, masks, options: GeometryMaskOptions) -> "TargetHull":
         """Keep a voxel seen by >= 3 views when >= ``hull_agreement`` of them have it inside their mask (``masks``:
-        one per image, in order; read one at a time)."""
+        one per image, in order; read one at a time); the kept voxels that grow from another base than the one on
+        the orbit's axis are a neighbour's (:func:`tomato_nerf.capture.plant_parts.target_voxels`)."""
         n = options.hull_resolution
-        axes = [region.box_min[k] + (region.box_max[k] - region.box_min[k]) * (np.arange(n) + 0.5) / n for k in range(3)]
+        cell = (region.box_max - region.box_min) / n
+        axes = [region.box_min[k] + cell[k] * (np.arange(n) + 0.5) for k in range(3)]
         world = region.origin + np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3) @ region.frame
         inside = np.zeros(len(world), dtype=np.int32)
         seen = np.zeros(len(world), dtype=np.int32)
@@ -200,20 +229,46 @@ class TargetHull:
                 rows, cols, visible = project_to_pixels(image, world, grid.shape, step)
                 inside[visible] += grid[rows[visible], cols[visible]]
                 seen += visible
-        kept = (seen >= 3) & (inside >= options.hull_agreement * seen)
-        return cls(world[kept].astype(np.float32), {image.name: image for image in images}, options.hull_dilation)
+        kept = ((seen >= 3) & (inside >= options.hull_agreement * seen)).reshape(n, n, n)
+        target = kept
+        if options.split_neighbours:
+            axis_cell = -region.box_min[:2] / cell[:2] - 0.5
+            target = target_voxels(kept, cell, axis_cell, region.orbit_radius, options.bases)
+        target, other = target.ravel(), (kept & ~target).ravel()
+        return cls(world[target].astype(np.float32), {image.name: image for image in images}, options.hull_dilation,
+                   world[other].astype(np.float32), float(cell.max()))
 
     def silhouette(self, name: str, shape: tuple) -> Bool[np.ndarray, "h w"]:
         """The occupied voxels seen from frame ``name`` (``shape``: its size), closed by 3 px and grown by
-        ``dilation`` px on the hull grid."""
+        ``dilation`` px on the hull grid; a target voxel behind a neighbour's (:attr:`others`, drawn 3 px wide
+        as a depth map, more than two voxels nearer) is hidden: the mask holds the plant as the view sees it."""
         grid, step = _hull_grid(np.zeros(shape, dtype=bool))
-        rows, cols, visible = project_to_pixels(self.images[name], self.voxels.astype(np.float64), grid.shape, step)
+        image = self.images[name]
+        rows, cols, visible = project_to_pixels(image, self.voxels.astype(np.float64), grid.shape, step)
+        if len(self.others):
+            nearest = _depth_map(image, self.others.astype(np.float64), grid.shape, step)
+            depth = _camera_depth(image, self.voxels.astype(np.float64))
+            visible &= depth <= nearest[rows, cols] + 2.0 * self.cell
         drawn = np.zeros(grid.shape, dtype=np.uint8)
         drawn[rows[visible], cols[visible]] = 1
         drawn = cv2.morphologyEx(drawn, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
         if self.dilation:
             drawn = cv2.dilate(drawn, np.ones((2 * self.dilation + 1,) * 2, np.uint8))
         return cv2.resize(drawn, (shape[1], shape[0]), interpolation=cv2.INTER_NEAREST) > 0
+
+
+def _camera_depth(image, points: Float[np.ndarray, "m 3"]) -> Float[np.ndarray, "m"]:
+    """z of world ``points`` in the camera of the pycolmap ``image``."""
+    cam_from_world = image.cam_from_world().matrix()
+    return points @ cam_from_world[2, :3] + cam_from_world[2, 3]
+
+
+def _depth_map(image, points: Float[np.ndarray, "m 3"], shape: tuple, step: int) -> Float[np.ndarray, "h w"]:
+    """Nearest camera depth of ``points`` per pixel of the hull grid, each point drawn 3 px wide (inf: none)."""
+    rows, cols, visible = project_to_pixels(image, points, shape, step)
+    nearest = np.full(shape, np.inf, dtype=np.float32)
+    np.minimum.at(nearest, (rows[visible], cols[visible]), _camera_depth(image, points)[visible].astype(np.float32))
+    return cv2.erode(nearest, np.ones((3, 3), np.uint8))
 
 
 def _hull_grid(mask: Bool[np.ndarray, "h w"]) -> tuple:
@@ -272,6 +327,8 @@ def _colour_samples(
         frame = _as_float(load(name))
         score, hits = evidence[name].at(*frame.shape[:2])
         plant = hits & (score > options.plant_score)
+        if options.front_score is not None:
+            plant &= ~evidence[name].in_front(*frame.shape[:2], options.front_score)
         if first_vote is not None:
             plant &= first_vote.plant_fraction(frame) >= options.plant_sample_agreement
         background = ~hits | (score < options.background_score)

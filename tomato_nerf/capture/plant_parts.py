@@ -1,0 +1,83 @@
+"""Which occupied voxels of the target box are the target plant: a plant is what grows from its own base.
+
+Plants in a greenhouse row stand 0.4-0.6 m apart and their leaves touch, so a neighbour can stand inside the box
+the cameras orbit. It is then as consistent across the views as the target, and a visual hull keeps it. What tells
+them apart is where each stands:
+
+1. *Bases*: the footprint on the ground of the occupied voxels in the lowest ``base_height`` of the box (pots,
+   stem feet), cut into 8-connected parts; a part is a base when at least ``min_base_cells`` of its cells stand on
+   the box's floor (its lowest ``floor_height``): a leaf hanging low does not reach the floor, a pot does.
+2. The target's base is the part nearest the orbit's axis.
+3. With more than one base, each occupied voxel belongs to the base it is joined to by the shortest path through
+   occupied voxels (a flood from every base at once: geodesic Voronoi cells, 26-connected); a voxel joined to no
+   base belongs to the base whose centre is nearest across the ground.
+
+One base (a lone plant, or a row on one continuous slab): every occupied voxel is the target's.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from jaxtyping import Bool, Float
+from scipy import ndimage
+from skimage.segmentation import watershed
+
+
+@dataclass
+class BaseOptions:
+    """How the plants' bases are found (lengths in orbit radii)."""
+
+    base_height: float = 0.1
+    """Height above the box's floor of the slab whose footprint holds the bases (a pot, a stem's foot)."""
+    floor_height: float = 0.03
+    """Height above the box's floor of the layer a base must stand on."""
+    min_base_cells: int = 6
+    """Footprint parts with fewer cells than this on the floor are not bases."""
+
+
+def base_parts(occupied: Bool[np.ndarray, "x y z"], slab_cells: int, floor_cells: int, min_cells: int) -> tuple:
+    """(labels, count): the footprint of ``occupied``'s lowest ``slab_cells`` layers in 8-connected parts with at
+    least ``min_cells`` cells occupied in the lowest ``floor_cells`` layers, numbered 1..count (0: no base)."""
+    footprint = occupied[:, :, : max(1, slab_cells)].any(axis=2)
+    on_floor = occupied[:, :, : max(1, floor_cells)].any(axis=2)
+    labels, count = ndimage.label(footprint, structure=np.ones((3, 3), dtype=bool))
+    sizes = np.bincount(labels.ravel(), weights=on_floor.ravel(), minlength=count + 1)
+    small = sizes < min_cells
+    small[0] = True
+    remap = np.cumsum(~small) * ~small
+    return remap[labels], int((~small).sum())
+
+
+def target_voxels(
+    occupied: Bool[np.ndarray, "x y z"],
+    cell_size: Float[np.ndarray, "3"],
+    axis_cell: Float[np.ndarray, "2"],
+    orbit_radius: float,
+    options: BaseOptions = BaseOptions(),
+) -> Bool[np.ndarray, "x y z"]:
+    """The occupied voxels that grow from the base nearest the axis (module docstring).
+
+    ``cell_size``: a voxel's edges (SfM units, orbit frame: e1, e2, up); ``axis_cell``: the orbit axis in
+    (fractional) cell indices of the first two axes."""
+    slab = int(np.ceil(options.base_height * orbit_radius / cell_size[2]))
+    floor = int(np.ceil(options.floor_height * orbit_radius / cell_size[2]))
+    bases, count = base_parts(occupied, slab, floor, options.min_base_cells)
+    if count <= 1:
+        return occupied.copy()
+    cells = np.stack(np.nonzero(bases), axis=1)
+    labels = bases[bases > 0]
+    centres = np.stack([cells[labels == k].mean(axis=0) for k in range(1, count + 1)])  # cell units
+    across = (centres - axis_cell) * cell_size[:2]
+    target = 1 + int(np.argmin(np.linalg.norm(across, axis=1)))
+    markers = np.zeros(occupied.shape, dtype=np.int32)
+    column = bases[:, :, None] * occupied[:, :, : max(1, slab)]
+    markers[:, :, : max(1, slab)] = column
+    owner = watershed(np.zeros(occupied.shape, dtype=np.uint8), markers, mask=occupied, connectivity=3)
+    lone = occupied & (owner == 0)
+    if lone.any():
+        where = np.stack(np.nonzero(lone), axis=1)[:, :2]
+        distance = np.linalg.norm((where[:, None, :] - centres[None]) * cell_size[:2], axis=2)
+        owner[lone] = 1 + np.argmin(distance, axis=1)
+    return occupied & (owner == target)
