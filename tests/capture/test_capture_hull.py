@@ -114,3 +114,24 @@ def test_a_mask_set_holding_what_lies_behind_the_plant_in_every_view_spills_out_
     # the floor plane z = 0 hides what lies under it: the sphere's cones below the floor do not count
     floored = TargetRegion(**{**region.__dict__, "ground": (np.array([0.0, 0.0, 1.0]), 0.0)})
     assert hull_spill(model, sphere, floored, resolution=40) <= hull_spill(model, sphere, region, resolution=40)
+
+
+def _ball(centre, radius: float, spacing: float = 0.03) -> np.ndarray:
+    axis = np.arange(-radius, radius + 1e-9, spacing)
+    grid = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3)
+    return (grid[np.linalg.norm(grid, axis=1) <= radius] + centre).astype(np.float32)
+
+
+def test_a_neighbour_in_front_hides_the_target_and_one_behind_it_does_not():
+    """The silhouette is the target as each view sees it: where a neighbour's voxels stand between the camera and
+    the target, the target is hidden (the truth masks hold only the visible plant)."""
+    views = _orbit()
+    target, neighbour = np.array([0.0, 0.0, 0.6]), np.array([1.5, 0.0, 0.6])  # on the line to view 0 (x = 3)
+    hull = TargetHull(voxels=_ball(target, 0.3), images={v.name: v for v in views}, dilation=1,
+                      others=_ball(neighbour, 0.09), cell=0.03)
+    front, back = views[0], views[8]  # view 8 stands at x = -3: the neighbour is behind the target
+    target_in_front, occluder = _sphere_mask(front, target, 0.3), _sphere_mask(front, neighbour, 0.09)
+    seen = hull.silhouette(front.name, SIZE)
+    assert seen[target_in_front & occluder].mean() <= 0.05
+    assert seen[target_in_front & ~occluder].mean() >= 0.8
+    assert hull.silhouette(back.name, SIZE)[_sphere_mask(back, target, 0.3)].mean() >= 0.97

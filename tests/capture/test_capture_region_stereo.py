@@ -161,7 +161,7 @@ def test_stereo_puts_the_card_inside_the_region_and_the_wall_behind_it():
         camera = pycolmap.Camera(model="SIMPLE_PINHOLE", width=SIZE, height=SIZE, params=[FOCAL, SIZE / 2, SIZE / 2])
         views.append(StereoView(f"{len(views)}", torch.from_numpy(image), camera, rotation, -rotation @ centre, 1.0))
         masks.append(card)
-    score, hits, _ = region_scores(views, _box(), 2, RegionStereoOptions(size=SIZE, sources=4, window=5))
+    score, hits = region_scores(views, _box(), 2, RegionStereoOptions(size=SIZE, sources=4, window=5))
     card = masks[2]
     inner = card & np.roll(card, 3, 0) & np.roll(card, -3, 0) & np.roll(card, 3, 1) & np.roll(card, -3, 1)
     wall = hits & ~card

@@ -88,10 +88,6 @@ class GeometryMaskOptions:
     is at least this (0: one fit). Stereo's plant samples include a halo of wall and floor around leaves and fruit
     (its windows straddle their edges), which makes wall colours a coin toss; lower keeps more of that halo. The
     cost: lit top leaves the first vote doubts can be lost."""
-    front_score: Optional[float] = 0.2
-    """Pixels whose stereo 'in front' score (:mod:`tomato_nerf.capture.region_stereo`) is above this show what stands
-    between the camera and the box (a neighbour in front of the plant): they are off the mask and never plant
-    samples (None: off)."""
     split_neighbours: bool = True
     """Keep only the hull's voxels that grow from the base on the orbit's axis (:mod:`tomato_nerf.capture.plant_parts`):
     a neighbour standing inside the box is not the target, and hides it where it stands in front."""
@@ -112,20 +108,12 @@ class ViewEvidence:
     score: Float[np.ndarray, "h w"]
     """0 where stereo has no decision."""
     hits: Bool[np.ndarray, "h w"]
-    front: Optional[Float[np.ndarray, "h w"]] = None
-    """Stereo's 'in front of the box' score (:func:`tomato_nerf.capture.region_stereo.region_scores`; 0: no decision)."""
 
     def at(self, height: int, width: int) -> tuple:
         """(score, hits) resized to a frame of ``height x width`` (bilinear / nearest)."""
         score = cv2.resize(self.score, (width, height), interpolation=cv2.INTER_LINEAR)
         hits = cv2.resize(self.hits.astype(np.uint8), (width, height), interpolation=cv2.INTER_NEAREST) > 0
         return score, hits
-
-    def in_front(self, height: int, width: int, threshold: float) -> Bool[np.ndarray, "h w"]:
-        """Pixels whose surface stereo puts in front of the box by more than ``threshold``, at frame size."""
-        if self.front is None:
-            return np.zeros((height, width), dtype=bool)
-        return cv2.resize(self.front, (width, height), interpolation=cv2.INTER_LINEAR) > threshold
 
 
 class GeometryMasker:
@@ -160,9 +148,8 @@ class GeometryMasker:
         evidence: Dict[str, ViewEvidence] = {}
         with progress_bar() as progress:
             for index in progress.track(range(len(views)), description="Stereo: plant in front of its surroundings"):
-                score, hits, front = region_scores(views, region, index, options.stereo)
-                evidence[names[index]] = ViewEvidence(score=np.nan_to_num(score, nan=0.0).astype(np.float32), hits=hits,
-                                                      front=np.nan_to_num(front, nan=0.0).astype(np.float32))
+                score, hits = region_scores(views, region, index, options.stereo)
+                evidence[names[index]] = ViewEvidence(score=np.nan_to_num(score, nan=0.0).astype(np.float32), hits=hits)
         vote = ColourVote.fit(*_colour_samples(names, load, evidence, options), options.colour)
         if vote is not None and options.plant_sample_agreement > 0:
             vote = ColourVote.fit(*_colour_samples(names, load, evidence, options, vote), options.colour)
@@ -185,8 +172,6 @@ class GeometryMasker:
         mask = self.voted(name, image)
         if self.hull is not None:
             mask &= self.hull.silhouette(name, mask.shape)
-        if self.options.front_score is not None:
-            mask &= ~self.evidence[name].in_front(*mask.shape, self.options.front_score)
         else:
             score, _ = self.evidence[name].at(*image.shape[:2])
             mask = drop_components_behind(mask, score, self.options.min_component_score, self.options.plant_score)
@@ -240,21 +225,23 @@ class TargetHull:
 
     def silhouette(self, name: str, shape: tuple) -> Bool[np.ndarray, "h w"]:
         """The occupied voxels seen from frame ``name`` (``shape``: its size), closed by 3 px and grown by
-        ``dilation`` px on the hull grid; a target voxel behind a neighbour's (:attr:`others`, drawn 3 px wide
-        as a depth map, more than two voxels nearer) is hidden: the mask holds the plant as the view sees it."""
+        ``dilation`` px on the hull grid, less where a neighbour's voxels (:attr:`others`) stand more than two voxels
+        in front of the target's: the mask holds the plant as the view sees it."""
         grid, step = _hull_grid(np.zeros(shape, dtype=bool))
         image = self.images[name]
         rows, cols, visible = project_to_pixels(image, self.voxels.astype(np.float64), grid.shape, step)
-        if len(self.others):
-            nearest = _depth_map(image, self.others.astype(np.float64), grid.shape, step)
-            depth = _camera_depth(image, self.voxels.astype(np.float64))
-            visible &= depth <= nearest[rows, cols] + 2.0 * self.cell
         drawn = np.zeros(grid.shape, dtype=np.uint8)
         drawn[rows[visible], cols[visible]] = 1
         drawn = cv2.morphologyEx(drawn, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
         if self.dilation:
             drawn = cv2.dilate(drawn, np.ones((2 * self.dilation + 1,) * 2, np.uint8))
-        return cv2.resize(drawn, (shape[1], shape[0]), interpolation=cv2.INTER_NEAREST) > 0
+        seen = drawn > 0
+        if len(self.others):
+            reach = 2 * self.dilation + 3
+            target = _depth_map(image, self.voxels.astype(np.float64), grid.shape, step, reach)
+            other = _depth_map(image, self.others.astype(np.float64), grid.shape, step, 3)
+            seen &= ~(other + 2.0 * self.cell < target)
+        return cv2.resize(seen.astype(np.uint8), (shape[1], shape[0]), interpolation=cv2.INTER_NEAREST) > 0
 
 
 def _camera_depth(image, points: Float[np.ndarray, "m 3"]) -> Float[np.ndarray, "m"]:
@@ -263,12 +250,12 @@ def _camera_depth(image, points: Float[np.ndarray, "m 3"]) -> Float[np.ndarray, 
     return points @ cam_from_world[2, :3] + cam_from_world[2, 3]
 
 
-def _depth_map(image, points: Float[np.ndarray, "m 3"], shape: tuple, step: int) -> Float[np.ndarray, "h w"]:
-    """Nearest camera depth of ``points`` per pixel of the hull grid, each point drawn 3 px wide (inf: none)."""
+def _depth_map(image, points: Float[np.ndarray, "m 3"], shape: tuple, step: int, width: int) -> Float[np.ndarray, "h w"]:
+    """Nearest camera depth of ``points`` per pixel of the hull grid, each point drawn ``width`` px wide (inf: none)."""
     rows, cols, visible = project_to_pixels(image, points, shape, step)
     nearest = np.full(shape, np.inf, dtype=np.float32)
     np.minimum.at(nearest, (rows[visible], cols[visible]), _camera_depth(image, points)[visible].astype(np.float32))
-    return cv2.erode(nearest, np.ones((3, 3), np.uint8))
+    return cv2.erode(nearest, np.ones((width, width), np.uint8))
 
 
 def _hull_grid(mask: Bool[np.ndarray, "h w"]) -> tuple:
@@ -327,8 +314,6 @@ def _colour_samples(
         frame = _as_float(load(name))
         score, hits = evidence[name].at(*frame.shape[:2])
         plant = hits & (score > options.plant_score)
-        if options.front_score is not None:
-            plant &= ~evidence[name].in_front(*frame.shape[:2], options.front_score)
         if first_vote is not None:
             plant &= first_vote.plant_fraction(frame) >= options.plant_sample_agreement
         background = ~hits | (score < options.background_score)

@@ -9,8 +9,8 @@ them apart is where each stands:
    the box's floor (its lowest ``floor_height``): a leaf hanging low does not reach the floor, a pot does.
 2. The target's base is the part nearest the orbit's axis.
 3. With more than one base, each occupied voxel belongs to the base it is joined to by the shortest path through
-   occupied voxels (a flood from every base at once: geodesic Voronoi cells, 26-connected); a voxel joined to no
-   base belongs to the base whose centre is nearest across the ground.
+   occupied voxels (geodesic distance, 26-connected, metric voxel edges: :class:`skimage.graph.MCP_Geometric`);
+   a voxel joined to no base belongs to the base whose centre is nearest across the ground.
 
 One base (a lone plant, or a row on one continuous slab): every occupied voxel is the target's.
 """
@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from jaxtyping import Bool, Float
 from scipy import ndimage
-from skimage.segmentation import watershed
+from skimage.graph import MCP_Geometric
 
 
 @dataclass
@@ -71,13 +71,17 @@ def target_voxels(
     centres = np.stack([cells[labels == k].mean(axis=0) for k in range(1, count + 1)])  # cell units
     across = (centres - axis_cell) * cell_size[:2]
     target = 1 + int(np.argmin(np.linalg.norm(across, axis=1)))
-    markers = np.zeros(occupied.shape, dtype=np.int32)
-    column = bases[:, :, None] * occupied[:, :, : max(1, slab)]
-    markers[:, :, : max(1, slab)] = column
-    owner = watershed(np.zeros(occupied.shape, dtype=np.uint8), markers, mask=occupied, connectivity=3)
-    lone = occupied & (owner == 0)
+    costs = np.where(occupied, 1.0, np.inf)
+    layers = np.arange(occupied.shape[2]) < max(1, slab)
+    distances = []
+    for k in range(1, count + 1):
+        starts = np.argwhere((bases == k)[:, :, None] & occupied & layers)
+        distances.append(MCP_Geometric(costs, sampling=tuple(cell_size), fully_connected=True).find_costs(starts)[0])
+    distance = np.stack(distances)
+    owner = 1 + np.argmin(distance, axis=0)
+    lone = occupied & ~np.isfinite(distance.min(axis=0))
     if lone.any():
         where = np.stack(np.nonzero(lone), axis=1)[:, :2]
-        distance = np.linalg.norm((where[:, None, :] - centres[None]) * cell_size[:2], axis=2)
-        owner[lone] = 1 + np.argmin(distance, axis=1)
+        across_ground = np.linalg.norm((where[:, None, :] - centres[None]) * cell_size[:2], axis=2)
+        owner[lone] = 1 + np.argmin(across_ground, axis=1)
     return occupied & (owner == target)

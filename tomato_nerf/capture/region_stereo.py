@@ -15,12 +15,7 @@ cross-correlation over a ``window`` x ``window`` box of grey levels,
     score(x) = min_{t beyond} C(x, t) - min_{t inside} C(x, t)
 
 is positive when the surface it sees lies inside the region (the plant), negative when it lies
-behind (floor, walls, the neighbours in the row). A third range, *before*, uniform in inverse depth from
-``near`` orbit radii to t0, tells what stands between the camera and the region (a neighbour in front):
-
-    front(x) = min_{t inside} C(x, t) - min_{t before} C(x, t)
-
-is positive when the surface lies in front of the region. The ray's hit with the ground plane is one more
+behind (floor, walls, the neighbours in the row). The ray's hit with the ground plane is one more
 'beyond' hypothesis: the floor right under the plant is tested at its exact depth. Textureless pixels (grey std under ``min_std``)
 get no score: stereo cannot tell and the colour refinement decides.
 """
@@ -52,9 +47,6 @@ class RegionStereoOptions:
     beyond_depths: int = 24
     far: float = 30.0
     """Farthest 'beyond' hypothesis, in orbit radii."""
-    before_depths: int = 12
-    near: float = 0.15
-    """Nearest 'before' hypothesis, in orbit radii from the camera."""
     window: int = 5
     min_std: float = 0.015
     """Reference pixels whose window's grey std is below this have no score (NaN)."""
@@ -147,8 +139,8 @@ def _window_cost(reference: torch.Tensor, warped: Float[torch.Tensor, "k h w"], 
 def region_scores(
     views: Sequence[StereoView], region: TargetRegion, index: int, options: Optional[RegionStereoOptions] = None
 ) -> tuple:
-    """(score, hits, front) of view ``index`` at sweep size: score and front as in the module docstring (NaN: no
-    decision), hits = the pixel's ray crosses the region."""
+    """(score, hits) of view ``index`` at sweep size: score as in the module docstring (NaN: no decision),
+    hits = the pixel's ray crosses the region."""
     options = options or RegionStereoOptions()
     view = views[index]
     h, w = view.grey.shape
@@ -164,27 +156,20 @@ def region_scores(
     inverse = 1.0 / t1[None] + (1.0 / far - 1.0 / t1[None]) * beyond[:, None]
     t_ground = region.ground_distance(origins, directions)
     t_ground = np.where(np.isfinite(t_ground) & (t_ground > t1), t_ground, far)  # the floor, tested exactly
-    near = np.maximum(np.minimum(options.near * region.orbit_radius, 0.5 * t0), 1e-9)  # a camera inside the box: t0 = 0
-    before = (np.arange(options.before_depths) + 0.5) / options.before_depths
-    t_before = 1.0 / (1.0 / near[None] + (1.0 / np.maximum(t0, 2e-9)[None] - 1.0 / near[None]) * before[:, None])
-    depths = np.concatenate([t_inside, 1.0 / np.maximum(inverse, 1e-12), t_ground[None], t_before], axis=0)  # (K, h*w)
+    depths = np.concatenate([t_inside, 1.0 / np.maximum(inverse, 1e-12), t_ground[None]], axis=0)  # (K, h*w)
     points = origins[None] + depths[..., None] * directions[None]
     costs = []
     for source_index in pick_sources(views, index, options):
         warped = _sample(views[source_index], points.reshape(-1, 3)).view(len(depths), h, w)
         costs.append(_window_cost(view.grey, warped, options.window))
     if not costs:
-        nothing = np.full((h, w), np.nan, dtype=np.float32)
-        return nothing, hits.reshape(h, w), nothing.copy()
+        return np.full((h, w), np.nan, dtype=np.float32), hits.reshape(h, w)
     stacked = torch.stack(costs)  # s k h w
     best = torch.sort(stacked.nan_to_num(2.0), dim=0).values[: options.best_of].mean(0)
-    k_in, k_out = options.inside_depths, options.inside_depths + options.beyond_depths + 1
-    inside_cost = best[:k_in].min(0).values
-    score = best[k_in:k_out].min(0).values - inside_cost
-    front = inside_cost - best[k_out:].min(0).values if options.before_depths else torch.full_like(score, float("nan"))
+    k_in = options.inside_depths
+    score = best[k_in:].min(0).values - best[:k_in].min(0).values
     mean_ref = _box_mean(view.grey[None, None], options.window)[0, 0]
     std_ref = torch.sqrt(torch.clamp(_box_mean((view.grey**2)[None, None], options.window)[0, 0] - mean_ref**2, min=0))
-    flat = std_ref < options.min_std
-    score, front = score.masked_fill(flat, float("nan")), front.masked_fill(flat, float("nan"))
-    return score.numpy(), hits.reshape(h, w), front.numpy()
+    score = score.masked_fill(std_ref < options.min_std, float("nan"))
+    return score.numpy(), hits.reshape(h, w)
 
