@@ -27,6 +27,7 @@ import tyro
 from rich.table import Table
 
 from tomato_nerf.capture import masks as masks_lib
+from tomato_nerf.capture.blocked_views import BlockedCapture, BlockedViewOptions, drop_views, views_to_drop
 from tomato_nerf.capture.frames import FrameSet
 from tomato_nerf.progress import CONSOLE
 from tomato_nerf.capture.pyramid import write_pyramid
@@ -64,6 +65,9 @@ class SceneOptions:
     """Downscale factors of the images_N / masks_N copies (empty: none)."""
     sparse_depth: bool = True
     """Write per-frame SfM depth (sparse_depth/*.npy) for a depth loss."""
+    blocked_views: tyro.conf.Suppress[BlockedViewOptions] = field(default_factory=BlockedViewOptions)
+    """Registered views that something close to the camera fills are dropped, or the capture refused
+    (:mod:`tomato_nerf.capture.blocked_views`)."""
 
 
 @dataclass
@@ -77,6 +81,7 @@ class ProcessSummary:
     frames_kept: int
     frames_dropped_blurry: int
     images_registered: int
+    """Registered by SfM and kept (blocked views are not)."""
     mean_reprojection_error_px: float
     num_sparse_points: int
     camera_orbit_radius: float
@@ -106,6 +111,9 @@ class ProcessSummary:
     """What SfM ran, in order, one line each (:meth:`tomato_nerf.capture.sfm_attempts.Attempt.line`: a model
     ends ``(kept)`` or ``(not kept)``)."""
     view_graph: Optional[Dict[str, Any]] = None
+    frames_dropped_blocked: Dict[str, float] = field(default_factory=dict)
+    """Registered views dropped because something close to the camera fills them: {frame: its SfM points over the
+    median view's} (:mod:`tomato_nerf.capture.blocked_views`)."""
     """Matched pairs the first passing SfM model contradicted (:class:`tomato_nerf.capture.view_graph.ViewGraphReport`:
     look-alike views, dropped before mapping again); None with --no-pose-checks."""
 
@@ -140,7 +148,11 @@ class ProcessSummary:
         if self.frames_dropped_blurry:
             kept += f", {self.frames_dropped_blurry} blurry dropped"
         table.add_row("frames kept", kept)
-        table.add_row("images registered", f"{self.images_registered} of {self.frames_kept}")
+        registered = f"{self.images_registered} of {self.frames_kept}"
+        if self.frames_dropped_blocked:
+            registered += (f" ({len(self.frames_dropped_blocked)} more dropped: something close to the camera fills "
+                           f"{', '.join(self.frames_dropped_blocked)})")
+        table.add_row("images registered", registered)
         table.add_row("mean reprojection error", f"{self.mean_reprojection_error_px:.3f} px")
         table.add_row("sparse points", str(self.num_sparse_points))
         table.add_row("units", self.scale_row())
@@ -232,6 +244,13 @@ def process_frames(
         user_masks = validate_user_masks(scene_options.masks, frames)
     source = Path(record["source"]["data"])
     result = run_sfm(scene_dir / "images", frames.names, scene_dir / "colmap", is_video, sfm_options, source)
+    try:
+        blocked = views_to_drop(result.reconstruction, len(frames.names), scene_options.blocked_views)
+    except BlockedCapture as refused:
+        raise BlockedCapture(refused.problem, path=source, fix=refused.fix) from None
+    if blocked:
+        drop_views(result.reconstruction, list(blocked))
+        CONSOLE.log(f"[yellow]Dropped {len(blocked)} view(s) that something close to the camera fills: {', '.join(blocked)}[/yellow]")
     transforms = transforms_from_model(result.reconstruction)
     metric = measure_scale(scene_dir / "images", transforms, scale_options or ScaleOptions(), point_pixels)
     if metric is not None:
@@ -294,6 +313,7 @@ def process_frames(
         pose_checks=result.checks.record() if result.checks.checks else None,
         sfm_attempts=[attempt.line() for attempt in result.attempts],
         view_graph=asdict(result.view_graph) if result.view_graph is not None else None,
+        frames_dropped_blocked={name: round(share, 3) for name, share in blocked.items()},
     )
     record.update(
         summary=asdict(summary), frames={name: sources[name] for name in registered}, masks_per_frame=masks.per_frame
