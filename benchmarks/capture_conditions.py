@@ -79,6 +79,26 @@ def scale_error(output: Path, scene: Path) -> Optional[float]:
     return summary["camera_orbit_radius"] / json.loads((scene / "scene.json").read_text())["orbit_radius"] - 1.0
 
 
+def split_of(seed: int) -> Literal["tuning", "release"]:
+    """The split :data:`SPLITS` puts ``seed`` in (InputError for a seed of none)."""
+    from tomato_nerf.errors import InputError
+
+    for name, seeds in SPLITS.items():
+        if seed in seeds:
+            return name  # type: ignore[return-value]
+    raise InputError(f"seed {seed} is in no capture-condition split {SPLITS}", fix="use a tuning seed")
+
+
+def condition_row(name: str, seed: int, bench: greenhouse.Benchmark, split: str, progress=None) -> dict:
+    """process-data on condition ``name`` at ``seed`` (rendered into the capture cache, run into
+    ``greenhouse.RUN_DIR/NAME-sSEED``) and scored: one sweep row, with its split, marker scale error and verdict."""
+    row = greenhouse.run_one(name, seed, bench, progress=progress, kind=CONDITIONS[name])
+    row.update(benchmark="capture_conditions", condition=name, split=split, world="synth")
+    row["scale_error"] = scale_error(greenhouse.ROOT / row["output_dir"], greenhouse.ROOT / row["scene"])
+    row["verdict"] = verdict(row)
+    return row
+
+
 def verdict(row: dict) -> str:
     """pass / refused / SILENT / crash / timeout (module docstring)."""
     status = row["status"]
@@ -131,11 +151,8 @@ def main(sweep: Sweep) -> None:
                 bar.remove_task(render)
                 bar.advance(overall)
                 continue
-            row = greenhouse.run_one(name, seed, bench, progress=on_view, kind=kind)
+            row = condition_row(name, seed, bench, sweep.split, progress=on_view)
             bar.remove_task(render)
-            row.update(benchmark="capture_conditions", condition=name, split=sweep.split, world="synth")
-            row["scale_error"] = scale_error(greenhouse.ROOT / row["output_dir"], greenhouse.ROOT / row["scene"])
-            row["verdict"] = verdict(row)
             with sweep.output.open("a") as results:
                 results.write(json.dumps(row) + "\n")
             bar.advance(overall)

@@ -22,8 +22,8 @@ from benchmarks.results_rows import write_atomic
 from benchmarks.rows import COMMANDS, budget_of, latest_per_key, read_rows
 from benchmarks.suite import RESULTS, blocks, row_key
 from benchmarks.tables import (
-    ablation_note, ablation_table, chain_table, citrus_table, profile_section, ran_together, runs_table, scales_section, step_table,
-    targets, traits_table,
+    ablation_note, ablation_table, chain_table, chain_traits_table, citrus_table, profile_section, ran_together, runs_table,
+    scales_section, step_table, targets, traits_table,
 )
 from tomato_nerf.errors import InputError, exit_on_user_error
 
@@ -127,6 +127,13 @@ def build(results: Path, docs: Path, readme: Optional[Path]) -> str:
     if chain:
         parts += ["## The whole chain on greenhouse captures (issue 12): process-data -> train -> cloud", "",
                   f"Command: `{COMMANDS['chain.jsonl']}`", "", chain_table(chain), ""]
+    chain_traits = by_file.get("chain_traits.jsonl", [])
+    if chain_traits:
+        parts += ["## The chain to traits on a capture with a marker (issue 26): process-data -> train -> traits", "",
+                  f"Command: `{COMMANDS['chain_traits.jsonl']}`. Traits measured in process-data's frame at the marker's "
+                  "scale; the fruit matched to the truth through the camera-centre similarity; marker scale error: the "
+                  "metric orbit radius against the true one. Bounds: fruit count within 1, median diameter error <= 8 %, "
+                  "height within 2 %, marker scale within 1 %.", "", chain_traits_table(chain_traits), ""]
 
     if (results / "depth_fraction.jsonl").exists():  # one row per kept run x fraction: every row, not the latest per run
         from benchmarks.depth_fraction import table as depth_fraction_table
@@ -141,7 +148,8 @@ def build(results: Path, docs: Path, readme: Optional[Path]) -> str:
                   "Command: `python -m benchmarks.fruit_finder --save` on the kept runs of the traits-tuning block, one row "
                   "per plant and code state.", "", fruit_finder_table(read_rows(results / "fruit_finder.jsonl")), ""]
     known = {"step_speed.jsonl", "equal_budget.jsonl", "ablation.jsonl", "long.jsonl", "coverage.jsonl", "citrus.jsonl", "quick.jsonl",
-             "multiscale.jsonl", "background.jsonl", "traits.jsonl", "chain.jsonl", "depth_fraction.jsonl", "fruit_finder.jsonl"}
+             "multiscale.jsonl", "background.jsonl", "traits.jsonl", "chain.jsonl", "chain_traits.jsonl", "depth_fraction.jsonl",
+             "fruit_finder.jsonl"}
     for name in sorted(set(by_file) - known):
         parts += [f"## Other runs: `{name}`", "", "Rows written by `python -m benchmarks.run_one --output benchmarks/results/"
                   f"{name}` (flags in the variant column).", "", runs_table(by_file[name]), ""]

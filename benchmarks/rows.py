@@ -24,6 +24,7 @@ COMMANDS = {
     "background.jsonl": "python -m benchmarks --blocks background",
     "traits.jsonl": "python -m benchmarks --blocks traits",
     "chain.jsonl": "python -m benchmarks --blocks chain",
+    "chain_traits.jsonl": "python -m benchmarks --blocks chain-traits",
     "multiscale.jsonl": "python -m benchmarks --blocks multiscale --parallel 2 --keep-work` (the three s^p runs: that command twice "
     "at once, with `--skip-tags multiscale/on-p2` and with `--skip-tags multiscale/loss-p0 multiscale/loss-p1`), then "
     "`python -m benchmarks.rescore_scales benchmarks/results/multiscale.jsonl",

@@ -147,13 +147,15 @@ def _transformed_cloud(cloud: Path, matrix, output: Path) -> Path:
 
 def traits_row(cloud: Path, scene, work: Path, run_dir: Optional[Path] = None) -> Dict[str, object]:
     """``tomato-nerf traits`` on the exported cloud (fruit sized on ``run_dir``'s field when given, as the command
-    does for a run), scored against the synth scene's traits_truth.json (fruit precision / recall / F1, median
-    diameter errors, height error), with its seconds; an error is recorded."""
+    does for a run), scored against the scene's traits truth (fruit precision / recall / F1, median diameter errors,
+    height error), with its seconds; an error is recorded. The cloud stays in the scene's frame and units (a
+    process-data scene's: its marker's metres); only the fruit matching goes through ``scene.cloud_to_truth``."""
     from tomato_nerf.traits.scoring import traits_against_truth
 
     start = time.perf_counter()
     try:
-        result = traits_against_truth(cloud, scene.path, work / "traits", scene.name, run_dir=run_dir)
+        result = traits_against_truth(cloud, scene.path, work / "traits", scene.name, run_dir=run_dir,
+                                      truth=scene.traits_truth, cloud_to_truth=scene.cloud_to_truth)
     except Exception as error:  # the run's other numbers stand
         result = {"error": f"{type(error).__name__}: {error}"}
     if "measured" in result:

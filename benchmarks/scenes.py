@@ -9,11 +9,14 @@ import json
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Dict, Literal, Optional
+from typing import TYPE_CHECKING, Callable, Dict, Literal, Optional
 
 from benchmarks.yaml_config import CONFIGS, load
 from tomato_nerf.errors import InputError
 from tomato_nerf.staging import staged_dir
+
+if TYPE_CHECKING:
+    from benchmarks.capture_greenhouse import CaptureKind
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = REPO.parent / "shared" / "data"
@@ -25,7 +28,8 @@ SCENES_YAML = CONFIGS / "benchmarks" / "scenes.yaml"
 class SceneSpec:
     """How one scene is made: ``synth`` (plant, views, resolution, background, specular, exposure_drift),
     ``lego`` (resolution), ``lego-subset`` (resolution, train_images), ``fern`` (downscale: LLFF's images_N),
-    ``capture`` (capture, seed: a capture benchmark kind run through ``process-data``: its poses and masks)."""
+    ``capture`` (capture, seed: a capture benchmark kind or capture condition run through ``process-data``: its
+    poses, masks and metric scale)."""
 
     kind: Literal["synth", "lego", "lego-subset", "fern", "capture"]
     plant: str = "tomato"
@@ -42,7 +46,8 @@ class SceneSpec:
     seed: int = 0
     """synth, capture: the plant's seed (``synth --seed``)."""
     capture: str = "near-random-images"
-    """capture: the kind of benchmarks.capture_greenhouse (rendered, then ``process-data``)."""
+    """capture: a kind of benchmarks.capture_greenhouse (``KINDS``) or a condition of benchmarks.capture_conditions
+    (``CONDITIONS``, e.g. marker-down20), rendered, then ``process-data`` (:func:`capture_kind`)."""
 
 
 @dataclass
@@ -62,9 +67,9 @@ class Scene:
     truth: Optional[Path]  # true surface (metres, the poses' frame), when known
     crop: Optional[tuple] = None  # (min xyz, max xyz) the clouds are cropped to before comparison
     plant_height: Optional[float] = None  # metres, for the "C2C mean <= 1% of plant height" target
-    traits_truth: Optional[Path] = None  # synth's traits_truth.json (every fruit, the plant's height)
+    traits_truth: Optional[Path] = None  # synth's traits_truth.json (every fruit, the plant's height; metres, truth frame)
     cloud_to_truth: Optional[list] = None  # 4x4: exported cloud -> the truth's frame (process-data scenes)
-    capture_score: Optional[dict] = None  # process-data's poses and masks against the truth (capture scenes)
+    capture_score: Optional[dict] = None  # process-data's poses, masks, marker scale error against the truth (capture scenes)
 
 
 def _synth(spec: SceneSpec) -> Callable[[Path], Scene]:
@@ -137,24 +142,60 @@ def _fern(downscale: int, hold: int) -> Callable[[Path], Scene]:
     return build
 
 
+def capture_kind(name: str) -> "CaptureKind":
+    """The capture called ``name``: a kind of the capture benchmark (benchmarks.capture_greenhouse.KINDS), else a
+    condition of the capture-condition sweep (benchmarks.capture_conditions.CONDITIONS)."""
+    from benchmarks.capture_conditions import CONDITIONS
+    from benchmarks.capture_greenhouse import KINDS
+
+    if name in KINDS:
+        return KINDS[name]
+    if name in CONDITIONS:
+        return CONDITIONS[name]
+    raise InputError(f"unknown capture {name!r}", SCENES_YAML,
+                     f"use a capture kind ({', '.join(KINDS)}) or a capture condition ({', '.join(CONDITIONS)})")
+
+
+def _process_capture(name: str, seed: int) -> dict:
+    """process-data on capture ``name`` at ``seed`` as its own benchmark runs it (the same scene cache and run folder,
+    ``capture_greenhouse.RUN_DIR/NAME-sSEED``), its row appended to that benchmark's results file: the capture
+    benchmark's for a kind, the capture-condition sweep's for a condition (whose seed must be in one of its splits)."""
+    from benchmarks import capture_conditions as conditions
+    from benchmarks import capture_greenhouse as capture
+
+    if name in capture.KINDS:
+        bench = capture.Benchmark()
+        row = capture.run_one(name, seed, bench)
+    else:
+        sweep = conditions.Sweep(split=conditions.split_of(seed))
+        bench = capture.Benchmark(output=sweep.output, timeout=sweep.timeout)
+        row = conditions.condition_row(name, seed, bench, sweep.split)
+    with open(bench.output, "a") as out:
+        out.write(json.dumps(row) + "\n")
+    return row
+
+
 def _capture(spec: SceneSpec) -> Callable[[Path], Scene]:
-    """A greenhouse-like synth capture (benchmarks.capture_greenhouse) after ``process-data``: training sees its
-    poses and masks, not the generator's; the true surface stays in the synth frame and the exported cloud is
-    mapped there by the camera-centre similarity (the gauge no reconstruction knows), so C2C is in metres."""
+    """A greenhouse-like synth capture (a kind of benchmarks.capture_greenhouse or a condition of
+    benchmarks.capture_conditions) after ``process-data``: training sees its poses and masks, not the generator's; the
+    true surface stays in the synth frame and the exported cloud is mapped there by the camera-centre similarity (the
+    gauge no reconstruction knows), so C2C is in metres. When process-data gave the scene a metric scale (a marker),
+    the synth traits truth comes with it: traits are measured in the processed frame at that scale (the fruit are
+    matched through the similarity only), and ``capture_score["scale_error"]`` is the marker scale's error."""
 
     def build(folder: Path) -> Scene:
         from benchmarks import capture_greenhouse as capture
+        from benchmarks.capture_conditions import scale_error
         from tomato_nerf.metrics.capture_scoring import export_to_truth, score_processed_scene
         from tomato_nerf.synth import SceneInfo
+        from tomato_nerf.traits.frame import read_scene_frame
 
-        kind = capture.KINDS[spec.capture]
+        kind = capture_kind(spec.capture)
         synth_scene, _ = capture.cached_scene(spec.capture, kind, spec.seed)
         if not (folder / "process_data.json").exists():
             processed = capture.RUN_DIR / f"{spec.capture}-s{spec.seed}"
             if not (processed / "process_data.json").exists():  # the capture benchmark has not run it yet
-                row = capture.run_one(spec.capture, spec.seed, capture.Benchmark())
-                with open(capture.Benchmark().output, "a") as out:
-                    out.write(json.dumps(row) + "\n")
+                row = _process_capture(spec.capture, spec.seed)
                 if row["status"] != "ok":
                     raise InputError(f"process-data on capture {spec.capture} seed {spec.seed}: {row['status']} ({row['error']})")
             with staged_dir(folder) as staging:
@@ -163,9 +204,13 @@ def _capture(spec: SceneSpec) -> Callable[[Path], Scene]:
         margin = 0.1 * info.plant_height
         crop = (tuple(v - margin for v in info.bbox_min), tuple(v + margin for v in info.bbox_max))
         score = score_processed_scene(folder, synth_scene, expected=kind.expected_frames).row()
+        truth = synth_scene / "traits_truth.json"
+        metric = read_scene_frame(folder / "transforms.json").units.metric  # the truth is in metres
         return Scene(folder.name, folder, synth_scene / "gt_points.ply", crop, float(info.plant_height),
+                     traits_truth=truth if metric and truth.exists() else None,
                      cloud_to_truth=export_to_truth(folder, synth_scene).tolist(),
-                     capture_score=score | {"capture": spec.capture, "seed": spec.seed})
+                     capture_score=score | {"capture": spec.capture, "seed": spec.seed,
+                                            "scale_error": scale_error(folder, synth_scene)})
 
     return build
 

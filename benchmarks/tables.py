@@ -1,4 +1,5 @@
-"""Markdown tables from benchmark rows: runs, step speed, targets, ablation, per-scale PSNR, citrus, coverage, profile."""
+"""Markdown tables from benchmark rows: runs, step speed, targets, ablation, per-scale PSNR, citrus, coverage, profile,
+traits, the chain and the chain to traits."""
 
 from __future__ import annotations
 
@@ -330,3 +331,58 @@ def chain_table(rows: Sequence[dict]) -> str:
         ]
 
     return table(CHAIN_HEADER, [line(r) for r in sorted(rows, key=lambda r: r["scene"])])
+
+
+CHAIN_TRAITS_TARGETS = {"fruit_count": 1, "median_diameter_error": 0.08, "height_error": 0.02, "scale_error": 0.01}
+"""Issue 26's bounds on the chain to traits: found fruit within 1 of the true count, median equatorial diameter error,
+height error and |marker scale error| at most these (relative)."""
+
+CHAIN_TRAITS_HEADER = [
+    "capture", "iters", "PSNR 1x full / plant", "C2C mean mm", "fruit true / found / matched",
+    "median diameter error eq. / polar", "height error", "marker scale error", "issue 26 bounds missed",
+]
+
+
+def chain_traits_misses(traits: dict, scale_error: Optional[float]) -> List[str]:
+    """The issue 26 bounds (:data:`CHAIN_TRAITS_TARGETS`) a chain-traits row misses; an unknown value misses."""
+    bound = CHAIN_TRAITS_TARGETS
+    misses = []
+    if traits.get("found_count") is None or abs(traits["found_count"] - traits["true_count"]) > bound["fruit_count"]:
+        misses.append("count")
+    if traits.get("median_equatorial_diameter_error") is None or traits["median_equatorial_diameter_error"] > bound["median_diameter_error"]:
+        misses.append("diameter")
+    if traits.get("height_error") is None or traits["height_error"] > bound["height_error"]:
+        misses.append("height")
+    if scale_error is None or abs(scale_error) > bound["scale_error"]:
+        misses.append("scale")
+    return misses
+
+
+def chain_traits_table(rows: Sequence[dict]) -> str:
+    """One line per chain-traits run: training on process-data's poses, masks and marker scale, then the traits of
+    its cloud (measured at the marker's scale, the fruit matched through the camera-centre similarity) against the
+    synth truth, the marker scale's own error, and the issue 26 bounds it misses."""
+
+    def percent(value: Optional[float], sign: str = "") -> str:
+        return "–" if value is None else f"{100 * value:{sign}.1f} %"
+
+    def line(row: dict) -> List[str]:
+        capture = row.get("capture") or {}
+        scale = capture.get("scale_error")
+        traits = row.get("traits") or {}
+        if "error" in traits or not traits:
+            scored = [traits.get("error", "no traits (export failed?)")[:80], "–", "–"]
+            missed = "all (no traits)"
+        else:
+            scored = [
+                f"{traits['true_count']} / {traits['found_count']} / {traits['matched']}",
+                f"{percent(traits.get('median_equatorial_diameter_error'))} / {percent(traits.get('median_polar_diameter_error'))}",
+                percent(traits.get("height_error")),
+            ]
+            missed = ", ".join(chain_traits_misses(traits, scale)) or "none"
+        return [
+            row["scene"], fmt(row.get("iterations")), f"{fmt(metric(row, 'psnr'))} / {fmt(metric(row, 'psnr_plant'))}",
+            cloud_cell(row, "mean"), *scored, percent(scale, "+"), missed,
+        ]
+
+    return table(CHAIN_TRAITS_HEADER, [line(r) for r in sorted(rows, key=lambda r: r["scene"])])

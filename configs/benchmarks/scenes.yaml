@@ -13,6 +13,10 @@
 #                     walls, look-alike neighbours; benchmarks/capture_greenhouse.py) after `process-data`: its
 #                     poses and masks; test views as process-data's split; the cloud is mapped into the truth's
 #                     frame by the camera-centre similarity before C2C (20k true surface points)
+# capture-marker-down20-s301  the capture-condition sweep's marker-down20 capture (benchmarks/capture_conditions.py:
+#                     48 views, 288 px, 20 deg down, a 0.15 m ArUco marker on the floor; tuning seed 301) after
+#                     `process-data --marker-size 0.15`: its poses, masks and marker scale (metres); C2C as above;
+#                     traits measured in the processed frame at the marker's scale against traits_truth.json
 # lego-100, lego-200  ../shared/data/lego400 resized to 100 / 200 px  official test split (lego_test_views of its
 #                                                                     200, evenly spaced, to keep CPU eval short)
 # lego-100-train25/50 lego-100 with the first 25 / 50 official train  as lego-100
@@ -42,6 +46,7 @@ scenes:
   synth-cherry-256-s32: {kind: synth, plant: cherry, views: 100, resolution: 256, seed: 32}
   capture-near-random-s101: {kind: capture, capture: near-random-images, seed: 101}
   capture-near-random-s102: {kind: capture, capture: near-random-images, seed: 102}
+  capture-marker-down20-s301: {kind: capture, capture: marker-down20, seed: 301}
   lego-100: {kind: lego, resolution: 100}
   lego-200: {kind: lego, resolution: 200}
   lego-100-train25: {kind: lego-subset, resolution: 100, train_images: 25}

@@ -139,6 +139,18 @@ blocks:
       - {scene: capture-near-random-s102, tag: chain}
       - {scene: capture-near-random-s101, tag: chain}
 
+  # issue 26: the chain to traits on the downward-looking capture with a marker (tuning seed 301 only: release seeds
+  # are run once at the end of a round); targets: fruit count within 1, median diameter error <= 8 %, height within
+  # 2 %, marker scale within 1 %; clouds of 100k plant points as the traits block
+  - name: chain-traits
+    description: "issue 26: process-data with a 0.15 m marker on a 20-deg-down capture -> tomato-nerf-fast 10 minutes -> traits at the marker's scale against the synth truth"
+    results: chain_traits.jsonl
+    method: tomato-nerf-fast
+    budget_s: 600
+    export_points: 100000
+    runs:
+      - {scene: capture-marker-down20-s301, tag: chain-traits}
+
   # issue 14: the plants the export settings and the fruit finder are tuned on (seed 31; a second cherry, 32, for its
   # crowded trusses), trained as the traits block trains (10 minutes), kept apart from the plants it reports
   - name: traits-tuning

@@ -23,7 +23,7 @@ def test_the_suite_file_gives_the_runs_in_order_with_typed_overrides():
     """A loader that kept YAML ints where a float is meant, or lost a block's default, would change the run keys
     (and so re-run finished runs): the ablation keys must hold float budgets and float/bool overrides."""
     by_name = {b.name: b for b in blocks()}
-    assert list(by_name) == ["step", "equal-10min", "ablation", "long", "coverage", "citrus", "multiscale", "background", "traits", "chain", "traits-tuning", "traits-budgets"]
+    assert list(by_name) == ["step", "equal-10min", "ablation", "long", "coverage", "citrus", "multiscale", "background", "traits", "chain", "chain-traits", "traits-tuning", "traits-budgets"]
     background = by_name["background"].runs
     assert [(r.method, r.scene, r.tag) for r in background][:3] == [
         ("tomato-nerf-fast", "synth-tomato-near-128", "near-auto"),
@@ -46,6 +46,9 @@ def test_the_suite_file_gives_the_runs_in_order_with_typed_overrides():
     assert all(r.export_points == 100_000 for r in traits) and all(r.export_points is None for r in ablation)
     assert traits[0].key == run_key("tomato-nerf-fast", "synth-tomato-256-s21", 600.0, {}, "traits")
     assert load_scenes().scenes[traits[2].scene].seed == 22
+    (chain_traits,) = by_name["chain-traits"].runs  # issue 26: the marker capture's tuning seed only, traits on 100k points
+    assert (chain_traits.method, chain_traits.scene, chain_traits.budget_s) == ("tomato-nerf-fast", "capture-marker-down20-s301", 600.0)
+    assert chain_traits.results == "chain_traits.jsonl" and chain_traits.export_points == 100_000
 
 
 @pytest.mark.parametrize(

@@ -48,3 +48,21 @@ def test_the_matching_is_the_largest_set_of_pairs_within_radius():
         score = score_traits(_traits(found), _truth(true, radius))
         assert score["matched"] == best
         assert all(distance[i, j] <= radius[i] for i, j in score["pairs"])
+
+
+def test_a_cloud_in_another_frame_is_matched_through_cloud_to_truth_and_keeps_its_own_sizes():
+    """Fruit found in a processed frame (rotated, offset, units 2x the truth's) match only through the similarity;
+    the diameters and the height stay the traits' own (a similarity's scale must not correct them)."""
+    true = np.array([(0.0, 0.0, 0.3), (0.1, 0.0, 0.5)])
+    angle = np.radians(30)
+    rotation = np.array([[np.cos(angle), -np.sin(angle), 0], [np.sin(angle), np.cos(angle), 0], [0, 0, 1]])
+    to_truth = np.eye(4)
+    to_truth[:3, :3], to_truth[:3, 3] = 0.5 * rotation, (1.0, -2.0, 0.25)
+    in_cloud = ((true - to_truth[:3, 3]) @ rotation) / 0.5  # p_truth = 0.5 R p_cloud + t
+    traits = _traits(in_cloud)
+    traits["plant"]["height_m"] = 1.1
+    truth = _truth(true, [0.01, 0.01])
+    assert score_traits(traits, truth)["matched"] == 0  # positions read as truth-frame metres: nowhere near
+    score = score_traits(traits, truth, cloud_to_truth=to_truth.tolist())
+    assert score["matched"] == 2 and score["pairs"] == [(0, 0), (1, 1)]
+    assert score["median_equatorial_diameter_error"] == pytest.approx(0.0) and score["height_error"] == pytest.approx(0.1)
