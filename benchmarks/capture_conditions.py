@@ -35,12 +35,15 @@ from benchmarks import capture_greenhouse as greenhouse
 from benchmarks.capture_greenhouse import IOU_MEAN, IOU_MIN, OK_FRACTION, CaptureKind, load_rows
 
 ROOT = Path(__file__).resolve().parents[1]
-SPLITS: Dict[str, tuple] = {"tuning": (301, 302, 303, 304, 305), "release": (1003, 1004)}
+SPLITS: Dict[str, tuple] = {"tuning": (301, 302, 303, 304, 305), "release": (1005, 1006)}
 """Seeds of each split (release: never looked at while rules are made)."""
 RETIRED: Dict[int, str] = {
     1001: "its level-orbit miss (31 % of the views within 1 deg / 1 %) led to SIFT's first octave -2 on small frames",
     1002: "its silent two-loop masks (IoU 0.45, pot and fruit only) led to the foliage check and the box's extent "
           "from tracks of 2 views",
+    1003: "its silent neighbours-0.6m masks (IoU 0.50, a neighbour inside the box and one filling views) led to the "
+          "hull's split by plant bases and the blocked views",
+    1004: "its silent neighbours-0.6m masks (IoU 0.73 / 0.21) led to the same",
 }
 """Release seeds whose result changed a rule (benchmarks/results/notes.md): their rows stay in the jsonl, off the page."""
 

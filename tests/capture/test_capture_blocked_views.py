@@ -33,7 +33,7 @@ def test_many_blocked_views_refuse_the_capture_naming_them():
     with pytest.raises(BlockedCapture) as refused:  # one more frame given that SfM did not register: 18 of 21
         views_to_drop(_model(counts), given=21)
     message = str(refused.value)
-    assert "frame_00003.png, frame_00004.png" in message and "2 of 21" in message
+    assert "frame_00003.png, frame_00004.png" in message and "2 of 21" in message and "18 of the 21 frames" in message
     assert "\n" not in message
 
 

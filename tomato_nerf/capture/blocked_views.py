@@ -68,11 +68,11 @@ def views_to_drop(reconstruction: Any, given: int, options: BlockedViewOptions =
     blocked = blocked_views(reconstruction, options)
     registered = len(observed_points(reconstruction))
     if blocked and registered - len(blocked) < options.min_kept_share * given:
-        shares = sorted(blocked.values())
+        low, high = (f"{100 * share:.0f}" for share in (min(blocked.values()), max(blocked.values())))
         raise BlockedCapture(
-            f"{len(blocked)} of {given} views ({', '.join(blocked)}) see {100 * shares[0]:.0f}-"
-            f"{100 * shares[-1]:.0f} % of the SfM points of the median view: something close to the camera fills them "
-            "(a neighbouring plant walked past, a leaf on the lens)",
+            f"{len(blocked)} of {given} views ({', '.join(blocked)}) see {low if low == high else f'{low}-{high}'} % of "
+            "the SfM points of the median view: something close to the camera fills them (a neighbouring plant walked "
+            f"past, a leaf on the lens); without them {registered - len(blocked)} of the {given} frames would have poses",
             fix="film farther from the neighbouring plants, or delete those frames and run again",
         )
     return blocked
