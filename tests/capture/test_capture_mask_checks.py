@@ -168,7 +168,8 @@ def test_when_every_method_fails_nothing_is_written_and_one_line_says_what_to_do
     with pytest.raises(MasksRejected) as raised:
         mask_writing._first_good(tmp_path, list(plants), SimpleNamespace(mask_method="geometry"), None, None, _score_against(labels))
     message = str(raised.value)
-    assert "\n" not in message and "geometry masks FAILED" in message and "plant masks FAILED" in message
+    assert "\n" not in message and "geometry: " in message and "; plant: " in message
+    assert len(message) < 700, message  # the numbers alone: the sentences are in the log above it
     assert "--masks DIR" in message and "--mask-method none" in message
     assert not (tmp_path / "masks").exists() and not list(tmp_path.glob(".masks_*"))
 

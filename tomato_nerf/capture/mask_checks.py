@@ -86,6 +86,9 @@ class MaskCheck:
     limit: float
     passed: bool
     message: str
+    """The summary's sentence: what was measured, the bound, what a miss means."""
+    brief: str = ""
+    """The numbers alone, for a one-line refusal ("" : the message)."""
 
 
 @dataclass
@@ -117,6 +120,12 @@ class MaskVerdict:
 
     def failures(self) -> List[MaskCheck]:
         return [check for check in self.checks if not check.passed]
+
+    def brief(self) -> str:
+        """The failing checks' numbers alone (the refusal line), or why the verdict is undecided."""
+        if not self.decided:
+            return f"not checked ({self.reason})"
+        return ", ".join(check.brief or check.message for check in self.failures()) or "passed"
 
     def summary(self) -> str:
         """One line: passed / failed with the failing numbers / undecided with why."""
@@ -260,12 +269,16 @@ def check_masks(
                   recall_values.mean() >= options.min_recall and worst_recall[0] >= options.min_frame_recall,
                   f"the masks hold {100 * recall_values.mean():.0f} % of the plant's SfM points (worst view "
                   f"{100 * worst_recall[0]:.0f} %, {worst_recall[1]}; at least {100 * options.min_recall:.0f} % / "
-                  f"{100 * options.min_frame_recall:.0f} % needed)"),
+                  f"{100 * options.min_frame_recall:.0f} % needed)",
+                  f"plant's SfM points in the masks {100 * recall_values.mean():.0f} % (worst "
+                  f"{100 * worst_recall[0]:.0f} %; {100 * options.min_recall:.0f} / {100 * options.min_frame_recall:.0f} % needed)"),
         MaskCheck("background_leak", float(leak_values.mean()), options.max_leak,
                   leak_values.mean() <= options.max_leak and worst_leak[0] <= options.max_frame_leak,
                   f"floor, walls and neighbours show through the masks at {leak_values.mean():.2f} x their density "
                   f"in the views (worst view {worst_leak[0]:.2f}, {worst_leak[1]}; at most {options.max_leak:.2f} / "
-                  f"{options.max_frame_leak:.2f})"),
+                  f"{options.max_frame_leak:.2f})",
+                  f"background through the masks {leak_values.mean():.2f} x (worst {worst_leak[0]:.2f}; at most "
+                  f"{options.max_leak:.2f} / {options.max_frame_leak:.2f})"),
     ]
     return MaskVerdict(checks=checks, per_frame=per_frame)
 
@@ -282,7 +295,9 @@ def _pooled_verdict(
                            leak is not None and leak <= options.max_leak,
                            f"floor, walls and neighbours show through the masks at "
                            f"{'–' if leak is None else format(leak, '.2f')} x their density in the views "
-                           f"(pooled; at most {options.max_leak:.2f})")
+                           f"(pooled; at most {options.max_leak:.2f})",
+                           f"background through the masks {'–' if leak is None else format(leak, '.2f')} x (pooled; at "
+                           f"most {options.max_leak:.2f})")
     if recall is None:
         reason = f"{pooled.target} SfM keypoints of the target in all {views} views, {needed} needed"
         if pooled.background < needed:  # nothing to say that the masks hide the floor
@@ -292,7 +307,8 @@ def _pooled_verdict(
     checks = [
         MaskCheck("target_recall", recall, options.min_recall, recall >= options.min_recall,
                   f"the masks hold {100 * recall:.0f} % of the plant's SfM points ({where}; at least "
-                  f"{100 * options.min_recall:.0f} % needed)"),
+                  f"{100 * options.min_recall:.0f} % needed)",
+                  f"plant's SfM points in the masks {100 * recall:.0f} % (pooled; {100 * options.min_recall:.0f} % needed)"),
         leak_check,
     ]
     return MaskVerdict(checks=checks, per_frame=per_frame)

@@ -211,7 +211,7 @@ def _first_good(scene_dir, names, options, reconstruction, region, score) -> Mas
         if chosen is None or folder != chosen[1]:
             shutil.rmtree(folder, ignore_errors=True)
     if chosen is None:
-        failed = "; ".join(f"{r.method} masks {r.check_row()}" for r, _ in tried)
+        failed = "; ".join(f"{r.method}: {r.verdict.brief() if r.verdict else r.check_row()}" for r, _ in tried)
         raise MasksRejected(
             f"no mask method gave masks that hold the plant the cameras orbit ({failed})",
             fix="give your own masks with --masks DIR, train without masks with --mask-method none, or film again "
@@ -305,6 +305,8 @@ def _write_mask_folder(
         report.consistency >= MIN_CONSISTENCY and report.consistency_min >= MIN_FRAME_CONSISTENCY,
         f"multi-view consistency {report.consistency:.2f} mean, {report.consistency_min:.2f} worst frame (at least "
         f"{MIN_CONSISTENCY:.2f} / {MIN_FRAME_CONSISTENCY:.2f})",
+        f"multi-view consistency {report.consistency:.2f} (worst {report.consistency_min:.2f}; {MIN_CONSISTENCY:.2f} / "
+        f"{MIN_FRAME_CONSISTENCY:.2f} needed)",
     ))
     verdict.checks.append(MaskCheck(
         "hull_explained", explained, MIN_HULL_EXPLAINED,
@@ -312,11 +314,14 @@ def _write_mask_folder(
         f"{100 * explained:.0f} % of the masks' pixels lie on the visual hull of all views' masks (worst frame "
         f"{100 * worst_explained:.0f} %; at least {100 * MIN_HULL_EXPLAINED:.0f} % / {100 * MIN_FRAME_HULL_EXPLAINED:.0f} "
         "%: less means one view marks what the others do not, a neighbour or floor)",
+        f"on the masks' visual hull {100 * explained:.0f} % (worst {100 * worst_explained:.0f} %; "
+        f"{100 * MIN_HULL_EXPLAINED:.0f} / {100 * MIN_FRAME_HULL_EXPLAINED:.0f} % needed)",
     ))
     verdict.checks.append(MaskCheck(
         "hull_spill", spill, check_options.max_hull_spill, spill <= check_options.max_hull_spill,
         f"{100 * spill:.0f} % of the masks' visual hull lies outside the plant's region (at most "
         f"{100 * check_options.max_hull_spill:.0f} %: more means the masks hold floor, walls or sky in every view)",
+        f"visual hull outside the plant's region {100 * spill:.0f} % (at most {100 * check_options.max_hull_spill:.0f} %)",
     ))
     if len(held) >= check_options.min_views:
         verdict.add_foliage(_foliage_check(held, len(masks), check_options))
@@ -337,6 +342,8 @@ def _foliage_check(held: Dict[str, float], views: int, options: MaskCheckOptions
         f"(worst view {100 * held[worst]:.0f} %, {worst}; {len(held)} of {views} views scored; at least "
         f"{100 * options.min_foliage_recall:.0f} % / {100 * options.min_frame_foliage_recall:.0f} %: less means "
         "leaves are missing from the masks)",
+        f"target's plant colours in the masks {100 * values.mean():.0f} % (worst {100 * held[worst]:.0f} %; "
+        f"{100 * options.min_foliage_recall:.0f} / {100 * options.min_frame_foliage_recall:.0f} % needed)",
     )
 
 
