@@ -84,6 +84,53 @@ class Fruit:
 
 
 @dataclass
+class LeafNode:
+    """A compound leaf where it leaves the main stem."""
+
+    height: float
+    """z of its node on the stem (m above the pot base)."""
+    length: float
+    """Node to the terminal leaflet's tip, along the rachis (m): a grower's leaf length."""
+    leaflets: tuple[int, int]
+    """Its leaflets' index range [first, last) in :attr:`Plant.leaflets`."""
+
+
+@dataclass
+class TrussNode:
+    """A fruit truss where it leaves the main stem."""
+
+    height: float
+    """z of its node on the stem (m)."""
+    fruit: int
+    """Fruit it carries (0: a truss that set none)."""
+
+
+@dataclass
+class StemStructure:
+    """The main stem as rendered: a polyline of capsules from the soil to the head, with its leaf and truss nodes."""
+
+    centreline: np.ndarray
+    """(k, 3) polyline of the capsules' axes, soil to head (m)."""
+    radii: np.ndarray
+    """(k - 1,) capsule radius of each segment (m)."""
+    leaves: list[LeafNode] = field(default_factory=list)
+    """Lowest first."""
+    trusses: list[TrussNode] = field(default_factory=list)
+    """Lowest first."""
+
+    def length_to(self, z: float) -> float:
+        """Arc length of the centreline from the soil up to height ``z`` (the polyline rises monotonically)."""
+        steps = np.linalg.norm(np.diff(self.centreline, axis=0), axis=1)
+        arc = np.concatenate([[0.0], np.cumsum(steps)])
+        return float(np.interp(z, self.centreline[:, 2], arc))
+
+    def diameter_at(self, z: float) -> float:
+        """Diameter of the segment holding height ``z`` (m)."""
+        index = int(np.clip(np.searchsorted(self.centreline[:, 2], z) - 1, 0, len(self.radii) - 1))
+        return 2.0 * float(self.radii[index])
+
+
+@dataclass
 class Plant:
     """The scene's surfaces, grouped by primitive type, with per-primitive appearance attributes."""
 
@@ -97,6 +144,8 @@ class Plant:
     fruit_info: list[Fruit]
     attrs: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
     stem_top: float = 0.0
+    stem: Optional[StemStructure] = None
+    """The main stem, its leaves and trusses (the structure traits' truth)."""
 
     def groups(self) -> dict[str, object]:
         return {"fruit": self.fruit, "stalks": self.stalks, "leaflets": self.leaflets, "pot": self.pot, "soil": self.soil}
@@ -133,10 +182,12 @@ class _Builder:
         self.caps: list[tuple[np.ndarray, np.ndarray, float, int]] = []
         self.leaflets: list[dict] = []
 
-    def polyline(self, points: np.ndarray, r0: float, r1: float, role: int) -> None:
+    def polyline(self, points: np.ndarray, r0: float, r1: float, role: int) -> np.ndarray:
+        """Capsules along ``points``, radii from r0 to r1; returns the segments' radii."""
         radii = np.linspace(r0, r1, len(points) - 1)
         for p, q, r in zip(points[:-1], points[1:], radii):
             self.caps.append((p, q, float(r), role))
+        return radii
 
     def leaflet(self, base: np.ndarray, axis_u: np.ndarray, normal_hint: np.ndarray, half_length: float) -> None:
         rng = self.rng
@@ -180,8 +231,9 @@ def _stem_path(rng: np.random.Generator, z0: float, z1: float) -> tuple[np.ndarr
     return at(zs), at
 
 
-def _leaf(b: _Builder, node: np.ndarray, azimuth: float, length: float, leaflet_half: float) -> None:
-    """Compound leaf: rachis rising at 35-60 degrees then drooping; 4 leaflet pairs, 3 small pairs, 1 terminal."""
+def _leaf(b: _Builder, node: np.ndarray, azimuth: float, length: float, leaflet_half: float) -> LeafNode:
+    """Compound leaf: rachis rising at 35-60 degrees then drooping; 4 leaflet pairs, 3 small pairs, 1 terminal.
+    Its length: the rachis (the rendered polyline) plus the terminal leaflet's petiolule gap and blade."""
     rng = b.rng
     h = np.array([np.cos(azimuth), np.sin(azimuth), 0.0])
     side = np.array([-h[1], h[0], 0.0])
@@ -195,6 +247,7 @@ def _leaf(b: _Builder, node: np.ndarray, azimuth: float, length: float, leaflet_
 
     s = np.linspace(0.0, 1.0, 6)
     b.polyline(rachis(s), 0.0026, 0.0013, ROLE_LEAF_STALK)
+    first = len(b.leaflets)
 
     def tangent(s):
         return _unit(rachis(s + 1e-3) - rachis(s - 1e-3))
@@ -213,6 +266,9 @@ def _leaf(b: _Builder, node: np.ndarray, azimuth: float, length: float, leaflet_
     axis = t_end + rng.normal(scale=0.15, size=3)
     axis[2] -= 0.3
     b.leaflet(p_end, axis, _unit(np.array([0, 0, 1.0]) + rng.normal(scale=0.3, size=3)), leaflet_half * 1.05)
+    rachis_length = float(np.linalg.norm(np.diff(rachis(s), axis=0), axis=1).sum())
+    terminal = b.leaflets[-1]
+    return LeafNode(height=float(node[2]), length=rachis_length + 0.004 + 2.0 * terminal["a"], leaflets=(first, len(b.leaflets)))
 
 
 def _truss(
@@ -288,7 +344,7 @@ def build_plant(kind: PlantKind = "tomato", seed: int = 0, stem_top: Optional[fl
     if top - soil_z < 0.08:
         raise ValueError(f"stem_top {top:.2f} m leaves less than 8 cm of stem above the soil at {soil_z:.2f} m")
     stem_points, stem_at = _stem_path(rng, soil_z, top)
-    b.polyline(stem_points, 0.0075 * min(1.0, np.sqrt(stretch)), 0.0035, ROLE_MAIN_STEM)
+    stem = StemStructure(stem_points, b.polyline(stem_points, 0.0075 * min(1.0, np.sqrt(stretch)), 0.0035, ROLE_MAIN_STEM))
 
     n_leaves = max(3, int(round(rng.integers(params.leaves[0], params.leaves[1] + 1) * stretch)))
     leaf_size = min(1.0, float(np.sqrt(stretch)))
@@ -300,7 +356,7 @@ def build_plant(kind: PlantKind = "tomato", seed: int = 0, stem_top: Optional[fl
         rel = k / max(n_leaves - 1, 1)
         length = rng.uniform(*params.rachis_length) * (1.0 - 0.4 * rel) * leaf_size
         leaflet_half = 0.5 * rng.uniform(*params.leaflet_length) * (1.0 - 0.3 * rel) * leaf_size
-        _leaf(b, stem_at(z), az, length, leaflet_half)
+        stem.leaves.append(_leaf(b, stem_at(z), az, length, leaflet_half))
 
     # Trusses sit between leaves, on the far side of the leaf below them; lowest first.
     n_trusses = int(rng.integers(params.trusses[0], params.trusses[1] + 1))
@@ -319,6 +375,7 @@ def build_plant(kind: PlantKind = "tomato", seed: int = 0, stem_top: Optional[fl
         az = leaf_az[slot] + np.pi + rng.uniform(-0.6, 0.6)
         radii = list(rng.uniform(*params.fruit_radius, size=count))
         placed = _truss(b, stem_at(z), az, rng.uniform(*params.truss_length), radii, params, obstacles)
+        stem.trusses.append(TrussNode(height=float(z), fruit=len(placed)))
         obstacles["fruit"].extend(placed)
         rank = t / max(n_trusses - 1, 1)  # 0 = lowest truss (ripest)
         p_red = 0.8 - 0.65 * rank
@@ -380,4 +437,5 @@ def build_plant(kind: PlantKind = "tomato", seed: int = 0, stem_top: Optional[fl
         fruit_info=fruit_info,
         attrs=attrs,
         stem_top=float(top),
+        stem=stem,
     )

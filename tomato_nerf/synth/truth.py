@@ -3,6 +3,11 @@
 What ``tomato-nerf traits`` estimates from a cloud, known exactly here: every fruit (centre, radii, equatorial
 and polar diameter, volume, body colour and its USDA stage, truss) and the plant's height from the pot base
 (z = 0) to its highest point. Fruit are spheroids ``(r, r, r_z)`` with the polar axis along +z.
+
+The plant's structure as a grower registers it (:func:`structure_truth`): the main stem's length along its axis
+from the soil to the head, the internodes between consecutive leaf nodes (arc length along the stem), the stem
+diameter :data:`STEM_DIAMETER_BELOW_HEAD` below the head, every leaf (node height, length from the node to the
+terminal leaflet's tip, one-sided blade area) and every truss (node height, fruit set).
 """
 
 from __future__ import annotations
@@ -18,6 +23,33 @@ from tomato_nerf.synth.plant import RIPENESS, Plant
 from tomato_nerf.traits.ripeness import hue_angle, lab_of, usda_stage
 
 TRUTH_FILE = "traits_truth.json"
+STEM_DIAMETER_BELOW_HEAD = 0.15
+"""Where the stem diameter is registered (m below the head, along z; the base on a shorter stem)."""
+LONG_LEAF = 0.10
+"""Leaves at least this long (m) are counted in ``leaf_count_long`` (a grower counts grown leaves)."""
+
+
+def structure_truth(plant: Plant) -> dict:
+    """The stem, internodes, leaves and trusses of ``plant`` (module docstring; metres, m^2)."""
+    stem = plant.stem
+    base, head = float(stem.centreline[0, 2]), float(stem.centreline[-1, 2])
+    at = max(base, head - STEM_DIAMETER_BELOW_HEAD)
+    areas = plant.leaflets.areas()
+    along = [stem.length_to(leaf.height) for leaf in stem.leaves]
+    leaves = [{"node_height": leaf.height, "length": leaf.length,
+               "one_sided_area": float(areas[leaf.leaflets[0]:leaf.leaflets[1]].sum())} for leaf in stem.leaves]
+    return {
+        "main_stem_length": stem.length_to(head),
+        "stem_base_z": base,
+        "head_z": head,
+        "stem_diameter": {"height": at, "below_head": head - at, "diameter": stem.diameter_at(at)},
+        "internode_lengths": [float(b - a) for a, b in zip(along[:-1], along[1:])],
+        "leaf_count": len(leaves),
+        "leaf_count_long": sum(1 for leaf in leaves if leaf["length"] >= LONG_LEAF),
+        "leaf_area": float(sum(leaf["one_sided_area"] for leaf in leaves)),
+        "leaves": leaves,
+        "trusses": [{"node_height": truss.height, "fruit_count": truss.fruit} for truss in stem.trusses],
+    }
 
 
 def plant_truth(plant: Plant) -> dict:
@@ -60,6 +92,7 @@ def plant_truth(plant: Plant) -> dict:
         "truss_count": len({f["truss"] for f in fruit}),
         "fruit_count": len(fruit),
         "fruit": fruit,
+        "structure": structure_truth(plant),
     }
 
 
