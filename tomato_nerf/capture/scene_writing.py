@@ -92,7 +92,8 @@ def write_sparse_depth(reconstruction, scene_dir: Path, folder: str = "sparse_de
     along the camera's optical axis (not the ray length), in the units of ``transforms.json``
     before nerfstudio's ``dataparser_scale`` (multiply by it). ``error`` is the point's mean
     reprojection error in pixels (a confidence: DS-NeRF weights by it). transforms.json names the
-    file of each frame under ``sparse_depth_path``.
+    file of each frame under ``sparse_depth_path``. Keypoints that SIFT's sub-pixel refinement put past the
+    image's edge (v = 288.2 in a 288 px frame) are left out: they are no pixel of the image.
     """
     (scene_dir / folder).mkdir(parents=True, exist_ok=True)
     points = reconstruction.points3D
@@ -101,9 +102,11 @@ def write_sparse_depth(reconstruction, scene_dir: Path, folder: str = "sparse_de
         if not image.has_pose:
             continue
         cam_from_world = image.cam_from_world()
+        width, height = image.camera.width, image.camera.height
         rows = []
         for point2d in image.points2D:
-            if not point2d.has_point3D():
+            u, v = point2d.xy
+            if not point2d.has_point3D() or not (0.0 <= u <= width and 0.0 <= v <= height):
                 continue
             point = points[point2d.point3D_id]
             depth = float((cam_from_world * point.xyz)[2])
