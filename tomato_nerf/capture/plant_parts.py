@@ -25,7 +25,7 @@ from scipy import ndimage
 from skimage.graph import MCP_Geometric
 
 
-@dataclass
+@dataclass(frozen=True)
 class BaseOptions:
     """How the plants' bases are found (lengths in orbit radii)."""
 
