@@ -111,11 +111,11 @@ class ProcessSummary:
     """What SfM ran, in order, one line each (:meth:`tomato_nerf.capture.sfm_attempts.Attempt.line`: a model
     ends ``(kept)`` or ``(not kept)``)."""
     view_graph: Optional[Dict[str, Any]] = None
+    """Matched pairs the first passing SfM model contradicted (:class:`tomato_nerf.capture.view_graph.ViewGraphReport`:
+    look-alike views, dropped before mapping again); None with --no-pose-checks."""
     frames_dropped_blocked: Dict[str, float] = field(default_factory=dict)
     """Registered views dropped because something close to the camera fills them: {frame: its SfM points over the
     median view's} (:mod:`tomato_nerf.capture.blocked_views`)."""
-    """Matched pairs the first passing SfM model contradicted (:class:`tomato_nerf.capture.view_graph.ViewGraphReport`:
-    look-alike views, dropped before mapping again); None with --no-pose-checks."""
 
     @property
     def pose_check_rows(self) -> List[Tuple[str, str]]:
