@@ -42,7 +42,11 @@ def observed_points(reconstruction: Any) -> Dict[str, int]:
 
 def blocked_views(reconstruction: Any, options: BlockedViewOptions = BlockedViewOptions()) -> Dict[str, float]:
     """{image name: its 3-D points over the median view's} of the blocked views (module docstring)."""
-    counts = observed_points(reconstruction)
+    return _blocked(observed_points(reconstruction), options)
+
+
+def _blocked(counts: Dict[str, int], options: BlockedViewOptions) -> Dict[str, float]:
+    """:func:`blocked_views` of the per-view 3-D point ``counts`` (:func:`observed_points`)."""
     if len(counts) < 3 or options.min_point_share <= 0:
         return {}
     median = float(np.median(list(counts.values())))
@@ -65,8 +69,8 @@ class BlockedCapture(InputError):
 def views_to_drop(reconstruction: Any, given: int, options: BlockedViewOptions = BlockedViewOptions()) -> Dict[str, float]:
     """The blocked views (:func:`blocked_views`) when the model keeps ``options.min_kept_share`` of the ``given``
     frames without them; raises :class:`BlockedCapture` naming them otherwise."""
-    blocked = blocked_views(reconstruction, options)
-    registered = len(observed_points(reconstruction))
+    counts = observed_points(reconstruction)
+    blocked, registered = _blocked(counts, options), len(counts)
     if blocked and registered - len(blocked) < options.min_kept_share * given:
         low, high = (f"{100 * share:.0f}" for share in (min(blocked.values()), max(blocked.values())))
         raise BlockedCapture(

@@ -229,7 +229,8 @@ class TargetHull:
         in front of the target's: the mask holds the plant as the view sees it."""
         grid, step = _hull_grid(np.zeros(shape, dtype=bool))
         image = self.images[name]
-        rows, cols, visible = project_to_pixels(image, self.voxels.astype(np.float64), grid.shape, step)
+        voxels = self.voxels.astype(np.float64)
+        rows, cols, visible = project_to_pixels(image, voxels, grid.shape, step)
         drawn = np.zeros(grid.shape, dtype=np.uint8)
         drawn[rows[visible], cols[visible]] = 1
         drawn = cv2.morphologyEx(drawn, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
@@ -237,9 +238,9 @@ class TargetHull:
             drawn = cv2.dilate(drawn, np.ones((2 * self.dilation + 1,) * 2, np.uint8))
         seen = drawn > 0
         if len(self.others):
-            reach = 2 * self.dilation + 3
-            target = _depth_map(image, self.voxels.astype(np.float64), grid.shape, step, reach)
-            other = _depth_map(image, self.others.astype(np.float64), grid.shape, step, 3)
+            others = self.others.astype(np.float64)
+            target = _depth_map((rows, cols, visible), _camera_depth(image, voxels), grid.shape, 2 * self.dilation + 3)
+            other = _depth_map(project_to_pixels(image, others, grid.shape, step), _camera_depth(image, others), grid.shape, 3)
             seen &= ~(other + 2.0 * self.cell < target)
         return cv2.resize(seen.astype(np.uint8), (shape[1], shape[0]), interpolation=cv2.INTER_NEAREST) > 0
 
@@ -250,11 +251,12 @@ def _camera_depth(image, points: Float[np.ndarray, "m 3"]) -> Float[np.ndarray, 
     return points @ cam_from_world[2, :3] + cam_from_world[2, 3]
 
 
-def _depth_map(image, points: Float[np.ndarray, "m 3"], shape: tuple, step: int, width: int) -> Float[np.ndarray, "h w"]:
-    """Nearest camera depth of ``points`` per pixel of the hull grid, each point drawn ``width`` px wide (inf: none)."""
-    rows, cols, visible = project_to_pixels(image, points, shape, step)
+def _depth_map(pixels: tuple, depth: Float[np.ndarray, "m"], shape: tuple, width: int) -> Float[np.ndarray, "h w"]:
+    """Nearest ``depth`` per pixel of the hull grid from points at ``pixels`` ((rows, cols, visible) of
+    :func:`project_to_pixels`), each drawn ``width`` px wide (inf: none)."""
+    rows, cols, visible = pixels
     nearest = np.full(shape, np.inf, dtype=np.float32)
-    np.minimum.at(nearest, (rows[visible], cols[visible]), _camera_depth(image, points)[visible].astype(np.float32))
+    np.minimum.at(nearest, (rows[visible], cols[visible]), depth[visible].astype(np.float32))
     return cv2.erode(nearest, np.ones((width, width), np.uint8))
 
 
