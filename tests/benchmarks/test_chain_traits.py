@@ -173,6 +173,7 @@ def test_the_chain_traits_table_names_the_issue_26_bounds_a_run_misses():
 
 
 def test_a_condition_seed_must_belong_to_a_split():
-    assert capture_conditions.split_of(301) == "tuning" and capture_conditions.split_of(1005) == "release"
+    release = capture_conditions.SPLITS["release"][0]
+    assert capture_conditions.split_of(301) == "tuning" and capture_conditions.split_of(release) == "release"
     with pytest.raises(InputError, match="seed 7 is in no capture-condition split"):
         capture_conditions.split_of(7)

@@ -42,7 +42,8 @@ def test_a_clean_capture_drops_nothing_and_a_dropped_view_leaves_the_model(green
 
     _, output, result = greenhouse_run("random", greenhouse_folder)
     assert result.returncode == 0, result.stderr[-2000:]
-    assert json.loads((output / "process_data.json").read_text())["summary"]["frames_dropped_blocked"] == {}
+    summary = json.loads((output / "process_data.json").read_text())["summary"]
+    assert summary["frames_dropped_blocked"] == {} and summary["frames_dropped_occluded"] == {}
     model = pycolmap.Reconstruction(str(output / "colmap" / "sparse" / "0"))
     assert blocked_views(model) == {}
     name = sorted(image.name for image in model.images.values() if image.has_pose)[3]

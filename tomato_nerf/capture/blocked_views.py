@@ -70,13 +70,23 @@ def views_to_drop(reconstruction: Any, given: int, options: BlockedViewOptions =
     """The blocked views (:func:`blocked_views`) when the model keeps ``options.min_kept_share`` of the ``given``
     frames without them; raises :class:`BlockedCapture` naming them otherwise."""
     counts = observed_points(reconstruction)
-    blocked, registered = _blocked(counts, options), len(counts)
-    if blocked and registered - len(blocked) < options.min_kept_share * given:
-        low, high = (f"{100 * share:.0f}" for share in (min(blocked.values()), max(blocked.values())))
+    blocked = _blocked(counts, options)
+    low, high = (f"{100 * share:.0f}" for share in (min(blocked.values(), default=0), max(blocked.values(), default=0)))
+    refuse_unless_kept(
+        blocked, len(counts), given, options,
+        f"see {low if low == high else f'{low}-{high}'} % of the SfM points of the median view: something close to "
+        "the camera fills them (a neighbouring plant walked past, a leaf on the lens)",
+    )
+    return blocked
+
+
+def refuse_unless_kept(dropped: Dict[str, float], registered: int, given: int, options: BlockedViewOptions,
+                       why: str) -> None:
+    """Raise :class:`BlockedCapture` when leaving out the views ``dropped`` (``why``: what is wrong with them)
+    would leave fewer than ``options.min_kept_share`` of the ``given`` frames among the ``registered`` ones."""
+    if dropped and registered - len(dropped) < options.min_kept_share * given:
         raise BlockedCapture(
-            f"{len(blocked)} of {given} views ({', '.join(blocked)}) see {low if low == high else f'{low}-{high}'} % of "
-            "the SfM points of the median view: something close to the camera fills them (a neighbouring plant walked "
-            f"past, a leaf on the lens); without them {registered - len(blocked)} of the {given} frames would have poses",
+            f"{len(dropped)} of {given} views ({', '.join(dropped)}) {why}; without them "
+            f"{registered - len(dropped)} of the {given} frames would have poses",
             fix="film farther from the neighbouring plants, or delete those frames and run again",
         )
-    return blocked

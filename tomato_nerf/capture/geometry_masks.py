@@ -18,6 +18,8 @@
    is where every view puts it too: the hull's voxels that grow from another base than the one on the orbit's
    axis are the neighbour's (:mod:`tomato_nerf.capture.plant_parts`), off the masks, and hide the target where
    they stand in front of it.
+   The hull also tells which views something in front of the plant covers (a neighbour's leaf before the lens:
+   :mod:`tomato_nerf.capture.occluded_views`); they are left out of the scene.
 5. Parts: specks under ``speck_fraction`` of the image are dropped. Without the hull, so are connected parts of
    the mask whose mean stereo score is below ``min_component_score`` (stereo puts them behind the box: a
    neighbour's pot of the target's colours) -- except the part holding the most stereo-sure plant pixels, which
@@ -40,9 +42,10 @@ import torch  # noqa: F401  (before pycolmap: pycolmap first, then torch, breaks
 from jaxtyping import Bool, Float
 from skimage import measure, morphology
 
+from tomato_nerf.capture.occluded_views import OccludedViewOptions, occluded_views, view_agreement
 from tomato_nerf.capture.plant_parts import BaseOptions, target_voxels
 from tomato_nerf.capture.region_stereo import RegionStereoOptions, StereoView, grey_at, region_scores
-from tomato_nerf.capture.sfm_masks import ColourVote, SfmMaskOptions, project_to_pixels, rgb_to_lab
+from tomato_nerf.capture.sfm_masks import ColourVote, SfmMaskOptions, camera_depth, nearest_depth, project_to_pixels, rgb_to_lab
 from tomato_nerf.capture.target_region import TargetRegion, TargetRegionOptions, find_target_region
 from tomato_nerf.progress import progress_bar
 
@@ -92,6 +95,9 @@ class GeometryMaskOptions:
     """Keep only the hull's voxels that grow from the base on the orbit's axis (:mod:`tomato_nerf.capture.plant_parts`):
     a neighbour standing inside the box is not the target, and hides it where it stands in front."""
     bases: tyro.conf.Suppress[BaseOptions] = field(default_factory=BaseOptions)
+    occluded: tyro.conf.Suppress[OccludedViewOptions] = field(default_factory=OccludedViewOptions)
+    """When a view's colours on the hull say something in front of the camera covers the plant
+    (:mod:`tomato_nerf.capture.occluded_views`; with the hull only)."""
     region: tyro.conf.Suppress[TargetRegionOptions] = field(default_factory=TargetRegionOptions)
     stereo: tyro.conf.Suppress[RegionStereoOptions] = field(default_factory=RegionStereoOptions)
     colour: tyro.conf.Suppress[SfmMaskOptions] = field(default_factory=lambda: SfmMaskOptions(hole_fraction=MASK_HOLE_FRACTION))
@@ -126,6 +132,9 @@ class GeometryMasker:
         self.vote = vote
         self.options = options
         self.hull = hull
+        self.occluded: Dict[str, float] = {}
+        """{frame: its colour agreement over the median's} of the views something in front of the plant covers
+        (:func:`tomato_nerf.capture.occluded_views.occluded_views`): no mask of theirs holds the plant as it is."""
 
     @classmethod
     def fit(
@@ -159,6 +168,9 @@ class GeometryMasker:
         if options.hull_agreement > 0:
             masker.hull = TargetHull.carve(region, [images[name] for name in names],
                                            (masker.voted(name, load(name)) for name in names), options)
+            agreement = view_agreement(masker.hull.voxels, masker.hull.cell, masker.hull.images, names, load,
+                                       options.occluded)
+            masker.occluded = occluded_views(agreement, options.occluded)
         return masker
 
     def voted(self, name: str, image: np.ndarray) -> Bool[np.ndarray, "h w"]:
@@ -239,25 +251,10 @@ class TargetHull:
         seen = drawn > 0
         if len(self.others):
             others = self.others.astype(np.float64)
-            target = _depth_map((rows, cols, visible), _camera_depth(image, voxels), grid.shape, 2 * self.dilation + 3)
-            other = _depth_map(project_to_pixels(image, others, grid.shape, step), _camera_depth(image, others), grid.shape, 3)
+            target = nearest_depth((rows, cols, visible), camera_depth(image, voxels), grid.shape, 2 * self.dilation + 3)
+            other = nearest_depth(project_to_pixels(image, others, grid.shape, step), camera_depth(image, others), grid.shape, 3)
             seen &= ~(other + 2.0 * self.cell < target)
         return cv2.resize(seen.astype(np.uint8), (shape[1], shape[0]), interpolation=cv2.INTER_NEAREST) > 0
-
-
-def _camera_depth(image, points: Float[np.ndarray, "m 3"]) -> Float[np.ndarray, "m"]:
-    """z of world ``points`` in the camera of the pycolmap ``image``."""
-    cam_from_world = image.cam_from_world().matrix()
-    return points @ cam_from_world[2, :3] + cam_from_world[2, 3]
-
-
-def _depth_map(pixels: tuple, depth: Float[np.ndarray, "m"], shape: tuple, width: int) -> Float[np.ndarray, "h w"]:
-    """Nearest ``depth`` per pixel of the hull grid from points at ``pixels`` ((rows, cols, visible) of
-    :func:`project_to_pixels`), each drawn ``width`` px wide (inf: none)."""
-    rows, cols, visible = pixels
-    nearest = np.full(shape, np.inf, dtype=np.float32)
-    np.minimum.at(nearest, (rows[visible], cols[visible]), depth[visible].astype(np.float32))
-    return cv2.erode(nearest, np.ones((width, width), np.uint8))
 
 
 def _hull_grid(mask: Bool[np.ndarray, "h w"]) -> tuple:

@@ -158,6 +158,8 @@ def foliage_recall(
     recalls: Dict[str, float] = {}
     kernel = np.ones((3, 3), np.uint8)
     for name, (rows, cols, visible) in carved.pixels.items():
+        if name not in masks:  # a view left out of the scene has no mask
+            continue
         drawn = np.zeros(foliage[name].shape, dtype=np.uint8)
         drawn[rows[visible & carved.kept], cols[visible & carved.kept]] = 1
         target = (cv2.morphologyEx(drawn, cv2.MORPH_CLOSE, kernel) > 0) & foliage[name]

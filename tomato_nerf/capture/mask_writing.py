@@ -36,8 +36,20 @@ from tomato_nerf.errors import InputError
 from tomato_nerf.progress import CONSOLE, progress_bar, step
 
 MaskMaker = Callable[[str, np.ndarray], np.ndarray]
-Candidate = Tuple[str, Callable[[], Tuple[Optional[MaskMaker], str]]]
-"""(method, build): build() -> (mask maker, "") or (None, why the method is unavailable)."""
+
+
+@dataclass
+class MaskSource:
+    """One method's masks, ready to be drawn."""
+
+    make: MaskMaker
+    left_out: Dict[str, float] = field(default_factory=dict)
+    """Frames it finds covered by something in front of the plant ({frame: its measure}): given no mask, and left out
+    of the scene (:mod:`tomato_nerf.capture.occluded_views`)."""
+
+
+Candidate = Tuple[str, Callable[[], Tuple[Optional[MaskSource], str]]]
+"""(method, build): build() -> (its masks, "") or (None, why the method is unavailable)."""
 
 FAR_GEOMETRY_MARGIN = 0.1
 """Before a far background the geometry masks are kept over the sfm-colour ones only when they agree across
@@ -81,6 +93,8 @@ class MaskReport:
     """{frame: {"coverage", "consistency", "recall", "leak"}}."""
     verdict: Optional[MaskVerdict] = None
     """The checks against the SfM model (None: no model to check against)."""
+    left_out: Dict[str, float] = field(default_factory=dict)
+    """Frames without a mask, to be left out of the scene (:attr:`MaskSource.left_out`)."""
 
     @property
     def passed(self) -> bool:
@@ -114,7 +128,7 @@ def mask_candidates(
             masker = GeometryMasker.fit(reconstruction, names, load, options.geometry_mask_options, region)
         if masker is None:
             return None, "the cameras orbit no central subject (or stereo found too little of it)"
-        return masker.mask, ""
+        return MaskSource(masker.mask, masker.occluded), ""
 
     def sfm_colour():
         if reconstruction is None:
@@ -123,10 +137,10 @@ def mask_candidates(
             classifier = sfm_colour_classifier(reconstruction, names, load, options.sfm_mask_options)
         if classifier is None:
             return None, "too few SfM points near / far from the orbit's axis"
-        return (lambda name, image: classifier.mask(image)), ""
+        return MaskSource(lambda name, image: classifier.mask(image)), ""
 
     def plant():
-        return (lambda name, image: masks_lib.plant_mask(image, options.mask_options)), ""
+        return MaskSource(lambda name, image: masks_lib.plant_mask(image, options.mask_options)), ""
 
     candidates: List[Candidate] = {"geometry": [("geometry", geometry), ("sfm-colour", sfm_colour)],
                                    "sfm-colour": [("sfm-colour", sfm_colour)], "plant": []}[method]
@@ -161,11 +175,11 @@ def write_masks(
         if carved is not None:
             region = region.covering(carved.local)
     labels = KeypointLabels.from_model(reconstruction, region, options.mask_checks) if region is not None else None
-    score = lambda folder, method, maker: _write_mask_folder(  # noqa: E731
-        scene_dir, folder, names, method, maker, reconstruction, region, labels, options.mask_checks, foliage)
+    score = lambda folder, method, source: _write_mask_folder(  # noqa: E731
+        scene_dir, folder, names, method, source, reconstruction, region, labels, options.mask_checks, foliage)
     if user_masks is not None:
-        report, folder = score(scene_dir / "masks", "user",
-                               lambda name, image: masks_lib.user_mask(user_masks[name], source_size, frame_size))
+        report, folder = score(scene_dir / "masks", "user", MaskSource(
+            lambda name, image: masks_lib.user_mask(user_masks[name], source_size, frame_size)))
         if not report.passed:
             CONSOLE.log(f"[yellow]Your masks failed their checks ({report.check_row()}); training on them anyway[/yellow]")
     elif region is None and options.mask_method != "plant":
@@ -176,7 +190,7 @@ def write_masks(
         return MaskReport(method="none", note=f"no masks written: {why}, so none could be checked")
     else:
         report = _first_good(scene_dir, names, options, reconstruction, region, score)
-    _write_preview(scene_dir, names, reconstruction)
+    _write_preview(scene_dir, [name for name in names if name not in report.left_out], reconstruction)
     return report
 
 
@@ -188,12 +202,12 @@ def _first_good(scene_dir, names, options, reconstruction, region, score) -> Mas
     pending: Optional[Tuple[MaskReport, Path]] = None  # the geometry set, waiting to be compared with sfm-colour
     chosen: Optional[Tuple[MaskReport, Path]] = None
     for method, build in candidates:
-        maker, why = build()
+        source, why = build()
         entry = None
-        if maker is None:
+        if source is None:
             unavailable.append(f"{method}: {why}")
         else:
-            entry = score(scene_dir / f".masks_{method}", method, maker)
+            entry = score(scene_dir / f".masks_{method}", method, source)
             tried.append(entry)
         if compare_first and method == "geometry" and entry is not None:
             pending = entry
@@ -260,20 +274,21 @@ def _foliage_masks(
 
 
 def _write_mask_folder(
-    scene_dir: Path, folder: Path, names: Sequence[str], method: str, make_mask: MaskMaker,
+    scene_dir: Path, folder: Path, names: Sequence[str], method: str, source: MaskSource,
     reconstruction: Optional[Any], region: Optional[TargetRegion], labels: Optional[KeypointLabels],
     check_options: MaskCheckOptions, foliage: Dict[str, np.ndarray],
 ) -> Tuple[MaskReport, Path]:
     """Write one method's masks to ``folder`` and check them (coverage, consistency, the SfM keypoints, the
-    target's foliage: ``foliage``, :func:`_foliage_masks`)."""
+    target's foliage: ``foliage``, :func:`_foliage_masks`); the frames it leaves out get none."""
     folder.mkdir(exist_ok=True)
+    names = [name for name in names if name not in source.left_out]
     masks: Dict[str, np.ndarray] = {}
     factor = 1
     with progress_bar() as progress:
         for name, image in progress.track(
             zip(names, read_frames(scene_dir / "images", names)), total=len(names), description=DESCRIPTIONS[method]
         ):
-            mask = make_mask(name, image)
+            mask = source.make(name, image)
             masks_lib.save_mask(folder / name, mask)
             factor = _thumbnail_factor(mask.shape)
             masks[name] = _thumbnail(mask)
@@ -283,6 +298,7 @@ def _write_mask_folder(
         coverage=float(np.mean(list(coverage.values()))) if coverage else 0.0,
         coverage_range=(min(coverage.values()), max(coverage.values())) if coverage else None,
         per_frame={name: {"coverage": value} for name, value in coverage.items()},
+        left_out=dict(source.left_out),
     )
     if region is None or len(masks) < 3:
         return report, folder

@@ -27,7 +27,9 @@ import tyro
 from rich.table import Table
 
 from tomato_nerf.capture import masks as masks_lib
-from tomato_nerf.capture.blocked_views import BlockedCapture, BlockedViewOptions, drop_views, views_to_drop
+from tomato_nerf.capture.blocked_views import (
+    BlockedCapture, BlockedViewOptions, drop_views, refuse_unless_kept, views_to_drop,
+)
 from tomato_nerf.capture.frames import FrameSet
 from tomato_nerf.progress import CONSOLE
 from tomato_nerf.capture.pyramid import write_pyramid
@@ -116,6 +118,9 @@ class ProcessSummary:
     frames_dropped_blocked: Dict[str, float] = field(default_factory=dict)
     """Registered views dropped because something close to the camera fills them: {frame: its SfM points over the
     median view's} (:mod:`tomato_nerf.capture.blocked_views`)."""
+    frames_dropped_occluded: Dict[str, float] = field(default_factory=dict)
+    """Registered views dropped because something in front of the plant covers it: {frame: its colour agreement on
+    the plant over the median view's} (:mod:`tomato_nerf.capture.occluded_views`)."""
 
     @property
     def pose_check_rows(self) -> List[Tuple[str, str]]:
@@ -152,6 +157,9 @@ class ProcessSummary:
         if self.frames_dropped_blocked:
             registered += (f" ({len(self.frames_dropped_blocked)} more dropped: something close to the camera fills "
                            f"{', '.join(self.frames_dropped_blocked)})")
+        if self.frames_dropped_occluded:
+            registered += (f" ({len(self.frames_dropped_occluded)} more dropped: something in front of the plant "
+                           f"covers it in {', '.join(self.frames_dropped_occluded)})")
         table.add_row("images registered", registered)
         table.add_row("mean reprojection error", f"{self.mean_reprojection_error_px:.3f} px")
         table.add_row("sparse points", str(self.num_sparse_points))
@@ -222,6 +230,29 @@ def validate_user_masks(mask_dir: Path, frames: FrameSet) -> Dict[str, Path]:
     return matched
 
 
+def _leave_out(
+    scene_dir: Path, occluded: Dict[str, float], registered: List[str], transforms: Dict[str, Any], reconstruction: Any,
+    given: int, options: BlockedViewOptions, source: Path,
+) -> Tuple[List[str], Dict[str, Any]]:
+    """(registered, transforms) without the views the masks found covered (``occluded``: {frame: agreement ratio}):
+    their poses leave the model on disk, their frames the scene; :class:`BlockedCapture` when too few would stay."""
+    low = min(occluded.values())
+    try:
+        refuse_unless_kept(occluded, len(registered), given, options,
+                           f"see other colours on the plant than the other views (down to {100 * low:.0f} % of the "
+                           "usual agreement): something in front of the camera covers it (a neighbour's leaf or branches)")
+    except BlockedCapture as refused:
+        raise BlockedCapture(refused.problem, path=source, fix=refused.fix) from None
+    drop_views(reconstruction, list(occluded))
+    write_model(reconstruction, scene_dir)
+    for name in occluded:
+        (scene_dir / "images" / name).unlink(missing_ok=True)
+    CONSOLE.log(f"[yellow]Dropped {len(occluded)} view(s) in which something in front of the plant covers it: "
+                f"{', '.join(occluded)}[/yellow]")
+    kept = [frame for frame in transforms["frames"] if Path(frame["file_path"]).name not in occluded]
+    return [name for name in registered if name not in occluded], {**transforms, "frames": kept}
+
+
 def process_frames(
     scene_dir: Path,
     frames: FrameSet,
@@ -275,6 +306,9 @@ def process_frames(
         )
     except MasksRejected as rejected:
         raise MasksRejected(rejected.problem, path=source, fix=rejected.fix) from None
+    if masks.left_out:
+        registered, transforms = _leave_out(scene_dir, masks.left_out, registered, transforms, result.reconstruction,
+                                            len(frames.names), scene_options.blocked_views, source)
     coverage = masks.coverage
     depth_paths = write_sparse_depth(result.reconstruction, scene_dir) if scene_options.sparse_depth else {}
     for frame in transforms["frames"]:
@@ -314,6 +348,7 @@ def process_frames(
         sfm_attempts=[attempt.line() for attempt in result.attempts],
         view_graph=asdict(result.view_graph) if result.view_graph is not None else None,
         frames_dropped_blocked={name: round(share, 3) for name, share in blocked.items()},
+        frames_dropped_occluded={name: round(share, 3) for name, share in masks.left_out.items()},
     )
     record.update(
         summary=asdict(summary), frames={name: sources[name] for name in registered}, masks_per_frame=masks.per_frame

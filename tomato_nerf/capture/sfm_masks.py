@@ -27,6 +27,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable, Dict, Optional, Sequence, Tuple
 
+import cv2
 import numpy as np
 from jaxtyping import Bool, Float, UInt8
 from scipy import ndimage
@@ -167,6 +168,21 @@ def project_to_pixels(image, points: Float[np.ndarray, "m 3"], shape: Tuple[int,
     cols, rows = np.floor(uv[:, 0] / scale).astype(np.int64), np.floor(uv[:, 1] / scale).astype(np.int64)
     visible = front & (cols >= 0) & (cols < shape[1]) & (rows >= 0) & (rows < shape[0])
     return np.where(visible, rows, 0), np.where(visible, cols, 0), visible
+
+
+def camera_depth(image, points: Float[np.ndarray, "m 3"]) -> Float[np.ndarray, "m"]:
+    """z of world ``points`` in the camera of the pycolmap ``image``."""
+    cam_from_world = image.cam_from_world().matrix()
+    return points @ cam_from_world[2, :3] + cam_from_world[2, 3]
+
+
+def nearest_depth(pixels: tuple, depth: Float[np.ndarray, "m"], shape: tuple, width: int) -> Float[np.ndarray, "h w"]:
+    """Nearest ``depth`` per pixel of a grid of ``shape`` from points at ``pixels`` ((rows, cols, visible) of
+    :func:`project_to_pixels`), each drawn ``width`` px wide (inf: none)."""
+    rows, cols, visible = pixels
+    nearest = np.full(shape, np.inf, dtype=np.float32)
+    np.minimum.at(nearest, (rows[visible], cols[visible]), depth[visible].astype(np.float32))
+    return cv2.erode(nearest, np.ones((width, width), np.uint8))
 
 
 def mask_votes(
