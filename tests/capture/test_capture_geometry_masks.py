@@ -85,3 +85,22 @@ def test_a_downward_orbit_gets_checked_geometry_masks(greenhouse_folder):
     assert scored.mask_iou_mean >= 0.85 and scored.mask_iou_min >= 0.75, scored.row()
     summary = json.loads((output / "process_data.json").read_text())["summary"]
     assert summary["mask_checks"].startswith("passed"), summary["mask_checks"]
+
+
+def test_transforms_carry_the_floor_the_cameras_stand_above(greenhouse: Path, processed: Path):
+    """process-data writes the ground plane (traits measure the height from it): the cameras' height above it,
+    in orbit radii, is the synth capture's own."""
+    import numpy as np
+    import pycolmap
+
+    truth = json.loads((greenhouse / "scene.json").read_text())
+    ground = json.loads((processed / "transforms.json").read_text())["ground_plane"]
+    normal, offset = np.asarray(ground["normal"]), ground["offset"]
+    assert np.linalg.norm(normal) == pytest.approx(1.0)
+    model = pycolmap.Reconstruction(str(processed / "colmap" / "sparse" / "0"))
+    centres = np.array([image.projection_center() for image in model.images.values() if image.has_pose])
+    heights = centres @ normal + offset
+    flat = centres - np.outer(heights, normal)
+    radius = np.linalg.norm(flat - flat.mean(axis=0), axis=1).mean()
+    assert heights.min() > 0
+    assert heights.mean() / radius == pytest.approx(truth["camera_height"] / truth["orbit_radius"], rel=0.03)

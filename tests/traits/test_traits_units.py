@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from tomato_nerf.errors import InputError
 from tomato_nerf.traits.frame import orbit_up, rotation_to_z
 from tomato_nerf.traits.ripeness import USDA_STAGES, lab_of, median_hue, usda_stage
 from tomato_nerf.traits.spheroid import fit_spheroid
@@ -112,6 +113,40 @@ def test_up_axis_follows_process_datas_applied_transform(tmp_path):
     assert np.allclose(read_scene_frame(path).up, [0.0, 0.0, 1.0], atol=1e-9)
     path.write_text(json.dumps({"frames": frames, "applied_transform": swap}))
     assert np.allclose(read_scene_frame(path).up, [0.0, -1.0, 0.0], atol=1e-9)
+
+
+def test_height_stands_on_the_scenes_ground_plane_not_on_haze_below_it(tmp_path):
+    """A trained cloud holds haze under the floor (the chain's marker capture: 4 cm below the ground, the height
+    3.7 % too tall with the lowest point as ground). With transforms.json's ground plane the height is the top's
+    height above it; without one, the lowest point is the ground as before."""
+    import json
+
+    from tomato_nerf.traits.frame import Units, plant_frame, read_scene_frame
+    from tomato_nerf.traits.plant_shape import plant_shape
+
+    rng = np.random.default_rng(2)
+    tilt = np.array([0.0, -np.sin(0.3), np.cos(0.3)])  # the cloud's up, tilted (as SfM's frame is)
+    ground_d = -0.4  # up . p - 0.4 = 0 on the floor
+    side = np.cross(tilt, [1.0, 0.0, 0.0])
+    side /= np.linalg.norm(side)
+    height = rng.uniform(0.0, 0.78, 5000)
+    across = lambda n: rng.normal(0, 0.05, (n, 1)) * side + rng.normal(0, 0.05, (n, 1)) * [1.0, 0.0, 0.0]  # noqa: E731
+    plant = (0.4 + height)[:, None] * tilt + across(5000)
+    haze = (0.4 - rng.uniform(0.0, 0.04, 300))[:, None] * tilt + across(300)
+    points = np.concatenate([plant, haze])
+    frames = [{"file_path": f"images/{k}.png", "transform_matrix": np.eye(4).tolist()} for k in range(3)]
+    path = tmp_path / "transforms.json"
+    path.write_text(json.dumps({"frames": frames, "ground_plane": {"normal": (2 * tilt).tolist(), "offset": 2 * ground_d}}))
+    scene = read_scene_frame(path)
+    assert np.allclose(scene.up, tilt) and scene.ground_offset == pytest.approx(ground_d)
+    scene = type(scene)(scene.up, scene.up_source, Units(1.0, 0.0, "test"), scene.ground_offset)
+    on_ground = plant_frame(points, scene).apply(points)
+    assert plant_shape(on_ground).height == pytest.approx(height.max(), abs=1e-9)
+    lowest = type(scene)(scene.up, scene.up_source, scene.units)
+    assert plant_shape(plant_frame(points, lowest).apply(points)).height > height.max() + 0.03
+    path.write_text(json.dumps({"frames": frames, "ground_plane": {"normal": [0.0, 0.0, 0.0], "offset": 1.0}}))
+    with pytest.raises(InputError, match="ground_plane"):
+        read_scene_frame(path)
 
 
 def test_small_light_green_clusters_are_not_fruit_in_a_metric_scene():

@@ -41,6 +41,7 @@ from tomato_nerf.capture.sfm_masks import SfmMaskOptions
 from tomato_nerf.capture.geometry_masks import GeometryMaskOptions
 from tomato_nerf.capture.mask_checks import MaskCheckOptions
 from tomato_nerf.capture.mask_writing import MasksRejected, write_masks
+from tomato_nerf.capture.target_region import find_target_region
 from tomato_nerf.capture.output_folder import RECORD_NAME
 from tomato_nerf.capture.pose_checks import PoseCheckReport
 
@@ -230,6 +231,14 @@ def validate_user_masks(mask_dir: Path, frames: FrameSet) -> Dict[str, Path]:
     return matched
 
 
+def ground_plane_record(normal: np.ndarray, offset: float) -> Dict[str, Any]:
+    """transforms.json's ``ground_plane``: the floor under the target, n . p + d = 0 with n up, in the model's frame
+    (the one ``ns-export --save-world-frame True`` writes clouds in: before ``applied_transform``)."""
+    length = float(np.linalg.norm(normal))
+    return {"normal": [float(v) / length for v in normal], "offset": float(offset) / length,
+            "source": "RANSAC plane of the SfM points round the plant (target region)"}
+
+
 def _leave_out(
     scene_dir: Path, occluded: Dict[str, float], registered: List[str], transforms: Dict[str, Any], reconstruction: Any,
     given: int, options: BlockedViewOptions, source: Path,
@@ -321,6 +330,9 @@ def process_frames(
         write_pyramid(scene_dir, registered, scene_options.pyramid, "images")
         if coverage is not None:
             write_pyramid(scene_dir, registered, scene_options.pyramid, "masks", is_mask=True)
+    region = find_target_region(result.reconstruction, scene_options.geometry_mask_options.region_options())
+    if region is not None and region.ground is not None:
+        transforms["ground_plane"] = ground_plane_record(*region.ground)
     write_json(scene_dir / "transforms.json", transforms)
     points = sparse_points(result.reconstruction)
     radius, extent = scene_extent(transforms, points)

@@ -138,6 +138,8 @@ def write_transforms(path: Path, cameras: list[PinholeCamera], train: list[int],
         # synthetic scenes are metric (process-data writes the same field from a marker or a known length;
         # absent = relative units)
         "metric_scale": {"metres_per_unit": 1.0, "uncertainty": 0.0, "source": "synthetic"},
+        # the floor the pot stands on (process-data writes the plane it finds): n . p + d = 0, n up
+        "ground_plane": {"normal": [0.0, 0.0, 1.0], "offset": 0.0, "source": "synthetic"},
     }
     path.write_text(json.dumps(meta, indent=2))
 

@@ -56,6 +56,9 @@ class SceneFrame:
     up: Float[np.ndarray, " 3"]
     up_source: str
     units: Units
+    ground_offset: Optional[float] = None
+    """d of the ground plane ``up . p + d = 0`` in cloud units (transforms.json's ``ground_plane``), or None: the
+    cloud's lowest point is taken as the ground."""
 
 
 def read_scene_frame(transforms: Optional[Path]) -> SceneFrame:
@@ -76,6 +79,15 @@ def read_scene_frame(transforms: Optional[Path]) -> SceneFrame:
     c2w = [np.asarray(f["transform_matrix"], dtype=np.float64) for f in meta.get("frames", []) if "transform_matrix" in f]
     if len(c2w) < 3:
         return SceneFrame(np.array([0.0, 0.0, 1.0]), "assumed +z (fewer than 3 cameras)", units)
+    ground = meta.get("ground_plane")
+    if isinstance(ground, dict) and "normal" in ground and "offset" in ground:
+        normal = np.asarray(ground["normal"], dtype=np.float64)
+        offset = float(ground["offset"])
+        if normal.shape != (3,) or not (np.all(np.isfinite(normal)) and np.isfinite(offset)) or np.linalg.norm(normal) == 0:
+            raise InputError(f"ground_plane must hold a 3-vector normal and a finite offset, got {ground}", path=transforms)
+        length = float(np.linalg.norm(normal))
+        return SceneFrame(normal / length, f"normal of the ground plane ({ground.get('source', 'transforms.json')})",
+                          units, offset / length)
     up = orbit_up(np.stack(c2w))
     if "applied_transform" in meta:  # process-data: the cloud ns-export writes is in the frame before it
         up = original_frame_direction(up, meta["applied_transform"], transforms)
@@ -135,8 +147,12 @@ class PlantFrame:
 
 
 def plant_frame(points: Float[np.ndarray, "n 3"], scene: SceneFrame) -> PlantFrame:
-    """Rotate ``scene.up`` to +z and put the lowest point (the pot base or the ground) at z = 0."""
+    """Rotate ``scene.up`` to +z and put the ground at z = 0: the scene's ground plane (z = s (up . p + d)), or
+    without one the lowest point (the pot base). Points below a known ground (a radiance field's haze under the
+    floor) keep z < 0 and never lift the plant's top."""
     rotation = rotation_to_z(scene.up)
     scale = scene.units.metres_per_unit or 1.0
+    if scene.ground_offset is not None:
+        return PlantFrame(rotation, np.array([0.0, 0.0, scale * scene.ground_offset]), scale)
     rotated = scale * points @ rotation.T
     return PlantFrame(rotation, np.array([0.0, 0.0, -rotated[:, 2].min()]), scale)

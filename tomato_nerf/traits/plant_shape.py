@@ -7,7 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 from jaxtyping import Float
 
-HEIGHT_METHOD = "highest point above the lowest (pot base / ground) along the up axis, after outlier removal"
+HEIGHT_METHOD = ("highest point above the ground along the up axis, after outlier removal (the ground: the scene's "
+                 "ground plane when transforms.json has one, else the cloud's lowest point)")
 WIDTH_METHOD = "largest distance between two points of the cloud projected on the ground plane (2D convex hull)"
 HULL_METHOD = "volume of the 3D convex hull of the whole cloud, pot included (scipy ConvexHull / qhull)"
 
@@ -22,10 +23,11 @@ class PlantShape:
 
 
 def plant_shape(points: Float[np.ndarray, "n 3"]) -> PlantShape:
-    """Height ``max z - min z``, canopy width (diameter of the ground projection) and convex-hull volume."""
+    """Height ``max z`` (the plant frame's ground is z = 0), canopy width (diameter of the ground projection) and
+    convex-hull volume."""
     from scipy.spatial import ConvexHull
 
-    height = float(points[:, 2].max() - points[:, 2].min())
+    height = float(points[:, 2].max())
     flat = points[:, :2]
     corners = flat[ConvexHull(flat).vertices]
     gaps = np.linalg.norm(corners[:, None, :] - corners[None, :, :], axis=-1)
