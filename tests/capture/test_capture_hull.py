@@ -51,14 +51,18 @@ def _orbit(count: int = 16, radius: float = 3.0) -> list:
     return views
 
 
-def _sphere_mask(view: _View, centre: np.ndarray, radius: float) -> np.ndarray:
-    """Pixels whose ray meets the sphere (exact silhouette)."""
+def _camera_rays(view: _View) -> tuple:
+    """(camera centre, unit world direction of every pixel's ray)."""
     rows, cols = np.mgrid[: SIZE[0], : SIZE[1]]
     rays_cam = np.stack([(cols + 0.5 - SIZE[1] / 2) / FOCAL, (rows + 0.5 - SIZE[0] / 2) / FOCAL, np.ones(SIZE)], -1)
     rotation, translation = view.pose.matrix_3x4[:, :3], view.pose.matrix_3x4[:, 3]
-    origin = -rotation.T @ translation
     rays = rays_cam @ rotation
-    rays /= np.linalg.norm(rays, axis=-1, keepdims=True)
+    return -rotation.T @ translation, rays / np.linalg.norm(rays, axis=-1, keepdims=True)
+
+
+def _sphere_mask(view: _View, centre: np.ndarray, radius: float) -> np.ndarray:
+    """Pixels whose ray meets the sphere (exact silhouette)."""
+    origin, rays = _camera_rays(view)
     to_centre = centre - origin
     along = rays @ to_centre
     return (along > 0) & (np.linalg.norm(to_centre) ** 2 - along**2 <= radius**2)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from tomato_nerf.capture.occluded_views import OccludedViewOptions, occluded_views, view_agreement, visible_voxels
-from tests.capture.test_capture_hull import FOCAL, SIZE, _ball, _orbit
+from tests.capture.test_capture_hull import SIZE, _ball, _camera_rays, _orbit
 
 CENTRE = np.array([0.0, 0.0, 0.6])
 RADIUS = 0.4
@@ -21,12 +21,7 @@ def _texture(points: np.ndarray) -> np.ndarray:
 def _render(view, occluder: bool = False, exposure: float = 1.0) -> np.ndarray:
     """The textured ball on grey, ray-traced; ``occluder``: a flat leaf of another green 0.5 m before the lens
     covering the image's left half."""
-    rows, cols = np.mgrid[: SIZE[0], : SIZE[1]]
-    rays_cam = np.stack([(cols + 0.5 - SIZE[1] / 2) / FOCAL, (rows + 0.5 - SIZE[0] / 2) / FOCAL, np.ones(SIZE)], -1)
-    rotation, translation = view.pose.matrix_3x4[:, :3], view.pose.matrix_3x4[:, 3]
-    origin = -rotation.T @ translation
-    rays = rays_cam @ rotation
-    rays /= np.linalg.norm(rays, axis=-1, keepdims=True)
+    origin, rays = _camera_rays(view)
     to_centre = CENTRE - origin
     along = rays @ to_centre
     gap = RADIUS**2 - (to_centre @ to_centre - along**2)

@@ -47,12 +47,18 @@ def blocked_views(reconstruction: Any, options: BlockedViewOptions = BlockedView
 
 def _blocked(counts: Dict[str, int], options: BlockedViewOptions) -> Dict[str, float]:
     """:func:`blocked_views` of the per-view 3-D point ``counts`` (:func:`observed_points`)."""
-    if len(counts) < 3 or options.min_point_share <= 0:
+    return below_median(counts, options.min_point_share)
+
+
+def below_median(values: Dict[str, float], share: float) -> Dict[str, float]:
+    """{view: value / median} of the views whose value is below ``share`` x the median over >= 3 views (none when
+    ``share`` <= 0 or the median is not positive)."""
+    if len(values) < 3 or share <= 0:
         return {}
-    median = float(np.median(list(counts.values())))
+    median = float(np.median(list(values.values())))
     if median <= 0:
         return {}
-    return {name: n / median for name, n in sorted(counts.items()) if n < options.min_point_share * median}
+    return {name: value / median for name, value in sorted(values.items()) if value < share * median}
 
 
 def drop_views(reconstruction: Any, names: List[str]) -> None:

@@ -31,6 +31,7 @@ import numpy as np
 from jaxtyping import Float
 from skimage import color
 
+from tomato_nerf.capture.blocked_views import below_median
 from tomato_nerf.capture.sfm_masks import camera_depth, nearest_depth, project_to_pixels
 from tomato_nerf.progress import progress_bar
 
@@ -89,12 +90,7 @@ def view_agreement(
 
 def occluded_views(agreement: Dict[str, float], options: OccludedViewOptions = OccludedViewOptions()) -> Dict[str, float]:
     """{frame: a_i / median a} of the occluded views (module docstring, step 4)."""
-    if len(agreement) < 3 or options.min_ratio <= 0:
-        return {}
-    median = float(np.median(list(agreement.values())))
-    if median <= 0:
-        return {}
-    return {name: a / median for name, a in sorted(agreement.items()) if a < options.min_ratio * median}
+    return below_median(agreement, options.min_ratio)
 
 
 def visible_voxels(image, points: Float[np.ndarray, "m 3"], shape: tuple, slack: float) -> tuple:
