@@ -73,6 +73,9 @@ def _tilted_capture(scene: Path, folder: Path, metres_per_unit: float | None) ->
         turn = rotation @ _about_z(2 * np.pi * k / len(meta["frames"])) @ rotation.T
         c2w[:3, :] = turn @ c2w[:3, :]
         frame["transform_matrix"] = c2w.tolist()
+    ground = meta["ground_plane"]  # n . p + d = 0 becomes (R n) . p' + d / units = 0 for p' = R p / units
+    meta["ground_plane"] = {"normal": (rotation @ np.asarray(ground["normal"])).tolist(),
+                            "offset": ground["offset"] / units}
     if metres_per_unit is None:
         del meta["metric_scale"]
     else:
