@@ -45,7 +45,9 @@ from skimage import measure, morphology
 from tomato_nerf.capture.occluded_views import OccludedViewOptions, occluded_views, view_agreement
 from tomato_nerf.capture.plant_parts import BaseOptions, target_voxels
 from tomato_nerf.capture.region_stereo import RegionStereoOptions, StereoView, grey_at, region_scores
-from tomato_nerf.capture.sfm_masks import ColourVote, SfmMaskOptions, camera_depth, nearest_depth, project_to_pixels, rgb_to_lab
+from tomato_nerf.capture.sfm_masks import (
+    ColourVote, SfmMaskOptions, camera_depth, nearest_depth, project_to_pixels, rgb_to_lab,
+)
 from tomato_nerf.capture.target_region import TargetRegion, TargetRegionOptions, find_target_region
 from tomato_nerf.progress import progress_bar
 
@@ -252,7 +254,8 @@ class TargetHull:
         if len(self.others):
             others = self.others.astype(np.float64)
             target = nearest_depth((rows, cols, visible), camera_depth(image, voxels), grid.shape, 2 * self.dilation + 3)
-            other = nearest_depth(project_to_pixels(image, others, grid.shape, step), camera_depth(image, others), grid.shape, 3)
+            other = nearest_depth(project_to_pixels(image, others, grid.shape, step), camera_depth(image, others),
+                                  grid.shape, 3)
             seen &= ~(other + 2.0 * self.cell < target)
         return cv2.resize(seen.astype(np.uint8), (shape[1], shape[0]), interpolation=cv2.INTER_NEAREST) > 0
 
