@@ -157,17 +157,18 @@ def write_masks(
     frame_size: Tuple[int, int],
     source_size: Tuple[int, int],
     reconstruction: Optional[Any] = None,
+    region: Optional[TargetRegion] = None,
 ) -> MaskReport:
     """``masks/<name>`` for every frame and ``masks_preview.png`` (frames from all around the orbit).
 
     ``options``: :class:`tomato_nerf.capture.process.SceneOptions`; ``reconstruction`` (the pycolmap model of the
-    frames) enables the geometry and sfm-colour methods and the checks. Raises :class:`MasksRejected` when every
+    frames) enables the geometry and sfm-colour methods and the checks; ``region``: its target region when already
+    found (:func:`~tomato_nerf.capture.target_region.find_target_region`). Raises :class:`MasksRejected` when every
     candidate's masks fail their checks (user masks only warn: they are the user's call).
     """
     if user_masks is None and options.mask_method == "none":
         return MaskReport(method="none")
-    region = None
-    if reconstruction is not None:
+    if region is None and reconstruction is not None:
         region = find_target_region(reconstruction, options.geometry_mask_options.region_options())
     foliage = _foliage_masks(scene_dir, names, options.mask_options) if region is not None else {}
     if region is not None and not region.framed:

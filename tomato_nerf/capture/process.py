@@ -309,10 +309,10 @@ def process_frames(
     for name in set(frames.names) - set(registered):
         (scene_dir / "images" / name).unlink()
     sources = dict(zip(frames.names, frames.sources))
+    region = find_target_region(result.reconstruction, scene_options.geometry_mask_options.region_options())
     try:
-        masks = write_masks(
-            scene_dir, registered, scene_options, user_masks, frames.size, frames.source_size, result.reconstruction
-        )
+        masks = write_masks(scene_dir, registered, scene_options, user_masks, frames.size, frames.source_size,
+                            result.reconstruction, region)
     except MasksRejected as rejected:
         raise MasksRejected(rejected.problem, path=source, fix=rejected.fix) from None
     if masks.left_out:
@@ -330,7 +330,6 @@ def process_frames(
         write_pyramid(scene_dir, registered, scene_options.pyramid, "images")
         if coverage is not None:
             write_pyramid(scene_dir, registered, scene_options.pyramid, "masks", is_mask=True)
-    region = find_target_region(result.reconstruction, scene_options.geometry_mask_options.region_options())
     if region is not None and region.ground is not None:
         transforms["ground_plane"] = ground_plane_record(*region.ground)
     write_json(scene_dir / "transforms.json", transforms)
