@@ -310,3 +310,15 @@ def test_slivers_too_thin_for_the_voxels_count_as_explained():
     added = np.mean([(lined[name] & ~plant[name]).sum() / lined[name].sum() for name in plant])
     explained = np.array(list(multiview_consistency(model, lined, region).values()))[:, 1]
     assert added > 0.3 and explained.mean() > 0.9, (added, explained.mean())
+
+
+@pytest.mark.parametrize("fraction, method, expected", [
+    (0.2, "geometry", ["geometry", "sfm-colour"]),  # before a near background no colour-index fallback
+    (0.0, "geometry", ["geometry", "sfm-colour", "plant"]),
+    (0.2, "plant", ["plant"]),  # asked for: written (and checked)
+])
+def test_colour_index_masks_are_a_fallback_only_before_a_far_background(tmp_path: Path, monkeypatch, fraction, method,
+                                                                         expected):
+    monkeypatch.setattr(mask_writing, "near_background_fraction", lambda reconstruction: fraction)
+    candidates, _ = mask_writing.mask_candidates(tmp_path, [], method, SimpleNamespace(), object(), None)
+    assert [name for name, _ in candidates] == expected

@@ -17,10 +17,10 @@ def _centres() -> np.ndarray:
     return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)
 
 
-def _plant(centres: np.ndarray, x: float, canopy: float = 0.33) -> np.ndarray:
-    """A pot (radius 0.1, 0.2 high) on the floor at (x, 0), a stem up to 0.7 and a round canopy round (x, 0, 0.7)."""
+def _plant(centres: np.ndarray, x: float, canopy: float = 0.33, pot_radius: float = 0.1) -> np.ndarray:
+    """A pot (0.2 high) on the floor at (x, 0), a stem up to 0.7 and a round canopy round (x, 0, 0.7)."""
     across = np.hypot(centres[..., 0] - x, centres[..., 1])
-    pot = (across <= 0.1) & (centres[..., 2] <= 0.2)
+    pot = (across <= pot_radius) & (centres[..., 2] <= 0.2)
     stem = (across <= 0.03) & (centres[..., 2] <= 0.7)
     crown = np.linalg.norm(centres - np.array([x, 0.0, 0.7]), axis=-1) <= canopy
     return pot | stem | crown
@@ -49,3 +49,16 @@ def test_a_lone_plant_keeps_every_voxel():
     occupied = _plant(centres, 0.05)
     kept = target_voxels(occupied, CELL, AXIS_CELL, orbit_radius=1.0)
     assert np.array_equal(kept, occupied)
+
+
+def test_a_speck_of_floor_nearer_the_axis_than_an_off_axis_pot_is_no_base():
+    """A 180-degree arc: its fitted axis misses the pot by a tenth of the radius, and the less carved hull keeps a
+    patch of floor nearer that axis; the patch must not take the plant (it did: 26 floor cells against 887)."""
+    centres = _centres()
+    plant = _plant(centres, 0.2, pot_radius=0.18)  # 100 floor cells; the speck 8
+    speck = (np.hypot(centres[..., 0] + 0.09, centres[..., 1]) <= 0.05) & (centres[..., 2] <= 0.03)
+    occupied = plant | speck
+    kept = target_voxels(occupied, CELL, AXIS_CELL, orbit_radius=1.0)
+    assert kept[plant].all()
+    lone = target_voxels(occupied, CELL, AXIS_CELL, orbit_radius=1.0, options=BaseOptions(min_base_share=0.0))
+    assert not lone[plant].any()  # without the share the speck is the target's base: the bug this names

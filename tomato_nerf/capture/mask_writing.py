@@ -6,7 +6,10 @@ from the target's SfM points, grown to the target's foliage carved in 3-D
 
 Order: the geometry masks (:mod:`tomato_nerf.capture.geometry_masks`); before a far background the
 sfm-colour masks are made beside them and the set that agrees best across views is kept (the geometry masks
-only by :data:`FAR_GEOMETRY_MARGIN`); then sfm-colour alone; then the colour indices (plant). Every set is
+only by :data:`FAR_GEOMETRY_MARGIN`); then sfm-colour alone; then, before a far background only, the colour indices
+(plant): before a near one they take every plant-coloured neighbour and floor patch for the plant, and a set of them
+passed the checks at IoU 0.78 / 0.68 (a 180-degree arc whose geometry masks had failed), so there the capture is
+refused rather than masked that way unless ``--mask-method plant`` asks for it. Every set is
 held against the SfM model (:mod:`tomato_nerf.capture.mask_checks`: the plant's SfM points inside the masks,
 the masks better than chance at picking them out, their visual hull inside the plant's region, multi-view
 consistency, the plant-coloured pixels all views place on the target inside the masks); a set that fails is not kept and the next method runs. When every candidate fails, :class:`MasksRejected` says which check failed for each
@@ -144,9 +147,10 @@ def mask_candidates(
 
     candidates: List[Candidate] = {"geometry": [("geometry", geometry), ("sfm-colour", sfm_colour)],
                                    "sfm-colour": [("sfm-colour", sfm_colour)], "plant": []}[method]
-    candidates.append(("plant", plant))
-    far = reconstruction is not None and near_background_fraction(reconstruction) < NEAR_BACKGROUND_FRACTION
-    return candidates, method == "geometry" and far
+    near = reconstruction is not None and near_background_fraction(reconstruction) >= NEAR_BACKGROUND_FRACTION
+    if method == "plant" or not near:
+        candidates.append(("plant", plant))
+    return candidates, method == "geometry" and reconstruction is not None and not near
 
 
 def write_masks(
@@ -229,8 +233,9 @@ def _first_good(scene_dir, names, options, reconstruction, region, score) -> Mas
         failed = "; ".join(f"{r.method}: {r.verdict.brief() if r.verdict else r.check_row()}" for r, _ in tried)
         raise MasksRejected(
             f"no mask method gave masks that hold the plant the cameras orbit ({failed})",
-            fix="give your own masks with --masks DIR, train without masks with --mask-method none, or film again "
-                "at the plant's height with the plant filling most of the frame",
+            fix="give your own masks with --masks DIR, train without masks with --mask-method none, ask for colour "
+                "masks with --mask-method plant (any plant-coloured neighbour or floor joins them), or film again at the "
+                "plant's height with the plant filling most of the frame",
         )
     report, folder = chosen
     masks_dir = scene_dir / "masks"

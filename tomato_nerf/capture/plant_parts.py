@@ -5,8 +5,9 @@ the cameras orbit. It is then as consistent across the views as the target, and 
 them apart is where each stands:
 
 1. *Bases*: the footprint on the ground of the occupied voxels in the lowest ``base_height`` of the box (pots,
-   stem feet), cut into 8-connected parts; a part is a base when at least ``min_base_cells`` of its cells stand on
-   the box's floor (its lowest ``floor_height``): a leaf hanging low does not reach the floor, a pot does.
+   stem feet), cut into 8-connected parts; a part is a base when at least ``min_base_cells`` of its cells, and at
+   least ``min_base_share`` of the largest part's, stand on the box's floor (its lowest ``floor_height``): a leaf
+   hanging low does not reach the floor, a pot does, and a speck of floor the hull kept is no pot.
 2. The target's base is the part nearest the orbit's axis.
 3. With more than one base, each occupied voxel belongs to the base it is joined to by the shortest path through
    occupied voxels (geodesic distance, 26-connected, metric voxel edges: :class:`skimage.graph.MCP_Geometric`);
@@ -35,16 +36,26 @@ class BaseOptions:
     """Height above the box's floor of the layer a base must stand on."""
     min_base_cells: int = 6
     """Footprint parts with fewer cells than this on the floor are not bases."""
+    min_base_share: float = 0.2
+    """Nor are parts with fewer floor cells than this share of the largest part's. An orbit that does not go round
+    (a 180-degree arc) carves the hull less on the far side, and a patch of floor or a leaf tip touching it can stay
+    near the pot; its axis, fitted to the arc, can also miss the pot by a tenth of the radius, so that patch (26
+    floor cells against the pot's 887) stood nearer the axis than the pot and took the plant from it. A pot, the
+    target's or a neighbour's, has hundreds."""
 
 
-def base_parts(occupied: Bool[np.ndarray, "x y z"], slab_cells: int, floor_cells: int, min_cells: int) -> tuple:
+def base_parts(
+    occupied: Bool[np.ndarray, "x y z"], slab_cells: int, floor_cells: int, min_cells: int, min_share: float = 0.0
+) -> tuple:
     """(labels, count): the footprint of ``occupied``'s lowest ``slab_cells`` layers in 8-connected parts with at
-    least ``min_cells`` cells occupied in the lowest ``floor_cells`` layers, numbered 1..count (0: no base)."""
+    least ``min_cells`` cells, and ``min_share`` of the largest part's, occupied in the lowest ``floor_cells``
+    layers, numbered 1..count (0: no base)."""
     footprint = occupied[:, :, : max(1, slab_cells)].any(axis=2)
     on_floor = occupied[:, :, : max(1, floor_cells)].any(axis=2)
     labels, count = ndimage.label(footprint, structure=np.ones((3, 3), dtype=bool))
     sizes = np.bincount(labels.ravel(), weights=on_floor.ravel(), minlength=count + 1)
-    small = sizes < min_cells
+    sizes[0] = 0.0
+    small = sizes < max(min_cells, min_share * sizes.max())
     small[0] = True
     remap = np.cumsum(~small) * ~small
     return remap[labels], int((~small).sum())
@@ -63,7 +74,7 @@ def target_voxels(
     (fractional) cell indices of the first two axes."""
     slab = int(np.ceil(options.base_height * orbit_radius / cell_size[2]))
     floor = int(np.ceil(options.floor_height * orbit_radius / cell_size[2]))
-    bases, count = base_parts(occupied, slab, floor, options.min_base_cells)
+    bases, count = base_parts(occupied, slab, floor, options.min_base_cells, options.min_base_share)
     if count <= 1:
         return occupied.copy()
     cells = np.stack(np.nonzero(bases), axis=1)
