@@ -36,7 +36,7 @@ import sys
 import time
 from dataclasses import asdict, dataclass, field, is_dataclass
 from pathlib import Path
-from typing import Dict, List, Optional, Sequence
+from typing import Any, Dict, List, Optional, Sequence
 
 import tyro
 
@@ -174,6 +174,11 @@ def cached_scene(name: str, kind: CaptureKind, seed: int, progress=None) -> tupl
     return path, render_once(path, args, "capture_benchmark_args.json", progress, stamp=stamp)
 
 
+def _text(output: Any) -> str:
+    """A timed-out subprocess's captured output as text (bytes, str or None)."""
+    return output.decode(errors="replace") if isinstance(output, bytes) else (output or "")
+
+
 def error_line(stderr: str) -> Optional[str]:
     """The command's one-line ``error: ...`` (the last one), else the last line of a traceback, else None."""
     lines = [line.strip() for line in stderr.splitlines() if line.strip()]
@@ -236,12 +241,13 @@ def run_one(name: str, seed: int, bench: Benchmark, progress=None, kind: Optiona
     start = time.perf_counter()
     try:
         done = subprocess.run(command, capture_output=True, text=True, timeout=bench.timeout, cwd=ROOT)
-        exit_code, stderr = done.returncode, done.stderr
+        exit_code, stdout, stderr = done.returncode, done.stdout, done.stderr
     except subprocess.TimeoutExpired as expired:
-        exit_code, stderr = None, (expired.stderr or b"").decode(errors="replace") if isinstance(expired.stderr, bytes) else (expired.stderr or "")
+        exit_code, stdout, stderr = None, _text(expired.stdout), _text(expired.stderr)
     seconds = time.perf_counter() - start
     RUN_DIR.mkdir(parents=True, exist_ok=True)
     (RUN_DIR / f"{name}-s{seed}.stderr.txt").write_text(stderr)
+    (RUN_DIR / f"{name}-s{seed}.console.txt").write_text(stdout)  # the mask methods' check rows, the SfM attempts
     error = error_line(stderr) if exit_code != 0 else None
     row = {
         "benchmark": "capture_greenhouse",
