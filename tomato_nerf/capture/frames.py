@@ -25,6 +25,12 @@ from tomato_nerf.errors import InputError
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".webp")
 
 
+def unit_rgb(image: np.ndarray) -> Float[np.ndarray, "h w 3"]:
+    """A frame's RGB channels as float32 in [0, 1] (uint8 frames divided by 255, float frames as they are)."""
+    image = np.asarray(image)[..., :3]
+    return image.astype(np.float32) / 255.0 if image.dtype == np.uint8 else image.astype(np.float32)
+
+
 def frame_name(index: int) -> str:
     """nerfstudio's frame file name for the 0-based ``index``: ``frame_00001.png`` for 0."""
     return f"frame_{index + 1:05d}.png"

@@ -42,6 +42,7 @@ import torch  # noqa: F401  (before pycolmap: pycolmap first, then torch, breaks
 from jaxtyping import Bool, Float
 from skimage import measure, morphology
 
+from tomato_nerf.capture.frames import unit_rgb
 from tomato_nerf.capture.occluded_views import OccludedViewOptions, occluded_views, view_agreement
 from tomato_nerf.capture.plant_parts import BaseOptions, target_voxels
 from tomato_nerf.capture.region_stereo import RegionStereoOptions, StereoView, grey_at, region_scores
@@ -155,7 +156,7 @@ class GeometryMasker:
             return None
         images = {image.name: image for image in reconstruction.images.values() if image.has_pose}
         names = [name for name in names if name in images]
-        views = [_stereo_view(images[name], _as_float(load(name)), options.stereo.size) for name in names]
+        views = [_stereo_view(images[name], unit_rgb(load(name)), options.stereo.size) for name in names]
         evidence: Dict[str, ViewEvidence] = {}
         with progress_bar() as progress:
             for index in progress.track(range(len(views)), description="Stereo: plant in front of its surroundings"):
@@ -177,12 +178,12 @@ class GeometryMasker:
 
     def voted(self, name: str, image: np.ndarray) -> Bool[np.ndarray, "h w"]:
         """Step 3: the colour vote's mask of the frame, inside the box's image."""
-        image = _as_float(image)
+        image = unit_rgb(image)
         return self.vote.mask(image) & self.evidence[name].at(*image.shape[:2])[1]
 
     def mask(self, name: str, image: np.ndarray) -> Bool[np.ndarray, "h w"]:
         """The target's mask of the frame ``name`` (see the module docstring, steps 3-5)."""
-        image = _as_float(image)
+        image = unit_rgb(image)
         mask = self.voted(name, image)
         if self.hull is not None:
             mask &= self.hull.silhouette(name, mask.shape)
@@ -285,11 +286,6 @@ def drop_components_behind(
     return keep[labels]
 
 
-def _as_float(image: np.ndarray) -> Float[np.ndarray, "h w 3"]:
-    image = np.asarray(image)[..., :3]
-    return image.astype(np.float32) / 255.0 if image.dtype == np.uint8 else image.astype(np.float32)
-
-
 def _stereo_view(image, frame: np.ndarray, size: int) -> StereoView:
     grey = grey_at(frame, size)
     pose = image.cam_from_world()
@@ -313,7 +309,7 @@ def _colour_samples(
     colours: List[np.ndarray] = []
     labels: List[np.ndarray] = []
     for name in names:
-        frame = _as_float(load(name))
+        frame = unit_rgb(load(name))
         score, hits = evidence[name].at(*frame.shape[:2])
         plant = hits & (score > options.plant_score)
         if first_vote is not None:

@@ -32,6 +32,7 @@ from jaxtyping import Float
 from skimage import color
 
 from tomato_nerf.capture.blocked_views import below_median
+from tomato_nerf.capture.frames import unit_rgb
 from tomato_nerf.capture.sfm_masks import camera_depth, nearest_depth, project_to_pixels
 from tomato_nerf.progress import progress_bar
 
@@ -69,7 +70,7 @@ def view_agreement(
         for index in progress.track(range(len(names)), description="Checking each view's colours on the plant"):
             frame = np.asarray(load(names[index]))[..., :3]
             seen, rows, cols = visible_voxels(images[names[index]], points, frame.shape[:2], options.depth_slack * cell)
-            colours[index, seen] = blurred_rgb(frame)[rows[seen], cols[seen]]
+            colours[index, seen] = cv2.GaussianBlur(unit_rgb(frame), (3, 3), 0)[rows[seen], cols[seen]]
     counted = np.isfinite(colours[..., 0]).sum(axis=0) >= options.min_views
     colours = colours[:, counted]
     if colours.shape[1] == 0:
@@ -100,12 +101,6 @@ def visible_voxels(image, points: Float[np.ndarray, "m 3"], shape: tuple, slack:
     depth = camera_depth(image, points)
     nearest = nearest_depth((rows, cols, inside), depth, shape, 3)
     return inside & (depth <= nearest[rows, cols] + slack), rows, cols
-
-
-def blurred_rgb(frame: np.ndarray) -> Float[np.ndarray, "h w 3"]:
-    """An RGB frame (uint8 or float in [0, 1]) as float in [0, 1], blurred 3 x 3."""
-    rgb = frame.astype(np.float32) / 255.0 if frame.dtype == np.uint8 else frame.astype(np.float32)
-    return cv2.GaussianBlur(rgb, (3, 3), 0)
 
 
 def _lab(rgb: Float[np.ndarray, "m 3"]) -> Float[np.ndarray, "m 3"]:
