@@ -35,7 +35,7 @@ from benchmarks import capture_greenhouse as greenhouse
 from benchmarks.capture_greenhouse import IOU_MEAN, IOU_MIN, OK_FRACTION, CaptureKind, load_rows
 
 ROOT = Path(__file__).resolve().parents[1]
-SPLITS: Dict[str, tuple] = {"tuning": (301, 302, 303, 304, 305), "release": (1007, 1008)}
+SPLITS: Dict[str, tuple] = {"tuning": (301, 302, 303, 304, 305), "release": (1009, 1010)}
 """Seeds of each split (release: never looked at while rules are made)."""
 RETIRED: Dict[int, str] = {
     1001: "its level-orbit miss (31 % of the views within 1 deg / 1 %) led to SIFT's first octave -2 on small frames",
@@ -47,6 +47,10 @@ RETIRED: Dict[int, str] = {
     1005: "its silent neighbours-0.6m masks (IoU 0.74 / 0.32, a neighbour's leaf before the lens and branches the "
           "camera looks through) led to the occluded views",
     1006: "run with 1005, retired with it",
+    1007: "run with 1008, retired with it",
+    1008: "its silent 180-degree arc (colour-index masks passing at IoU 0.78 / 0.68 after the geometry masks took a "
+          "speck of floor for the plant's base) led to the bases' share and no colour-index fallback before a near "
+          "background",
 }
 """Release seeds whose result changed a rule (benchmarks/results/notes.md): their rows stay in the jsonl, off the page."""
 
