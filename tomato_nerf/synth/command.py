@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Literal, Optional
 
 import tyro
 from typing_extensions import Annotated
@@ -64,6 +64,10 @@ class Synth:
     (masks and truth stay the plant's); its true corners are written to scene.json ('marker')."""
     marker_id: int = 0
     """Id of that marker in DICT_4X4_50 (0-49)."""
+    age: Optional[float] = None
+    """Days since the plant's first leaf: a plant that grows (a leaf every 2.3 days, a truss every third leaf from
+    the seventh, fruit that swell and ripen), the same seed keeping its older organs at a later age -- two visits
+    of one plant. None = the kind's plant, not grown."""
 
     def main(self) -> SceneInfo:
         from tomato_nerf.progress import progress_bar
@@ -90,6 +94,7 @@ class Synth:
                 video=self.video,
                 marker_size=self.marker_size,
                 marker_id=self.marker_id,
+                age_days=self.age,
                 progress=lambda done, total: bar.update(task, completed=done),
             )
         print(summary(info))

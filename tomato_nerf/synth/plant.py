@@ -82,6 +82,9 @@ class Fruit:
     radii: tuple[float, float, float]
     ripeness: str
     truss: int
+    key: str = ""
+    """The same fruit's name at every age of a plant that grows (:mod:`tomato_nerf.synth.growth`: truss t, fruit f
+    of it: ``"t<t>f<f>"``); empty otherwise."""
 
 
 @dataclass
@@ -100,6 +103,8 @@ class Plant:
     stem_top: float = 0.0
     stem: Optional[StemStructure] = None
     """The main stem, its leaves and trusses (the structure traits' truth)."""
+    age_days: Optional[float] = None
+    """Days since its first leaf, for a plant that grows (:func:`tomato_nerf.synth.growth.grown_plant`)."""
 
     def groups(self) -> dict[str, object]:
         return {"fruit": self.fruit, "stalks": self.stalks, "leaflets": self.leaflets, "pot": self.pot, "soil": self.soil}
@@ -130,7 +135,7 @@ class Plant:
         return center, radius
 
 
-class _Builder:
+class PlantBuilder:
     def __init__(self, rng: np.random.Generator):
         self.rng = rng
         self.caps: list[tuple[np.ndarray, np.ndarray, float, int]] = []
@@ -169,7 +174,7 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.linalg.norm(v)
 
 
-def _stem_path(rng: np.random.Generator, z0: float, z1: float) -> tuple[np.ndarray, Callable[[np.ndarray], np.ndarray]]:
+def stem_path(rng: np.random.Generator, z0: float, z1: float) -> tuple[np.ndarray, Callable[[np.ndarray], np.ndarray]]:
     """Stem centreline as a function of height: two random sine bends of ~1.5 cm in x and y."""
     amp = rng.uniform(0.006, 0.016, size=(2, 2))
     wavelength = rng.uniform(0.35, 0.8, size=(2, 2))
@@ -185,7 +190,7 @@ def _stem_path(rng: np.random.Generator, z0: float, z1: float) -> tuple[np.ndarr
     return at(zs), at
 
 
-def _leaf(b: _Builder, node: np.ndarray, azimuth: float, length: float, leaflet_half: float) -> LeafNode:
+def compound_leaf(b: PlantBuilder, node: np.ndarray, azimuth: float, length: float, leaflet_half: float) -> LeafNode:
     """Compound leaf: rachis rising at 35-60 degrees then drooping; 4 leaflet pairs, 3 small pairs, 1 terminal.
     Its length: the rachis (the rendered polyline) plus the terminal leaflet's petiolule gap and blade."""
     rng = b.rng
@@ -225,8 +230,8 @@ def _leaf(b: _Builder, node: np.ndarray, azimuth: float, length: float, leaflet_
     return LeafNode(height=float(node[2]), length=rachis_length + 0.004 + 2.0 * terminal["a"], leaflets=(first, len(b.leaflets)))
 
 
-def _truss(
-    b: _Builder,
+def fruit_truss(
+    b: PlantBuilder,
     node: np.ndarray,
     azimuth: float,
     length: float,
@@ -291,13 +296,13 @@ def build_plant(kind: PlantKind = "tomato", seed: int = 0, stem_top: Optional[fl
     """
     params = KINDS[kind]
     rng = np.random.default_rng([seed, list(KINDS).index(kind)])
-    b = _Builder(rng)
+    b = PlantBuilder(rng)
     soil_z = POT_HEIGHT - SOIL_BELOW_RIM
     top = rng.uniform(*params.stem_top) if stem_top is None else float(stem_top)
     stretch = 1.0 if stem_top is None else (top - soil_z) / (float(np.mean(params.stem_top)) - soil_z)
     if top - soil_z < 0.08:
         raise ValueError(f"stem_top {top:.2f} m leaves less than 8 cm of stem above the soil at {soil_z:.2f} m")
-    stem_points, stem_at = _stem_path(rng, soil_z, top)
+    stem_points, stem_at = stem_path(rng, soil_z, top)
     stem = StemStructure(stem_points, b.polyline(stem_points, 0.0075 * min(1.0, np.sqrt(stretch)), 0.0035, ROLE_MAIN_STEM))
 
     n_leaves = max(3, int(round(rng.integers(params.leaves[0], params.leaves[1] + 1) * stretch)))
@@ -310,7 +315,7 @@ def build_plant(kind: PlantKind = "tomato", seed: int = 0, stem_top: Optional[fl
         rel = k / max(n_leaves - 1, 1)
         length = rng.uniform(*params.rachis_length) * (1.0 - 0.4 * rel) * leaf_size
         leaflet_half = 0.5 * rng.uniform(*params.leaflet_length) * (1.0 - 0.3 * rel) * leaf_size
-        stem.leaves.append(_leaf(b, stem_at(z), az, length, leaflet_half))
+        stem.leaves.append(compound_leaf(b, stem_at(z), az, length, leaflet_half))
 
     # Trusses sit between leaves, on the far side of the leaf below them; lowest first.
     n_trusses = int(rng.integers(params.trusses[0], params.trusses[1] + 1))
@@ -323,12 +328,11 @@ def build_plant(kind: PlantKind = "tomato", seed: int = 0, stem_top: Optional[fl
     per_truss[: target % max(n_trusses, 1)] += 1
     obstacles = {"fruit": [], "stem_at": stem_at}
     fruit_info: list[Fruit] = []
-    centers, radii_all = [], []
     for t, (slot, count) in enumerate(zip(slots, per_truss)):
         z = 0.5 * (node_z[slot] + node_z[slot + 1]) if slot + 1 < n_leaves else node_z[slot] + 0.03
         az = leaf_az[slot] + np.pi + rng.uniform(-0.6, 0.6)
         radii = list(rng.uniform(*params.fruit_radius, size=count))
-        placed = _truss(b, stem_at(z), az, rng.uniform(*params.truss_length), radii, params, obstacles)
+        placed = fruit_truss(b, stem_at(z), az, rng.uniform(*params.truss_length), radii, params, obstacles)
         stem.trusses.append(TrussNode(height=float(z), fruit=len(placed)))
         obstacles["fruit"].extend(placed)
         rank = t / max(n_trusses - 1, 1)  # 0 = lowest truss (ripest)
@@ -338,14 +342,24 @@ def build_plant(kind: PlantKind = "tomato", seed: int = 0, stem_top: Optional[fl
             u = rng.uniform()
             ripeness = "red" if u < p_red else ("orange" if u < p_red + p_orange else "green")
             fruit_info.append(Fruit(tuple(map(float, c)), tuple(map(float, r)), ripeness, t))
-            centers.append(c)
-            radii_all.append(r)
     if len(fruit_info) >= 3:  # always show all three ripeness stages
         fruit_info[0].ripeness = "red"
         fruit_info[-1].ripeness = "green"
         if not any(f.ripeness == "orange" for f in fruit_info):
             fruit_info[len(fruit_info) // 2].ripeness = "orange"
 
+    n_fruit = len(fruit_info)
+    shade = rng.uniform(0.9, 1.1, size=(n_fruit, 3))
+    calyx_turn = rng.uniform(0, 2 * np.pi, size=n_fruit)
+    return assemble_plant(kind, seed, b, fruit_info, stem, float(top), shade, calyx_turn)
+
+
+def assemble_plant(
+    kind: str, seed: int, b: PlantBuilder, fruit_info: list[Fruit], stem: StemStructure, top: float,
+    shade: np.ndarray, calyx_turn: np.ndarray,
+) -> Plant:
+    """The :class:`Plant` of what ``b`` built, with ``fruit_info`` (one per fruit) and the fruit's colour ``shade``
+    (n, 3) and calyx turn (n,)."""
     caps = b.caps
     stalks = Capsules(
         a=np.array([c[0] for c in caps]), b=np.array([c[1] for c in caps]), r=np.array([c[2] for c in caps])
@@ -361,35 +375,24 @@ def build_plant(kind: PlantKind = "tomato", seed: int = 0, stem_top: Optional[fl
         teeth=np.array([d["teeth"] for d in lf]),
         tooth_depth=np.array([d["depth"] for d in lf]),
     )
-    fruit = Ellipsoids(centers=np.array(centers).reshape(-1, 3), radii=np.array(radii_all).reshape(-1, 3))
+    fruit = Ellipsoids(centers=np.array([f.center for f in fruit_info]).reshape(-1, 3),
+                       radii=np.array([f.radii for f in fruit_info]).reshape(-1, 3))
     pot = Frustums(
         base_z=np.array([0.0]), height=np.array([POT_HEIGHT]), r_bottom=np.array([POT_R_BOTTOM]), r_top=np.array([POT_R_TOP])
     )
+    soil_z = POT_HEIGHT - SOIL_BELOW_RIM
     soil = Discs(centers=np.array([[0.0, 0.0, soil_z]]), radius=np.array([pot.radius_at(0, soil_z)]))
-
-    n_fruit = fruit.n
     attrs = {
         "fruit": {
-            "part": np.full(n_fruit, PART_FRUIT),
+            "part": np.full(fruit.n, PART_FRUIT),
             "ripeness": np.array([RIPENESS.index(f.ripeness) for f in fruit_info], dtype=int),
-            "shade": rng.uniform(0.9, 1.1, size=(n_fruit, 3)),
-            "calyx_turn": rng.uniform(0, 2 * np.pi, size=n_fruit),
+            "shade": shade,
+            "calyx_turn": calyx_turn,
         },
         "stalks": {"part": np.full(stalks.n, PART_STEM), "role": np.array([c[3] for c in caps])},
         "leaflets": {"part": np.full(leaflets.n, PART_LEAF), "tint": np.array([d["tint"] for d in lf])},
         "pot": {"part": np.array([PART_POT])},
         "soil": {"part": np.array([PART_SOIL])},
     }
-    return Plant(
-        kind=kind,
-        seed=seed,
-        fruit=fruit,
-        stalks=stalks,
-        leaflets=leaflets,
-        pot=pot,
-        soil=soil,
-        fruit_info=fruit_info,
-        attrs=attrs,
-        stem_top=float(top),
-        stem=stem,
-    )
+    return Plant(kind=kind, seed=seed, fruit=fruit, stalks=stalks, leaflets=leaflets, pot=pot, soil=soil,
+                 fruit_info=fruit_info, attrs=attrs, stem_top=float(top), stem=stem)

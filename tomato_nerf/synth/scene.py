@@ -31,6 +31,7 @@ from tomato_nerf.progress import CONSOLE
 from tomato_nerf.staging import staged_dir
 from tomato_nerf.synth.appearance import exposure_gains
 from tomato_nerf.synth.cameras import CameraPath, fit_orbit_radius, orbit_cameras, path_cameras
+from tomato_nerf.synth.growth import grown_plant
 from tomato_nerf.synth.marker import MARKER_DICTIONARY, MAX_MARKER_SIZE, dictionary_size, place_marker, views_seeing_marker
 from tomato_nerf.synth.plant import KINDS, build_plant
 from tomato_nerf.synth.render import Renderer
@@ -143,6 +144,7 @@ def make_scene(
     path: CameraPath = CameraPath(),
     neighbour_distance: float = 0.0,
     stem_top: float = 0.0,
+    age_days: Optional[float] = None,
 ) -> SceneInfo:
     """Build the ``kind`` plant for ``seed``, render ``views`` orbit views of ``res x res`` and write the folder.
 
@@ -162,7 +164,8 @@ def make_scene(
     orbit, a second loop (:class:`tomato_nerf.synth.cameras.CameraPath`). ``neighbour_distance`` (m, near random
     only, 0 = 1.6-1.9 m): how far the rows of neighbouring plants stand from the target. ``stem_top`` (m above the
     floor, 0 = the kind's 0.7-0.9 m): a seedling (under 0.45 m: leaves only) or a tall plant
-    (:func:`tomato_nerf.synth.plant.build_plant`).
+    (:func:`tomato_nerf.synth.plant.build_plant`). ``age_days``: the plant that grows with age instead, the same seed
+    keeping its older organs at a later age (:func:`tomato_nerf.synth.growth.grown_plant`; not with ``stem_top``).
     """
     start = time.perf_counter()
     output = Path(output).expanduser().absolute()
@@ -170,7 +173,10 @@ def make_scene(
         output, kind, views, res, fov_deg, supersample, gt_points, height_jitter, background, background_texture, wobble, marker_size, marker_id
     )
 
-    plant = build_plant(kind, seed, stem_top or None)
+    if age_days is not None and (age_days < 0 or stem_top):
+        raise InputError(f"--age {age_days:g}: " + ("an age is 0 days or more" if age_days < 0 else
+                         "a stem top sets the plant's height too"), path=output, fix="give an age of 0 days or more alone")
+    plant = grown_plant(kind, seed, age_days) if age_days is not None else build_plant(kind, seed, stem_top or None)
     lo, hi = plant.aabb()
     center = 0.5 * (lo + hi)
     cloud = sample_surface(plant, gt_points, seed)

@@ -168,6 +168,7 @@ def write_scene_json(
             "supersample": supersample,
             "height_jitter": height_jitter,
             "stem_top": plant.stem_top,
+            "age_days": plant.age_days,
             "canopy_bbox_min": lo.tolist(),
             "canopy_bbox_max": hi.tolist(),
             "look_at": info.orbit_center,

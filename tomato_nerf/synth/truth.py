@@ -75,6 +75,7 @@ def plant_truth(plant: Plant) -> dict:
                 "usda_stage": usda_stage(hue),
                 "ripeness": info.ripeness,
                 "truss": int(info.truss),
+                **({"key": info.key} if info.key else {}),
             }
         )
     return {
@@ -87,6 +88,7 @@ def plant_truth(plant: Plant) -> dict:
         "plant_height": float(hi[2] - lo[2]),
         "plant_height_definition": "pot base (z = 0) to the highest point of the plant, along +z",
         "stem_top": plant.stem_top,
+        **({"age_days": plant.age_days} if plant.age_days is not None else {}),
         "canopy_bbox_min": canopy_lo.tolist(),
         "canopy_bbox_max": canopy_hi.tolist(),
         "truss_count": len({f["truss"] for f in fruit}),
