@@ -170,6 +170,38 @@ class TrussOptions:
 
 
 @dataclass(frozen=True)
+class StructureOptions:
+    """The main stem, its nodes and leaves from the cloud (:mod:`tomato_nerf.traits.stem`); lengths in metres."""
+
+    voxel: float = 0.01
+    """Edge of the grid the stem graph is built on: thinner than a leaf's gap to its neighbour, wider than the
+    cloud's spacing on a 7 mm stem."""
+    slice_height: float = 0.02
+    """Height of the slices the root is searched in."""
+    stem_max_width: float = 0.05
+    """A slice narrower than this holds the stem, not the pot (20 cm across) or a leaf."""
+    root_search: float = 0.1
+    """The stem's foot is searched within this of the pot's axis (fruit and leaves hang beside the pot)."""
+    smooth_voxels: int = 5
+    """The stem path is averaged over this many voxels before its length is taken (the grid's zig-zag)."""
+    node_merge: float = 0.02
+    """Branches leaving the stem within this arc length of each other are one organ (a petiole's base is wider
+    than a voxel); leaves and trusses leave 3-9 cm apart."""
+    tube_radius: float = 0.015
+    """Voxels within this of the stem's path are the stem (its 4-8 mm radius and the grid's edge); an organ is
+    what leaves that tube."""
+    min_organ_length: float = 0.05
+    """An organ reaches at least this far from its node: less is the stem's own surface or a stub."""
+    area_neighbours: int = 8
+    """Neighbours of the leaf-area density estimate: more smooth it, fewer follow the cloud's changes in density."""
+    diameter_below_head: float = 0.15
+    """Where the stem diameter is registered, below the head (a grower's 15 cm)."""
+    diameter_slab: float = 0.02
+    diameter_search: float = 0.02
+    """Points within this of the stem's axis at that height are the stem's."""
+
+
+@dataclass(frozen=True)
 class TraitsOptions:
     """Tuned values of every stage of the trait measurement."""
 
