@@ -54,6 +54,7 @@ class GrowthParameters:
     first_truss_leaf: int = 6
     """The first truss leaves the stem above this leaf (0 = the lowest)."""
     leaves_per_truss: int = 3
+    """Leaves between one truss and the next."""
     fruit_set_days: float = 7.0
     """Days from a truss's appearance to its first fruit set (flowering)."""
     fruit_growth_days: float = 40.0

@@ -20,6 +20,7 @@ from tomato_nerf.traits.plant_shape import PlantShape, plant_shape
 from tomato_nerf.traits.ripeness import median_hue, usda_stage
 from tomato_nerf.traits.segmentation import FruitColourMasks, fruit_colour_masks, round_surface_mask
 from tomato_nerf.traits.spheroid import Spheroid
+from tomato_nerf.traits.stem import PlantStructure, plant_structure
 from tomato_nerf.traits.trusses import assign_trusses
 
 Progress = Callable[[str], None]
@@ -62,6 +63,8 @@ class TraitsResult:
     """Which points could be ripening / green fruit (colour, and shape when the cloud had normals)."""
     options: TraitsOptions = field(default_factory=TraitsOptions)
     """The tuned values the traits were measured with (traits.json writes them and its method text from them)."""
+    structure: Optional[PlantStructure] = None
+    """The main stem, its nodes and leaves (metric clouds only: :mod:`tomato_nerf.traits.stem`)."""
 
 
 def _colours01(colours: np.ndarray) -> np.ndarray:
@@ -154,6 +157,15 @@ def measure_traits(
         ))
     result = TraitsResult(shape, fruit, frame, scene, plant, colours, len(points), spacing, coloured, candidates=masks,
                           options=options)
+    if scene.units.metric:
+        say("tracing the stem and its leaves")
+        result.structure = plant_structure(plant, [f.spheroid.centre for f in fruit],
+                                           [f.spheroid.equatorial_radius for f in fruit], options.structure)
+        if result.structure is None:
+            result.notes.append("no stem found (no slice above the pot is narrower than "
+                                f"{fmt_number(100 * options.structure.stem_max_width)} cm): no structure measured")
+    else:
+        result.notes.append("no stem or leaf traits: their thresholds are in metres and the scene has no metric scale")
     if normals is None:
         result.notes.append("the cloud has no normals: green fruit were found by colour only, and most of a green "
                             "fruit is no lighter than its leaves (ns-export pointcloud writes the model's normals)")

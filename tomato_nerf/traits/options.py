@@ -190,6 +190,9 @@ class StructureOptions:
     tube_radius: float = 0.015
     """Voxels within this of the stem's path are the stem (its 4-8 mm radius and the grid's edge); an organ is
     what leaves that tube."""
+    truss_fruit_share: float = 0.5
+    """An organ is a truss when at least this share of its points lie on found fruit: a truss is mostly fruit, a
+    leaf with a fruit of the truss above hanging among its leaflets mostly leaf."""
     min_organ_length: float = 0.05
     """An organ reaches at least this far from its node: less is the stem's own surface or a stub."""
     area_neighbours: int = 8
@@ -197,8 +200,11 @@ class StructureOptions:
     diameter_below_head: float = 0.15
     """Where the stem diameter is registered, below the head (a grower's 15 cm)."""
     diameter_slab: float = 0.02
+    """Thickness of the slice the stem's diameter is fitted in."""
     diameter_search: float = 0.02
     """Points within this of the stem's axis at that height are the stem's."""
+    long_leaf: float = 0.10
+    """Leaves at least this long are counted as grown leaves (``leaf_count_long``: what a grower counts)."""
 
 
 @dataclass(frozen=True)
@@ -219,6 +225,8 @@ class TraitsOptions:
     """Sizing fruit on the trained field."""
     trusses: TrussOptions = field(default_factory=TrussOptions)
     """Grouping fruit into trusses."""
+    structure: StructureOptions = field(default_factory=StructureOptions)
+    """The main stem, its nodes and leaves."""
 
 
 def fmt_number(value: float) -> str:

@@ -11,7 +11,7 @@ import csv
 import json
 from dataclasses import asdict
 from pathlib import Path
-from typing import Any, Dict
+from typing import Any, Dict, Optional
 
 from tomato_nerf.traits.field_probe import field_method
 from tomato_nerf.traits.fruit import cluster_method
@@ -20,6 +20,7 @@ from tomato_nerf.traits.options import TraitsOptions
 from tomato_nerf.traits.plant_shape import HEIGHT_METHOD, HULL_METHOD, WIDTH_METHOD
 from tomato_nerf.traits.ripeness import HUE_METHOD
 from tomato_nerf.traits.segmentation import segmentation_method
+from tomato_nerf.traits.stem import structure_method
 from tomato_nerf.traits.trusses import truss_method
 
 
@@ -36,6 +37,7 @@ def estimates(options: TraitsOptions) -> Dict[str, str]:
         f"2a, polar diameter 2c, volume 4/3 pi a^2 c; {field_method(options.field_probe)}",
         "ripeness": HUE_METHOD,
         "truss": truss_method(options.trusses),
+        "structure": structure_method(options.structure),
     }
 
 
@@ -81,6 +83,27 @@ def fruit_rows(result: TraitsResult) -> list[Dict[str, Any]]:
     return rows
 
 
+def structure_dict(result: TraitsResult) -> Optional[Dict[str, Any]]:
+    """The stem, its nodes and leaves (metres, mm for the stem's diameter, m2 for areas), or None."""
+    structure, options = result.structure, result.options.structure
+    if structure is None:
+        return None
+    leaves = structure.leaves
+    return {
+        "stem_length_m": round(structure.stem_length, 4),
+        "stem_diameter_mm": None if structure.stem_diameter is None else round(1000 * structure.stem_diameter, 2),
+        "stem_diameter_below_head_m": options.diameter_below_head,
+        "leaf_count": len(leaves),
+        "leaf_count_long": sum(leaf.length >= options.long_leaf for leaf in leaves),
+        "long_leaf_m": options.long_leaf,
+        "leaf_area_m2": round(sum(leaf.area for leaf in leaves), 5),
+        "internode_lengths_m": [round(length, 4) for length in structure.internodes],
+        "leaves": [{"node_height_m": round(leaf.node_height, 4), "length_m": round(leaf.length, 4),
+                    "area_m2": round(leaf.area, 5)} for leaf in leaves],
+        "truss_nodes_m": [round(organ.node_height, 4) for organ in structure.organs if organ.kind == "truss"],
+    }
+
+
 def traits_dict(result: TraitsResult, source: Dict[str, Any]) -> Dict[str, Any]:
     units = result.scene.units
     u = unit_names(units.metric)
@@ -118,10 +141,7 @@ def traits_dict(result: TraitsResult, source: Dict[str, Any]) -> Dict[str, Any]:
         "fruit": fruit_rows(result),
         "estimates": estimates(result.options),
         "options": options_dict(result.options),
-        "not_measured": {
-            "leaf_area": "not estimated (needs a leaf segmentation and a surface; not done yet)",
-            "stem_length": "not estimated (needs a stem skeleton; not done yet)",
-        },
+        "structure": structure_dict(result),
         "cloud": {"input_points": result.input_points, "after_outlier_removal": len(result.points),
                   "fruit_coloured_points": result.fruit_coloured_points,
                   "neighbour_spacing": round(result.spacing, 8)},

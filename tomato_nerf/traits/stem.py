@@ -15,11 +15,13 @@ In the plant frame (z up, ground z = 0, metres when metric):
 4. *Organs*: in the shortest-path tree from the root, every voxel off the stem hangs from the stem voxel its
    path leaves the stem at. Branches leaving within ``node_merge`` of each other along the stem are one organ;
    an organ reaching less than ``min_organ_length`` from its node (geodesic) is the stem's own surface or noise.
-   An organ holding a fruit is a truss, any other a leaf. A leaf's length is its geodesic reach from the node,
+   An organ whose points lie on the given fruit for at least ``truss_fruit_share`` is a truss, any other a leaf
+   (a fruit hanging among a lower leaf's leaflets joins that leaf's part, and does not make it a truss). A leaf's length is its geodesic reach from the node,
    the path along the rachis to the farthest leaflet tip.
 5. *Leaf area* (one-sided): each point stands for the sheet around it, pi r_k^2 / k with r_k the distance to its
    k-th neighbour (``area_neighbours``; a density estimate that holds whatever the sheet's orientation and the
-   cloud's spacing), r_k capped at twice the median so that edge points and strays do not count double. A voxel
+   cloud's spacing), r_k capped at twice the median so that edge points and strays do not count double; the points
+   of the rachis and petiolules, whose neighbours spread along a line, are not blade. A voxel
    count is not: points sample a tilted sheet's voxels unevenly (a 45-degree sheet counted half its area).
 6. *Stem diameter* ``diameter_below_head`` below the head: a circle fitted (Kasa least squares) to the points of a
    ``diameter_slab`` thick slice within ``diameter_search`` of the stem's axis there.
@@ -36,7 +38,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
-from tomato_nerf.traits.options import StructureOptions
+from tomato_nerf.traits.options import StructureOptions, fmt_number, fmt_share
 
 
 @dataclass(frozen=True)
@@ -129,13 +131,21 @@ def _arc(path: np.ndarray) -> np.ndarray:
     return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
 
 
-def sheet_area(points: Float[np.ndarray, "n 3"], neighbours: int = 8) -> float:
-    """One-sided area of the sheet ``points`` sample (step 5): sum over points of pi r_k^2 / k."""
-    if len(points) <= neighbours:
+def sheet_area(points: Float[np.ndarray, "n 3"], neighbours: int = 8, shape_neighbours: int = 16,
+               max_linearity: float = 0.8) -> float:
+    """One-sided area of the sheet ``points`` sample (step 5): sum over points of pi r_k^2 / k, leaving out the
+    points of stalks (their ``shape_neighbours`` spread along one line: (l1 - l2) / l1 > ``max_linearity``, l the
+    eigenvalues of their covariance)."""
+    if len(points) <= max(neighbours, shape_neighbours):
         return 0.0
-    reach = cKDTree(points).query(points, neighbours + 1)[0][:, -1]
+    tree = cKDTree(points)
+    reach = tree.query(points, neighbours + 1)[0][:, -1]
     reach = np.minimum(reach, 2.0 * np.median(reach))
-    return float(np.pi * np.sum(reach**2) / neighbours)
+    near = points[tree.query(points, shape_neighbours)[1]]
+    spread = np.linalg.eigvalsh(np.einsum("nki,nkj->nij", near - near.mean(axis=1, keepdims=True),
+                                          near - near.mean(axis=1, keepdims=True)))[:, ::-1]
+    linear = (spread[:, 0] - spread[:, 1]) > max_linearity * np.maximum(spread[:, 0], 1e-30)
+    return float(np.pi * np.sum(reach[~linear] ** 2) / neighbours)
 
 
 def stem_diameter(points: np.ndarray, path: np.ndarray, height: float, options: StructureOptions) -> Optional[float]:
@@ -211,6 +221,9 @@ def _organs(points, centres, inverse, graph, path, arc, fruit_centres, fruit_rad
     reached = np.isfinite(reach.min(axis=0))
     fruit_centres = np.asarray(fruit_centres, dtype=np.float64).reshape(-1, 3)
     fruit_radii = np.asarray(fruit_radii, dtype=np.float64).reshape(-1)
+    on_fruit = np.zeros(len(points), dtype=bool)
+    for centre, radius in zip(fruit_centres, fruit_radii):
+        on_fruit |= np.linalg.norm(points - centre, axis=1) <= radius + options.voxel
     organs = []
     for k, group in enumerate(groups):
         members = outside[reached & (owner == k)]
@@ -220,11 +233,21 @@ def _organs(points, centres, inverse, graph, path, arc, fruit_centres, fruit_rad
         if length < options.min_organ_length:
             continue
         node = nearest[group]
-        holds_fruit = len(fruit_centres) > 0 and bool(np.any(
-            np.linalg.norm(centres[members][:, None] - fruit_centres[None], axis=2) <= fruit_radii[None] + options.voxel))
-        kind = "truss" if holds_fruit else "leaf"
         member_points = np.isin(inverse, members)
-        area = sheet_area(points[member_points], options.area_neighbours) if kind == "leaf" else 0.0
+        kind = "truss" if on_fruit[member_points].mean() >= options.truss_fruit_share else "leaf"
+        area = sheet_area(points[member_points & ~on_fruit], options.area_neighbours) if kind == "leaf" else 0.0
         organs.append(Organ(kind=kind, node_height=float(np.median(path[node, 2])), node_arc=float(np.median(arc[node])),
                             length=length, area=area, points=int(member_points.sum())))
     return organs
+
+
+def structure_method(options: StructureOptions) -> str:
+    """How the structure traits were estimated (traits.json's ``estimates``), from the ``options`` that ran."""
+    return (f"main stem: shortest path over a {fmt_number(100 * options.voxel)} cm voxel graph of the cloud from where it "
+            f"narrows below {fmt_number(100 * options.stem_max_width)} cm above the pot to the highest point, its length "
+            f"along the path; leaves and trusses: what leaves a {fmt_number(100 * options.tube_radius)} cm tube round "
+            f"the stem, split by where it touches the tube, a truss when {fmt_share(options.truss_fruit_share)} of its "
+            "points lie on found fruit; leaf length: geodesic reach from the node; one-sided leaf area: sum of pi r_k^2 / k over the leaf's points "
+            f"(k = {options.area_neighbours}); stem diameter: a circle fitted to the stem's points "
+            f"{fmt_number(100 * options.diameter_below_head)} cm below the head. First stage: checked on synthetic "
+            "plants' true surfaces, not yet on trained clouds")
