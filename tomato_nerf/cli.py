@@ -1,4 +1,4 @@
-"""The `tomato-nerf` command: what nerfstudio lacks (synth, process-data, compare, traits, demo, batch).
+"""The `tomato-nerf` command: what nerfstudio lacks (synth, process-data, compare, traits, growth, demo, batch).
 
 Each subcommand is a dataclass with a ``main()`` method living next to the code it drives; this
 module only gathers them into tyro subcommands; it is the command boundary where an :class:`InputError`
@@ -24,12 +24,14 @@ def _commands():
     from tomato_nerf.geometry.command import Compare
     from tomato_nerf.synth.command import Synth
     from tomato_nerf.traits.command import Traits
+    from tomato_nerf.traits.growth_command import Growth
 
     return Union[
         Annotated[Synth, tyro.conf.subcommand(name="synth")],
         Annotated[ProcessData, tyro.conf.subcommand(name="process-data")],
         Annotated[Compare, tyro.conf.subcommand(name="compare")],
         Annotated[Traits, tyro.conf.subcommand(name="traits")],
+        Annotated[Growth, tyro.conf.subcommand(name="growth")],
         Annotated[Demo, tyro.conf.subcommand(name="demo")],
         Annotated[Batch, tyro.conf.subcommand(name="batch")],
     ]

@@ -91,6 +91,8 @@ def structure_dict(result: TraitsResult) -> Optional[Dict[str, Any]]:
     leaves = structure.leaves
     return {
         "stem_length_m": round(structure.stem_length, 4),
+        "stem_base_m": [round(float(v), 4) for v in structure.stem_base],
+        "head_m": [round(float(v), 4) for v in structure.head],
         "stem_diameter_mm": None if structure.stem_diameter is None else round(1000 * structure.stem_diameter, 2),
         "stem_diameter_below_head_m": options.diameter_below_head,
         "leaf_count": len(leaves),
