@@ -31,6 +31,10 @@ def scene(tmp_path: Path) -> Path:
         ("- {name: ../a, scene: scene_a}\n", "row 1: name '../a' is not a folder name"),
         ("- {name: a, scene: scene_a, truth: nope.ply}\n", "row 1: truth"),
         ("- {name: a, scene: scene_a, method: no-such}\n", "row 1: unknown method 'no-such'"),
+        ("- {name: a, scene: scene_a, plant: p1}\n", "row 1: 'plant' and 'visit' go together"),
+        ("- {name: a, scene: scene_a, plant: p1, visit: monday}\n", "row 1: visit 'monday' is not a day number"),
+        ("- {name: a, scene: scene_a, plant: p1, visit: 0}\n- {name: b, scene: scene_a, plant: p1, visit: 0}\n",
+         "row 2: plant 'p1' visit 0 already given by 'a'"),
     ],
 )
 def test_bad_yaml_rows_name_file_row_and_problem(tmp_path: Path, scene: Path, rows: str, problem: str):

@@ -75,6 +75,7 @@ class Batch:
         return specs
 
     def main(self) -> Dict[str, dict]:
+        from tomato_nerf.batch.growth import write_growth
         from tomato_nerf.batch.plant_job import PlantOptions
         from tomato_nerf.batch.runner import ray_available, run_sequential
         from tomato_nerf.progress import CONSOLE
@@ -94,6 +95,8 @@ class Batch:
             records = run_sequential(specs, options, output_dir)
         failed = sum(record["status"] == "failed" for record in records.values())
         CONSOLE.print(f"{len(records) - failed} of {len(records)} plants done; summary: {output_dir / 'summary.md'}")
+        if write_growth(output_dir, specs, records):
+            CONSOLE.print(f"growth between visits: {output_dir / 'growth.md'}")
         return records
 
     def _on_ray(self, specs, options, output_dir: Path) -> Dict[str, dict]:

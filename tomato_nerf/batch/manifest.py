@@ -15,7 +15,7 @@ from typing import Any, Dict, List, Optional
 
 from tomato_nerf.errors import InputError
 
-COLUMNS = ("name", "scene", "images", "video", "truth", "method", "budget_s")
+COLUMNS = ("name", "scene", "images", "video", "truth", "method", "budget_s", "plant", "visit")
 SOURCES = ("scene", "images", "video")
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")  # a plant's name is its output folder's name
 
@@ -30,6 +30,10 @@ class PlantSpec:
     truth: Optional[Path] = None
     method: Optional[str] = None
     budget_s: Optional[float] = None
+    plant: Optional[str] = None
+    """The plant this row filmed, when several rows are visits of one plant (``growth`` compares them)."""
+    visit: Optional[float] = None
+    """The day of that visit (e.g. 0, 7, 14)."""
 
 
 def _read_rows(path: Path) -> List[Dict[str, Any]]:
@@ -102,7 +106,20 @@ def _row_spec(row: Dict[str, Any], number: int, folder: Path, manifest: Path) ->
     else:
         budget = None
     method = str(row["method"]).strip() if row.get("method") not in (None, "") else None
-    return PlantSpec(name, kind, source.resolve(), truth.resolve() if truth else None, method, budget)
+    plant = str(row["plant"]).strip() if row.get("plant") not in (None, "") else None
+    visit = row.get("visit")
+    if visit not in (None, ""):
+        try:
+            visit = float(visit)
+        except (TypeError, ValueError):
+            raise fail(f"visit {visit!r} is not a day number", fix="give the visit's day, e.g. 0, 7, 14") from None
+        if not math.isfinite(visit):
+            raise fail(f"visit must be a finite day number (got {visit})")
+    else:
+        visit = None
+    if (plant is None) != (visit is None):
+        raise fail("'plant' and 'visit' go together", fix="give both (the plant filmed and the day), or neither")
+    return PlantSpec(name, kind, source.resolve(), truth.resolve() if truth else None, method, budget, plant, visit)
 
 
 def load_manifest(path: Path, known_methods: Optional[List[str]] = None) -> List[PlantSpec]:
@@ -124,5 +141,9 @@ def load_manifest(path: Path, known_methods: Optional[List[str]] = None) -> List
             raise InputError(f"row {number}: unknown method {spec.method!r}", path=path,
                              fix=f"use one of {', '.join(sorted(known_methods))}")
         seen[spec.name] = number
+        twin = next((other for other in specs if spec.plant is not None and (other.plant, other.visit) == (spec.plant, spec.visit)), None)
+        if twin is not None:
+            raise InputError(f"row {number}: plant {spec.plant!r} visit {spec.visit:g} already given by {twin.name!r}",
+                             path=path, fix="give each visit of a plant its own day")
         specs.append(spec)
     return specs
