@@ -203,6 +203,8 @@ class StructureOptions:
     """Thickness of the slice the stem's diameter is fitted in."""
     diameter_search: float = 0.02
     """Points within this of the stem's axis at that height are the stem's."""
+    diameter_inlier: float = 0.0015
+    """A point within this of the fitted circle is on it (the cloud's noise across the stem's surface)."""
     long_leaf: float = 0.10
     """Leaves at least this long are counted as grown leaves (``leaf_count_long``: what a grower counts)."""
 

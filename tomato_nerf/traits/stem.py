@@ -23,8 +23,9 @@ In the plant frame (z up, ground z = 0, metres when metric):
    cloud's spacing), r_k capped at twice the median so that edge points and strays do not count double; the points
    of the rachis and petiolules, whose neighbours spread along a line, are not blade. A voxel
    count is not: points sample a tilted sheet's voxels unevenly (a 45-degree sheet counted half its area).
-6. *Stem diameter* ``diameter_below_head`` below the head: a circle fitted (Kasa least squares) to the points of a
-   ``diameter_slab`` thick slice within ``diameter_search`` of the stem's axis there.
+6. *Stem diameter* ``diameter_below_head`` below the head: a circle fitted by RANSAC (inliers within
+   ``diameter_inlier``) to the points of a ``diameter_slab`` thick slice within ``diameter_search`` of the stem's
+   axis there: a petiole leaving the stem in that slice is not circle.
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ from jaxtyping import Float
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
+from skimage.measure import CircleModel, ransac
 
 from tomato_nerf.traits.options import StructureOptions, fmt_number, fmt_share
 
@@ -155,10 +157,11 @@ def stem_diameter(points: np.ndarray, path: np.ndarray, height: float, options: 
                   & (np.linalg.norm(points[:, :2] - axis_xy, axis=1) <= options.diameter_search)]
     if len(slab) < 10:
         return None
-    x, y = slab[:, 0], slab[:, 1]
-    (d, e, f), *_ = np.linalg.lstsq(np.stack([x, y, np.ones_like(x)], axis=1), -(x * x + y * y), rcond=None)
-    squared = 0.25 * (d * d + e * e) - f
-    return 2.0 * float(np.sqrt(squared)) if squared > 0 else None
+    model, inliers = ransac(slab[:, :2], CircleModel, min_samples=3, residual_threshold=options.diameter_inlier,
+                            max_trials=200, rng=0)
+    if model is None or inliers is None or inliers.sum() < 10:
+        return None
+    return 2.0 * float(model.radius if hasattr(model, "radius") else model.params[2])  # skimage < 0.26: params
 
 
 def plant_structure(
@@ -248,6 +251,6 @@ def structure_method(options: StructureOptions) -> str:
             f"along the path; leaves and trusses: what leaves a {fmt_number(100 * options.tube_radius)} cm tube round "
             f"the stem, split by where it touches the tube, a truss when {fmt_share(options.truss_fruit_share)} of its "
             "points lie on found fruit; leaf length: geodesic reach from the node; one-sided leaf area: sum of pi r_k^2 / k over the leaf's points "
-            f"(k = {options.area_neighbours}); stem diameter: a circle fitted to the stem's points "
+            f"(k = {options.area_neighbours}); stem diameter: a circle fitted by RANSAC to the stem's points "
             f"{fmt_number(100 * options.diameter_below_head)} cm below the head. First stage: checked on synthetic "
             "plants' true surfaces, not yet on trained clouds")
