@@ -61,7 +61,8 @@ def main(args: GpuSummary) -> None:
     for scene, methods in table.items():
         for method, entry in methods.items():
             ratio = "" if entry["vs_nerfacto"] is None else f", x{entry['vs_nerfacto']:.2f} nerfacto's"
-            print(f"{scene} {method}: {entry['steps_per_s'] or 0:.1f} steps/s{ratio}; train PSNR 30 dB at "
+            speed = "too few steps for a rate" if entry["steps_per_s"] is None else f"{entry['steps_per_s']:.1f} steps/s"
+            print(f"{scene} {method}: {speed}{ratio}; train PSNR 30 dB at "
                   f"{entry['seconds_to_30_db']} s, 33 dB at {entry['seconds_to_33_db']} s")
     if args.output:
         args.output.write_text(json.dumps(table, indent=1))
