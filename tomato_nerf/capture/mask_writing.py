@@ -7,9 +7,9 @@ from the target's SfM points, grown to the target's foliage carved in 3-D
 Order: the geometry masks (:mod:`tomato_nerf.capture.geometry_masks`); before a far background the
 sfm-colour masks are made beside them and the set that agrees best across views is kept (the geometry masks
 only by :data:`FAR_GEOMETRY_MARGIN`); then sfm-colour alone; then, before a far background only, the colour indices
-(plant): before a near one they take every plant-coloured neighbour and floor patch for the plant, and a set of them
-passed the checks at IoU 0.78 / 0.68 (a 180-degree arc whose geometry masks had failed), so there the capture is
-refused rather than masked that way unless ``--mask-method plant`` asks for it. Every set is
+(plant): before a near one they take plant-coloured neighbours and floor for the plant in ways the checks do not
+always see, so there the capture is refused rather than masked that way unless ``--mask-method plant`` asks for
+it. Every set is
 held against the SfM model (:mod:`tomato_nerf.capture.mask_checks`: the plant's SfM points inside the masks,
 the masks better than chance at picking them out, their visual hull inside the plant's region, multi-view
 consistency, the plant-coloured pixels all views place on the target inside the masks); a set that fails is not kept and the next method runs. When every candidate fails, :class:`MasksRejected` says which check failed for each

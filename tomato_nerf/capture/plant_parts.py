@@ -37,11 +37,9 @@ class BaseOptions:
     min_base_cells: int = 6
     """Footprint parts with fewer cells than this on the floor are not bases."""
     min_base_share: float = 0.2
-    """Nor are parts with fewer floor cells than this share of the largest part's. An orbit that does not go round
-    (a 180-degree arc) carves the hull less on the far side, and a patch of floor or a leaf tip touching it can stay
-    near the pot; its axis, fitted to the arc, can also miss the pot by a tenth of the radius, so that patch (26
-    floor cells against the pot's 887) stood nearer the axis than the pot and took the plant from it. A pot, the
-    target's or a neighbour's, has hundreds."""
+    """Nor are parts with fewer floor cells than this share of the largest part's: a speck of floor the hull kept (a
+    half orbit carves less) can stand nearer an arc's fitted axis than the pot and take the plant from it; a pot, the
+    target's or a neighbour's, is far larger (benchmarks/results/notes.md, arc180 1008)."""
 
 
 def base_parts(
