@@ -75,14 +75,14 @@ def score_plant(kind: str, seed: int, age: float, points: int) -> dict:
     internodes = [abs((matched[k + 1].node_arc - matched[k].node_arc) - truth["internode_lengths"][k]) /
                   truth["internode_lengths"][k] for k in matched if k + 1 in matched]
     true_diameter = truth["stem_diameter"]["diameter"]
-    long_leaf = StructureOptions().long_leaf
+    grown = found.grown_leaf_count(StructureOptions().long_leaf)
     return {
         **row,
         "stem_length": found.stem_length,
         "stem_length_error": found.stem_length / truth["main_stem_length"] - 1.0,
         "stem_diameter_error": None if found.stem_diameter is None else found.stem_diameter / true_diameter - 1.0,
-        "leaf_count_long": sum(leaf.length >= long_leaf for leaf in found.leaves),
-        "leaf_count_long_error": sum(leaf.length >= long_leaf for leaf in found.leaves) - truth["leaf_count_long"],
+        "leaf_count_long": grown,
+        "leaf_count_long_error": grown - truth["leaf_count_long"],
         "nodes_matched": len(matched), "true_nodes": len(nodes), "leaves_found": len(found.leaves),
         "leaf_length_error_median": float(np.median(lengths)) if lengths else None,
         "internode_error_median": float(np.median(internodes)) if internodes else None,

@@ -7,20 +7,19 @@ measured (``OUT/<name>/traits/traits.json``) are compared by :func:`tomato_nerf.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Dict, List, Sequence
 
 from tomato_nerf.batch.manifest import PlantSpec
 from tomato_nerf.batch.plant_job import one_line_reason
 from tomato_nerf.errors import InputError
-from tomato_nerf.staging import staged_dir, staged_file
+from tomato_nerf.staging import staged_file
 
 
 def write_growth(output_dir: Path, specs: Sequence[PlantSpec], records: Dict[str, dict]) -> List[dict]:
     """Growth of every plant with two or more measured visits; one row per interval (or per plant that failed)."""
     from tomato_nerf.traits.growth import follow_fruit, interval_summary, visit_from_traits
-    from tomato_nerf.traits.growth_command import growth_dict, plot_growth
+    from tomato_nerf.traits.growth_command import read_traits, write_growth_outputs
 
     plants: Dict[str, List[PlantSpec]] = {}
     for spec in specs:
@@ -35,17 +34,14 @@ def write_growth(output_dir: Path, specs: Sequence[PlantSpec], records: Dict[str
             rows.append({"plant": plant, "reason": f"{len(measured)} of {len(visits)} visits measured"})
             continue
         try:
-            read = [visit_from_traits(spec.name, json.loads((Path(output_dir) / spec.name / "traits" / "traits.json").read_text()))
-                    for spec in measured]
+            read = [visit_from_traits(spec.name, read_traits(Path(output_dir) / spec.name)) for spec in measured]
             for visit, spec in zip(read, measured):
                 visit.days = spec.visit
             record = follow_fruit(read)
         except InputError as error:
             rows.append({"plant": plant, "reason": one_line_reason(error)})
             continue
-        with staged_dir(Path(output_dir) / "growth" / plant) as staging:
-            (staging / "growth.json").write_text(json.dumps(growth_dict(record), indent=1))
-            plot_growth(staging / "growth.png", record)
+        write_growth_outputs(Path(output_dir) / "growth" / plant, record)
         rows.extend({"plant": plant, **interval_summary(record, step)} for step in range(len(record.intervals)))
     if rows:
         _write_table(Path(output_dir) / "growth.md", rows)

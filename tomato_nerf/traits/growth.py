@@ -136,9 +136,8 @@ def follow_fruit(visits: Sequence[Visit], options: GrowthOptions = GrowthOptions
         later.fruit = _turned(later.fruit, math.radians(interval.yaw_deg))  # into the first visit's frame
         onward = dict(interval.pairs)
         seen = set()
-        for track in tracks:
-            previous = track[-1] if len(track) == step else None
-            track.append(onward.get(previous) if previous is not None else None)
+        for track in tracks:  # each holds one entry per visit so far
+            track.append(onward.get(track[-1]) if track[-1] is not None else None)
             if track[-1] is not None:
                 seen.add(track[-1])
         for k in range(len(later.fruit)):

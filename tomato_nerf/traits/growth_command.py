@@ -38,11 +38,10 @@ class Growth:
 
     def main(self) -> dict:
         from tomato_nerf.checks.output_dir import check_output_dir
-        from tomato_nerf.staging import staged_dir
 
         if self.days is not None and len(self.days) != len(self.visits):
             raise InputError(f"{len(self.days)} --days for {len(self.visits)} visits", fix="give one day per visit")
-        visits = [visit_from_traits(str(path), _read_traits(path)) for path in self.visits]
+        visits = [visit_from_traits(str(path), read_traits(path)) for path in self.visits]
         for visit, day in zip(visits, self.days or [None] * len(visits)):
             visit.days = day
         record = follow_fruit(visits, self.options)
@@ -51,10 +50,7 @@ class Growth:
         if target.exists() and any(target.iterdir()) and not (target / "growth.json").exists():
             raise InputError("exists and does not hold an earlier growth output", path=target,
                              fix="choose an empty or new --output-dir")
-        data = growth_dict(record)
-        with staged_dir(target) as staging:
-            (staging / "growth.json").write_text(json.dumps(data, indent=1))
-            plot_growth(staging / "growth.png", record)
+        data = write_growth_outputs(target, record)
         for interval in data["intervals"]:
             print(f"{interval['from']} -> {interval['to']}: head +{interval['head_growth_m']} m, "
                   f"{interval['new_leaves_long']} new leaves, {interval['fruit_matched']} fruit followed "
@@ -64,7 +60,8 @@ class Growth:
         return data
 
 
-def _read_traits(path: Path) -> dict:
+def read_traits(path: Path) -> dict:
+    """The traits.json at ``path``, in the folder ``path``, or in ``path/traits/`` (a batch or demo plant folder)."""
     path = Path(path)
     for candidate in (path, path / "traits.json", path / "traits" / "traits.json"):
         if candidate.is_file():
@@ -74,6 +71,17 @@ def _read_traits(path: Path) -> dict:
                 raise InputError(f"is not valid JSON ({error.msg}, line {error.lineno})", path=candidate,
                                  fix="give the traits.json tomato-nerf traits wrote") from None
     raise InputError("holds no traits.json", path=path, fix="give a tomato-nerf traits output (or its traits.json)")
+
+
+def write_growth_outputs(target: Path, record: GrowthRecord) -> dict:
+    """growth.json and growth.png of ``record`` into ``target``, replaced whole (:func:`staged_dir`); the data."""
+    from tomato_nerf.staging import staged_dir
+
+    data = growth_dict(record)
+    with staged_dir(target) as staging:
+        (staging / "growth.json").write_text(json.dumps(data, indent=1))
+        plot_growth(staging / "growth.png", record)
+    return data
 
 
 def growth_dict(record: GrowthRecord) -> dict:

@@ -96,7 +96,7 @@ def structure_dict(result: TraitsResult) -> Optional[Dict[str, Any]]:
         "stem_diameter_mm": None if structure.stem_diameter is None else round(1000 * structure.stem_diameter, 2),
         "stem_diameter_below_head_m": options.diameter_below_head,
         "leaf_count": len(leaves),
-        "leaf_count_long": sum(leaf.length >= options.long_leaf for leaf in leaves),
+        "leaf_count_long": structure.grown_leaf_count(options.long_leaf),
         "long_leaf_m": options.long_leaf,
         "leaf_area_m2": round(sum(leaf.area for leaf in leaves), 5),
         "internode_lengths_m": [round(length, 4) for length in structure.internodes],

@@ -77,6 +77,10 @@ class PlantStructure:
     def leaves(self) -> List[Organ]:
         return [organ for organ in self.organs if organ.kind == "leaf"]
 
+    def grown_leaf_count(self, min_length: float) -> int:
+        """Leaves at least ``min_length`` long (what a grower counts)."""
+        return sum(leaf.length >= min_length for leaf in self.leaves)
+
     @property
     def internodes(self) -> List[float]:
         """Arc lengths between consecutive leaf nodes."""
