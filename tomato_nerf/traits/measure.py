@@ -164,6 +164,10 @@ def measure_traits(
         if result.structure is None:
             result.notes.append("no stem found (no slice above the pot is narrower than "
                                 f"{fmt_number(100 * options.structure.stem_max_width)} cm): no structure measured")
+        else:
+            result.notes.append("the stem and leaf traits ('structure') are a first stage, checked on synthetic plants' "
+                                "true surfaces only: on a trained cloud, whose thin stem and leaves are sparse, take "
+                                "them as rough")
     else:
         result.notes.append("no stem or leaf traits: their thresholds are in metres and the scene has no metric scale")
     if normals is None:
