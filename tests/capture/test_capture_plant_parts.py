@@ -57,8 +57,26 @@ def test_a_speck_of_floor_nearer_the_axis_than_an_off_axis_pot_is_no_base():
     centres = _centres()
     plant = _plant(centres, 0.2, pot_radius=0.18)  # 100 floor cells; the speck 8
     speck = (np.hypot(centres[..., 0] + 0.09, centres[..., 1]) <= 0.05) & (centres[..., 2] <= 0.03)
-    occupied = plant | speck
+    hanging_leaf = (np.hypot(centres[..., 0] + 0.09, centres[..., 1]) <= 0.03) & (centres[..., 2] >= 0.03) \
+        & (centres[..., 2] <= 0.7)  # down from the crown onto the speck: the plant rises from it too
+    occupied = plant | speck | hanging_leaf
     kept = target_voxels(occupied, CELL, AXIS_CELL, orbit_radius=1.0)
     assert kept[plant].all()
     lone = target_voxels(occupied, CELL, AXIS_CELL, orbit_radius=1.0, options=BaseOptions(min_base_share=0.0))
-    assert not lone[plant].any()  # without the share the speck is the target's base: the bug this names
+    assert lone[plant].mean() < 0.5 and not lone[plant & (centres[..., 2] <= 0.2)].any()  # without the share the
+    # speck is the target's base and the pot a neighbour's: the bug this names
+
+
+def test_a_blob_of_floor_nothing_grows_from_is_no_base():
+    """Looking down 45 degrees the hull kept a blob of floor beside the pot (a fifth of its floor cells) and cut the
+    top leaves off the stem; the leaves nearer the blob across the ground went to it, and hid the target (down45
+    1009: IoU 0.85 / 0.75, 0.94 / 0.91 without the blob)."""
+    centres = _centres()
+    plant = _plant(centres, 0.0)
+    blob = (np.hypot(centres[..., 0], centres[..., 1] + 0.2) <= 0.05) & (centres[..., 2] <= 0.06)
+    leaf = np.linalg.norm(centres - np.array([0.0, -0.45, 0.75]), axis=-1) <= 0.06  # joined to nothing
+    occupied = plant | blob | leaf
+    kept = target_voxels(occupied, CELL, AXIS_CELL, orbit_radius=1.0)
+    assert kept[plant].all() and kept[leaf].all()
+    grown_from_anything = target_voxels(occupied, CELL, AXIS_CELL, orbit_radius=1.0, options=BaseOptions(min_rise=0.0))
+    assert not grown_from_anything[leaf].any()  # without the rise the blob takes the leaf: the bug this names

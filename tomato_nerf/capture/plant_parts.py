@@ -8,8 +8,11 @@ them apart is where each stands:
    stem feet), cut into 8-connected parts; a part is a base when at least ``min_base_cells`` of its cells, and at
    least ``min_base_share`` of the largest part's, stand on the box's floor (its lowest ``floor_height``): a leaf
    hanging low does not reach the floor, a pot does, and a speck of floor the hull kept is no pot.
-2. The target's base is the part nearest the orbit's axis.
-3. With more than one base, each occupied voxel belongs to the base it is joined to by the shortest path through
+2. A base is a plant's only when what it is joined to through occupied voxels (26-connected) rises at least
+   ``min_rise`` above the box's floor: a plant grows from it. A blob of floor beside the pot, as large as a small
+   pot, has nothing above it.
+3. The target's base is the base nearest the orbit's axis.
+4. With more than one base, each occupied voxel belongs to the base it is joined to by the shortest path through
    occupied voxels (geodesic distance, 26-connected, metric voxel edges: :class:`skimage.graph.MCP_Geometric`);
    a voxel joined to no base belongs to the base whose centre is nearest across the ground.
 
@@ -40,6 +43,10 @@ class BaseOptions:
     """Nor are parts with fewer floor cells than this share of the largest part's: a speck of floor the hull kept (a
     half orbit carves less) can stand nearer an arc's fitted axis than the pot and take the plant from it; a pot, the
     target's or a neighbour's, is far larger (benchmarks/results/notes.md, arc180 1008)."""
+    min_rise: float = 0.2
+    """Height above the box's floor that the voxels joined to a base must reach (twice ``base_height``: a stem
+    above the pot): a 59-cell blob of floor beside a pot of 210 floor cells, joined to nothing higher than 0.09,
+    took the top leaves the hull had cut from the stem (benchmarks/results/notes.md, down45 1009)."""
 
 
 def base_parts(
@@ -75,22 +82,28 @@ def target_voxels(
     bases, count = base_parts(occupied, slab, floor, options.min_base_cells, options.min_base_share)
     if count <= 1:
         return occupied.copy()
-    cells = np.stack(np.nonzero(bases), axis=1)
-    labels = bases[bases > 0]
-    centres = np.stack([cells[labels == k].mean(axis=0) for k in range(1, count + 1)])  # cell units
-    across = (centres - axis_cell) * cell_size[:2]
-    target = 1 + int(np.argmin(np.linalg.norm(across, axis=1)))
     costs = np.where(occupied, 1.0, np.inf)
     layers = np.arange(occupied.shape[2]) < max(1, slab)
-    distances = []
+    rise_cells = options.min_rise * orbit_radius / cell_size[2]
+    distances, kept_bases = [], []
     for k in range(1, count + 1):
         starts = np.argwhere((bases == k)[:, :, None] & occupied & layers)
-        distances.append(MCP_Geometric(costs, sampling=tuple(cell_size), fully_connected=True).find_costs(starts)[0])
+        distance = MCP_Geometric(costs, sampling=tuple(cell_size), fully_connected=True).find_costs(starts)[0]
+        if np.nonzero(np.isfinite(distance).any(axis=(0, 1)))[0].max() + 1 >= rise_cells:
+            distances.append(distance)
+            kept_bases.append(k)
+    if len(kept_bases) <= 1:
+        return occupied.copy()
+    cells = np.stack(np.nonzero(bases), axis=1)
+    labels = bases[bases > 0]
+    centres = np.stack([cells[labels == k].mean(axis=0) for k in kept_bases])  # cell units
+    across = (centres - axis_cell) * cell_size[:2]
+    target = int(np.argmin(np.linalg.norm(across, axis=1)))
     distance = np.stack(distances)
-    owner = 1 + np.argmin(distance, axis=0)
+    owner = np.argmin(distance, axis=0)
     lone = occupied & ~np.isfinite(distance.min(axis=0))
     if lone.any():
         where = np.stack(np.nonzero(lone), axis=1)[:, :2]
         across_ground = np.linalg.norm((where[:, None, :] - centres[None]) * cell_size[:2], axis=2)
-        owner[lone] = 1 + np.argmin(across_ground, axis=1)
+        owner[lone] = np.argmin(across_ground, axis=1)
     return occupied & (owner == target)
