@@ -35,7 +35,7 @@ from benchmarks import capture_greenhouse as greenhouse
 from benchmarks.capture_greenhouse import IOU_MEAN, IOU_MIN, OK_FRACTION, CaptureKind, load_rows
 
 ROOT = Path(__file__).resolve().parents[1]
-SPLITS: Dict[str, tuple] = {"tuning": (301, 302, 303, 304, 305), "release": (1009, 1010)}
+SPLITS: Dict[str, tuple] = {"tuning": (301, 302, 303, 304, 305), "release": (1011, 1012)}
 """Seeds of each split (release: never looked at while rules are made)."""
 RETIRED: Dict[int, str] = {
     1001: "its level-orbit miss (31 % of the views within 1 deg / 1 %) led to SIFT's first octave -2 on small frames",
@@ -51,6 +51,9 @@ RETIRED: Dict[int, str] = {
     1008: "its silent 180-degree arc (colour-index masks passing at IoU 0.78 / 0.68 after the geometry masks took a "
           "speck of floor for the plant's base) led to the bases' share and no colour-index fallback before a near "
           "background",
+    1009: "its silent 45-degree downward masks (IoU 0.85 / 0.74, a blob of floor beside the pot taking the top leaves "
+          "the hull had cut from the stem) led to the bases' rise",
+    1010: "run with 1009, retired with it",
 }
 """Release seeds whose result changed a rule (benchmarks/results/notes.md): their rows stay in the jsonl, off the page."""
 

@@ -17,6 +17,7 @@
 #                     48 views, 288 px, 20 deg down, a 0.15 m ArUco marker on the floor; tuning seed 301) after
 #                     `process-data --marker-size 0.15`: its poses, masks and marker scale (metres); C2C as above;
 #                     traits measured in the processed frame at the marker's scale against traits_truth.json
+# capture-marker-down20-s1011  the same on the sweep's first release seed (run once, after the release sweep)
 # lego-100, lego-200, lego-400  ../shared/data/lego400 at 100 / 200 / 400 px (400: the GPU check)  official test split (lego_test_views of its
 #                                                                     200, evenly spaced, to keep CPU eval short)
 # lego-100-train25/50 lego-100 with the first 25 / 50 official train  as lego-100
@@ -47,6 +48,7 @@ scenes:
   capture-near-random-s101: {kind: capture, capture: near-random-images, seed: 101}
   capture-near-random-s102: {kind: capture, capture: near-random-images, seed: 102}
   capture-marker-down20-s301: {kind: capture, capture: marker-down20, seed: 301}
+  capture-marker-down20-s1011: {kind: capture, capture: marker-down20, seed: 1011}
   lego-100: {kind: lego, resolution: 100}
   lego-200: {kind: lego, resolution: 200}
   lego-400: {kind: lego, resolution: 400}

@@ -151,6 +151,17 @@ blocks:
     runs:
       - {scene: capture-marker-down20-s301, tag: chain-traits}
 
+  # issue 26: the same chain on the sweep's first release seed, once, after the release sweep (it reuses that
+  # sweep's process-data run, .cache/capture_runs/marker-down20-s<seed>)
+  - name: chain-traits-release
+    description: "issue 26: the chain-traits block on the capture-condition sweep's first release seed (run once)"
+    results: chain_traits.jsonl
+    method: tomato-nerf-fast
+    budget_s: 600
+    export_points: 100000
+    runs:
+      - {scene: capture-marker-down20-s1011, tag: chain-traits-release}
+
   # issue 14: the plants the export settings and the fruit finder are tuned on (seed 31; a second cherry, 32, for its
   # crowded trusses), trained as the traits block trains (10 minutes), kept apart from the plants it reports
   - name: traits-tuning

@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 import yaml
 
+from benchmarks import capture_conditions
 from benchmarks.__main__ import BenchmarksCommand, plan_blocks
 from benchmarks.scenes import SCENES_YAML, ScenesConfig, load_scenes
 from benchmarks.suite import SUITE_YAML, SuiteConfig, blocks, load_suite, run_key
@@ -23,7 +24,7 @@ def test_the_suite_file_gives_the_runs_in_order_with_typed_overrides():
     """A loader that kept YAML ints where a float is meant, or lost a block's default, would change the run keys
     (and so re-run finished runs): the ablation keys must hold float budgets and float/bool overrides."""
     by_name = {b.name: b for b in blocks()}
-    assert list(by_name) == ["step", "equal-10min", "ablation", "long", "coverage", "citrus", "multiscale", "background", "traits", "chain", "chain-traits", "traits-tuning", "traits-budgets"]
+    assert list(by_name) == ["step", "equal-10min", "ablation", "long", "coverage", "citrus", "multiscale", "background", "traits", "chain", "chain-traits", "chain-traits-release", "traits-tuning", "traits-budgets"]
     background = by_name["background"].runs
     assert [(r.method, r.scene, r.tag) for r in background][:3] == [
         ("tomato-nerf-fast", "synth-tomato-near-128", "near-auto"),
@@ -49,6 +50,9 @@ def test_the_suite_file_gives_the_runs_in_order_with_typed_overrides():
     (chain_traits,) = by_name["chain-traits"].runs  # issue 26: the marker capture's tuning seed only, traits on 100k points
     assert (chain_traits.method, chain_traits.scene, chain_traits.budget_s) == ("tomato-nerf-fast", "capture-marker-down20-s301", 600.0)
     assert chain_traits.results == "chain_traits.jsonl" and chain_traits.export_points == 100_000
+    (release,) = by_name["chain-traits-release"].runs  # the same chain on the sweep's first release seed
+    assert release.scene == f"capture-marker-down20-s{capture_conditions.SPLITS['release'][0]}"
+    assert (release.method, release.budget_s, release.results) == ("tomato-nerf-fast", 600.0, "chain_traits.jsonl")
 
 
 @pytest.mark.parametrize(
