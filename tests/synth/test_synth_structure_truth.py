@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from tomato_nerf.synth.plant import PART_STEM, ROLE_MAIN_STEM, build_plant
-from tomato_nerf.synth.truth import STEM_DIAMETER_BELOW_HEAD, plant_truth
+from tomato_nerf.synth.truth import REGISTERED, plant_truth
 
 
 @pytest.mark.parametrize("kind,seed,stem_top", [("tomato", 0, None), ("cherry", 3, None), ("tomato", 7, 1.8)])
@@ -37,7 +37,7 @@ def test_leaves_trusses_and_the_stem_diameter_match_the_primitives():
     assert len(structure["trusses"]) == truth["truss_count"]
     # the stem tapers from its base to the head; the diameter is read where the registration says
     diameter = structure["stem_diameter"]
-    assert diameter["below_head"] == pytest.approx(STEM_DIAMETER_BELOW_HEAD)
+    assert diameter["below_head"] == pytest.approx(REGISTERED.diameter_below_head)
     radii = plant.stalks.r[(plant.attrs["stalks"]["role"] == ROLE_MAIN_STEM) & (plant.part_of("stalks") == PART_STEM)]
     assert 2 * radii.min() <= diameter["diameter"] <= 2 * radii.max()
     assert diameter["diameter"] < 2 * radii[0]

@@ -6,7 +6,7 @@ and polar diameter, volume, body colour and its USDA stage, truss) and the plant
 
 The plant's structure as a grower registers it (:func:`structure_truth`): the main stem's length along its axis
 from the soil to the head, the internodes between consecutive leaf nodes (arc length along the stem), the stem
-diameter :data:`STEM_DIAMETER_BELOW_HEAD` below the head, every leaf (node height, length from the node to the
+diameter where the traits register it (:class:`tomato_nerf.traits.options.StructureOptions`), below the head, every leaf (node height, length from the node to the
 terminal leaflet's tip, one-sided blade area) and every truss (node height, fruit set).
 """
 
@@ -20,20 +20,20 @@ import numpy as np
 
 from tomato_nerf.synth.materials import RIPE_COLOURS
 from tomato_nerf.synth.plant import RIPENESS, Plant
+from tomato_nerf.traits.options import StructureOptions
 from tomato_nerf.traits.ripeness import hue_angle, lab_of, usda_stage
 
 TRUTH_FILE = "traits_truth.json"
-STEM_DIAMETER_BELOW_HEAD = 0.15
-"""Where the stem diameter is registered (m below the head, along z; the base on a shorter stem)."""
-LONG_LEAF = 0.10
-"""Leaves at least this long (m) are counted in ``leaf_count_long`` (a grower counts grown leaves)."""
+REGISTERED = StructureOptions()
+"""Where the stem diameter is registered and which leaves count as grown: the truth registers what the traits
+measure, with the same values (the base on a stem shorter than ``diameter_below_head``)."""
 
 
 def structure_truth(plant: Plant) -> dict:
     """The stem, internodes, leaves and trusses of ``plant`` (module docstring; metres, m^2)."""
     stem = plant.stem
     base, head = float(stem.centreline[0, 2]), float(stem.centreline[-1, 2])
-    at = max(base, head - STEM_DIAMETER_BELOW_HEAD)
+    at = max(base, head - REGISTERED.diameter_below_head)
     areas = plant.leaflets.areas()
     along = [stem.length_to(leaf.height) for leaf in stem.leaves]
     leaves = [{"node_height": leaf.height, "length": leaf.length,
@@ -45,7 +45,7 @@ def structure_truth(plant: Plant) -> dict:
         "stem_diameter": {"height": at, "below_head": head - at, "diameter": stem.diameter_at(at)},
         "internode_lengths": [float(b - a) for a, b in zip(along[:-1], along[1:])],
         "leaf_count": len(leaves),
-        "leaf_count_long": sum(1 for leaf in leaves if leaf["length"] >= LONG_LEAF),
+        "leaf_count_long": sum(1 for leaf in leaves if leaf["length"] >= REGISTERED.long_leaf),
         "leaf_area": float(sum(leaf["one_sided_area"] for leaf in leaves)),
         "leaves": leaves,
         "trusses": [{"node_height": truss.height, "fruit_count": truss.fruit} for truss in stem.trusses],
