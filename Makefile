@@ -25,7 +25,7 @@ $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || python3 -m venv $(VENV)
 	$(PIP) install -q --upgrade pip
 	$(PIP) install -q -c constraints.txt torch==2.14.1 torchvision==0.29.1
-	$(PIP) install -q -c constraints.txt -e ".[test,batch]"
+	$(PIP) install -q -c constraints.txt -e ".[test,batch,worlds]"
 	touch $(STAMP)
 
 # The LPIPS AlexNet weights live in the project's own cache folder ($TOMATO_NERF_CACHE, default
