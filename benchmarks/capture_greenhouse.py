@@ -225,16 +225,38 @@ def status_of(exit_code: Optional[int], error: Optional[str], fraction_ok: Optio
 def run_one(name: str, seed: int, bench: Benchmark, progress=None, kind: Optional[CaptureKind] = None) -> dict:
     """Render (or reuse) the scene, run process-data on it, score it: one results row (``kind``: default
     ``KINDS[name]``)."""
-    from tomato_nerf.metrics.capture_scoring import score_processed_scene
     from tomato_nerf.synth.video import VIDEO_FILE
 
     kind = kind or KINDS[name]
     scene, render_seconds = cached_scene(name, kind, seed, progress)
-    dest = RUN_DIR / f"{name}-s{seed}"
+    source = ["video", "--data", str(scene / VIDEO_FILE), "--every", str(kind.every)] if kind.video else ["images", "--data", str(scene / "images")]
+    row = {
+        "benchmark": "capture_greenhouse",
+        "time": datetime.datetime.now().isoformat(timespec="seconds"),
+        "kind": name,
+        "seed": seed,
+        "capture": {k: (asdict(v) if is_dataclass(v) else v) for k, v in kind.scene_args(seed).items() if k != "seed"}
+        | {"every": kind.every},
+        "expected_frames": kind.expected_frames,
+        "render_seconds": None if render_seconds is None else round(render_seconds, 1),
+    }
+    row |= process_and_score(scene, f"{name}-s{seed}", source, kind.marker_size, kind.expected_frames, bench)
+    meta = json.loads((scene / "scene.json").read_text())
+    visibility = meta.get("surroundings", {}).get("visibility", [])
+    row["neighbours_seen"] = sum(1 for v in visibility if v["views_visible"] >= 3)
+    return row
+
+
+def process_and_score(scene: Path, run_name: str, source: List[str], marker_size: float, expected: int,
+                      bench: Benchmark) -> dict:
+    """``tomato-nerf process-data SOURCE`` on a rendered ``scene`` into ``RUN_DIR / run_name`` (its stdout and
+    stderr kept beside it), scored against the scene's truth: the row's fields of the run."""
+    from tomato_nerf.metrics.capture_scoring import score_processed_scene
+
+    dest = RUN_DIR / run_name
     if dest.exists():
         shutil.rmtree(dest)
-    source = ["video", "--data", str(scene / VIDEO_FILE), "--every", str(kind.every)] if kind.video else ["images", "--data", str(scene / "images")]
-    marker = ["--marker-size", f"{kind.marker_size:g}"] if kind.marker_size else []
+    marker = ["--marker-size", f"{marker_size:g}"] if marker_size else []
     command = [str(Path(sys.executable).with_name("tomato-nerf")), "process-data", *source, "--output-dir", str(dest), *marker,
                *bench.extra_args]
     load = os.getloadavg()
@@ -246,21 +268,13 @@ def run_one(name: str, seed: int, bench: Benchmark, progress=None, kind: Optiona
         exit_code, stdout, stderr = None, _text(expired.stdout), _text(expired.stderr)
     seconds = time.perf_counter() - start
     RUN_DIR.mkdir(parents=True, exist_ok=True)
-    (RUN_DIR / f"{name}-s{seed}.stderr.txt").write_text(stderr)
-    (RUN_DIR / f"{name}-s{seed}.console.txt").write_text(stdout)  # the mask methods' check rows, the SfM attempts
+    (RUN_DIR / f"{run_name}.stderr.txt").write_text(stderr)
+    (RUN_DIR / f"{run_name}.console.txt").write_text(stdout)  # the mask methods' check rows, the SfM attempts
     error = error_line(stderr) if exit_code != 0 else None
     row = {
-        "benchmark": "capture_greenhouse",
-        "time": datetime.datetime.now().isoformat(timespec="seconds"),
-        "kind": name,
-        "seed": seed,
-        "capture": {k: (asdict(v) if is_dataclass(v) else v) for k, v in kind.scene_args(seed).items() if k != "seed"}
-        | {"every": kind.every},
-        "expected_frames": kind.expected_frames,
         "exit_code": exit_code,
         "error": error,
         "seconds": round(seconds, 1),
-        "render_seconds": None if render_seconds is None else round(render_seconds, 1),
         "load_average_start": [round(x, 2) for x in load],
         "command": " ".join(command[1:]),
         "commit": git_commit(),
@@ -268,12 +282,9 @@ def run_one(name: str, seed: int, bench: Benchmark, progress=None, kind: Optiona
         "scene": str(scene.relative_to(ROOT)),
         "output_dir": str(dest.relative_to(ROOT)),
     }
-    meta = json.loads((scene / "scene.json").read_text())
-    visibility = meta.get("surroundings", {}).get("visibility", [])
-    row["neighbours_seen"] = sum(1 for v in visibility if v["views_visible"] >= 3)
     fraction_ok = None
     if exit_code == 0 and (dest / "process_data.json").exists():
-        result = score_processed_scene(dest, scene, expected=kind.expected_frames)
+        result = score_processed_scene(dest, scene, expected=expected)
         row.update(result.row())
         row["mask_ious"] = {k: round(v, 4) for k, v in result.mask_ious.items()}
         fraction_ok = result.fraction_ok

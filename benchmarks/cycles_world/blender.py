@@ -221,11 +221,35 @@ def build_scene(meshes: List[Mesh], options: RenderOptions, pages: Dict[str, np.
         scene.render.threads = options.threads
 
 
-def set_camera(c2w: np.ndarray, width: int, height: int, fx: float) -> None:
-    """The phone at ``c2w`` (OpenGL camera-to-world, as Blender's cameras: -z forward, +y up), focal ``fx`` px."""
+def animate_camera(c2ws: List[np.ndarray], shutter: float) -> None:
+    """Key the phone at pose ``k`` on frame ``k + 1`` (quaternions kept on one hemisphere) and turn on Cycles'
+    motion blur over ``shutter`` of a frame: each view then shows the phone's motion while its shutter is open."""
     scene = bpy.context.scene
     camera = scene.camera
-    camera.matrix_world = mathutils.Matrix(np.asarray(c2w, dtype=float).tolist())
+    camera.rotation_mode = "QUATERNION"
+    previous = None
+    for k, c2w in enumerate(c2ws):
+        matrix = mathutils.Matrix(np.asarray(c2w, dtype=float).tolist())
+        location, rotation, _ = matrix.decompose()
+        if previous is not None and rotation.dot(previous) < 0:
+            rotation.negate()
+        camera.location, camera.rotation_quaternion, previous = location, rotation, rotation
+        camera.keyframe_insert("location", frame=k + 1)
+        camera.keyframe_insert("rotation_quaternion", frame=k + 1)
+    scene.frame_start, scene.frame_end = 1, len(c2ws)
+    scene.render.use_motion_blur = True
+    scene.render.motion_blur_shutter = shutter
+
+
+def set_camera(c2w: np.ndarray, width: int, height: int, fx: float, frame: int = 0) -> None:
+    """The phone at ``c2w`` (OpenGL camera-to-world, as Blender's cameras: -z forward, +y up), focal ``fx`` px;
+    ``frame`` > 0: at frame ``frame`` of the keyed path (:func:`animate_camera`) instead."""
+    scene = bpy.context.scene
+    camera = scene.camera
+    if frame:
+        scene.frame_set(frame)
+    else:
+        camera.matrix_world = mathutils.Matrix(np.asarray(c2w, dtype=float).tolist())
     camera.data.sensor_fit = "HORIZONTAL"
     camera.data.sensor_width = 36.0
     camera.data.lens = fx / width * 36.0

@@ -29,6 +29,8 @@ class CatalogueEntry:
     kind: Literal["tomato", "cherry"]
     seed: int
     split: Literal["tuning", "release"]
+    video: bool = False
+    """Filmed as a video (motion blur, H.264) rather than photos."""
 
 
 @dataclass
@@ -41,7 +43,8 @@ class Catalogue:
             raise InputError(f"{CYCLES_YAML}: no Cycles scene {name!r}", fix=f"use one of {', '.join(self.scenes)}")
         entry, d = self.scenes[name], self.defaults
         return replace(CyclesScene(), kind=entry.kind, seed=entry.seed, views=d.views, res=d.res,
-                       elevation_deg=d.elevation_deg, radius=d.radius, marker_size=d.marker_size)
+                       elevation_deg=d.elevation_deg, radius=d.radius, marker_size=d.marker_size,
+                       video=entry.video)
 
 
 def load_catalogue(path: Path = CYCLES_YAML) -> Catalogue:

@@ -1,6 +1,7 @@
 """One Cycles-world scene, rendered once into a cache folder laid out as ``tomato-nerf synth`` lays out its own:
 
     images/frame_00000.png   the phone's photos (8-bit sRGB)
+    video.mp4                with ``video``: the same views as an H.264 video (frame k = view k), motion-blurred
     masks/frame_00000.png    the target plant (255), from the object-index truth pass
     depth/frame_00000.png    uint16 z-depth in millimetres of what the pixel sees (0: sky)
     transforms.json          nerfstudio poses (OpenGL camera-to-world), the OPENCV camera with the phone's k1
@@ -35,6 +36,10 @@ from tomato_nerf.point_cloud_io import write_ply
 from tomato_nerf.progress import progress_bar
 from tomato_nerf.synth.cameras import PinholeCamera, focal_from_fov, path_cameras
 from tomato_nerf.synth.scene_folder import FRAME_FILE, TEST_EVERY, write_preview, write_transforms
+from tomato_nerf.synth.video import VIDEO_FILE, VideoWriter
+
+VIDEO_CRF = 23
+"""A phone's H.264 is lossier than the synth world's (14): libx264's default rate factor."""
 
 GENERATOR = "benchmarks.cycles_world"
 
@@ -58,6 +63,11 @@ class CyclesScene:
     phone: PhoneOptions = field(default_factory=PhoneOptions)
     house: GreenhouseOptions = field(default_factory=GreenhouseOptions)
     neighbours: bool = True
+    video: bool = False
+    """Also ``video.mp4`` (H.264, frame k = view k), every view with the motion blur of a walking phone."""
+    motion_blur: float = 0.05
+    """Shutter time as a share of the step between views: a 1/60 s exposure walking 0.5 m/s round a 1.1 m orbit in
+    40 views (0.17 m a step) moves the phone 8 mm while the shutter is open."""
 
 
 def render_scene(spec: CyclesScene, folder: Path) -> Path:
@@ -85,6 +95,8 @@ def render_scene(spec: CyclesScene, folder: Path) -> Path:
     centre = np.array([0.0, 0.0, 0.5 * plant.truth["plant_height"]])
     cameras = path_cameras(centre, spec.radius, spec.views, spec.res, spec.fov_deg, [spec.elevation_deg])
     fx = focal_from_fov(spec.res, spec.fov_deg)
+    if spec.video:
+        blender.animate_camera([camera.c2w for camera in cameras], spec.motion_blur)
     tmp = folder.with_name(folder.name + ".partial")
     shutil.rmtree(tmp, ignore_errors=True)
     for sub in ("images", "masks", "depth"):
@@ -92,10 +104,11 @@ def render_scene(spec: CyclesScene, folder: Path) -> Path:
     rng = np.random.default_rng([spec.seed, 5])
     phase = float(rng.uniform(0, 2 * np.pi))
     tiles = []
+    video = VideoWriter(tmp / VIDEO_FILE, crf=VIDEO_CRF) if spec.video else None
     with progress_bar() as progress:
         for k in progress.track(range(len(cameras)), description=f"Cycles: {spec.kind} {spec.seed}, {spec.views} views"):
             camera = cameras[k]
-            blender.set_camera(camera.c2w, camera.width, camera.height, fx)
+            blender.set_camera(camera.c2w, camera.width, camera.height, fx, frame=k + 1 if spec.video else 0)
             raw = tmp / "raw.png"
             blender.render_photo(raw, spec.render)
             photo = np.asarray(Image.open(raw).convert("RGB"))
@@ -107,6 +120,10 @@ def render_scene(spec: CyclesScene, folder: Path) -> Path:
             cv2.imwrite(str(tmp / "depth" / name), np.clip(np.round(depth * 1000.0), 0, 65535).astype(np.uint16))
             if k % max(1, len(cameras) // 8) == 0 and len(tiles) < 8:
                 tiles.append(photo)
+            if video is not None:
+                video.write(photo)
+    if video is not None:
+        video.close()
     (tmp / "raw.png").unlink(missing_ok=True)
     test = list(range(0, len(cameras), TEST_EVERY))
     train = [k for k in range(len(cameras)) if k not in test]
@@ -130,6 +147,8 @@ def render_scene(spec: CyclesScene, folder: Path) -> Path:
         "depth": {"file_format": "uint16 png", "unit_scale_factor": 1e-3, "kind": "z-depth along the camera axis"},
         "seconds": round(time.perf_counter() - start, 1),
     }
+    if spec.video:
+        info["video_file"] = {"file": VIDEO_FILE, "frames": spec.views, "frame_to_view": "frame k (0-based) = view k"}
     if marker is not None:
         info["marker"] = marker
     (tmp / "scene.json").write_text(json.dumps(info, indent=2))

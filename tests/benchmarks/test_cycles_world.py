@@ -96,7 +96,9 @@ def test_the_catalogue_splits_its_scenes_and_release_seeds_differ_from_tuning():
     tuning = {e.seed for e in catalogue.scenes.values() if e.split == "tuning"}
     release = [e for e in catalogue.scenes.values() if e.split == "release"]
     assert not tuning & {e.seed for e in release}
-    assert sorted(e.kind for e in release) == ["cherry", "cherry", "tomato", "tomato"]
+    photos = [e for e in release if not e.video]
+    assert sorted(e.kind for e in photos) == ["cherry", "cherry", "tomato", "tomato"]
+    assert sorted(e.seed for e in release if e.video) == sorted(e.seed for e in photos)  # and a video of each
 
 
 def test_a_small_cycles_render_writes_a_whole_scene_folder(tmp_path):
@@ -105,7 +107,7 @@ def test_a_small_cycles_render_writes_a_whole_scene_folder(tmp_path):
     from benchmarks.cycles_world.blender import RenderOptions
     from benchmarks.cycles_world.scene import CyclesScene, render_scene
 
-    spec = CyclesScene(views=2, res=64, gt_points=500, neighbours=False, render=RenderOptions(samples=4))
+    spec = CyclesScene(views=2, res=64, gt_points=500, neighbours=False, render=RenderOptions(samples=4), video=True)
     folder = render_scene(spec, tmp_path / "scene")
     assert not (tmp_path / "scene.partial").exists()
     transforms = json.loads((folder / "transforms.json").read_text())
@@ -116,5 +118,10 @@ def test_a_small_cycles_render_writes_a_whole_scene_folder(tmp_path):
     # the plant is greener than what surrounds it: the mask lies on the rendered plant
     greenness = photo[..., 1] - (photo[..., 0] + photo[..., 2]) / 2
     assert greenness[mask].mean() > greenness[~mask].mean() + 5
+    import av
+
+    with av.open(str(folder / "video.mp4")) as container:
+        frames = [frame.to_ndarray(format="rgb24") for frame in container.decode(video=0)]
+    assert len(frames) == 2 and np.abs(frames[0].astype(float) - photo).mean() < 12  # frame k = view k
     truth = json.loads((folder / "traits_truth.json").read_text())
     assert truth["fruit_count"] == len(truth["fruit"]) and json.loads((folder / "scene.json").read_text())["world"] == "cycles"
