@@ -48,6 +48,14 @@ class SceneSpec:
     capture: str = "near-random-images"
     """capture: a kind of benchmarks.capture_greenhouse (``KINDS``) or a condition of benchmarks.capture_conditions
     (``CONDITIONS``, e.g. marker-down20), rendered, then ``process-data`` (:func:`capture_kind`)."""
+    split: Literal["tuning", "release"] = "tuning"
+    """Release scenes are run once at the end of a round, on a clean tree; only their rows are headline numbers."""
+
+    @property
+    def world(self) -> str:
+        """Whose world the scene is: ours (``synth``), NeRF's Blender renders (``nerf-synthetic``) or a camera's."""
+        return {"synth": "synth", "capture": "synth", "lego": "nerf-synthetic", "lego-subset": "nerf-synthetic",
+                "fern": "real"}[self.kind]
 
 
 @dataclass

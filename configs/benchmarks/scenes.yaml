@@ -48,7 +48,7 @@ scenes:
   capture-near-random-s101: {kind: capture, capture: near-random-images, seed: 101}
   capture-near-random-s102: {kind: capture, capture: near-random-images, seed: 102}
   capture-marker-down20-s301: {kind: capture, capture: marker-down20, seed: 301}
-  capture-marker-down20-s1011: {kind: capture, capture: marker-down20, seed: 1011}
+  capture-marker-down20-s1011: {kind: capture, capture: marker-down20, seed: 1011, split: release}
   lego-100: {kind: lego, resolution: 100}
   lego-200: {kind: lego, resolution: 200}
   lego-400: {kind: lego, resolution: 400}

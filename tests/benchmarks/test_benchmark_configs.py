@@ -112,3 +112,12 @@ def test_tyro_flags_override_the_suite_files_budgets_and_add_overrides(tmp_path)
 
     with pytest.raises(InputError, match="unknown blocks"):
         plan_blocks(tyro.cli(BenchmarksCommand, args=["--blocks", "nope"]))
+
+
+def test_every_scene_names_its_world_and_release_scenes_are_the_sweeps_release_seeds():
+    scenes = load_scenes().scenes
+    assert {spec.world for spec in scenes.values()} <= {"synth", "nerf-synthetic", "real"}
+    assert scenes["fern"].world == "real" and scenes["lego-100"].world == "nerf-synthetic"
+    release = {name for name, spec in scenes.items() if spec.split == "release"}
+    assert release == {f"capture-marker-down20-s{capture_conditions.SPLITS['release'][0]}"}
+    assert all(scenes[name].seed in capture_conditions.SPLITS["release"] for name in release)
