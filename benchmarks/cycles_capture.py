@@ -33,19 +33,25 @@ class CyclesCapture:
     output: Path = ROOT / "benchmarks" / "results" / "cycles_capture.jsonl"
 
 
+def cycles_row(name: str, catalogue) -> dict:
+    """Render (or reuse) Cycles scene ``name``, run process-data on it into ``RUN_DIR / name``, score it: one row."""
+    entry, spec = catalogue.scenes[name], catalogue.spec(name)
+    scene = cached_scene(name, catalogue)
+    row = {"benchmark": "cycles_capture", "world": "cycles", "split": entry.split, "scene": name, "kind": entry.kind,
+           "seed": entry.seed, "video": spec.video, "time": datetime.datetime.now().isoformat(timespec="seconds"),
+           "render_seconds": json.loads((scene / "scene.json").read_text()).get("seconds")}
+    source = ["video", "--data", str(scene / VIDEO_FILE), "--every", "1"] if spec.video else ["images", "--data", str(scene / "images")]
+    row |= process_and_score(scene, name, source, spec.marker_size, spec.views, Benchmark())
+    row["scale_error"] = scale_error(ROOT / row["output_dir"], scene)
+    row["verdict"] = verdict(row)
+    return row
+
+
 def main(bench: CyclesCapture) -> None:
     catalogue = load_catalogue()
     names: List[str] = list(bench.scenes) or [n for n, e in catalogue.scenes.items() if e.split == bench.split]
     for name in names:
-        entry, spec = catalogue.scenes[name], catalogue.spec(name)
-        scene = cached_scene(name, catalogue)
-        row = {"benchmark": "cycles_capture", "world": "cycles", "split": entry.split, "scene": name, "kind": entry.kind,
-               "seed": entry.seed, "video": spec.video, "time": datetime.datetime.now().isoformat(timespec="seconds"),
-               "render_seconds": json.loads((scene / "scene.json").read_text()).get("seconds")}
-        source = ["video", "--data", str(scene / VIDEO_FILE), "--every", "1"] if spec.video else ["images", "--data", str(scene / "images")]
-        row |= process_and_score(scene, name, source, spec.marker_size, spec.views, Benchmark())
-        row["scale_error"] = scale_error(ROOT / row["output_dir"], scene)
-        row["verdict"] = verdict(row)
+        row = cycles_row(name, catalogue)
         bench.output.parent.mkdir(parents=True, exist_ok=True)
         with bench.output.open("a") as handle:
             handle.write(json.dumps(row) + "\n")

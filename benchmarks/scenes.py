@@ -29,9 +29,10 @@ class SceneSpec:
     """How one scene is made: ``synth`` (plant, views, resolution, background, specular, exposure_drift),
     ``lego`` (resolution), ``lego-subset`` (resolution, train_images), ``fern`` (downscale: LLFF's images_N),
     ``capture`` (capture, seed: a capture benchmark kind or capture condition run through ``process-data``: its
-    poses, masks and metric scale)."""
+    poses, masks and metric scale), ``cycles`` (capture: a scene of configs/benchmarks/cycles_scenes.yaml, the
+    Cycles world, run through ``process-data`` the same way)."""
 
-    kind: Literal["synth", "lego", "lego-subset", "fern", "capture"]
+    kind: Literal["synth", "lego", "lego-subset", "fern", "capture", "cycles"]
     plant: str = "tomato"
     views: int = 100
     resolution: int = 128
@@ -55,7 +56,7 @@ class SceneSpec:
     def world(self) -> str:
         """Whose world the scene is: ours (``synth``), NeRF's Blender renders (``nerf-synthetic``) or a camera's."""
         return {"synth": "synth", "capture": "synth", "lego": "nerf-synthetic", "lego-subset": "nerf-synthetic",
-                "fern": "real"}[self.kind]
+                "fern": "real", "cycles": "cycles"}[self.kind]
 
 
 @dataclass
@@ -223,6 +224,41 @@ def _capture(spec: SceneSpec) -> Callable[[Path], Scene]:
     return build
 
 
+def _cycles(spec: SceneSpec) -> Callable[[Path], Scene]:
+    """A Cycles-world scene (``spec.capture`` names it) after ``process-data``, as :func:`_capture` does for ours: the
+    run of ``benchmarks.cycles_capture`` (made first when missing), the truth in the scene's metric frame."""
+
+    def build(folder: Path) -> Scene:
+        from benchmarks import capture_greenhouse as capture
+        from benchmarks.capture_conditions import scale_error
+        from benchmarks.cycles_capture import cycles_row
+        from benchmarks.cycles_world.catalogue import cached_scene, load_catalogue
+        from tomato_nerf.metrics.capture_scoring import export_to_truth, score_processed_scene
+        from tomato_nerf.traits.frame import read_scene_frame
+
+        catalogue = load_catalogue()
+        rendered = cached_scene(spec.capture, catalogue)
+        if not (folder / "process_data.json").exists():
+            processed = capture.RUN_DIR / spec.capture
+            if not (processed / "process_data.json").exists():
+                row = cycles_row(spec.capture, catalogue)
+                if row["status"] != "ok":
+                    raise InputError(f"process-data on Cycles scene {spec.capture}: {row['status']} ({row['error']})")
+            with staged_dir(folder) as staging:
+                shutil.copytree(processed, staging, dirs_exist_ok=True)
+        truth = json.loads((rendered / "traits_truth.json").read_text())
+        height = float(truth["plant_height"])
+        crop = ((-0.6, -0.6, -0.1 * height), (0.6, 0.6, 1.1 * height))
+        score = score_processed_scene(folder, rendered, expected=catalogue.spec(spec.capture).views).row()
+        metric = read_scene_frame(folder / "transforms.json").units.metric
+        return Scene(folder.name, folder, rendered / "gt_points.ply", crop, height,
+                     traits_truth=rendered / "traits_truth.json" if metric else None,
+                     cloud_to_truth=export_to_truth(folder, rendered).tolist(),
+                     capture_score=score | {"capture": spec.capture, "scale_error": scale_error(folder, rendered)})
+
+    return build
+
+
 @functools.lru_cache(maxsize=None)
 def load_scenes(path: Path = SCENES_YAML) -> ScenesConfig:
     """The scenes YAML (read once per process and path)."""
@@ -239,6 +275,8 @@ def builder(spec: SceneSpec, config: ScenesConfig) -> Callable[[Path], Scene]:
         return _lego_subset(spec.resolution, spec.train_images)
     if spec.kind == "capture":
         return _capture(spec)
+    if spec.kind == "cycles":
+        return _cycles(spec)
     return _fern(spec.downscale, config.llff_hold)
 
 

@@ -18,6 +18,9 @@
 #                     `process-data --marker-size 0.15`: its poses, masks and marker scale (metres); C2C as above;
 #                     traits measured in the processed frame at the marker's scale against traits_truth.json
 # capture-marker-down20-s1011  the same on the sweep's first release seed (run once, after the release sweep)
+# cycles-*            a scene of the Cycles world (configs/benchmarks/cycles_scenes.yaml, benchmarks/cycles_world)
+#                     after `process-data --marker-size 0.15` (benchmarks.cycles_capture's run): its poses, masks
+#                     and marker scale; C2C and traits against the scene's truth as for capture scenes
 # lego-100, lego-200, lego-400  ../shared/data/lego400 at 100 / 200 / 400 px (400: the GPU check)  official test split (lego_test_views of its
 #                                                                     200, evenly spaced, to keep CPU eval short)
 # lego-100-train25/50 lego-100 with the first 25 / 50 official train  as lego-100
@@ -49,6 +52,12 @@ scenes:
   capture-near-random-s102: {kind: capture, capture: near-random-images, seed: 102}
   capture-marker-down20-s301: {kind: capture, capture: marker-down20, seed: 301}
   capture-marker-down20-s1011: {kind: capture, capture: marker-down20, seed: 1011, split: release}
+  cycles-tomato-s2001: {kind: cycles, capture: cycles-tomato-s2001}
+  cycles-cherry-s2002: {kind: cycles, capture: cycles-cherry-s2002}
+  cycles-tomato-s3001: {kind: cycles, capture: cycles-tomato-s3001, split: release}
+  cycles-tomato-s3002: {kind: cycles, capture: cycles-tomato-s3002, split: release}
+  cycles-cherry-s3003: {kind: cycles, capture: cycles-cherry-s3003, split: release}
+  cycles-cherry-s3004: {kind: cycles, capture: cycles-cherry-s3004, split: release}
   lego-100: {kind: lego, resolution: 100}
   lego-200: {kind: lego, resolution: 200}
   lego-400: {kind: lego, resolution: 400}

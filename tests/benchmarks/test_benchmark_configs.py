@@ -114,10 +114,15 @@ def test_tyro_flags_override_the_suite_files_budgets_and_add_overrides(tmp_path)
         plan_blocks(tyro.cli(BenchmarksCommand, args=["--blocks", "nope"]))
 
 
-def test_every_scene_names_its_world_and_release_scenes_are_the_sweeps_release_seeds():
-    scenes = load_scenes().scenes
-    assert {spec.world for spec in scenes.values()} <= {"synth", "nerf-synthetic", "real"}
+def test_every_scene_names_its_world_and_its_release_scenes_are_those_of_their_source():
+    from benchmarks.cycles_world.catalogue import load_catalogue
+
+    scenes, cycles = load_scenes().scenes, load_catalogue().scenes
+    assert {spec.world for spec in scenes.values()} <= {"synth", "nerf-synthetic", "real", "cycles"}
     assert scenes["fern"].world == "real" and scenes["lego-100"].world == "nerf-synthetic"
     release = {name for name, spec in scenes.items() if spec.split == "release"}
-    assert release == {f"capture-marker-down20-s{capture_conditions.SPLITS['release'][0]}"}
-    assert all(scenes[name].seed in capture_conditions.SPLITS["release"] for name in release)
+    synth_release = {name for name in release if scenes[name].kind == "capture"}
+    assert synth_release == {f"capture-marker-down20-s{capture_conditions.SPLITS['release'][0]}"}
+    for name, spec in scenes.items():  # a Cycles scene is release exactly when the Cycles catalogue says so
+        if spec.kind == "cycles":
+            assert spec.world == "cycles" and spec.split == cycles[spec.capture].split
