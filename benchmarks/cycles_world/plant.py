@@ -4,7 +4,8 @@ Nothing here comes from ``tomato_nerf.synth``: a world that is not our own has i
 the pot's base at z = 0 and the stem on the z axis.
 
 - Stem: a tube round a centreline that leans and bends smoothly (a sum of low sines), radius tapering from
-  ``stem_radius`` at the soil to 55 % of it at the head; a node every internode (5-9 cm, shorter at the head),
+  ``stem_radius`` at the soil to 55 % of it at the head (the truth's diameter: between nodes), swollen by 30 % at
+  each node; a node every internode (5-9 cm, shorter at the head),
   the organs of consecutive nodes turned by the phyllotaxis angle (about 137 degrees).
 - Leaf: a rachis rising from its node and arching down (a quadratic in the leaf's vertical plane), with pairs of
   ovate leaflets and a terminal one. A leaflet's outline is ``w(s) = W sin(pi s)^0.8`` along its midrib
@@ -59,8 +60,8 @@ class PlantKind:
 
 
 KINDS: Dict[str, PlantKind] = {
-    "tomato": PlantKind("tomato", (0.55, 0.8), (0.026, 0.036), (0.78, 0.9), (3, 5), 0.035, (2, 3), (0.22, 0.32), 0.0065),
-    "cherry": PlantKind("cherry", (0.6, 0.85), (0.011, 0.015), (0.92, 0.98), (7, 11), 0.01, (2, 3), (0.2, 0.3), 0.0055),
+    "tomato": PlantKind("tomato", (0.55, 0.8), (0.026, 0.036), (0.78, 0.9), (3, 5), 0.035, (2, 3), (0.26, 0.38), 0.0065),
+    "cherry": PlantKind("cherry", (0.6, 0.85), (0.011, 0.015), (0.92, 0.98), (7, 11), 0.01, (2, 3), (0.24, 0.34), 0.0055),
 }
 
 
@@ -211,17 +212,18 @@ def build_plant(kind: str, seed: int, offset: np.ndarray = np.zeros(3), target: 
     rng = np.random.default_rng([seed, 27])
     pot_height, pot_radius = 0.17, 0.11
     height = rng.uniform(*spec.height)
-    stem_line = _smooth_path(rng, height, 60, lean=0.025) + np.array([0.0, 0.0, pot_height - 0.01])
+    stem_line = _smooth_path(rng, height, 240, lean=0.025) + np.array([0.0, 0.0, pot_height - 0.01])
     stem_radii = spec.stem_radius * np.linspace(1.0, 0.55, len(stem_line))
-    meshes: List[Mesh] = []
-    v, f = tube(stem_line, stem_radii, sides=8)
-    meshes.append(Mesh("stem", v, f, "stem", "stem", (0.25, 0.42, 0.16)))
     arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(stem_line, axis=0), axis=1))])
     # nodes: internodes shorter towards the head
     nodes, position = [], 0.12 + rng.uniform(0.0, 0.03)
     while position < arc[-1] - 0.02:
         nodes.append(position)
         position += rng.uniform(0.055, 0.09) * (1.0 - 0.35 * position / arc[-1])
+    swelling = 1.0 + 0.3 * np.exp(-((arc[:, None] - np.array(nodes)[None]) / 0.006) ** 2).sum(axis=1)
+    meshes: List[Mesh] = []
+    v, f = tube(stem_line, stem_radii * swelling, sides=8)  # a node swells the stem by 30 % over about a centimetre
+    meshes.append(Mesh("stem", v, f, "stem", "stem", (0.25, 0.42, 0.16)))
     truss_count = int(rng.integers(spec.trusses[0], spec.trusses[1] + 1))
     truss_nodes = list(range(3, 3 + 2 * truss_count, 2))[:truss_count]
     leaves, fruit, trusses = [], [], []
