@@ -30,7 +30,11 @@ from typing import Dict, List
 import numpy as np
 from jaxtyping import Float, Int
 
+from tomato_nerf.traits.options import StructureOptions
 from tomato_nerf.traits.ripeness import hue_angle, lab_of, usda_stage
+
+REGISTERED = StructureOptions()
+"""Where the stem diameter is registered and which leaves count as grown: as the traits measure them."""
 
 PHYLLOTAXIS_DEG = 137.5
 RIPENESS_RAMP = np.array([  # (ripeness, sRGB albedo) at CIELAB hue 125, 100, 84, 68, 54, 40 degrees
@@ -258,18 +262,20 @@ def build_plant(kind: str, seed: int, offset: np.ndarray = np.zeros(3), target: 
         "fruit_count": len(fruit), "truss_count": len(trusses), "fruit": fruit,
         "structure": {
             "main_stem_length": float(arc[-1]), "stem_base_z": float(stem_line[0, 2]), "head_z": float(stem_line[-1, 2]),
-            "stem_diameter": _stem_diameter(stem_line, stem_radii, arc),
+            "stem_diameter": _stem_diameter(stem_line, stem_radii),
             "internode_lengths": [b - a for a, b in zip(along[:-1], along[1:])],
-            "leaf_count": len(leaves), "leaf_count_long": sum(1 for leaf in leaves if leaf["length"] >= 0.10),
+            "leaf_count": len(leaves),
+            "leaf_count_long": sum(1 for leaf in leaves if leaf["length"] >= REGISTERED.long_leaf),
             "leaf_area": float(sum(leaf["one_sided_area"] for leaf in leaves)), "leaves": leaves, "trusses": trusses,
         },
     }
     return CyclesPlant(meshes, truth, pot_radius, pot_height)
 
 
-def _stem_diameter(line: np.ndarray, radii: np.ndarray, arc: np.ndarray, below_head: float = 0.15) -> dict:
+def _stem_diameter(line: np.ndarray, radii: np.ndarray) -> dict:
+    """The stem's diameter between nodes ``REGISTERED.diameter_below_head`` below the head (at the base when shorter)."""
     head = float(line[-1, 2])
-    at = max(float(line[0, 2]), head - below_head)
+    at = max(float(line[0, 2]), head - REGISTERED.diameter_below_head)
     radius = float(np.interp(at, line[:, 2], radii))
     return {"height": at, "below_head": head - at, "diameter": 2 * radius}
 
