@@ -76,8 +76,6 @@ def greenhouse(kind: str, seed: int, options: GreenhouseOptions = GreenhouseOpti
             if row == 0.0 and k == 0:
                 continue
             x = k * options.row_spacing + (0.0 if row == 0.0 else rng.uniform(-0.3, 0.3))
-            if row == 0.0 and abs(x) < options.row_spacing:
-                continue
             neighbour = build_plant(kind, seed * 100 + 1 + count, offset=np.array([x, row, 0.0]), target=False)
             for mesh in neighbour.meshes:
                 mesh.name = f"n{count}_{mesh.name}"
