@@ -27,6 +27,7 @@ class GreenhouseOptions:
     row_distance: float = 2.6
     """Distance (m) from the target's row to the next rows, either side."""
     neighbours_per_row: int = 3
+    """Neighbours either side of the target in every row (0: the target alone in the house)."""
     pipe_gap: float = 0.55
     pipe_radius: float = 0.026
     roof_height: float = 4.0
@@ -71,7 +72,7 @@ def greenhouse(kind: str, seed: int, options: GreenhouseOptions = GreenhouseOpti
                  [12, -12, options.roof_height]])
     meshes.append(Mesh("roof_glass", v, f, "glass", "roof", plant=False))
     count = 0
-    for row in rows:
+    for row in rows if options.neighbours_per_row > 0 else []:
         for k in range(-options.neighbours_per_row, options.neighbours_per_row + 1):
             if row == 0.0 and k == 0:
                 continue
@@ -79,7 +80,6 @@ def greenhouse(kind: str, seed: int, options: GreenhouseOptions = GreenhouseOpti
             neighbour = build_plant(kind, seed * 100 + 1 + count, offset=np.array([x, row, 0.0]), target=False)
             for mesh in neighbour.meshes:
                 mesh.name = f"n{count}_{mesh.name}"
-                mesh.plant = False
             meshes += neighbour.meshes
             count += 1
     return meshes

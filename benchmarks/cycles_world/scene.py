@@ -19,7 +19,7 @@ import json
 import math
 import shutil
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import List, Optional
 
@@ -76,10 +76,7 @@ def render_scene(spec: CyclesScene, folder: Path) -> Path:
     start = time.perf_counter()
     plant = build_plant(spec.kind, spec.seed)
     meshes: List[Mesh] = list(plant.meshes)
-    if spec.neighbours:
-        meshes += greenhouse(spec.kind, spec.seed, spec.house)
-    else:
-        meshes += greenhouse(spec.kind, spec.seed, GreenhouseOptions(neighbours_per_row=0, row_distance=40.0))
+    meshes += greenhouse(spec.kind, spec.seed, spec.house if spec.neighbours else replace(spec.house, neighbours_per_row=0))
     pages, uvs, marker = {}, {}, None
     if spec.marker_size > 0:
         page, cells, margin = marker_bitmap(0)
