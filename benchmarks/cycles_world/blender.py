@@ -183,7 +183,7 @@ def build_scene(meshes: List[Mesh], options: RenderOptions, pages: Dict[str, np.
         key = mesh.name if mesh.material == "fruit" or mesh.name in pages else mesh.material
         data.materials.append(made[key])
         obj = bpy.data.objects.new(mesh.name, data)
-        obj.pass_index = 1 if mesh.plant else 0
+        obj.pass_index = 1 if mesh.target else 0
         scene.collection.objects.link(obj)
     sun = bpy.data.lights.new("sun", "SUN")
     sun.energy = options.sun_strength

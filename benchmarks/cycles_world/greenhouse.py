@@ -54,7 +54,7 @@ def greenhouse(kind: str, seed: int, options: GreenhouseOptions = GreenhouseOpti
     rng = np.random.default_rng([seed, 91])
     meshes: List[Mesh] = []
     v, f = quad([[-12, -12, 0], [12, -12, 0], [12, 12, 0], [-12, 12, 0]])
-    meshes.append(Mesh("floor", v, f, "floor", "floor", plant=False))
+    meshes.append(Mesh("floor", v, f, "floor", "floor", target=False))
     rows = [0.0, -options.row_distance, options.row_distance]
     for row in rows:
         for side in (-1.0, 1.0):
@@ -62,15 +62,15 @@ def greenhouse(kind: str, seed: int, options: GreenhouseOptions = GreenhouseOpti
             for x0, x1 in ([(-12.0, -1.6), (1.6, 12.0)] if row == 0.0 else [(-12.0, 12.0)]):
                 line = np.array([[x0, y, 0.1], [x1, y, 0.1]])
                 v, f = tube(line, np.full(2, options.pipe_radius), sides=12)
-                meshes.append(Mesh(f"pipe_{row:+.1f}_{side:+.0f}_{x0:+.0f}", v, f, "pipe", "pipe", plant=False))
+                meshes.append(Mesh(f"pipe_{row:+.1f}_{side:+.0f}_{x0:+.0f}", v, f, "pipe", "pipe", target=False))
         v, f = box(np.array([-12, row - 0.12, options.gutter_height]), np.array([12, row + 0.12, options.gutter_height + 0.12]))
-        meshes.append(Mesh(f"gutter_{row:+.1f}", v, f, "metal", "gutter", plant=False))
+        meshes.append(Mesh(f"gutter_{row:+.1f}", v, f, "metal", "gutter", target=False))
     for k, x in enumerate(np.arange(-10.0, 10.1, 2.5)):
         v, f = box(np.array([x - 0.03, -12, options.roof_height - 0.05]), np.array([x + 0.03, 12, options.roof_height]))
-        meshes.append(Mesh(f"roof_bar_{k}", v, f, "metal", "roof", plant=False))
+        meshes.append(Mesh(f"roof_bar_{k}", v, f, "metal", "roof", target=False))
     v, f = quad([[-12, -12, options.roof_height], [-12, 12, options.roof_height], [12, 12, options.roof_height],
                  [12, -12, options.roof_height]])
-    meshes.append(Mesh("roof_glass", v, f, "glass", "roof", plant=False))
+    meshes.append(Mesh("roof_glass", v, f, "glass", "roof", target=False))
     count = 0
     for row in rows if options.neighbours_per_row > 0 else []:
         for k in range(-options.neighbours_per_row, options.neighbours_per_row + 1):

@@ -71,7 +71,7 @@ KINDS: Dict[str, PlantKind] = {
 
 @dataclass
 class Mesh:
-    """One object of the scene: triangles, a material name, and whether it is the target plant."""
+    """One object of the scene: triangles, a material name, and whether it is the target (the plant in its pot)."""
 
     name: str
     vertices: Float[np.ndarray, "v 3"]
@@ -79,7 +79,8 @@ class Mesh:
     material: str
     part: str  # stem, leaf, fruit, calyx, pot, soil (scene parts: floor, pipe, ...)
     colour: tuple = (0.5, 0.5, 0.5)
-    plant: bool = True
+    target: bool = True
+    """Part of what the masks hold: the target plant with its pot and soil, as in ``tomato-nerf synth``."""
 
     def area(self) -> float:
         a, b, c = (self.vertices[self.faces[:, k]] for k in range(3))
@@ -248,12 +249,12 @@ def build_plant(kind: str, seed: int, offset: np.ndarray = np.zeros(3), target: 
             trusses.append({"node_height": float(at[2]), "fruit_count": len(found)})
     for mesh in meshes:
         mesh.vertices = mesh.vertices + offset
-        mesh.plant = target
+        mesh.target = target
     top = max(float(m.vertices[:, 2].max()) for m in meshes) - offset[2]
     pot_v, pot_f = _pot(pot_radius, pot_height)
-    meshes.append(Mesh("pot", pot_v + offset, pot_f, "pot", "pot", (0.05, 0.05, 0.05), plant=False))
+    meshes.append(Mesh("pot", pot_v + offset, pot_f, "pot", "pot", (0.05, 0.05, 0.05), target=target))
     soil_v, soil_f = _disc(pot_radius * 0.93, pot_height - 0.012)
-    meshes.append(Mesh("soil", soil_v + offset, soil_f, "soil", "soil", (0.16, 0.11, 0.07), plant=False))
+    meshes.append(Mesh("soil", soil_v + offset, soil_f, "soil", "soil", (0.16, 0.11, 0.07), target=target))
     along = [float(a) for a in nodes]
     truth = {
         "generator": "benchmarks.cycles_world", "kind": kind, "seed": seed, "units": "metres", "up": [0.0, 0.0, 1.0],
@@ -386,11 +387,11 @@ def _disc(radius: float, z: float, sides: int = 32) -> tuple:
 
 
 def surface_points(meshes: List[Mesh], count: int, seed: int) -> tuple:
-    """(points, part names) sampled uniformly by area on the target plant's meshes."""
+    """(points, part names) sampled uniformly by area on the target's meshes (the plant, its pot and soil)."""
     rng = np.random.default_rng(seed)
     tris, parts = [], []
     for mesh in meshes:
-        if not mesh.plant:
+        if not mesh.target:
             continue
         tri = mesh.vertices[mesh.faces]
         tris.append(tri)

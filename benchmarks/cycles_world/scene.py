@@ -83,7 +83,7 @@ def render_scene(spec: CyclesScene, folder: Path) -> Path:
         centre = np.array([spec.radius * 0.45 * math.cos(0.6), spec.radius * 0.45 * math.sin(0.6), 0.0])
         sheet, square = marker_sheet(spec.marker_size, centre, 0.6 + 0.3, cells, margin)
         v, f = quad(sheet)
-        meshes.append(Mesh("marker_0", v, f, "marker", "marker", plant=False))
+        meshes.append(Mesh("marker_0", v, f, "marker", "marker", target=False))
         pages["marker_0"] = page
         uvs["marker_0"] = np.array([[0.0, 1.0], [1.0, 1.0], [1.0, 0.0], [0.0, 0.0]])
         marker = {"dictionary": "DICT_4X4_50", "size": spec.marker_size, "markers": [{"id": 0, "corners": square.tolist()}]}
@@ -129,7 +129,7 @@ def render_scene(spec: CyclesScene, folder: Path) -> Path:
     transforms["k1"] = spec.phone.k1
     (tmp / "transforms.json").write_text(json.dumps(transforms, indent=2))
     points, parts = surface_points(plant.meshes, spec.gt_points, spec.seed)
-    part_codes = {"stem": 1, "leaf": 2, "fruit": 3, "calyx": 2}
+    part_codes = {"stem": 1, "leaf": 2, "fruit": 3, "calyx": 2, "pot": 4, "soil": 5}  # tomato_nerf.synth's part ids
     write_ply(tmp / "gt_points.ply", points, np.full((len(points), 3), 0.5),
               part=np.array([part_codes[p] for p in parts], dtype=np.uint8))
     (tmp / "traits_truth.json").write_text(json.dumps(plant.truth, indent=2))

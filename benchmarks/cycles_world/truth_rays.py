@@ -26,7 +26,7 @@ class TruthRays:
             geometry = o3d.t.geometry.TriangleMesh(o3d.core.Tensor(mesh.vertices.astype(np.float32)),
                                                    o3d.core.Tensor(mesh.faces.astype(np.int32)))
             index = self.scene.add_triangles(geometry)
-            if mesh.plant:
+            if mesh.target:
                 self.target.add(index)
 
     def view(self, camera: PinholeCamera) -> Tuple[np.ndarray, np.ndarray]:

@@ -25,7 +25,7 @@ BPY_WHEELS = sys.version_info[:2] == (3, 11) and platform.machine() == "x86_64"
 def test_the_plant_truth_is_what_its_meshes_hold(kind):
     plant = build_plant(kind, 2001)
     truth, spec = plant.truth, KINDS[kind]
-    target = [m for m in plant.meshes if m.plant]
+    target = [m for m in plant.meshes if m.target and m.part not in ("pot", "soil")]
     assert truth["fruit_count"] == len([m for m in target if m.part == "fruit"]) == len(truth["fruit"])
     assert truth["plant_height"] == pytest.approx(max(m.vertices[:, 2].max() for m in target))
     leaves = truth["structure"]["leaves"]
@@ -49,13 +49,13 @@ def test_the_ripeness_ramp_runs_through_every_usda_stage_in_order():
     assert stages == list(USDA_STAGES)
 
 
-def test_surface_points_lie_on_the_target_and_follow_area():
+def test_surface_points_lie_on_the_target_with_its_pot_and_follow_area():
     plant = build_plant("tomato", 2001)
     points, parts = surface_points(plant.meshes, 20000, 0)
-    leaf_area = sum(m.area() for m in plant.meshes if m.plant and m.part == "leaf")
-    total = sum(m.area() for m in plant.meshes if m.plant)
+    leaf_area = sum(m.area() for m in plant.meshes if m.target and m.part == "leaf")
+    total = sum(m.area() for m in plant.meshes if m.target)
     assert (parts == "leaf").mean() == pytest.approx(leaf_area / total, abs=0.02)
-    assert points[:, 2].min() >= plant.pot_height - 0.02  # nothing of the pot or the floor
+    assert points[:, 2].min() >= 0.0 and set(parts) == {"stem", "leaf", "fruit", "calyx", "pot", "soil"}  # no floor
 
 
 def test_the_lens_map_inverts_the_radial_model():
@@ -84,7 +84,7 @@ def test_truth_rays_give_the_target_and_its_z_depth():
     near = Mesh("plant", np.array([[-0.1, -0.1, 0.0], [0.1, -0.1, 0.0], [0.1, 0.1, 0.0], [-0.1, 0.1, 0.0]]),
                 np.array([[0, 1, 2], [0, 2, 3]]), "leaf", "leaf")
     wall = Mesh("wall", np.array([[-5, -5, -1.0], [5, -5, -1.0], [5, 5, -1.0], [-5, 5, -1.0]]),
-                np.array([[0, 1, 2], [0, 2, 3]]), "floor", "floor", plant=False)
+                np.array([[0, 1, 2], [0, 2, 3]]), "floor", "floor", target=False)
     camera = PinholeCamera(32, 32, 40.0, 40.0, 16.0, 16.0, look_at(np.array([0.0, 0.0, 2.0]), np.zeros(3), up=(0, 1, 0)))
     mask, depth = TruthRays([near, wall]).view(camera)
     assert mask[16, 16] and not mask[0, 0]
