@@ -19,8 +19,8 @@ from typing import Dict, List
 
 import numpy as np
 
-from benchmarks.cycles_world.phone import srgb_to_linear
 from benchmarks.cycles_world.plant import Mesh
+from tomato_nerf.synth.lighting import srgb_to_linear
 
 try:  # the optional ``worlds`` extra
     import bpy

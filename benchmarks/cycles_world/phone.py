@@ -15,6 +15,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from tomato_nerf.synth.lighting import linear_to_srgb, srgb_to_linear  # the sRGB standard's transfer, not a world
+
 
 @dataclass(frozen=True)
 class PhoneOptions:
@@ -25,15 +27,6 @@ class PhoneOptions:
     """Radial distortion (0: a pinhole)."""
     shot_noise: float = 0.0008
     read_noise: float = 0.00002
-
-
-def srgb_to_linear(x: np.ndarray) -> np.ndarray:
-    return np.where(x <= 0.04045, x / 12.92, ((x + 0.055) / 1.055) ** 2.4)
-
-
-def linear_to_srgb(x: np.ndarray) -> np.ndarray:
-    x = np.clip(x, 0.0, 1.0)
-    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
 
 
 def exposure_gains(frame: int, options: PhoneOptions, phase: float) -> np.ndarray:

@@ -12,10 +12,11 @@ import pytest
 from PIL import Image
 
 from benchmarks.cycles_world.catalogue import load_catalogue
-from benchmarks.cycles_world.phone import PhoneOptions, distortion_maps, linear_to_srgb, phone_frame, srgb_to_linear
+from benchmarks.cycles_world.phone import PhoneOptions, distortion_maps, phone_frame
 from benchmarks.cycles_world.plant import KINDS, RIPENESS_RAMP, Mesh, build_plant, ripeness_colour, surface_points
 from benchmarks.cycles_world.truth_rays import TruthRays
 from tomato_nerf.synth.cameras import PinholeCamera, look_at
+from tomato_nerf.synth.lighting import linear_to_srgb, srgb_to_linear
 from tomato_nerf.traits.ripeness import USDA_STAGES, hue_angle, lab_of, usda_stage
 
 BPY_WHEELS = sys.version_info[:2] == (3, 11) and platform.machine() == "x86_64"
