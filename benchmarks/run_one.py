@@ -31,7 +31,7 @@ from benchmarks.harness import machine_info
 from benchmarks.run_one_markers import TRAINED_MARKER
 from benchmarks.peers import configure_peer, is_peer
 from benchmarks.capture_greenhouse import git_commit
-from benchmarks.scenes import get_scene, load_scenes
+from benchmarks.scenes import get_scene
 from benchmarks.yaml_config import Scalar
 from tomato_nerf.errors import InputError, exit_on_user_error
 
@@ -213,12 +213,11 @@ def run(args: RunOneCommand) -> None:
         configure_peer(config)
     overrides = dict(args.overrides)
     apply_overrides(config, overrides)
-    spec = load_scenes().scenes[args.scene]
     row: Dict[str, object] = {
         "time": time.strftime("%Y-%m-%dT%H:%M:%S"),
         "commit": git_commit(),
-        "split": spec.split,
-        "world": spec.world,
+        "split": scene.split,
+        "world": scene.world,
         "method": args.method,
         "overrides": overrides,
         "tag": args.tag,

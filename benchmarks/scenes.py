@@ -7,7 +7,7 @@ from __future__ import annotations
 import functools
 import json
 import shutil
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable, Dict, Literal, Optional
 
@@ -79,6 +79,8 @@ class Scene:
     traits_truth: Optional[Path] = None  # synth's traits_truth.json (every fruit, the plant's height; metres, truth frame)
     cloud_to_truth: Optional[list] = None  # 4x4: exported cloud -> the truth's frame (process-data scenes)
     capture_score: Optional[dict] = None  # process-data's poses, masks, marker scale error against the truth (capture scenes)
+    split: str = "tuning"  # the scene's split (SceneSpec.split): release rows are the headline numbers
+    world: str = "synth"  # whose world it is (SceneSpec.world)
 
 
 def _synth(spec: SceneSpec) -> Callable[[Path], Scene]:
@@ -285,7 +287,8 @@ def get_scene(name: str) -> Scene:
     config = load_scenes()
     if name not in config.scenes:
         raise InputError(f"unknown scene {name!r}; known: {', '.join(config.scenes)}", SCENES_YAML, "add it to the file or pick a known one")
-    return builder(config.scenes[name], config)(CACHE / name)
+    spec = config.scenes[name]
+    return replace(builder(spec, config)(CACHE / name), split=spec.split, world=spec.world)
 
 
 if __name__ == "__main__":  # python -m benchmarks.scenes [NAME ...]: build scenes ahead of the runs
