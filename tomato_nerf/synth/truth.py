@@ -6,8 +6,9 @@ and polar diameter, volume, body colour and its USDA stage, truss) and the plant
 
 The plant's structure as a grower registers it (:func:`structure_truth`): the main stem's length along its axis
 from the soil to the head, the internodes between consecutive leaf nodes (arc length along the stem), the stem
-diameter where the traits register it (:class:`tomato_nerf.traits.options.StructureOptions`), below the head, every leaf (node height, length from the node to the
-terminal leaflet's tip, one-sided blade area) and every truss (node height, fruit set).
+diameter below the head where the traits register it (:class:`tomato_nerf.traits.options.StructureOptions`), every
+leaf (node height, length from the node to the terminal leaflet's tip, one-sided blade area) and every truss (node
+height, fruit set).
 """
 
 from __future__ import annotations
