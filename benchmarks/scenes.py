@@ -186,6 +186,19 @@ def _process_capture(name: str, seed: int) -> dict:
     return row
 
 
+def _copy_processed(folder: Path, processed: Path, process: Callable[[], dict], what: str) -> None:
+    """``folder`` as a copy of the process-data run ``processed`` (made first by ``process``, a benchmark's row
+    function, when its benchmark has not run it yet; InputError naming ``what`` when it is not ok)."""
+    if (folder / "process_data.json").exists():
+        return
+    if not (processed / "process_data.json").exists():
+        row = process()
+        if row["status"] != "ok":
+            raise InputError(f"process-data on {what}: {row['status']} ({row['error']})")
+    with staged_dir(folder) as staging:
+        shutil.copytree(processed, staging, dirs_exist_ok=True)
+
+
 def _capture(spec: SceneSpec) -> Callable[[Path], Scene]:
     """A greenhouse-like synth capture (a kind of benchmarks.capture_greenhouse or a condition of
     benchmarks.capture_conditions) after ``process-data``: training sees its poses and masks, not the generator's; the
@@ -203,14 +216,8 @@ def _capture(spec: SceneSpec) -> Callable[[Path], Scene]:
 
         kind = capture_kind(spec.capture)
         synth_scene, _ = capture.cached_scene(spec.capture, kind, spec.seed)
-        if not (folder / "process_data.json").exists():
-            processed = capture.RUN_DIR / f"{spec.capture}-s{spec.seed}"
-            if not (processed / "process_data.json").exists():  # the capture benchmark has not run it yet
-                row = _process_capture(spec.capture, spec.seed)
-                if row["status"] != "ok":
-                    raise InputError(f"process-data on capture {spec.capture} seed {spec.seed}: {row['status']} ({row['error']})")
-            with staged_dir(folder) as staging:
-                shutil.copytree(processed, staging, dirs_exist_ok=True)
+        _copy_processed(folder, capture.RUN_DIR / f"{spec.capture}-s{spec.seed}",
+                        lambda: _process_capture(spec.capture, spec.seed), f"capture {spec.capture} seed {spec.seed}")
         info = SceneInfo.load(synth_scene)
         margin = 0.1 * info.plant_height
         crop = (tuple(v - margin for v in info.bbox_min), tuple(v + margin for v in info.bbox_max))
@@ -240,14 +247,8 @@ def _cycles(spec: SceneSpec) -> Callable[[Path], Scene]:
 
         catalogue = load_catalogue()
         rendered = cached_scene(spec.capture, catalogue)
-        if not (folder / "process_data.json").exists():
-            processed = capture.RUN_DIR / spec.capture
-            if not (processed / "process_data.json").exists():
-                row = cycles_row(spec.capture, catalogue)
-                if row["status"] != "ok":
-                    raise InputError(f"process-data on Cycles scene {spec.capture}: {row['status']} ({row['error']})")
-            with staged_dir(folder) as staging:
-                shutil.copytree(processed, staging, dirs_exist_ok=True)
+        _copy_processed(folder, capture.RUN_DIR / spec.capture, lambda: cycles_row(spec.capture, catalogue),
+                        f"Cycles scene {spec.capture}")
         truth = json.loads((rendered / "traits_truth.json").read_text())
         height = float(truth["plant_height"])
         crop = ((-0.6, -0.6, -0.1 * height), (0.6, 0.6, 1.1 * height))

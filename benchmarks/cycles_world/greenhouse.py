@@ -15,9 +15,7 @@ import cv2
 import numpy as np
 
 from benchmarks.cycles_world.plant import Mesh, build_plant, tube
-
-MARKER_DICTIONARY = "DICT_4X4_50"
-"""process-data's default ``--marker-dictionary``."""
+from tomato_nerf.synth.marker import MARKER_DICTIONARY  # process-data's default --marker-dictionary
 
 
 @dataclass(frozen=True)

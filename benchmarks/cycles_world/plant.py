@@ -83,8 +83,13 @@ class Mesh:
     """Part of what the masks hold: the target plant with its pot and soil, as in ``tomato-nerf synth``."""
 
     def area(self) -> float:
-        a, b, c = (self.vertices[self.faces[:, k]] for k in range(3))
-        return float(0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1).sum())
+        return triangle_area(self.vertices, self.faces)
+
+
+def triangle_area(vertices: Float[np.ndarray, "v 3"], faces: Int[np.ndarray, "f 3"]) -> float:
+    """Sum of the triangles' areas, ``|(b - a) x (c - a)| / 2`` each."""
+    a, b, c = (vertices[faces[:, k]] for k in range(3))
+    return float(0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1).sum())
 
 
 @dataclass
@@ -314,7 +319,7 @@ def _leaf(rng: np.random.Generator, node: np.ndarray, azimuth: float, length: fl
         vertices.append(v)
         faces.append(f + count)
         if k > 0:
-            blade_area += Mesh("", v, f, "", "").area()
+            blade_area += triangle_area(v, f)
         count += len(v)
     mesh = Mesh(f"leaf_{index:02d}", np.concatenate(vertices), np.concatenate(faces), "leaf", "leaf", (0.2, 0.4, 0.12))
     return mesh, blade_area

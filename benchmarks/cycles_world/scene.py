@@ -2,12 +2,12 @@
 
     images/frame_00000.png   the phone's photos (8-bit sRGB)
     video.mp4                with ``video``: the same views as an H.264 video (frame k = view k), motion-blurred
-    masks/frame_00000.png    the target plant (255), from the object-index truth pass
+    masks/frame_00000.png    the target: the plant with its pot and soil (255), ray cast from the meshes
     depth/frame_00000.png    uint16 z-depth in millimetres of what the pixel sees (0: sky)
     transforms.json          nerfstudio poses (OpenGL camera-to-world), the OPENCV camera with the phone's k1
     scene.json               the scene's description, ``world: cycles``, the marker's true corners
     traits_truth.json        fruit (centre, radii, axis, colour, USDA stage), height, stem, internodes, leaves
-    gt_points.ply            area-uniform points on the target plant's surface
+    gt_points.ply            area-uniform points on the target's surface (synth's part ids)
     preview.png              a contact sheet of 8 views
 
 The folder is written under a temporary name and renamed when whole: an interrupted render leaves no scene.
@@ -28,7 +28,9 @@ import numpy as np
 from PIL import Image
 
 from benchmarks.cycles_world import blender
-from benchmarks.cycles_world.greenhouse import GreenhouseOptions, greenhouse, marker_bitmap, marker_sheet, quad
+from benchmarks.cycles_world.greenhouse import (
+    MARKER_DICTIONARY, GreenhouseOptions, greenhouse, marker_bitmap, marker_sheet, quad,
+)
 from benchmarks.cycles_world.phone import PhoneOptions, phone_frame
 from benchmarks.cycles_world.plant import Mesh, build_plant, surface_points
 from benchmarks.cycles_world.truth_rays import TruthRays
@@ -86,7 +88,7 @@ def render_scene(spec: CyclesScene, folder: Path) -> Path:
         meshes.append(Mesh("marker_0", v, f, "marker", "marker", target=False))
         pages["marker_0"] = page
         uvs["marker_0"] = np.array([[0.0, 1.0], [1.0, 1.0], [1.0, 0.0], [0.0, 0.0]])
-        marker = {"dictionary": "DICT_4X4_50", "size": spec.marker_size, "markers": [{"id": 0, "corners": square.tolist()}]}
+        marker = {"dictionary": MARKER_DICTIONARY, "size": spec.marker_size, "markers": [{"id": 0, "corners": square.tolist()}]}
     blender.build_scene(meshes, spec.render, pages, uvs)
     rays = TruthRays(meshes)
     centre = np.array([0.0, 0.0, 0.5 * plant.truth["plant_height"]])
@@ -124,10 +126,7 @@ def render_scene(spec: CyclesScene, folder: Path) -> Path:
     (tmp / "raw.png").unlink(missing_ok=True)
     test = list(range(0, len(cameras), TEST_EVERY))
     train = [k for k in range(len(cameras)) if k not in test]
-    write_transforms(tmp / "transforms.json", cameras, train, test)
-    transforms = json.loads((tmp / "transforms.json").read_text())
-    transforms["k1"] = spec.phone.k1
-    (tmp / "transforms.json").write_text(json.dumps(transforms, indent=2))
+    write_transforms(tmp / "transforms.json", cameras, train, test, k1=spec.phone.k1)
     points, parts = surface_points(plant.meshes, spec.gt_points, spec.seed)
     part_codes = {"stem": 1, "leaf": 2, "fruit": 3, "calyx": 2, "pot": 4, "soil": 5}  # tomato_nerf.synth's part ids
     write_ply(tmp / "gt_points.ply", points, np.full((len(points), 3), 0.5),

@@ -105,8 +105,9 @@ def read_scene_json(path: Path) -> Optional[dict]:
     return meta if isinstance(meta, dict) and meta.get("generator") == GENERATOR else None
 
 
-def write_transforms(path: Path, cameras: list[PinholeCamera], train: list[int], test: list[int]) -> None:
-    """nerfstudio's ``transforms.json``: one shared pinhole camera, the frames' files and poses, the splits."""
+def write_transforms(path: Path, cameras: list[PinholeCamera], train: list[int], test: list[int], k1: float = 0.0) -> None:
+    """nerfstudio's ``transforms.json``: one shared camera (pinhole, or OpenCV's radial ``k1``), the frames' files and
+    poses, the splits."""
     cam = cameras[0]
     frames = [
         {
@@ -126,7 +127,7 @@ def write_transforms(path: Path, cameras: list[PinholeCamera], train: list[int],
         "cy": cam.cy,
         "w": cam.width,
         "h": cam.height,
-        "k1": 0.0,
+        "k1": k1,
         "k2": 0.0,
         "p1": 0.0,
         "p2": 0.0,
